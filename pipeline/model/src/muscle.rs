@@ -1,0 +1,330 @@
+//! One muscle–tendon unit: contraction dynamics of paper 000 Eq. 2–5.
+
+use serde::{Deserialize, Serialize};
+
+use crate::activation::activation_from_excitation;
+use crate::curves::CurveShapes;
+use crate::geometry::LengthPolynomial;
+
+/// The six thigh muscles of the model (paper 000 §2, Fig. 1), in the project's fixed order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Muscle {
+    RectusFemoris,
+    VastusMedialis,
+    VastusLateralis,
+    BicepsFemoris,
+    Semimembranosus,
+    Semitendinosus,
+}
+
+/// Which side of the knee a muscle acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MuscleGroup {
+    Extensor,
+    Flexor,
+}
+
+impl Muscle {
+    /// All six, in the order used by every table and array of the project.
+    pub const ALL: [Muscle; 6] = [
+        Muscle::RectusFemoris,
+        Muscle::VastusMedialis,
+        Muscle::VastusLateralis,
+        Muscle::BicepsFemoris,
+        Muscle::Semimembranosus,
+        Muscle::Semitendinosus,
+    ];
+
+    /// The snake_case name used in files and tables, e.g. `rectus_femoris`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Muscle::RectusFemoris => "rectus_femoris",
+            Muscle::VastusMedialis => "vastus_medialis",
+            Muscle::VastusLateralis => "vastus_lateralis",
+            Muscle::BicepsFemoris => "biceps_femoris",
+            Muscle::Semimembranosus => "semimembranosus",
+            Muscle::Semitendinosus => "semitendinosus",
+        }
+    }
+
+    /// The two-letter abbreviation of paper 000 (RF, VM, VL, BF, SM, ST).
+    pub fn abbreviation(self) -> &'static str {
+        match self {
+            Muscle::RectusFemoris => "RF",
+            Muscle::VastusMedialis => "VM",
+            Muscle::VastusLateralis => "VL",
+            Muscle::BicepsFemoris => "BF",
+            Muscle::Semimembranosus => "SM",
+            Muscle::Semitendinosus => "ST",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Muscle> {
+        Muscle::ALL
+            .into_iter()
+            .find(|m| m.name() == name || m.abbreviation().eq_ignore_ascii_case(name))
+    }
+
+    pub fn group(self) -> MuscleGroup {
+        match self {
+            Muscle::RectusFemoris | Muscle::VastusMedialis | Muscle::VastusLateralis => {
+                MuscleGroup::Extensor
+            }
+            _ => MuscleGroup::Flexor,
+        }
+    }
+
+    /// Position in [`Muscle::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// The seven parameters of one muscle that paper 000 §3.1 re-identifies per subject.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MuscleParameters {
+    /// F^max [N], maximum isometric fiber force.
+    pub max_isometric_force_n: f64,
+    /// ψ_o [rad], pennation angle at the optimal fiber length.
+    pub pennation_at_optimal_rad: f64,
+    /// l_o^m [m], optimal fiber length at full activation.
+    pub optimal_fiber_length_m: f64,
+    /// A, the non-linear shape factor of Eq. 1, in (−3, 0).
+    pub activation_shape: f64,
+    /// C0, C1, C2 of Eq. 6.
+    pub length: LengthPolynomial,
+}
+
+/// Names of the seven calibrated parameters, in the order of [`MuscleParameters::to_array`].
+pub const PARAMETER_NAMES: [&str; 7] = [
+    "max_isometric_force_n",
+    "pennation_at_optimal_rad",
+    "optimal_fiber_length_m",
+    "activation_shape",
+    "length_c0_m",
+    "length_c1_m_per_rad",
+    "length_c2_m_per_rad2",
+];
+
+/// The paper's symbols for the same seven parameters.
+pub const PARAMETER_SYMBOLS: [&str; 7] = ["Fmax", "psi_o", "lo_m", "A", "C0", "C1", "C2"];
+
+impl MuscleParameters {
+    pub fn to_array(&self) -> [f64; 7] {
+        [
+            self.max_isometric_force_n,
+            self.pennation_at_optimal_rad,
+            self.optimal_fiber_length_m,
+            self.activation_shape,
+            self.length.c0_m,
+            self.length.c1_m_per_rad,
+            self.length.c2_m_per_rad2,
+        ]
+    }
+
+    pub fn from_array(values: [f64; 7]) -> Self {
+        Self {
+            max_isometric_force_n: values[0],
+            pennation_at_optimal_rad: values[1],
+            optimal_fiber_length_m: values[2],
+            activation_shape: values[3],
+            length: LengthPolynomial {
+                c0_m: values[4],
+                c1_m_per_rad: values[5],
+                c2_m_per_rad2: values[6],
+            },
+        }
+    }
+}
+
+/// How the tendon is modelled (paper 000 Eq. 5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TendonModel {
+    /// Tendon length fixed at its slack length: `l_m·cos ψ = l_mt − l_s^t`. The default: Eq. 2
+    /// gives the muscle–tendon force from fiber quantities alone and Eq. 5 only recovers the
+    /// tendon length, which is the rigid-tendon reading; it is also what the paper's
+    /// quasi-static calibration can support and what keeps calibration cheap.
+    #[default]
+    Rigid,
+    /// Thelen (2003) tendon in static force equilibrium with the fiber (velocity ignored),
+    /// solved by bisection on the fiber length along the tendon.
+    Elastic,
+}
+
+/// Fixed modelling choices shared by all muscles.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelOptions {
+    /// γ of Eq. 4, the fractional change of optimal fiber length with activation (15 %, paper 000).
+    pub optimal_length_activation_gain: f64,
+    pub tendon: TendonModel,
+    /// Whether f(v) of Eq. 2 uses the fiber velocity; off, f(v) ≡ 1 (isometric reading).
+    pub use_force_velocity: bool,
+    pub curves: CurveShapes,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self {
+            optimal_length_activation_gain: 0.15,
+            tendon: TendonModel::Rigid,
+            use_force_velocity: true,
+            curves: CurveShapes::default(),
+        }
+    }
+}
+
+/// A muscle with its calibrated parameters and its fixed inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MuscleTendonUnit {
+    pub muscle: Muscle,
+    pub parameters: MuscleParameters,
+    /// l_s^t [m], a fixed input (not calibrated in paper 000).
+    pub tendon_slack_length_m: f64,
+}
+
+/// Everything Eq. 1–5 and 7 say about one muscle at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MuscleState {
+    /// a, Eq. 1.
+    pub activation: f64,
+    /// l_mt [m], Eq. 6.
+    pub muscle_tendon_length_m: f64,
+    /// l_m [m].
+    pub fiber_length_m: f64,
+    /// l_m / l_o(a), with the activation-dependent optimal length of Eq. 4.
+    pub normalized_fiber_length: f64,
+    /// ṽ = (dl_m/dt) / (v_max · l_o), negative when shortening.
+    pub normalized_fiber_velocity: f64,
+    /// ψ [rad], Eq. 3.
+    pub pennation_rad: f64,
+    /// l_t [m], Eq. 5.
+    pub tendon_length_m: f64,
+    /// F_mt [N], Eq. 2.
+    pub force_n: f64,
+    /// r [m], Eq. 7–8.
+    pub moment_arm_m: f64,
+    /// τ_i = −F·r [N·m], flexion positive.
+    pub flexion_torque_nm: f64,
+    /// The fiber would be shorter than its width allows (l_mt ≤ l_s^t): no force.
+    pub slack: bool,
+}
+
+impl MuscleTendonUnit {
+    /// Evaluates Eq. 1–5 and 7 for processed EMG `excitation` at the given knee angle and velocity
+    /// (radians, flexion positive).
+    pub fn evaluate(
+        &self,
+        options: &ModelOptions,
+        excitation: f64,
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+    ) -> MuscleState {
+        let p = &self.parameters;
+        let activation = activation_from_excitation(excitation, p.activation_shape);
+        let muscle_tendon_length_m = p.length.length_m(knee_angle_rad);
+        let moment_arm_m = p.length.moment_arm_m(knee_angle_rad);
+        let mut state = MuscleState {
+            activation,
+            muscle_tendon_length_m,
+            moment_arm_m,
+            ..MuscleState::default()
+        };
+        let free_length = muscle_tendon_length_m - self.tendon_slack_length_m;
+        if free_length <= 0.0 {
+            state.slack = true;
+            state.tendon_length_m = muscle_tendon_length_m;
+            return state;
+        }
+        let along_tendon = match options.tendon {
+            TendonModel::Rigid => free_length,
+            TendonModel::Elastic => self.elastic_equilibrium(options, activation, muscle_tendon_length_m),
+        };
+        let (fiber_length_m, cos_pennation, pennation_rad) = self.fiber_geometry(along_tendon);
+        // Eq. 4: the optimal length grows as activation falls (Huijing; Lloyd & Besier 2003).
+        let optimal_now =
+            p.optimal_fiber_length_m * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
+        let normalized_fiber_length = fiber_length_m / optimal_now;
+        let normalized_fiber_velocity = if options.use_force_velocity && options.tendon == TendonModel::Rigid {
+            // Rigid tendon: dl_m/dt = cos ψ · dl_mt/dt = cos ψ · r · dθ/dt.
+            cos_pennation * moment_arm_m * knee_velocity_rad_per_s
+                / (options.curves.max_contraction_velocity_per_s * p.optimal_fiber_length_m)
+        } else {
+            0.0
+        };
+        let force_n = self.fiber_force(
+            options,
+            activation,
+            normalized_fiber_length,
+            normalized_fiber_velocity,
+            cos_pennation,
+        );
+        state.fiber_length_m = fiber_length_m;
+        state.normalized_fiber_length = normalized_fiber_length;
+        state.normalized_fiber_velocity = normalized_fiber_velocity;
+        state.pennation_rad = pennation_rad;
+        state.tendon_length_m = muscle_tendon_length_m - along_tendon; // Eq. 5
+        state.force_n = force_n;
+        state.flexion_torque_nm = -force_n * moment_arm_m;
+        state
+    }
+
+    /// Eq. 3 with constant fiber width `l_o·sin ψ_o`: fiber length, cos ψ and ψ for a given fiber
+    /// projection on the tendon line.
+    fn fiber_geometry(&self, along_tendon_m: f64) -> (f64, f64, f64) {
+        let p = &self.parameters;
+        let width = p.optimal_fiber_length_m * p.pennation_at_optimal_rad.sin();
+        let fiber_length = along_tendon_m.hypot(width);
+        (fiber_length, along_tendon_m / fiber_length, width.atan2(along_tendon_m))
+    }
+
+    /// Eq. 2: `F = F_max·[f(l)·f(v)·a + f_p(l)]·cos ψ`.
+    fn fiber_force(
+        &self,
+        options: &ModelOptions,
+        activation: f64,
+        normalized_length: f64,
+        normalized_velocity: f64,
+        cos_pennation: f64,
+    ) -> f64 {
+        let c = &options.curves;
+        let velocity_factor = c.force_velocity(normalized_velocity, activation);
+        self.parameters.max_isometric_force_n
+            * (c.active_force_length(normalized_length) * velocity_factor * activation
+                + c.passive_force_length(normalized_length))
+            * cos_pennation
+    }
+
+    /// Fiber projection on the tendon line where fiber and Thelen tendon carry the same force.
+    /// The residual is non-negative at a slack tendon and negative near a collapsed fiber, so
+    /// bisection is safe where Newton could leave the bracket.
+    fn elastic_equilibrium(&self, options: &ModelOptions, activation: f64, mt_length: f64) -> f64 {
+        let p = &self.parameters;
+        let slack = self.tendon_slack_length_m;
+        let optimal_now =
+            p.optimal_fiber_length_m * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
+        let residual = |along: f64| {
+            let (fiber_length, cos_pennation, _) = self.fiber_geometry(along);
+            let muscle = self.fiber_force(options, activation, fiber_length / optimal_now, 0.0, cos_pennation);
+            let strain = (mt_length - along - slack) / slack;
+            muscle - p.max_isometric_force_n * options.curves.tendon_force(strain)
+        };
+        let mut high = mt_length - slack;
+        let mut low = 1e-6 * p.optimal_fiber_length_m;
+        if residual(low) >= 0.0 {
+            return low;
+        }
+        for _ in 0..80 {
+            let mid = 0.5 * (low + high);
+            if residual(mid) >= 0.0 {
+                high = mid;
+            } else {
+                low = mid;
+            }
+        }
+        0.5 * (low + high)
+    }
+}
