@@ -1,1 +1,56 @@
-//! placeholder
+//! Shared I/O of emgpipe: the table schemas of `schemas/`, Parquet writing with provenance,
+//! dataset manifests, and the MCAP message types every stage reads or writes.
+//!
+//! Every table the project writes goes through [`TableBuilder`] (which checks the columns
+//! against the schema file) and [`write_parquet`] (zstd, atomic rename, provenance metadata):
+//! ```no_run
+//! use emgpipe_io::{write_parquet, Provenance, TableBuilder};
+//! let batch = TableBuilder::new("raw_encoder")
+//!     .utf8_repeat("subject_id", "S01", 2)
+//!     .utf8_repeat("trial_id", "T01", 2)
+//!     .i64("sample_index", vec![0, 1])
+//!     .f64("time_s", vec![0.0, 0.001])
+//!     .opt_f64("knee_angle_rad", vec![Some(0.1), Some(0.1)])
+//!     .opt_f64("motor_position_rad", vec![None, None])
+//!     .opt_f64("spring_deflection_rad", vec![None, None])
+//!     .finish()?;
+//! write_parquet("out.parquet".as_ref(), &[batch], &Provenance::new("ingest", serde_json::json!({})))?;
+//! # Ok::<(), emgpipe_io::IoError>(())
+//! ```
+
+pub mod cdr;
+pub mod manifest;
+pub mod msgs;
+pub mod parquet_io;
+pub mod schema;
+pub mod table;
+
+use std::path::Path;
+
+pub use manifest::Manifest;
+pub use parquet_io::{read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_parquet, Provenance};
+pub use schema::{arrow_schema, table_schema};
+pub use table::TableBuilder;
+
+/// Errors of the I/O layer; each names the file it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: Parquet: {source}")]
+    Parquet { path: String, source: parquet::errors::ParquetError },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+    #[error("table {table} does not match schemas/{table}.json: {message}")]
+    SchemaDrift { table: String, message: String },
+}
+
+impl IoError {
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
+        IoError::Io { path: path.display().to_string(), source }
+    }
+
+    pub fn parquet(path: &Path, source: parquet::errors::ParquetError) -> Self {
+        IoError::Parquet { path: path.display().to_string(), source }
+    }
+}

@@ -1,0 +1,192 @@
+//! Dataset manifests (`datasets/*.toml` or `<dataset>/manifest.toml`): what the files of a
+//! dataset are, which subject and trial each belongs to, and the sensor constants needed to
+//! read them. The format is documented in `datasets/README.md`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::msgs::MessageEncoding;
+use crate::IoError;
+
+/// Newest manifest format version this build reads.
+pub const MANIFEST_VERSION: u32 = 1;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub manifest_version: u32,
+    pub dataset: DatasetInfo,
+    pub sensors: Sensors,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mcap: Option<McapLayout>,
+    pub channels: Vec<EmgChannel>,
+    pub subjects: Vec<Subject>,
+    pub trials: Vec<Trial>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetInfo {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// `mcap`, `opensim` or `delimited`.
+    pub format: String,
+    /// Protocol the trials follow, e.g. `karavas2015_table1`.
+    #[serde(default)]
+    pub protocol: String,
+    /// How the data came to be (e.g. the generator command and seed).
+    #[serde(default)]
+    pub provenance: String,
+}
+
+/// Sensor constants (paper 000 §4; the values of the synthetic logger are in its manifest).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    pub emg_rate_hz: f64,
+    #[serde(default)]
+    pub encoder_rate_hz: Option<f64>,
+    /// ADC resolution; rails are at ±2^(bits−1) counts.
+    #[serde(default)]
+    pub emg_adc_bits: Option<u32>,
+    #[serde(default)]
+    pub emg_volts_per_count: Option<f64>,
+    /// Amplifier gain (V at the ADC per V at the skin).
+    #[serde(default)]
+    pub emg_gain: Option<f64>,
+    #[serde(default)]
+    pub mains_hz: Option<f64>,
+    #[serde(default)]
+    pub knee_encoder_counts_per_rev: Option<u64>,
+    #[serde(default)]
+    pub motor_encoder_counts_per_rev: Option<u64>,
+    #[serde(default)]
+    pub spring_encoder_counts_per_rev: Option<u64>,
+    /// N of paper 000 §6.1 (θ_e = θ_m / N).
+    #[serde(default)]
+    pub gear_ratio: Option<f64>,
+    /// K_s of the series elastic actuator [N·m/rad].
+    #[serde(default)]
+    pub series_stiffness_nm_per_rad: Option<f64>,
+}
+
+/// Time source for MCAP samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeSource {
+    /// The message's `header.stamp` (the sensor's clock).
+    HeaderStamp,
+    /// The MCAP record's log time (the logger's receive clock).
+    LogTime,
+}
+
+/// Topics and conventions of an MCAP dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct McapLayout {
+    pub emg_topic: String,
+    pub joint_state_topic: String,
+    #[serde(default)]
+    pub exo_command_topic: Option<String>,
+    pub time_source: TimeSource,
+    /// JointState joint names of the knee, motor and spring encoders.
+    pub knee_joint: String,
+    pub motor_joint: String,
+    pub spring_joint: String,
+}
+
+/// An EMG channel and the model muscle it records.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmgChannel {
+    pub name: String,
+    #[serde(default)]
+    pub muscle: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Subject {
+    pub id: String,
+    #[serde(default)]
+    pub body_mass_kg: Option<f64>,
+    /// m_sh + m_lseg of Eq. 13 are given separately when known.
+    #[serde(default)]
+    pub shank_mass_kg: Option<f64>,
+    #[serde(default)]
+    pub exo_lower_segment_mass_kg: Option<f64>,
+    /// l_COM of Eq. 13 [m].
+    #[serde(default)]
+    pub com_distance_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Trial {
+    pub subject: String,
+    pub id: String,
+    #[serde(default)]
+    pub number: Option<i32>,
+    /// `flexion`, `extension`, `mvc_extension`, `mvc_flexion`, `gait`, `other`.
+    pub task: String,
+    /// `calibration`, `validation`, `normalization` or `unassigned`.
+    pub role: String,
+    #[serde(default = "default_posture")]
+    pub posture: String,
+    #[serde(default)]
+    pub shank_vertical_knee_angle_deg: Option<f64>,
+    #[serde(default)]
+    pub exo_equilibrium_deg: Option<f64>,
+    #[serde(default)]
+    pub exo_stiffness_nm_per_rad: Option<f64>,
+    /// Source file, relative to the data root.
+    pub path: String,
+    #[serde(default)]
+    pub encoding: Option<MessageEncoding>,
+}
+
+fn default_posture() -> String {
+    "other".to_string()
+}
+
+impl Manifest {
+    pub fn from_path(path: &Path) -> Result<Self, IoError> {
+        let text = std::fs::read_to_string(path).map_err(|e| IoError::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self, IoError> {
+        let invalid = |message: String| IoError::Invalid { path: origin.display().to_string(), message };
+        let manifest: Manifest = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        if manifest.manifest_version > MANIFEST_VERSION {
+            return Err(invalid(format!(
+                "manifest_version {} is newer than this build reads ({MANIFEST_VERSION})",
+                manifest.manifest_version
+            )));
+        }
+        for trial in &manifest.trials {
+            if !manifest.subjects.iter().any(|s| s.id == trial.subject) {
+                return Err(invalid(format!("trial {} names unknown subject {}", trial.id, trial.subject)));
+            }
+            if manifest.trials.iter().filter(|t| t.subject == trial.subject && t.id == trial.id).count() > 1 {
+                return Err(invalid(format!("trial {} of subject {} is listed twice", trial.id, trial.subject)));
+            }
+        }
+        Ok(manifest)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("manifests serialize")
+    }
+
+    pub fn subject(&self, id: &str) -> Option<&Subject> {
+        self.subjects.iter().find(|s| s.id == id)
+    }
+
+    /// Resolves a trial's path against a data root.
+    pub fn trial_path(&self, data_root: &Path, trial: &Trial) -> PathBuf {
+        data_root.join(&trial.path)
+    }
+}

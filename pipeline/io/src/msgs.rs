@@ -1,0 +1,372 @@
+//! The MCAP messages emgpipe writes and reads, in ROS 2 CDR and in JSON.
+//!
+//! Topics and types are documented in `schemas/README.md`. Each type has a CDR form (see
+//! [`crate::cdr`]: little-endian, with the 4-byte encapsulation header ROS 2 uses) and a JSON
+//! form through `serde_json` with the ROS field names.
+
+use serde::{Deserialize, Serialize};
+
+use crate::cdr::{CdrError, CdrMessage, CdrReader, CdrWriter};
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    pub fn from_nanos(nanos: u64) -> Self {
+        Self { sec: (nanos / 1_000_000_000) as i32, nanosec: (nanos % 1_000_000_000) as u32 }
+    }
+
+    pub fn to_nanos(self) -> i128 {
+        self.sec as i128 * 1_000_000_000 + self.nanosec as i128
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/msg/JointState`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+/// `std_msgs/msg/MultiArrayDimension`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    pub label: String,
+    pub size: u32,
+    pub stride: u32,
+}
+
+/// `std_msgs/msg/MultiArrayLayout`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    pub dim: Vec<MultiArrayDimension>,
+    pub data_offset: u32,
+}
+
+/// `std_msgs/msg/Float64MultiArray`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Float64MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f64>,
+}
+
+/// `std_msgs/msg/Float32MultiArray` (read by ingest; same layout as the 64-bit one).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Float32MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f32>,
+}
+
+/// `emgpipe_msgs/msg/EmgBatch`: a block of consecutive samples of all EMG channels, as a
+/// logger reads them from the ADC. `header.stamp` is the time of the first sample; sample `k`
+/// of the block is at `stamp + k / sample_rate_hz`. `counts` is sample-major (all channels of
+/// sample 0, then sample 1, ...), so `counts.len() = n_samples × channel_names.len()`.
+/// Volts at the ADC input are `counts × volts_per_count`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct EmgBatch {
+    pub header: Header,
+    pub sample_rate_hz: f64,
+    pub channel_names: Vec<String>,
+    pub volts_per_count: f64,
+    pub counts: Vec<i16>,
+}
+
+impl EmgBatch {
+    pub fn samples(&self) -> usize {
+        if self.channel_names.is_empty() {
+            0
+        } else {
+            self.counts.len() / self.channel_names.len()
+        }
+    }
+}
+
+/// Message encodings of the MCAP registry that emgpipe speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MessageEncoding {
+    /// `cdr` messages with `ros2msg` schemas.
+    Cdr,
+    /// `json` messages with `jsonschema` schemas.
+    Json,
+}
+
+impl MessageEncoding {
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            MessageEncoding::Cdr => "cdr",
+            MessageEncoding::Json => "json",
+        }
+    }
+
+    pub fn schema_encoding(self) -> &'static str {
+        match self {
+            MessageEncoding::Cdr => "ros2msg",
+            MessageEncoding::Json => "jsonschema",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "cdr" => Some(MessageEncoding::Cdr),
+            "json" => Some(MessageEncoding::Json),
+            _ => None,
+        }
+    }
+}
+
+/// Failure to encode or decode one message.
+#[derive(Debug, thiserror::Error)]
+pub enum CodecError {
+    #[error("{0}")]
+    Cdr(#[from] CdrError),
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+pub fn encode<T: Serialize + CdrMessage>(message: &T, encoding: MessageEncoding) -> Result<Vec<u8>, CodecError> {
+    Ok(match encoding {
+        MessageEncoding::Cdr => {
+            let mut w = CdrWriter::new();
+            message.write_cdr(&mut w);
+            w.finish()
+        }
+        MessageEncoding::Json => serde_json::to_vec(message)?,
+    })
+}
+
+pub fn decode<T: for<'de> Deserialize<'de> + CdrMessage>(
+    bytes: &[u8],
+    encoding: MessageEncoding,
+) -> Result<T, CodecError> {
+    Ok(match encoding {
+        MessageEncoding::Cdr => T::read_cdr(&mut CdrReader::new(bytes)?)?,
+        MessageEncoding::Json => serde_json::from_slice(bytes)?,
+    })
+}
+
+impl CdrMessage for Header {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        w.i32(self.stamp.sec);
+        w.u32(self.stamp.nanosec);
+        w.string(&self.frame_id);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        let stamp = Time { sec: r.i32()?, nanosec: r.u32()? };
+        Ok(Header { stamp, frame_id: r.string()? })
+    }
+}
+
+impl CdrMessage for JointState {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.header.write_cdr(w);
+        w.strings(&self.name);
+        w.f64s(&self.position);
+        w.f64s(&self.velocity);
+        w.f64s(&self.effort);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(JointState {
+            header: Header::read_cdr(r)?,
+            name: r.strings()?,
+            position: r.f64s()?,
+            velocity: r.f64s()?,
+            effort: r.f64s()?,
+        })
+    }
+}
+
+impl CdrMessage for MultiArrayLayout {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        w.u32(self.dim.len() as u32);
+        for d in &self.dim {
+            w.string(&d.label);
+            w.u32(d.size);
+            w.u32(d.stride);
+        }
+        w.u32(self.data_offset);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        let n = r.u32()?;
+        // A dimension is at least 13 bytes; cap the loop by what a sane layout can hold.
+        if n > 64 {
+            return Err(CdrError { offset: 4, message: format!("layout with {n} dimensions") });
+        }
+        let dim = (0..n)
+            .map(|_| Ok(MultiArrayDimension { label: r.string()?, size: r.u32()?, stride: r.u32()? }))
+            .collect::<Result<_, CdrError>>()?;
+        Ok(MultiArrayLayout { dim, data_offset: r.u32()? })
+    }
+}
+
+impl CdrMessage for Float64MultiArray {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.layout.write_cdr(w);
+        w.f64s(&self.data);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Float64MultiArray { layout: MultiArrayLayout::read_cdr(r)?, data: r.f64s()? })
+    }
+}
+
+impl CdrMessage for Float32MultiArray {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.layout.write_cdr(w);
+        w.f32s(&self.data);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Float32MultiArray { layout: MultiArrayLayout::read_cdr(r)?, data: r.f32s()? })
+    }
+}
+
+impl CdrMessage for EmgBatch {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.header.write_cdr(w);
+        w.f64(self.sample_rate_hz);
+        w.strings(&self.channel_names);
+        w.f64(self.volts_per_count);
+        w.i16s(&self.counts);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(EmgBatch {
+            header: Header::read_cdr(r)?,
+            sample_rate_hz: r.f64()?,
+            channel_names: r.strings()?,
+            volts_per_count: r.f64()?,
+            counts: r.i16s()?,
+        })
+    }
+}
+
+/// A message type's schema: its registry name and its definition in each encoding.
+pub struct MessageSchema {
+    pub name: &'static str,
+    pub ros2msg: &'static str,
+    pub jsonschema: &'static str,
+}
+
+impl MessageSchema {
+    pub fn data(&self, encoding: MessageEncoding) -> &'static str {
+        match encoding {
+            MessageEncoding::Cdr => self.ros2msg,
+            MessageEncoding::Json => self.jsonschema,
+        }
+    }
+}
+
+/// The line that separates dependent definitions in a `ros2msg` schema (as `ros2 bag` writes them).
+pub const SEPARATOR: &str = "================================================================================";
+
+// `concat!` needs literals, so the separator is spelled out here as well.
+macro_rules! ros2msg {
+    ($main:expr $(, $dep_name:literal => $dep:expr)*) => {
+        concat!($main $(, "================================================================================", "\nMSG: ", $dep_name, "\n", $dep)*)
+    };
+}
+
+/// `sensor_msgs/msg/JointState`.
+pub const JOINT_STATE: MessageSchema = MessageSchema {
+    name: "sensor_msgs/msg/JointState",
+    ros2msg: ros2msg!(
+        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+        "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
+        "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n"
+    ),
+    jsonschema: r#"{"type":"object","title":"sensor_msgs/msg/JointState","properties":{"header":{"type":"object","properties":{"stamp":{"type":"object","properties":{"sec":{"type":"integer"},"nanosec":{"type":"integer"}}},"frame_id":{"type":"string"}}},"name":{"type":"array","items":{"type":"string"}},"position":{"type":"array","items":{"type":"number"}},"velocity":{"type":"array","items":{"type":"number"}},"effort":{"type":"array","items":{"type":"number"}}}}"#,
+};
+
+/// `std_msgs/msg/Float64MultiArray`.
+pub const FLOAT64_MULTI_ARRAY: MessageSchema = MessageSchema {
+    name: "std_msgs/msg/Float64MultiArray",
+    ros2msg: ros2msg!(
+        "MultiArrayLayout layout\nfloat64[] data\n",
+        "std_msgs/MultiArrayLayout" => "MultiArrayDimension[] dim\nuint32 data_offset\n",
+        "std_msgs/MultiArrayDimension" => "string label\nuint32 size\nuint32 stride\n"
+    ),
+    jsonschema: r#"{"type":"object","title":"std_msgs/msg/Float64MultiArray","properties":{"layout":{"type":"object","properties":{"dim":{"type":"array","items":{"type":"object","properties":{"label":{"type":"string"},"size":{"type":"integer"},"stride":{"type":"integer"}}}},"data_offset":{"type":"integer"}}},"data":{"type":"array","items":{"type":"number"}}}}"#,
+};
+
+/// `emgpipe_msgs/msg/EmgBatch`.
+pub const EMG_BATCH: MessageSchema = MessageSchema {
+    name: "emgpipe_msgs/msg/EmgBatch",
+    ros2msg: ros2msg!(
+        "# Consecutive samples of all EMG channels; sample k is at header.stamp + k / sample_rate_hz.\n# counts is sample-major: counts[k * len(channel_names) + c]. Volts = counts * volts_per_count.\nstd_msgs/Header header\nfloat64 sample_rate_hz\nstring[] channel_names\nfloat64 volts_per_count\nint16[] counts\n",
+        "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
+        "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n"
+    ),
+    jsonschema: r#"{"type":"object","title":"emgpipe_msgs/msg/EmgBatch","properties":{"header":{"type":"object","properties":{"stamp":{"type":"object","properties":{"sec":{"type":"integer"},"nanosec":{"type":"integer"}}},"frame_id":{"type":"string"}}},"sample_rate_hz":{"type":"number"},"channel_names":{"type":"array","items":{"type":"string"}},"volts_per_count":{"type":"number"},"counts":{"type":"array","items":{"type":"integer","minimum":-32768,"maximum":32767}}}}"#,
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn joint_state() -> JointState {
+        JointState {
+            header: Header { stamp: Time { sec: 3, nanosec: 500 }, frame_id: "exo".into() },
+            name: vec!["knee".into(), "motor".into()],
+            position: vec![0.25, -1.5],
+            velocity: vec![],
+            effort: vec![],
+        }
+    }
+
+    #[test]
+    fn both_encodings_round_trip() {
+        for enc in [MessageEncoding::Cdr, MessageEncoding::Json] {
+            let m = joint_state();
+            assert_eq!(decode::<JointState>(&encode(&m, enc).unwrap(), enc).unwrap(), m);
+            let e = EmgBatch {
+                header: Header::default(),
+                sample_rate_hz: 2000.0,
+                channel_names: vec!["a".into(), "b".into()],
+                volts_per_count: 1e-4,
+                counts: vec![1, -2, 32767, -32768],
+            };
+            assert_eq!(decode::<EmgBatch>(&encode(&e, enc).unwrap(), enc).unwrap(), e);
+        }
+    }
+
+    #[test]
+    fn cdr_layout_matches_ros2() {
+        // Encapsulation header CDR_LE, then sec, nanosec, frame_id "exo\0" with its u32 length.
+        let bytes = encode(&joint_state(), MessageEncoding::Cdr).unwrap();
+        assert_eq!(&bytes[..4], &[0x00, 0x01, 0x00, 0x00]);
+        assert_eq!(&bytes[4..8], &3i32.to_le_bytes());
+        assert_eq!(&bytes[8..12], &500u32.to_le_bytes());
+        assert_eq!(&bytes[12..16], &4u32.to_le_bytes());
+        assert_eq!(&bytes[16..20], b"exo\0");
+    }
+
+    #[test]
+    fn a_corrupt_length_prefix_is_an_error_not_a_crash() {
+        let mut bytes = encode(&joint_state(), MessageEncoding::Cdr).unwrap();
+        bytes[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode::<JointState>(&bytes, MessageEncoding::Cdr).is_err());
+    }
+
+    #[test]
+    fn ros2msg_definitions_use_the_standard_separator() {
+        assert!(JOINT_STATE.ros2msg.contains(&format!("{SEPARATOR}\nMSG: std_msgs/Header\n")));
+    }
+}

@@ -1,0 +1,87 @@
+//! Building Arrow record batches that must match a schema file column for column.
+
+use std::sync::Arc;
+
+use arrow::array::{ArrayRef, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
+use arrow::datatypes::{DataType, SchemaRef};
+use arrow::record_batch::RecordBatch;
+
+use crate::schema::arrow_schema;
+use crate::IoError;
+
+/// Collects the columns of one table and checks them against `schemas/<name>.json`:
+/// a missing, extra, mistyped or misordered column is an error, so writers cannot drift.
+pub struct TableBuilder {
+    schema: SchemaRef,
+    columns: Vec<(String, ArrayRef)>,
+}
+
+impl TableBuilder {
+    pub fn new(table: &str) -> Self {
+        Self { schema: arrow_schema(table), columns: Vec::new() }
+    }
+
+    pub fn column(mut self, name: &str, array: ArrayRef) -> Self {
+        self.columns.push((name.to_string(), array));
+        self
+    }
+
+    pub fn utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = S>) -> Self {
+        let array: StringArray = values.into_iter().map(|s| Some(s.as_ref().to_string())).collect();
+        self.column(name, Arc::new(array))
+    }
+
+    /// One string repeated `len` times (subject and trial identifiers of a per-trial table).
+    pub fn utf8_repeat(self, name: &str, value: &str, len: usize) -> Self {
+        self.utf8(name, std::iter::repeat_n(value, len))
+    }
+
+    pub fn opt_utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = Option<S>>) -> Self {
+        let array: StringArray = values.into_iter().map(|s| s.map(|s| s.as_ref().to_string())).collect();
+        self.column(name, Arc::new(array))
+    }
+
+    pub fn f64(self, name: &str, values: Vec<f64>) -> Self {
+        self.column(name, Arc::new(Float64Array::from(values)))
+    }
+
+    pub fn opt_f64(self, name: &str, values: Vec<Option<f64>>) -> Self {
+        self.column(name, Arc::new(Float64Array::from(values)))
+    }
+
+    pub fn i64(self, name: &str, values: Vec<i64>) -> Self {
+        self.column(name, Arc::new(Int64Array::from(values)))
+    }
+
+    pub fn opt_i32(self, name: &str, values: Vec<Option<i32>>) -> Self {
+        self.column(name, Arc::new(Int32Array::from(values)))
+    }
+
+    pub fn bool(self, name: &str, values: Vec<bool>) -> Self {
+        self.column(name, Arc::new(BooleanArray::from(values)))
+    }
+
+    pub fn finish(self) -> Result<RecordBatch, IoError> {
+        let table = self.schema.metadata().get("emgpipe.schema").cloned().unwrap_or_default();
+        let drift = |message: String| IoError::SchemaDrift { table: table.clone(), message };
+        if self.columns.len() != self.schema.fields().len() {
+            let given: Vec<_> = self.columns.iter().map(|(n, _)| n.as_str()).collect();
+            let expected: Vec<_> = self.schema.fields().iter().map(|f| f.name().as_str()).collect();
+            return Err(drift(format!("columns {given:?}, schema has {expected:?}")));
+        }
+        for ((name, array), field) in self.columns.iter().zip(self.schema.fields()) {
+            if name != field.name() {
+                return Err(drift(format!("column {name} where the schema has {}", field.name())));
+            }
+            let expected: &DataType = field.data_type();
+            if array.data_type() != expected {
+                return Err(drift(format!("column {name} is {}, schema says {expected}", array.data_type())));
+            }
+            if !field.is_nullable() && array.null_count() > 0 {
+                return Err(drift(format!("column {name} has nulls but is not nullable")));
+            }
+        }
+        let arrays = self.columns.into_iter().map(|(_, a)| a).collect();
+        RecordBatch::try_new(self.schema.clone(), arrays).map_err(|e| drift(e.to_string()))
+    }
+}
