@@ -1,1 +1,7 @@
-fn main(){}
+//! `emgpipe`: the command line. It only composes the stage crates under `pipeline/`.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    cli::main()
+}

@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
+use parquet::schema::types::ColumnPath;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 use serde::{Deserialize, Serialize};
@@ -94,11 +95,21 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch], provenance: &Provenan
     let temporary = temporary_path(path);
     let result = (|| {
         let file = File::create(&temporary).map_err(|e| IoError::io(&temporary, e))?;
-        let properties = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).expect("valid zstd level")))
+        let mut properties = WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::try_new(9).expect("valid zstd level")))
             .set_created_by(TOOL_VERSION.to_string())
-            .set_key_value_metadata(Some(provenance.key_values(&table)))
-            .build();
+            .set_key_value_metadata(Some(provenance.key_values(&table)));
+        // Sampled signals are smooth but their low mantissa bits are noise-like: splitting the
+        // bytes of each double into streams lets zstd find the redundancy in the high bytes.
+        for field in schema.fields() {
+            if field.data_type() == &arrow::datatypes::DataType::Float64 {
+                let column = ColumnPath::from(field.name().as_str());
+                properties = properties
+                    .set_column_dictionary_enabled(column.clone(), false)
+                    .set_column_encoding(column, Encoding::BYTE_STREAM_SPLIT);
+            }
+        }
+        let properties = properties.build();
         let mut writer = ArrowWriter::try_new(BufWriter::new(file), schema.clone(), Some(properties))
             .map_err(|e| IoError::parquet(&temporary, e))?;
         for batch in batches {
