@@ -69,14 +69,76 @@ enum Command {
         #[arg(long)]
         no_truth_signals: bool,
     },
+    /// Read a dataset's raw logs into canonical tables: raw_emg, raw_encoder, trial_manifest.
+    ///
+    /// Output: <out>/trial_manifest.parquet and <out>/{raw_emg,raw_encoder}/subject=<id>/trial=<id>.parquet.
+    /// A trial that cannot be read is listed with the reason; the others still go through, and
+    /// the exit code is 2.
+    #[command(verbatim_doc_comment)]
+    Ingest {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output folder (default: outputs/<dataset name>/ingest).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The main job: every stage that exists, in order, on one dataset.
+    ///
+    /// Today: ingest. Conditioning, calibration, validation and replay join as they land.
+    /// Outputs go to <out>/<stage>/.
+    #[command(verbatim_doc_comment)]
+    Run {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// Where a dataset lives: a folder with `manifest.toml`, or a manifest file plus a data root.
+#[derive(clap::Args)]
+struct DatasetArgs {
+    /// Dataset folder (containing manifest.toml) or a manifest file.
+    #[arg(long, default_value = "datasets/sample")]
+    dataset: PathBuf,
+    /// Folder the manifest's trial paths are relative to (default: the manifest's folder).
+    #[arg(long)]
+    data_root: Option<PathBuf>,
+}
+
+impl DatasetArgs {
+    fn resolve(&self) -> Result<(emgpipe_io::Manifest, PathBuf, PathBuf)> {
+        let manifest_path = if self.dataset.is_dir() {
+            self.dataset.join("manifest.toml")
+        } else {
+            self.dataset.clone()
+        };
+        let manifest = emgpipe_io::Manifest::from_path(&manifest_path)
+            .with_context(|| format!("reading the dataset manifest {}", manifest_path.display()))?;
+        let data_root = self.data_root.clone().unwrap_or_else(|| {
+            manifest_path
+                .parent()
+                .map(PathBuf::from)
+                .unwrap_or_default()
+        });
+        Ok((manifest, manifest_path, data_root))
+    }
 }
 
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Simulate { subjects, seed, encoding, spread, out, no_truth_signals } => {
-            simulate(subjects, seed, encoding, spread, out, !no_truth_signals)
-        }
+        Command::Simulate {
+            subjects,
+            seed,
+            encoding,
+            spread,
+            out,
+            no_truth_signals,
+        } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
+        Command::Ingest { dataset, out } => ingest_command(&dataset, out, None),
+        Command::Run { dataset, out } => run(&dataset, out),
     };
     match result {
         Ok(code) => code,
@@ -98,7 +160,14 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     bar
 }
 
-fn simulate(subjects: usize, seed: u64, encoding: Encoding, spread: f64, out: PathBuf, truth_signals: bool) -> Result<ExitCode> {
+fn simulate(
+    subjects: usize,
+    seed: u64,
+    encoding: Encoding,
+    spread: f64,
+    out: PathBuf,
+    truth_signals: bool,
+) -> Result<ExitCode> {
     let config = SimulateConfig {
         seed,
         subjects,
@@ -109,7 +178,10 @@ fn simulate(subjects: usize, seed: u64, encoding: Encoding, spread: f64, out: Pa
         },
         parameter_spread: spread,
         truth_signals,
-        dataset_name: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synthetic".into()),
+        dataset_name: out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "synthetic".into()),
         ..SimulateConfig::default()
     };
     let started = Instant::now();
@@ -134,4 +206,64 @@ fn simulate(subjects: usize, seed: u64, encoding: Encoding, spread: f64, out: Pa
         out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+fn default_root(manifest: &emgpipe_io::Manifest) -> PathBuf {
+    PathBuf::from("outputs").join(&manifest.dataset.name)
+}
+
+fn ingest_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    root: Option<&std::path::Path>,
+) -> Result<ExitCode> {
+    let (manifest, manifest_path, data_root) = dataset.resolve()?;
+    let out = out.unwrap_or_else(|| {
+        root.map(PathBuf::from)
+            .unwrap_or_else(|| default_root(&manifest))
+            .join("ingest")
+    });
+    let started = Instant::now();
+    let progress = bar(0, "ingest");
+    let summary =
+        emgpipe_ingest::ingest_dataset(&manifest, &data_root, &out, &|event| match event {
+            emgpipe_ingest::IngestProgress::Planned { trials } => {
+                progress.set_length(trials as u64)
+            }
+            emgpipe_ingest::IngestProgress::TrialDone => progress.inc(1),
+        })
+        .with_context(|| format!("ingesting {}", manifest_path.display()))?;
+    progress.finish_and_clear();
+    println!(
+        "ingest: {} of {} trials in {:.1} s ({} EMG samples per channel, {} encoder samples)\n  tables: {}",
+        summary.accepted,
+        manifest.trials.len(),
+        started.elapsed().as_secs_f64(),
+        summary.emg_samples,
+        summary.encoder_samples,
+        out.display()
+    );
+    if summary.rejected.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("  rejected {} trials:", summary.rejected.len());
+    for r in &summary.rejected {
+        println!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
+    }
+    Ok(ExitCode::from(2))
+}
+
+fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    println!(
+        "emgpipe run: dataset {} ({} subjects, {} trials) -> {}",
+        manifest.dataset.name,
+        manifest.subjects.len(),
+        manifest.trials.len(),
+        root.display()
+    );
+    let code = ingest_command(dataset, None, Some(&root))?;
+    println!("stages not built yet: condition, calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
+    Ok(code)
 }

@@ -29,7 +29,9 @@ impl Default for CdrWriter {
 
 impl CdrWriter {
     pub fn new() -> Self {
-        Self { buffer: vec![0x00, 0x01, 0x00, 0x00] }
+        Self {
+            buffer: vec![0x00, 0x01, 0x00, 0x00],
+        }
     }
 
     fn align(&mut self, size: usize) {
@@ -105,7 +107,10 @@ pub struct CdrReader<'a> {
 impl<'a> CdrReader<'a> {
     pub fn new(bytes: &'a [u8]) -> Result<Self, CdrError> {
         if bytes.len() < HEADER_LEN {
-            return Err(CdrError { offset: 0, message: format!("{} bytes, shorter than the 4-byte header", bytes.len()) });
+            return Err(CdrError {
+                offset: 0,
+                message: format!("{} bytes, shorter than the 4-byte header", bytes.len()),
+            });
         }
         let little_endian = match (bytes[0], bytes[1]) {
             (0x00, 0x01) => true,
@@ -113,15 +118,24 @@ impl<'a> CdrReader<'a> {
             (a, b) => {
                 return Err(CdrError {
                     offset: 0,
-                    message: format!("encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"),
+                    message: format!(
+                        "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
+                    ),
                 })
             }
         };
-        Ok(Self { bytes, position: HEADER_LEN, little_endian })
+        Ok(Self {
+            bytes,
+            position: HEADER_LEN,
+            little_endian,
+        })
     }
 
     fn error(&self, message: impl Into<String>) -> CdrError {
-        CdrError { offset: self.position, message: message.into() }
+        CdrError {
+            offset: self.position,
+            message: message.into(),
+        }
     }
 
     fn align(&mut self, size: usize) -> Result<(), CdrError> {
@@ -169,7 +183,9 @@ impl<'a> CdrReader<'a> {
         let n = self.u32()? as usize;
         let remaining = self.bytes.len() - self.position;
         if n.saturating_mul(element_size.max(1)) > remaining {
-            return Err(self.error(format!("sequence of {n} elements cannot fit in the {remaining} bytes left")));
+            return Err(self.error(format!(
+                "sequence of {n} elements cannot fit in the {remaining} bytes left"
+            )));
         }
         Ok(n)
     }
@@ -177,15 +193,22 @@ impl<'a> CdrReader<'a> {
     pub fn string(&mut self) -> Result<String, CdrError> {
         let n = self.length(1)?;
         if n == 0 {
-            return Err(self.error("string length 0 (a CDR string holds at least its terminating NUL)"));
+            return Err(
+                self.error("string length 0 (a CDR string holds at least its terminating NUL)")
+            );
         }
         let start = self.position;
         let raw = self.take(n)?;
         if raw[n - 1] != 0 {
-            return Err(CdrError { offset: start, message: "string is not NUL-terminated".into() });
+            return Err(CdrError {
+                offset: start,
+                message: "string is not NUL-terminated".into(),
+            });
         }
-        String::from_utf8(raw[..n - 1].to_vec())
-            .map_err(|e| CdrError { offset: start, message: format!("string is not UTF-8: {e}") })
+        String::from_utf8(raw[..n - 1].to_vec()).map_err(|e| CdrError {
+            offset: start,
+            message: format!("string is not UTF-8: {e}"),
+        })
     }
 
     pub fn strings(&mut self) -> Result<Vec<String>, CdrError> {
@@ -201,12 +224,16 @@ impl<'a> CdrReader<'a> {
 
     pub fn f32s(&mut self) -> Result<Vec<f32>, CdrError> {
         let n = self.length(4)?;
-        (0..n).map(|_| Ok(f32::from_le_bytes(self.array()?))).collect()
+        (0..n)
+            .map(|_| Ok(f32::from_le_bytes(self.array()?)))
+            .collect()
     }
 
     pub fn i16s(&mut self) -> Result<Vec<i16>, CdrError> {
         let n = self.length(2)?;
-        (0..n).map(|_| Ok(i16::from_le_bytes(self.array()?))).collect()
+        (0..n)
+            .map(|_| Ok(i16::from_le_bytes(self.array()?)))
+            .collect()
     }
 }
 

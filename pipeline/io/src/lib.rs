@@ -28,7 +28,9 @@ pub mod table;
 use std::path::Path;
 
 pub use manifest::Manifest;
-pub use parquet_io::{read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_parquet, Provenance};
+pub use parquet_io::{
+    read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_parquet, Provenance,
+};
 pub use schema::{arrow_schema, table_schema};
 pub use table::TableBuilder;
 
@@ -36,9 +38,15 @@ pub use table::TableBuilder;
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: Parquet: {source}")]
-    Parquet { path: String, source: parquet::errors::ParquetError },
+    Parquet {
+        path: String,
+        source: parquet::errors::ParquetError,
+    },
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
     #[error("table {table} does not match schemas/{table}.json: {message}")]
@@ -47,10 +55,16 @@ pub enum IoError {
 
 impl IoError {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        IoError::Io { path: path.display().to_string(), source }
+        IoError::Io {
+            path: path.display().to_string(),
+            source,
+        }
     }
 
     pub fn parquet(path: &Path, source: parquet::errors::ParquetError) -> Self {
-        IoError::Parquet { path: path.display().to_string(), source }
+        IoError::Parquet {
+            path: path.display().to_string(),
+            source,
+        }
     }
 }

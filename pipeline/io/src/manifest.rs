@@ -158,7 +158,10 @@ impl Manifest {
     }
 
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, IoError> {
-        let invalid = |message: String| IoError::Invalid { path: origin.display().to_string(), message };
+        let invalid = |message: String| IoError::Invalid {
+            path: origin.display().to_string(),
+            message,
+        };
         let manifest: Manifest = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
         if manifest.manifest_version > MANIFEST_VERSION {
             return Err(invalid(format!(
@@ -168,10 +171,22 @@ impl Manifest {
         }
         for trial in &manifest.trials {
             if !manifest.subjects.iter().any(|s| s.id == trial.subject) {
-                return Err(invalid(format!("trial {} names unknown subject {}", trial.id, trial.subject)));
+                return Err(invalid(format!(
+                    "trial {} names unknown subject {}",
+                    trial.id, trial.subject
+                )));
             }
-            if manifest.trials.iter().filter(|t| t.subject == trial.subject && t.id == trial.id).count() > 1 {
-                return Err(invalid(format!("trial {} of subject {} is listed twice", trial.id, trial.subject)));
+            if manifest
+                .trials
+                .iter()
+                .filter(|t| t.subject == trial.subject && t.id == trial.id)
+                .count()
+                > 1
+            {
+                return Err(invalid(format!(
+                    "trial {} of subject {} is listed twice",
+                    trial.id, trial.subject
+                )));
             }
         }
         Ok(manifest)

@@ -17,7 +17,10 @@ pub struct Time {
 
 impl Time {
     pub fn from_nanos(nanos: u64) -> Self {
-        Self { sec: (nanos / 1_000_000_000) as i32, nanosec: (nanos % 1_000_000_000) as u32 }
+        Self {
+            sec: (nanos / 1_000_000_000) as i32,
+            nanosec: (nanos % 1_000_000_000) as u32,
+        }
     }
 
     pub fn to_nanos(self) -> i128 {
@@ -138,7 +141,10 @@ pub enum CodecError {
     Json(#[from] serde_json::Error),
 }
 
-pub fn encode<T: Serialize + CdrMessage>(message: &T, encoding: MessageEncoding) -> Result<Vec<u8>, CodecError> {
+pub fn encode<T: Serialize + CdrMessage>(
+    message: &T,
+    encoding: MessageEncoding,
+) -> Result<Vec<u8>, CodecError> {
     Ok(match encoding {
         MessageEncoding::Cdr => {
             let mut w = CdrWriter::new();
@@ -167,8 +173,14 @@ impl CdrMessage for Header {
     }
 
     fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        let stamp = Time { sec: r.i32()?, nanosec: r.u32()? };
-        Ok(Header { stamp, frame_id: r.string()? })
+        let stamp = Time {
+            sec: r.i32()?,
+            nanosec: r.u32()?,
+        };
+        Ok(Header {
+            stamp,
+            frame_id: r.string()?,
+        })
     }
 }
 
@@ -207,12 +219,24 @@ impl CdrMessage for MultiArrayLayout {
         let n = r.u32()?;
         // A dimension is at least 13 bytes; cap the loop by what a sane layout can hold.
         if n > 64 {
-            return Err(CdrError { offset: 4, message: format!("layout with {n} dimensions") });
+            return Err(CdrError {
+                offset: 4,
+                message: format!("layout with {n} dimensions"),
+            });
         }
         let dim = (0..n)
-            .map(|_| Ok(MultiArrayDimension { label: r.string()?, size: r.u32()?, stride: r.u32()? }))
+            .map(|_| {
+                Ok(MultiArrayDimension {
+                    label: r.string()?,
+                    size: r.u32()?,
+                    stride: r.u32()?,
+                })
+            })
             .collect::<Result<_, CdrError>>()?;
-        Ok(MultiArrayLayout { dim, data_offset: r.u32()? })
+        Ok(MultiArrayLayout {
+            dim,
+            data_offset: r.u32()?,
+        })
     }
 }
 
@@ -223,7 +247,10 @@ impl CdrMessage for Float64MultiArray {
     }
 
     fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Float64MultiArray { layout: MultiArrayLayout::read_cdr(r)?, data: r.f64s()? })
+        Ok(Float64MultiArray {
+            layout: MultiArrayLayout::read_cdr(r)?,
+            data: r.f64s()?,
+        })
     }
 }
 
@@ -234,7 +261,10 @@ impl CdrMessage for Float32MultiArray {
     }
 
     fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Float32MultiArray { layout: MultiArrayLayout::read_cdr(r)?, data: r.f32s()? })
+        Ok(Float32MultiArray {
+            layout: MultiArrayLayout::read_cdr(r)?,
+            data: r.f32s()?,
+        })
     }
 }
 
@@ -275,7 +305,8 @@ impl MessageSchema {
 }
 
 /// The line that separates dependent definitions in a `ros2msg` schema (as `ros2 bag` writes them).
-pub const SEPARATOR: &str = "================================================================================";
+pub const SEPARATOR: &str =
+    "================================================================================";
 
 // `concat!` needs literals, so the separator is spelled out here as well.
 macro_rules! ros2msg {
@@ -323,7 +354,13 @@ mod tests {
 
     fn joint_state() -> JointState {
         JointState {
-            header: Header { stamp: Time { sec: 3, nanosec: 500 }, frame_id: "exo".into() },
+            header: Header {
+                stamp: Time {
+                    sec: 3,
+                    nanosec: 500,
+                },
+                frame_id: "exo".into(),
+            },
             name: vec!["knee".into(), "motor".into()],
             position: vec![0.25, -1.5],
             velocity: vec![],
@@ -335,7 +372,10 @@ mod tests {
     fn both_encodings_round_trip() {
         for enc in [MessageEncoding::Cdr, MessageEncoding::Json] {
             let m = joint_state();
-            assert_eq!(decode::<JointState>(&encode(&m, enc).unwrap(), enc).unwrap(), m);
+            assert_eq!(
+                decode::<JointState>(&encode(&m, enc).unwrap(), enc).unwrap(),
+                m
+            );
             let e = EmgBatch {
                 header: Header::default(),
                 sample_rate_hz: 2000.0,
@@ -343,7 +383,10 @@ mod tests {
                 volts_per_count: 1e-4,
                 counts: vec![1, -2, 32767, -32768],
             };
-            assert_eq!(decode::<EmgBatch>(&encode(&e, enc).unwrap(), enc).unwrap(), e);
+            assert_eq!(
+                decode::<EmgBatch>(&encode(&e, enc).unwrap(), enc).unwrap(),
+                e
+            );
         }
     }
 
@@ -367,6 +410,8 @@ mod tests {
 
     #[test]
     fn ros2msg_definitions_use_the_standard_separator() {
-        assert!(JOINT_STATE.ros2msg.contains(&format!("{SEPARATOR}\nMSG: std_msgs/Header\n")));
+        assert!(JOINT_STATE
+            .ros2msg
+            .contains(&format!("{SEPARATOR}\nMSG: std_msgs/Header\n")));
     }
 }

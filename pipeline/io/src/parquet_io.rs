@@ -9,9 +9,9 @@ use arrow::record_batch::RecordBatch;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
-use parquet::schema::types::ColumnPath;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -38,11 +38,18 @@ pub struct Provenance {
 
 impl Provenance {
     pub fn new(stage: &str, config: serde_json::Value) -> Self {
-        Self { stage: stage.to_string(), config, inputs: Vec::new() }
+        Self {
+            stage: stage.to_string(),
+            config,
+            inputs: Vec::new(),
+        }
     }
 
     pub fn with_input(mut self, path: impl Into<String>, sha256: impl Into<String>) -> Self {
-        self.inputs.push(InputDigest { path: path.into(), sha256: sha256.into() });
+        self.inputs.push(InputDigest {
+            path: path.into(),
+            sha256: sha256.into(),
+        });
         self
     }
 
@@ -78,17 +85,29 @@ pub fn sha256_file(path: &Path) -> Result<String, IoError> {
         }
         hasher.update(&buffer[..n]);
     }
-    Ok(hasher.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 /// Writes `batches` (all of one table) to `path` atomically, zstd-compressed, with provenance.
-pub fn write_parquet(path: &Path, batches: &[RecordBatch], provenance: &Provenance) -> Result<(), IoError> {
+pub fn write_parquet(
+    path: &Path,
+    batches: &[RecordBatch],
+    provenance: &Provenance,
+) -> Result<(), IoError> {
     let first = batches.first().ok_or_else(|| IoError::Invalid {
         path: path.display().to_string(),
         message: "no record batch to write".into(),
     })?;
     let schema = first.schema();
-    let table = schema.metadata().get("emgpipe.schema").cloned().unwrap_or_default();
+    let table = schema
+        .metadata()
+        .get("emgpipe.schema")
+        .cloned()
+        .unwrap_or_default();
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| IoError::io(parent, e))?;
     }
@@ -96,7 +115,9 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch], provenance: &Provenan
     let result = (|| {
         let file = File::create(&temporary).map_err(|e| IoError::io(&temporary, e))?;
         let mut properties = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(9).expect("valid zstd level")))
+            .set_compression(Compression::ZSTD(
+                ZstdLevel::try_new(9).expect("valid zstd level"),
+            ))
             .set_created_by(TOOL_VERSION.to_string())
             .set_key_value_metadata(Some(provenance.key_values(&table)));
         // Sampled signals are smooth but their low mantissa bits are noise-like: splitting the
@@ -110,13 +131,20 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch], provenance: &Provenan
             }
         }
         let properties = properties.build();
-        let mut writer = ArrowWriter::try_new(BufWriter::new(file), schema.clone(), Some(properties))
-            .map_err(|e| IoError::parquet(&temporary, e))?;
+        let mut writer =
+            ArrowWriter::try_new(BufWriter::new(file), schema.clone(), Some(properties))
+                .map_err(|e| IoError::parquet(&temporary, e))?;
         for batch in batches {
-            writer.write(batch).map_err(|e| IoError::parquet(&temporary, e))?;
+            writer
+                .write(batch)
+                .map_err(|e| IoError::parquet(&temporary, e))?;
         }
-        let inner = writer.into_inner().map_err(|e| IoError::parquet(&temporary, e))?;
-        let file = inner.into_inner().map_err(|e| IoError::io(&temporary, e.into_error()))?;
+        let inner = writer
+            .into_inner()
+            .map_err(|e| IoError::parquet(&temporary, e))?;
+        let file = inner
+            .into_inner()
+            .map_err(|e| IoError::io(&temporary, e.into_error()))?;
         file.sync_all().map_err(|e| IoError::io(&temporary, e))?;
         std::fs::rename(&temporary, path).map_err(|e| IoError::io(path, e))
     })();
@@ -127,7 +155,10 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch], provenance: &Provenan
 }
 
 fn temporary_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
@@ -138,16 +169,27 @@ pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, IoError> {
         .map_err(|e| IoError::parquet(path, e))?
         .build()
         .map_err(|e| IoError::parquet(path, e))?;
-    reader.collect::<Result<Vec<_>, _>>().map_err(|e| IoError::Invalid {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })
+    reader
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| IoError::Invalid {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
 }
 
 /// The key–value metadata of a Parquet file.
 pub fn read_parquet_metadata(path: &Path) -> Result<Vec<(String, String)>, IoError> {
     let file = File::open(path).map_err(|e| IoError::io(path, e))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| IoError::parquet(path, e))?;
-    let kv = builder.metadata().file_metadata().key_value_metadata().cloned().unwrap_or_default();
-    Ok(kv.into_iter().map(|k| (k.key, k.value.unwrap_or_default())).collect())
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| IoError::parquet(path, e))?;
+    let kv = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .cloned()
+        .unwrap_or_default();
+    Ok(kv
+        .into_iter()
+        .map(|k| (k.key, k.value.unwrap_or_default()))
+        .collect())
 }

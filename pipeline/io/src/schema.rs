@@ -54,9 +54,14 @@ fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {
         SCHEMA_FILES
             .iter()
             .map(|(name, text)| {
-                let spec: TableSchema = serde_json::from_str(text)
-                    .unwrap_or_else(|e| panic!("schemas/{name}.json is not a valid schema file: {e}"));
-                assert_eq!(spec.name, *name, "schemas/{name}.json names itself {}", spec.name);
+                let spec: TableSchema = serde_json::from_str(text).unwrap_or_else(|e| {
+                    panic!("schemas/{name}.json is not a valid schema file: {e}")
+                });
+                assert_eq!(
+                    spec.name, *name,
+                    "schemas/{name}.json names itself {}",
+                    spec.name
+                );
                 let arrow = Arc::new(spec.to_arrow());
                 (*name, (spec, arrow))
             })
@@ -66,12 +71,19 @@ fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {
 
 /// The schema named `name`; panics on an unknown name, which is a programming error.
 pub fn table_schema(name: &str) -> &'static TableSchema {
-    &registry().get(name).unwrap_or_else(|| panic!("no schema file schemas/{name}.json")).0
+    &registry()
+        .get(name)
+        .unwrap_or_else(|| panic!("no schema file schemas/{name}.json"))
+        .0
 }
 
 /// The Arrow schema of table `name`, with the schema name and version in its metadata.
 pub fn arrow_schema(name: &str) -> SchemaRef {
-    registry().get(name).unwrap_or_else(|| panic!("no schema file schemas/{name}.json")).1.clone()
+    registry()
+        .get(name)
+        .unwrap_or_else(|| panic!("no schema file schemas/{name}.json"))
+        .1
+        .clone()
 }
 
 fn data_type(name: &str) -> DataType {
@@ -100,7 +112,10 @@ impl TableSchema {
             .collect();
         let metadata = HashMap::from([
             ("emgpipe.schema".to_string(), self.name.clone()),
-            ("emgpipe.schema_version".to_string(), self.version.to_string()),
+            (
+                "emgpipe.schema_version".to_string(),
+                self.version.to_string(),
+            ),
         ]);
         Schema::new(fields).with_metadata(metadata)
     }

@@ -18,7 +18,10 @@ pub struct TableBuilder {
 
 impl TableBuilder {
     pub fn new(table: &str) -> Self {
-        Self { schema: arrow_schema(table), columns: Vec::new() }
+        Self {
+            schema: arrow_schema(table),
+            columns: Vec::new(),
+        }
     }
 
     pub fn column(mut self, name: &str, array: ArrayRef) -> Self {
@@ -27,7 +30,10 @@ impl TableBuilder {
     }
 
     pub fn utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = S>) -> Self {
-        let array: StringArray = values.into_iter().map(|s| Some(s.as_ref().to_string())).collect();
+        let array: StringArray = values
+            .into_iter()
+            .map(|s| Some(s.as_ref().to_string()))
+            .collect();
         self.column(name, Arc::new(array))
     }
 
@@ -36,8 +42,15 @@ impl TableBuilder {
         self.utf8(name, std::iter::repeat_n(value, len))
     }
 
-    pub fn opt_utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = Option<S>>) -> Self {
-        let array: StringArray = values.into_iter().map(|s| s.map(|s| s.as_ref().to_string())).collect();
+    pub fn opt_utf8<S: AsRef<str>>(
+        self,
+        name: &str,
+        values: impl IntoIterator<Item = Option<S>>,
+    ) -> Self {
+        let array: StringArray = values
+            .into_iter()
+            .map(|s| s.map(|s| s.as_ref().to_string()))
+            .collect();
         self.column(name, Arc::new(array))
     }
 
@@ -62,23 +75,44 @@ impl TableBuilder {
     }
 
     pub fn finish(self) -> Result<RecordBatch, IoError> {
-        let table = self.schema.metadata().get("emgpipe.schema").cloned().unwrap_or_default();
-        let drift = |message: String| IoError::SchemaDrift { table: table.clone(), message };
+        let table = self
+            .schema
+            .metadata()
+            .get("emgpipe.schema")
+            .cloned()
+            .unwrap_or_default();
+        let drift = |message: String| IoError::SchemaDrift {
+            table: table.clone(),
+            message,
+        };
         if self.columns.len() != self.schema.fields().len() {
             let given: Vec<_> = self.columns.iter().map(|(n, _)| n.as_str()).collect();
-            let expected: Vec<_> = self.schema.fields().iter().map(|f| f.name().as_str()).collect();
+            let expected: Vec<_> = self
+                .schema
+                .fields()
+                .iter()
+                .map(|f| f.name().as_str())
+                .collect();
             return Err(drift(format!("columns {given:?}, schema has {expected:?}")));
         }
         for ((name, array), field) in self.columns.iter().zip(self.schema.fields()) {
             if name != field.name() {
-                return Err(drift(format!("column {name} where the schema has {}", field.name())));
+                return Err(drift(format!(
+                    "column {name} where the schema has {}",
+                    field.name()
+                )));
             }
             let expected: &DataType = field.data_type();
             if array.data_type() != expected {
-                return Err(drift(format!("column {name} is {}, schema says {expected}", array.data_type())));
+                return Err(drift(format!(
+                    "column {name} is {}, schema says {expected}",
+                    array.data_type()
+                )));
             }
             if !field.is_nullable() && array.null_count() > 0 {
-                return Err(drift(format!("column {name} has nulls but is not nullable")));
+                return Err(drift(format!(
+                    "column {name} has nulls but is not nullable"
+                )));
             }
         }
         let arrays = self.columns.into_iter().map(|(_, a)| a).collect();

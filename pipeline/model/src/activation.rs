@@ -40,7 +40,10 @@ mod tests {
     fn endpoints_are_zero_and_one_for_every_shape() {
         for &a in &[-2.999, -2.0, -1.5, -0.5, -1e-3, -1e-12] {
             assert!(activation_from_excitation(0.0, a).abs() < 1e-15, "A = {a}");
-            assert!((activation_from_excitation(1.0, a) - 1.0).abs() < 1e-12, "A = {a}");
+            assert!(
+                (activation_from_excitation(1.0, a) - 1.0).abs() < 1e-12,
+                "A = {a}"
+            );
         }
     }
 
@@ -80,7 +83,8 @@ mod tests {
     #[test]
     fn slope_matches_central_difference() {
         let (u, shape, h) = (0.4, -1.7, 1e-6);
-        let fd = (activation_from_excitation(u + h, shape) - activation_from_excitation(u - h, shape))
+        let fd = (activation_from_excitation(u + h, shape)
+            - activation_from_excitation(u - h, shape))
             / (2.0 * h);
         assert!((activation_slope(u, shape) - fd).abs() < 1e-8);
     }

@@ -56,7 +56,8 @@ impl CurveShapes {
             return 0.0;
         }
         let k = self.passive_shape_factor;
-        (k * (normalized_fiber_length - 1.0) / self.passive_strain_at_max_force).exp_m1() / k.exp_m1()
+        (k * (normalized_fiber_length - 1.0) / self.passive_strain_at_max_force).exp_m1()
+            / k.exp_m1()
     }
 
     /// Force–velocity multiplier f(v) for a normalized fiber velocity `ṽ = v / (v_max · l_o)`
@@ -117,7 +118,8 @@ mod tests {
         }
         // A maximum: the central derivative vanishes there.
         let h = 1e-6;
-        let slope = (curves.active_force_length(1.0 + h) - curves.active_force_length(1.0 - h)) / (2.0 * h);
+        let slope =
+            (curves.active_force_length(1.0 + h) - curves.active_force_length(1.0 - h)) / (2.0 * h);
         assert!(slope.abs() < 1e-9);
     }
 

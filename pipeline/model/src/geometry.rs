@@ -59,7 +59,11 @@ mod tests {
     #[test]
     fn moment_arm_equals_finite_difference_of_length() {
         // Semimembranosus fit of the CEINMS-RT gait2392 knee sweep.
-        let poly = LengthPolynomial { c0_m: 0.41687, c1_m_per_rad: -0.04499, c2_m_per_rad2: 0.00438 };
+        let poly = LengthPolynomial {
+            c0_m: 0.41687,
+            c1_m_per_rad: -0.04499,
+            c2_m_per_rad2: 0.00438,
+        };
         let h = 1e-6;
         for k in 0..=24 {
             let theta = k as f64 * 0.1;

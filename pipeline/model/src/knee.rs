@@ -1,6 +1,6 @@
 //! The knee joint: torque (paper 000 Eq. 9), stiffness trend index (Eq. 10) and stiffness (Eq. 11).
 
-use crate::muscle::{Muscle, MuscleGroup, MuscleState, MuscleTendonUnit, ModelOptions};
+use crate::muscle::{ModelOptions, Muscle, MuscleGroup, MuscleState, MuscleTendonUnit};
 
 /// The six-muscle EMG-driven knee model of paper 000 §2, one unit per [`Muscle::ALL`] entry.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,7 +35,12 @@ impl KneeModel {
         let mut muscles = [MuscleState::default(); 6];
         let (mut flexor, mut extensor) = (0.0, 0.0);
         for (i, unit) in self.units.iter().enumerate() {
-            let state = unit.evaluate(&self.options, excitations[i], knee_angle_rad, knee_velocity_rad_per_s);
+            let state = unit.evaluate(
+                &self.options,
+                excitations[i],
+                knee_angle_rad,
+                knee_velocity_rad_per_s,
+            );
             match unit.muscle.group() {
                 MuscleGroup::Flexor => flexor += state.flexion_torque_nm,
                 MuscleGroup::Extensor => extensor += state.flexion_torque_nm,
@@ -61,6 +66,10 @@ impl KneeModel {
 }
 
 /// Joint stiffness of Eq. 11, `K = α·STI + β` (α in rad⁻¹, β in N·m/rad).
-pub fn joint_stiffness_nm_per_rad(stiffness_trend_index_nm: f64, alpha_per_rad: f64, beta_nm_per_rad: f64) -> f64 {
+pub fn joint_stiffness_nm_per_rad(
+    stiffness_trend_index_nm: f64,
+    alpha_per_rad: f64,
+    beta_nm_per_rad: f64,
+) -> f64 {
     alpha_per_rad * stiffness_trend_index_nm + beta_nm_per_rad
 }

@@ -35,8 +35,8 @@ pub use curves::CurveShapes;
 pub use geometry::LengthPolynomial;
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
-    Muscle, MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, ModelOptions, TendonModel,
-    PARAMETER_NAMES, PARAMETER_SYMBOLS,
+    ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit,
+    TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 
@@ -103,7 +103,8 @@ mod tests {
             let theta = k as f64 * 0.001;
             let s = unit.evaluate(&opts, 1.0, theta, 0.0);
             let active_only = s.force_n / s.pennation_rad.cos()
-                - unit.parameters.max_isometric_force_n * opts.curves.passive_force_length(s.normalized_fiber_length);
+                - unit.parameters.max_isometric_force_n
+                    * opts.curves.passive_force_length(s.normalized_fiber_length);
             if active_only > best.1 {
                 best = (s.normalized_fiber_length, active_only);
             }
@@ -120,19 +121,31 @@ mod tests {
         let opts = ModelOptions::default();
         let full = unit.evaluate(&opts, 1.0, 0.8, 0.0);
         let low = unit.evaluate(&opts, 0.01, 0.8, 0.0);
-        assert!((full.normalized_fiber_length / low.normalized_fiber_length - (1.0 + 0.15 * (1.0 - low.activation))).abs() < 1e-12);
+        assert!(
+            (full.normalized_fiber_length / low.normalized_fiber_length
+                - (1.0 + 0.15 * (1.0 - low.activation)))
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
     fn elastic_tendon_is_in_force_equilibrium() {
-        let opts = ModelOptions { tendon: TendonModel::Elastic, ..ModelOptions::default() };
+        let opts = ModelOptions {
+            tendon: TendonModel::Elastic,
+            ..ModelOptions::default()
+        };
         let model = ParameterSet::gait2392().model(opts);
         for m in Muscle::ALL {
             let unit = model.unit(m);
             let s = unit.evaluate(&opts, 0.6, 0.5, 0.0);
-            let strain = (s.tendon_length_m - unit.tendon_slack_length_m) / unit.tendon_slack_length_m;
+            let strain =
+                (s.tendon_length_m - unit.tendon_slack_length_m) / unit.tendon_slack_length_m;
             let tendon = unit.parameters.max_isometric_force_n * opts.curves.tendon_force(strain);
-            assert!((tendon - s.force_n).abs() < 1e-6 * unit.parameters.max_isometric_force_n, "{m:?}");
+            assert!(
+                (tendon - s.force_n).abs() < 1e-6 * unit.parameters.max_isometric_force_n,
+                "{m:?}"
+            );
             // A compliant tendon stretches, so the fiber is shorter than with a rigid one.
             let rigid = unit.evaluate(&ModelOptions::default(), 0.6, 0.5, 0.0);
             assert!(s.fiber_length_m < rigid.fiber_length_m);
@@ -175,9 +188,13 @@ mod tests {
 
     #[test]
     fn rejects_a_set_missing_a_muscle() {
-        let start = params::GAIT2392_TOML.find("[[muscle]]\nmuscle = \"semitendinosus\"").unwrap();
+        let start = params::GAIT2392_TOML
+            .find("[[muscle]]\nmuscle = \"semitendinosus\"")
+            .unwrap();
         let text = &params::GAIT2392_TOML[..start];
-        let err = ParameterSet::from_toml(text, "test").unwrap_err().to_string();
+        let err = ParameterSet::from_toml(text, "test")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("semitendinosus appears 0 times"), "{err}");
     }
 }

@@ -241,20 +241,23 @@ impl MuscleTendonUnit {
         }
         let along_tendon = match options.tendon {
             TendonModel::Rigid => free_length,
-            TendonModel::Elastic => self.elastic_equilibrium(options, activation, muscle_tendon_length_m),
+            TendonModel::Elastic => {
+                self.elastic_equilibrium(options, activation, muscle_tendon_length_m)
+            }
         };
         let (fiber_length_m, cos_pennation, pennation_rad) = self.fiber_geometry(along_tendon);
         // Eq. 4: the optimal length grows as activation falls (Huijing; Lloyd & Besier 2003).
-        let optimal_now =
-            p.optimal_fiber_length_m * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
+        let optimal_now = p.optimal_fiber_length_m
+            * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
         let normalized_fiber_length = fiber_length_m / optimal_now;
-        let normalized_fiber_velocity = if options.use_force_velocity && options.tendon == TendonModel::Rigid {
-            // Rigid tendon: dl_m/dt = cos ψ · dl_mt/dt = cos ψ · r · dθ/dt.
-            cos_pennation * moment_arm_m * knee_velocity_rad_per_s
-                / (options.curves.max_contraction_velocity_per_s * p.optimal_fiber_length_m)
-        } else {
-            0.0
-        };
+        let normalized_fiber_velocity =
+            if options.use_force_velocity && options.tendon == TendonModel::Rigid {
+                // Rigid tendon: dl_m/dt = cos ψ · dl_mt/dt = cos ψ · r · dθ/dt.
+                cos_pennation * moment_arm_m * knee_velocity_rad_per_s
+                    / (options.curves.max_contraction_velocity_per_s * p.optimal_fiber_length_m)
+            } else {
+                0.0
+            };
         let force_n = self.fiber_force(
             options,
             activation,
@@ -278,7 +281,11 @@ impl MuscleTendonUnit {
         let p = &self.parameters;
         let width = p.optimal_fiber_length_m * p.pennation_at_optimal_rad.sin();
         let fiber_length = along_tendon_m.hypot(width);
-        (fiber_length, along_tendon_m / fiber_length, width.atan2(along_tendon_m))
+        (
+            fiber_length,
+            along_tendon_m / fiber_length,
+            width.atan2(along_tendon_m),
+        )
     }
 
     /// Eq. 2: `F = F_max·[f(l)·f(v)·a + f_p(l)]·cos ψ`.
@@ -304,11 +311,17 @@ impl MuscleTendonUnit {
     fn elastic_equilibrium(&self, options: &ModelOptions, activation: f64, mt_length: f64) -> f64 {
         let p = &self.parameters;
         let slack = self.tendon_slack_length_m;
-        let optimal_now =
-            p.optimal_fiber_length_m * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
+        let optimal_now = p.optimal_fiber_length_m
+            * (options.optimal_length_activation_gain * (1.0 - activation) + 1.0);
         let residual = |along: f64| {
             let (fiber_length, cos_pennation, _) = self.fiber_geometry(along);
-            let muscle = self.fiber_force(options, activation, fiber_length / optimal_now, 0.0, cos_pennation);
+            let muscle = self.fiber_force(
+                options,
+                activation,
+                fiber_length / optimal_now,
+                0.0,
+                cos_pennation,
+            );
             let strain = (mt_length - along - slack) / slack;
             muscle - p.max_isometric_force_n * options.curves.tendon_force(strain)
         };

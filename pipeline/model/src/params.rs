@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::geometry::LengthPolynomial;
 use crate::knee::KneeModel;
-use crate::muscle::{Muscle, MuscleParameters, MuscleTendonUnit, ModelOptions};
+use crate::muscle::{ModelOptions, Muscle, MuscleParameters, MuscleTendonUnit};
 
 /// The gait2392 set shipped with the crate (`data/nominal_gait2392.toml`).
 pub const GAIT2392_TOML: &str = include_str!("../data/nominal_gait2392.toml");
@@ -13,7 +13,10 @@ pub const GAIT2392_TOML: &str = include_str!("../data/nominal_gait2392.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum ParameterSetError {
     #[error("cannot read parameter set {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("parameter set {origin}: {message}")]
     Invalid { origin: String, message: String },
 }
@@ -47,7 +50,8 @@ pub struct ParameterSet {
 
 impl ParameterSet {
     pub fn gait2392() -> Self {
-        Self::from_toml(GAIT2392_TOML, "built-in gait2392").expect("the shipped parameter file is valid")
+        Self::from_toml(GAIT2392_TOML, "built-in gait2392")
+            .expect("the shipped parameter file is valid")
     }
 
     pub fn from_path(path: &Path) -> Result<Self, ParameterSetError> {
@@ -60,34 +64,51 @@ impl ParameterSet {
 
     /// Parses and checks a set: every muscle exactly once, physical ranges respected.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ParameterSetError> {
-        let invalid = |message: String| ParameterSetError::Invalid { origin: origin.to_string(), message };
+        let invalid = |message: String| ParameterSetError::Invalid {
+            origin: origin.to_string(),
+            message,
+        };
         let set: ParameterSet = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
         for muscle in Muscle::ALL {
             let count = set.muscle.iter().filter(|r| r.muscle == muscle).count();
             if count != 1 {
-                return Err(invalid(format!("muscle {} appears {count} times, expected once", muscle.name())));
+                return Err(invalid(format!(
+                    "muscle {} appears {count} times, expected once",
+                    muscle.name()
+                )));
             }
         }
         for r in &set.muscle {
             let name = r.muscle.name();
             if !(r.max_isometric_force_n > 0.0) {
-                return Err(invalid(format!("{name}: max_isometric_force_n must be > 0")));
+                return Err(invalid(format!(
+                    "{name}: max_isometric_force_n must be > 0"
+                )));
             }
             if !(r.optimal_fiber_length_m > 0.0) || !(r.tendon_slack_length_m > 0.0) {
-                return Err(invalid(format!("{name}: fiber and tendon slack lengths must be > 0")));
+                return Err(invalid(format!(
+                    "{name}: fiber and tendon slack lengths must be > 0"
+                )));
             }
             if !(0.0..90.0).contains(&r.pennation_at_optimal_deg) {
-                return Err(invalid(format!("{name}: pennation_at_optimal_deg must be in [0, 90)")));
+                return Err(invalid(format!(
+                    "{name}: pennation_at_optimal_deg must be in [0, 90)"
+                )));
             }
             if !(r.activation_shape > -3.0 && r.activation_shape < 0.0) {
-                return Err(invalid(format!("{name}: activation_shape must be in (-3, 0) (paper 000 Eq. 1)")));
+                return Err(invalid(format!(
+                    "{name}: activation_shape must be in (-3, 0) (paper 000 Eq. 1)"
+                )));
             }
         }
         Ok(set)
     }
 
     pub fn record(&self, muscle: Muscle) -> &MuscleRecord {
-        self.muscle.iter().find(|r| r.muscle == muscle).expect("validated on load")
+        self.muscle
+            .iter()
+            .find(|r| r.muscle == muscle)
+            .expect("validated on load")
     }
 
     /// The seven calibrated parameters of each muscle, in [`Muscle::ALL`] order.

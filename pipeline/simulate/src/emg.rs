@@ -37,7 +37,9 @@ impl EmgChannels {
     /// Draws channel properties for one subject. Amplitudes assume a surface MVC signal of
     /// 0.3–1.0 mV RMS at the skin and an amplifier gain of 1000 (Delsys Bagnoli, paper 000 §2).
     pub fn draw(gain: f64, mains_hz: f64, rng: &mut ChaCha8Rng) -> Self {
-        let mut per_channel = |low: f64, high: f64| -> [f64; 6] { std::array::from_fn(|_| rng.random_range(low..high)) };
+        let mut per_channel = |low: f64, high: f64| -> [f64; 6] {
+            std::array::from_fn(|_| rng.random_range(low..high))
+        };
         let full_excitation_rms_v = per_channel(0.3e-3 * gain, 1.0e-3 * gain);
         let dc_offset_v = per_channel(-30e-3, 30e-3);
         let hum_amplitude_v = per_channel(2e-3, 15e-3);
@@ -83,7 +85,11 @@ impl Biquad {
         } else {
             [(1.0 - cos) / 2.0, 1.0 - cos, (1.0 - cos) / 2.0]
         };
-        Self { b: b.map(|x| x / a0), a: [-2.0 * cos / a0, (1.0 - alpha) / a0], state: [0.0; 2] }
+        Self {
+            b: b.map(|x| x / a0),
+            a: [-2.0 * cos / a0, (1.0 - alpha) / a0],
+            state: [0.0; 2],
+        }
     }
 
     fn step(&mut self, x: f64) -> f64 {
@@ -139,8 +145,14 @@ pub fn synthesize(
                 .iter()
                 .map(|&t0| {
                     let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                    let amplitude = sign * channels.artifact_amplitude_v[c] * rng.random_range(0.5..1.0);
-                    (t0, amplitude, rng.random_range(2.0..6.0), rng.random_range(0.1..0.3))
+                    let amplitude =
+                        sign * channels.artifact_amplitude_v[c] * rng.random_range(0.5..1.0);
+                    (
+                        t0,
+                        amplitude,
+                        rng.random_range(2.0..6.0),
+                        rng.random_range(0.1..0.3),
+                    )
                 })
                 .collect()
         })
@@ -153,8 +165,9 @@ pub fn synthesize(
     let mut out = vec![[0.0; 6]; n];
     for (k, row) in out.iter_mut().enumerate() {
         let t = k as f64 / rate_hz;
-        let own: [f64; 6] =
-            std::array::from_fn(|j| channels.full_excitation_rms_v[j] * excitations[k][j].max(0.0) * carriers[j][k]);
+        let own: [f64; 6] = std::array::from_fn(|j| {
+            channels.full_excitation_rms_v[j] * excitations[k][j].max(0.0) * carriers[j][k]
+        });
         for c in 0..6 {
             let mut v = own[c];
             for j in 0..6 {
@@ -165,7 +178,9 @@ pub fn synthesize(
             for &(t0, amplitude, frequency, decay) in &artifacts[c] {
                 let dt = t - t0;
                 if (0.0..5.0 * decay).contains(&dt) {
-                    v += amplitude * (-dt / decay).exp() * (std::f64::consts::TAU * frequency * dt).sin();
+                    v += amplitude
+                        * (-dt / decay).exp()
+                        * (std::f64::consts::TAU * frequency * dt).sin();
                 }
             }
             v += channels.dc_offset_v[c] + noise[c].sample(rng);
@@ -202,12 +217,20 @@ mod tests {
         let emg = synthesize(&channels, &u, 2000.0, &[], &mut rng);
         let rms = |range: std::ops::Range<usize>| {
             let mean = range.clone().map(|k| emg[k][0]).sum::<f64>() / range.len() as f64;
-            (range.clone().map(|k| (emg[k][0] - mean).powi(2)).sum::<f64>() / range.len() as f64).sqrt()
+            (range
+                .clone()
+                .map(|k| (emg[k][0] - mean).powi(2))
+                .sum::<f64>()
+                / range.len() as f64)
+                .sqrt()
         };
         let quiet = rms(500..3500);
         let active = rms(4500..7500);
         let expected = 0.5 * channels.full_excitation_rms_v[0];
-        assert!((active - expected).abs() < 0.1 * expected, "active {active} vs {expected}");
+        assert!(
+            (active - expected).abs() < 0.1 * expected,
+            "active {active} vs {expected}"
+        );
         assert!(quiet < 0.1 * active);
     }
 }

@@ -29,7 +29,9 @@ impl CoContraction {
                 MuscleGroup::Extensor => required_torque_nm > 0.0,
             };
             if antagonist {
-                floors[m.index()] = (floors[m.index()] + self.antagonist_per_nm * required_torque_nm.abs()).min(0.5);
+                floors[m.index()] = (floors[m.index()]
+                    + self.antagonist_per_nm * required_torque_nm.abs())
+                .min(0.5);
             }
         }
         floors
@@ -66,14 +68,32 @@ pub fn solve_excitations(
             }
         }
         Muscle::ALL.map(|m| {
-            excitation_from_activation(activation[m.index()], model.unit(m).parameters.activation_shape)
+            excitation_from_activation(
+                activation[m.index()],
+                model.unit(m).parameters.activation_shape,
+            )
         })
     };
     let torque_at = |drive: f64| {
-        model.evaluate(&excitations_for(drive), knee_angle_rad, knee_velocity_rad_per_s).torque_nm - required_torque_nm
+        model
+            .evaluate(
+                &excitations_for(drive),
+                knee_angle_rad,
+                knee_velocity_rad_per_s,
+            )
+            .torque_nm
+            - required_torque_nm
     };
-    let min_weight = weights.iter().cloned().filter(|w| *w > 0.0).fold(f64::INFINITY, f64::min);
-    let saturation = if min_weight.is_finite() { 1.0 / min_weight } else { 1.0 };
+    let min_weight = weights
+        .iter()
+        .cloned()
+        .filter(|w| *w > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let saturation = if min_weight.is_finite() {
+        1.0 / min_weight
+    } else {
+        1.0
+    };
     let (mut low, mut high) = (-saturation, saturation);
     let (mut f_low, mut f_high) = (torque_at(low), torque_at(high));
     if f_low > 0.0 || f_high < 0.0 {
@@ -112,13 +132,22 @@ pub fn solve_excitations(
 }
 
 /// |∂τ_i/∂a_i| around half activation: each muscle's torque capacity at this posture.
-fn torque_per_activation(model: &KneeModel, knee_angle_rad: f64, knee_velocity_rad_per_s: f64) -> [f64; 6] {
+fn torque_per_activation(
+    model: &KneeModel,
+    knee_angle_rad: f64,
+    knee_velocity_rad_per_s: f64,
+) -> [f64; 6] {
     Muscle::ALL.map(|m| {
         let unit = model.unit(m);
         let shape = unit.parameters.activation_shape;
         let torque = |a: f64| {
-            unit.evaluate(&model.options, excitation_from_activation(a, shape), knee_angle_rad, knee_velocity_rad_per_s)
-                .flexion_torque_nm
+            unit.evaluate(
+                &model.options,
+                excitation_from_activation(a, shape),
+                knee_angle_rad,
+                knee_velocity_rad_per_s,
+            )
+            .flexion_torque_nm
         };
         // Floor the weight so a slack muscle still gets a (useless) share instead of a division by 0.
         ((torque(0.75) - torque(0.25)) / 0.5).abs().max(1e-6)
@@ -133,19 +162,30 @@ mod tests {
     #[test]
     fn solution_meets_the_torque_and_respects_floors() {
         let model = ParameterSet::gait2392().model(ModelOptions::default());
-        let co = CoContraction { tonic: [0.02; 6], antagonist_per_nm: 0.002 };
+        let co = CoContraction {
+            tonic: [0.02; 6],
+            antagonist_per_nm: 0.002,
+        };
         for &(torque, angle_deg) in &[(25.0, 40.0), (-30.0, 60.0), (0.5, 10.0), (-5.0, 85.0)] {
             let floors = co.floors(torque);
             let q = f64::to_radians(angle_deg);
             let u = solve_excitations(&model, torque, q, 0.1, &floors).unwrap();
             let state = model.evaluate(&u, q, 0.1);
-            assert!((state.torque_nm - torque).abs() < 1e-8, "{torque} at {angle_deg}°: {}", state.torque_nm);
+            assert!(
+                (state.torque_nm - torque).abs() < 1e-8,
+                "{torque} at {angle_deg}°: {}",
+                state.torque_nm
+            );
             for m in Muscle::ALL {
                 assert!(state.muscles[m.index()].activation >= floors[m.index()] - 1e-12);
                 assert!(state.muscles[m.index()].activation <= 1.0 + 1e-12);
             }
             // Co-contraction: antagonists above the tonic floor.
-            let antagonist = if torque > 0.0 { Muscle::VastusLateralis } else { Muscle::BicepsFemoris };
+            let antagonist = if torque > 0.0 {
+                Muscle::VastusLateralis
+            } else {
+                Muscle::BicepsFemoris
+            };
             assert!(state.muscles[antagonist.index()].activation > 0.02);
         }
     }

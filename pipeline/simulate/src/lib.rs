@@ -30,7 +30,9 @@ pub mod truth;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use emgpipe_io::manifest::{DatasetInfo, EmgChannel, Manifest, McapLayout, Sensors, Subject, TimeSource, Trial};
+use emgpipe_io::manifest::{
+    DatasetInfo, EmgChannel, Manifest, McapLayout, Sensors, Subject, TimeSource, Trial,
+};
 use emgpipe_io::msgs::MessageEncoding;
 use emgpipe_io::{sha256_hex, write_parquet, Provenance};
 use emgpipe_model::{model_with_parameters, ModelOptions, Muscle, ParameterSet};
@@ -46,7 +48,9 @@ use crate::subject::SyntheticSubject;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimulationError {
-    #[error("subject {subject}, trial {trial}: the required torque is beyond the true model's muscles")]
+    #[error(
+        "subject {subject}, trial {trial}: the required torque is beyond the true model's muscles"
+    )]
     Infeasible { subject: String, trial: String },
     #[error("{0}")]
     Output(String),
@@ -125,7 +129,9 @@ pub enum Progress {
 
 /// SplitMix64 finalizer: independent, reproducible streams for each subject and trial.
 fn stream_seed(seed: u64, subject: usize, stream: usize) -> u64 {
-    let mut z = seed ^ (subject as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut z = seed
+        ^ (subject as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -153,20 +159,29 @@ pub fn generate(
         return Err(SimulationError::Config("at least one subject".into()));
     }
     if !(0.0..=0.1).contains(&config.parameter_spread) {
-        return Err(SimulationError::Config("parameter_spread must be within [0, 0.1] (the calibration bounds are ±10 %)".into()));
+        return Err(SimulationError::Config(
+            "parameter_spread must be within [0, 0.1] (the calibration bounds are ±10 %)".into(),
+        ));
     }
     let nominal = ParameterSet::gait2392();
     let logger = LoggerSpec::default();
     let subjects: Vec<(SyntheticSubject, EmgChannels)> = (0..config.subjects)
         .map(|i| {
             let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(config.seed, i, 0));
-            let subject = SyntheticSubject::draw(format!("S{:02}", i + 1), &nominal, config.parameter_spread, &mut rng);
+            let subject = SyntheticSubject::draw(
+                format!("S{:02}", i + 1),
+                &nominal,
+                config.parameter_spread,
+                &mut rng,
+            );
             let channels = EmgChannels::draw(config.emg_gain, config.mains_hz, &mut rng);
             (subject, channels)
         })
         .collect();
     let specs = table1_trials();
-    let jobs: Vec<(usize, usize)> = (0..subjects.len()).flat_map(|i| (0..specs.len()).map(move |j| (i, j))).collect();
+    let jobs: Vec<(usize, usize)> = (0..subjects.len())
+        .flat_map(|i| (0..specs.len()).map(move |j| (i, j)))
+        .collect();
     progress(Progress::Planned { trials: jobs.len() });
     let config_json = serde_json::to_value(config).expect("config serializes");
     let outputs: Vec<Result<TrialOutput, SimulationError>> = jobs
@@ -175,8 +190,22 @@ pub fn generate(
             let (subject, channels) = &subjects[i];
             let spec = &specs[j];
             let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(config.seed, i, j + 1));
-            let output = simulate_and_write(config, &config_json, &logger, subject, channels, i, j, spec, out_dir, &mut rng)?;
-            progress(Progress::TrialDone { subject: subject.id.clone(), trial: spec.id.clone() });
+            let output = simulate_and_write(
+                config,
+                &config_json,
+                &logger,
+                subject,
+                channels,
+                i,
+                j,
+                spec,
+                out_dir,
+                &mut rng,
+            )?;
+            progress(Progress::TrialDone {
+                subject: subject.id.clone(),
+                trial: spec.id.clone(),
+            });
             Ok(output)
         })
         .collect();
@@ -191,17 +220,29 @@ pub fn generate(
     let synthetic: Vec<SyntheticSubject> = subjects.iter().map(|(s, _)| s.clone()).collect();
     let provenance = Provenance::new("simulate", config_json.clone());
     let truth = out_dir.join("ground_truth");
-    write_parquet(&truth.join("parameters.parquet"), &[truth::parameters_table(&synthetic, &nominal)?], &provenance)?;
+    write_parquet(
+        &truth.join("parameters.parquet"),
+        &[truth::parameters_table(&synthetic, &nominal)?],
+        &provenance,
+    )?;
     write_parquet(
         &truth.join("subjects.parquet"),
-        &[truth::subjects_table(&synthetic, logger.series_stiffness_nm_per_rad)?],
+        &[truth::subjects_table(
+            &synthetic,
+            logger.series_stiffness_nm_per_rad,
+        )?],
         &provenance,
     )?;
 
     let manifest = cohort_manifest(config, &logger, &synthetic, trials);
     let manifest_path = out_dir.join("manifest.toml");
     write_atomic(&manifest_path, manifest.to_toml().as_bytes())?;
-    Ok(CohortSummary { subjects: synthetic.len(), trials: jobs.len(), bytes_written, manifest_path })
+    Ok(CohortSummary {
+        subjects: synthetic.len(),
+        trials: jobs.len(),
+        bytes_written,
+        manifest_path,
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -217,22 +258,54 @@ fn simulate_and_write(
     out_dir: &Path,
     rng: &mut ChaCha8Rng,
 ) -> Result<TrialOutput, SimulationError> {
-    let model = model_with_parameters(&subject.true_parameters, &subject.tendon_slack_lengths_m, ModelOptions::default());
+    let model = model_with_parameters(
+        &subject.true_parameters,
+        &subject.tendon_slack_lengths_m,
+        ModelOptions::default(),
+    );
     let signals = trial::simulate_trial(subject, &model, spec, logger.encoder_rate_hz, rng)?;
-    let emg_excitations = resample_linear(&signals.excitation, logger.encoder_rate_hz, logger.emg_rate_hz);
-    let volts = emg::synthesize(channels, &emg_excitations, logger.emg_rate_hz, &signals.movement_events_s, rng);
+    let emg_excitations = resample_linear(
+        &signals.excitation,
+        logger.encoder_rate_hz,
+        logger.emg_rate_hz,
+    );
+    let volts = emg::synthesize(
+        channels,
+        &emg_excitations,
+        logger.emg_rate_hz,
+        &signals.movement_events_s,
+        rng,
+    );
     let encoding = config.encoding.for_subject(subject_index);
     let metadata = BTreeMap::from([
         ("subject".to_string(), subject.id.clone()),
         ("trial".to_string(), spec.id.clone()),
         ("task".to_string(), spec.task.name().to_string()),
-        ("exo_stiffness_nm_per_rad".to_string(), spec.exo_stiffness_nm_per_rad.to_string()),
-        ("exo_equilibrium_rad".to_string(), spec.exo_equilibrium_rad.to_string()),
+        (
+            "exo_stiffness_nm_per_rad".to_string(),
+            spec.exo_stiffness_nm_per_rad.to_string(),
+        ),
+        (
+            "exo_equilibrium_rad".to_string(),
+            spec.exo_equilibrium_rad.to_string(),
+        ),
         ("generator_seed".to_string(), config.seed.to_string()),
     ]);
-    let start_ns = BASE_START_NS + subject_index as u64 * 86_400_000_000_000 + trial_index as u64 * 60_000_000_000;
+    let start_ns = BASE_START_NS
+        + subject_index as u64 * 86_400_000_000_000
+        + trial_index as u64 * 60_000_000_000;
     let mut buffer = std::io::Cursor::new(Vec::new());
-    logger::write_trial_mcap(&mut buffer, logger, encoding, &signals, &volts, &channel_names(), start_ns, metadata, rng)?;
+    logger::write_trial_mcap(
+        &mut buffer,
+        logger,
+        encoding,
+        &signals,
+        &volts,
+        &channel_names(),
+        start_ns,
+        metadata,
+        rng,
+    )?;
     let bytes = buffer.into_inner();
     let relative = format!("{}/{}.mcap", subject.id, spec.id);
     write_atomic(&out_dir.join(&relative), &bytes)?;
@@ -241,8 +314,13 @@ fn simulate_and_write(
         .join(format!("subject={}", subject.id))
         .join(format!("trial={}.parquet", spec.id));
     if config.truth_signals {
-        let provenance = Provenance::new("simulate", config_json.clone()).with_input(relative.clone(), sha256_hex(&bytes));
-        write_parquet(&truth_path, &[truth::signals_table(&subject.id, &spec.id, &signals)?], &provenance)?;
+        let provenance = Provenance::new("simulate", config_json.clone())
+            .with_input(relative.clone(), sha256_hex(&bytes));
+        write_parquet(
+            &truth_path,
+            &[truth::signals_table(&subject.id, &spec.id, &signals)?],
+            &provenance,
+        )?;
     }
     let trial = Trial {
         subject: subject.id.clone(),
@@ -258,7 +336,10 @@ fn simulate_and_write(
         encoding: Some(encoding),
     };
     let truth_bytes = std::fs::metadata(&truth_path).map(|m| m.len()).unwrap_or(0);
-    Ok(TrialOutput { trial, bytes: bytes.len() as u64 + truth_bytes })
+    Ok(TrialOutput {
+        trial,
+        bytes: bytes.len() as u64 + truth_bytes,
+    })
 }
 
 /// Linear interpolation of a slowly varying signal onto a faster clock.
@@ -278,7 +359,12 @@ fn resample_linear(samples: &[[f64; 6]], from_hz: f64, to_hz: f64) -> Vec<[f64; 
         .collect()
 }
 
-fn cohort_manifest(config: &SimulateConfig, logger: &LoggerSpec, subjects: &[SyntheticSubject], trials: Vec<Trial>) -> Manifest {
+fn cohort_manifest(
+    config: &SimulateConfig,
+    logger: &LoggerSpec,
+    subjects: &[SyntheticSubject],
+    trials: Vec<Trial>,
+) -> Manifest {
     Manifest {
         manifest_version: emgpipe_io::manifest::MANIFEST_VERSION,
         dataset: DatasetInfo {
@@ -287,10 +373,12 @@ fn cohort_manifest(config: &SimulateConfig, logger: &LoggerSpec, subjects: &[Syn
             format: "mcap".into(),
             protocol: "karavas2015_table1".into(),
             provenance: format!(
-                "emgpipe simulate --subjects {} --seed {} --encoding {}",
+                "emgpipe simulate --subjects {} --seed {} --encoding {} --spread {}{}",
                 config.subjects,
                 config.seed,
-                serde_json::to_value(config.encoding).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+                serde_json::to_value(config.encoding).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default(),
+                config.parameter_spread,
+                if config.truth_signals { "" } else { " --no-truth-signals" }
             ),
         },
         sensors: Sensors {
@@ -340,7 +428,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SimulationError> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
     }
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let temporary = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     std::fs::write(&temporary, bytes).map_err(|e| io(&temporary, e))?;
     std::fs::rename(&temporary, path).map_err(|e| io(path, e))

@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
 
 use emgpipe_io::msgs::{
-    encode, EmgBatch, Float64MultiArray, Header, JointState, MessageEncoding, MultiArrayDimension, MultiArrayLayout,
-    Time, EMG_BATCH, FLOAT64_MULTI_ARRAY, JOINT_STATE,
+    encode, EmgBatch, Float64MultiArray, Header, JointState, MessageEncoding, MultiArrayDimension,
+    MultiArrayLayout, Time, EMG_BATCH, FLOAT64_MULTI_ARRAY, JOINT_STATE,
 };
 use mcap::records::{MessageHeader, Metadata};
 use rand::Rng;
@@ -97,7 +97,11 @@ pub fn write_trial_mcap<W: Write + Seek>(
     let mcap_error = |e: mcap::McapError| SimulationError::Output(format!("MCAP: {e}"));
     let options = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
-        .profile(if encoding == MessageEncoding::Cdr { "ros2" } else { "" })
+        .profile(if encoding == MessageEncoding::Cdr {
+            "ros2"
+        } else {
+            ""
+        })
         .library(concat!("emgpipe-simulate ", env!("CARGO_PKG_VERSION")))
         .chunk_size(Some(1 << 20))
         // The summary's chunk indexes are what indexed readers need; per-message indexes would
@@ -105,17 +109,32 @@ pub fn write_trial_mcap<W: Write + Seek>(
         .emit_message_indexes(false)
         .compression_level(12);
     let mut writer = options.create(BufWriter::new(out)).map_err(mcap_error)?;
-    let mut add = |schema: &emgpipe_io::msgs::MessageSchema, topic: &str| -> Result<u16, SimulationError> {
-        let schema_id = writer
-            .add_schema(schema.name, encoding.schema_encoding(), schema.data(encoding).as_bytes())
-            .map_err(mcap_error)?;
-        writer.add_channel(schema_id, topic, encoding.message_encoding(), &BTreeMap::new()).map_err(mcap_error)
-    };
+    let mut add =
+        |schema: &emgpipe_io::msgs::MessageSchema, topic: &str| -> Result<u16, SimulationError> {
+            let schema_id = writer
+                .add_schema(
+                    schema.name,
+                    encoding.schema_encoding(),
+                    schema.data(encoding).as_bytes(),
+                )
+                .map_err(mcap_error)?;
+            writer
+                .add_channel(
+                    schema_id,
+                    topic,
+                    encoding.message_encoding(),
+                    &BTreeMap::new(),
+                )
+                .map_err(mcap_error)
+        };
     let emg_channel = add(&EMG_BATCH, EMG_TOPIC)?;
     let joint_channel = add(&JOINT_STATE, JOINT_STATE_TOPIC)?;
     let command_channel = add(&FLOAT64_MULTI_ARRAY, EXO_COMMAND_TOPIC)?;
     writer
-        .write_metadata(&Metadata { name: "emgpipe.trial".to_string(), metadata })
+        .write_metadata(&Metadata {
+            name: "emgpipe.trial".to_string(),
+            metadata,
+        })
         .map_err(mcap_error)?;
 
     let codec = |e: emgpipe_io::msgs::CodecError| SimulationError::Output(e.to_string());
@@ -140,10 +159,14 @@ pub fn write_trial_mcap<W: Write + Seek>(
         let q = signals.knee_angle_rad[k];
         let deflection = signals.exo_torque_nm[k] / spec.series_stiffness_nm_per_rad;
         let motor = spec.gear_ratio * (q - deflection);
-        let t = k as f64 / spec.encoder_rate_hz + jitter.sample(rng).clamp(-q_step_limit, q_step_limit);
+        let t =
+            k as f64 / spec.encoder_rate_hz + jitter.sample(rng).clamp(-q_step_limit, q_step_limit);
         let stamp_ns = start_ns + (t * 1e9).round() as u64;
         let message = JointState {
-            header: Header { stamp: Time::from_nanos(stamp_ns), frame_id: "exo".into() },
+            header: Header {
+                stamp: Time::from_nanos(stamp_ns),
+                frame_id: "exo".into(),
+            },
             name: vec![KNEE_JOINT.into(), MOTOR_JOINT.into(), SPRING_JOINT.into()],
             position: vec![
                 quantize(q, spec.knee_encoder_counts_per_rev),
@@ -154,7 +177,12 @@ pub fn write_trial_mcap<W: Write + Seek>(
             effort: vec![],
         };
         let latency_ns = rng.random_range(150_000..900_000);
-        messages.push(Outgoing { log_time: stamp_ns + latency_ns, channel: joint_channel, sequence: k as u32 + 1, payload: encode(&message, encoding).map_err(codec)? });
+        messages.push(Outgoing {
+            log_time: stamp_ns + latency_ns,
+            channel: joint_channel,
+            sequence: k as u32 + 1,
+            payload: encode(&message, encoding).map_err(codec)?,
+        });
     }
 
     // EMG in blocks from the ADC clock, which drifts against the encoder clock.
@@ -168,10 +196,19 @@ pub fn write_trial_mcap<W: Write + Seek>(
         let stamp_ns = start_ns + (first as f64 / spec.emg_rate_hz * drift * 1e9).round() as u64;
         let counts = rows
             .iter()
-            .flat_map(|row| row.iter().map(|v| (v / spec.emg_volts_per_count).round().clamp(-rail, rail - 1.0) as i16))
+            .flat_map(|row| {
+                row.iter().map(|v| {
+                    (v / spec.emg_volts_per_count)
+                        .round()
+                        .clamp(-rail, rail - 1.0) as i16
+                })
+            })
             .collect();
         let message = EmgBatch {
-            header: Header { stamp: Time::from_nanos(stamp_ns), frame_id: "emg_amplifier".into() },
+            header: Header {
+                stamp: Time::from_nanos(stamp_ns),
+                frame_id: "emg_amplifier".into(),
+            },
             sample_rate_hz: spec.emg_rate_hz,
             channel_names: channel_names.to_vec(),
             volts_per_count: spec.emg_volts_per_count,
@@ -189,24 +226,43 @@ pub fn write_trial_mcap<W: Write + Seek>(
     }
 
     // The exoskeleton's stiffness-control set-point.
-    let every = (spec.encoder_rate_hz / spec.exo_command_rate_hz).round().max(1.0) as usize;
+    let every = (spec.encoder_rate_hz / spec.exo_command_rate_hz)
+        .round()
+        .max(1.0) as usize;
     for k in (0..signals.len()).step_by(every) {
         let stamp_ns = start_ns + (k as f64 / spec.encoder_rate_hz * 1e9).round() as u64;
         let message = Float64MultiArray {
             layout: MultiArrayLayout {
-                dim: vec![MultiArrayDimension { label: "equilibrium_rad,stiffness_nm_per_rad".into(), size: 2, stride: 2 }],
+                dim: vec![MultiArrayDimension {
+                    label: "equilibrium_rad,stiffness_nm_per_rad".into(),
+                    size: 2,
+                    stride: 2,
+                }],
                 data_offset: 0,
             },
-            data: vec![signals.exo_equilibrium_rad[k], signals.exo_stiffness_nm_per_rad[k]],
+            data: vec![
+                signals.exo_equilibrium_rad[k],
+                signals.exo_stiffness_nm_per_rad[k],
+            ],
         };
-        messages.push(Outgoing { log_time: stamp_ns + 100_000, channel: command_channel, sequence: (k / every) as u32 + 1, payload: encode(&message, encoding).map_err(codec)? });
+        messages.push(Outgoing {
+            log_time: stamp_ns + 100_000,
+            channel: command_channel,
+            sequence: (k / every) as u32 + 1,
+            payload: encode(&message, encoding).map_err(codec)?,
+        });
     }
 
     messages.sort_by_key(|m| (m.log_time, m.channel));
     for m in messages {
         writer
             .write_to_known_channel(
-                &MessageHeader { channel_id: m.channel, sequence: m.sequence, log_time: m.log_time, publish_time: m.log_time },
+                &MessageHeader {
+                    channel_id: m.channel,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.log_time,
+                },
                 &m.payload,
             )
             .map_err(mcap_error)?;

@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 /// Exoskeleton stiffness for each pair of trials of one task, paper 000 Table 1 [N·m/rad].
-pub const TABLE1_STIFFNESS_NM_PER_RAD: [f64; 10] = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 100.0, 150.0, 200.0];
+pub const TABLE1_STIFFNESS_NM_PER_RAD: [f64; 10] =
+    [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 100.0, 150.0, 200.0];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -75,7 +76,8 @@ impl TrialSpec {
 /// The 40 trials of Table 1 followed by one MVC trial per muscle group.
 pub fn table1_trials() -> Vec<TrialSpec> {
     let mut trials = Vec::with_capacity(42);
-    for (task, first, equilibrium_deg) in [(Task::Flexion, 1, 0.0_f64), (Task::Extension, 21, 90.0)] {
+    for (task, first, equilibrium_deg) in [(Task::Flexion, 1, 0.0_f64), (Task::Extension, 21, 90.0)]
+    {
         for k in 0..20 {
             let number = first + k;
             trials.push(TrialSpec {
@@ -87,7 +89,10 @@ pub fn table1_trials() -> Vec<TrialSpec> {
             });
         }
     }
-    for (task, id, angle_deg) in [(Task::MvcExtension, "MVC_EXT", 60.0_f64), (Task::MvcFlexion, "MVC_FLEX", 30.0)] {
+    for (task, id, angle_deg) in [
+        (Task::MvcExtension, "MVC_EXT", 60.0_f64),
+        (Task::MvcFlexion, "MVC_FLEX", 30.0),
+    ] {
         trials.push(TrialSpec {
             id: id.to_string(),
             number: None,
@@ -169,10 +174,19 @@ mod tests {
     fn table1_has_forty_trials_in_pairs_plus_two_mvc() {
         let trials = table1_trials();
         assert_eq!(trials.len(), 42);
-        assert_eq!(trials.iter().filter(|t| t.task == Task::Flexion).count(), 20);
-        assert_eq!(trials.iter().filter(|t| t.task == Task::Extension).count(), 20);
+        assert_eq!(
+            trials.iter().filter(|t| t.task == Task::Flexion).count(),
+            20
+        );
+        assert_eq!(
+            trials.iter().filter(|t| t.task == Task::Extension).count(),
+            20
+        );
         let t15 = &trials[14];
-        assert_eq!((t15.number, t15.exo_stiffness_nm_per_rad), (Some(15), 100.0));
+        assert_eq!(
+            (t15.number, t15.exo_stiffness_nm_per_rad),
+            (Some(15), 100.0)
+        );
         assert_eq!(trials[15].exo_stiffness_nm_per_rad, 100.0);
         assert_eq!(trials[39].exo_stiffness_nm_per_rad, 200.0);
         assert!((trials[20].exo_equilibrium_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
@@ -197,7 +211,10 @@ mod tests {
             let (qp, vp, _) = motion.at(t + h);
             let (qm, vm, _) = motion.at(t - h);
             assert!((v - (qp - qm) / (2.0 * h)).abs() < 1e-6, "velocity at {t}");
-            assert!((a - (vp - vm) / (2.0 * h)).abs() < 1e-5, "acceleration at {t}");
+            assert!(
+                (a - (vp - vm) / (2.0 * h)).abs() < 1e-5,
+                "acceleration at {t}"
+            );
         }
         assert_eq!(motion.at(0.0), (0.05, 0.0, 0.0));
     }

@@ -35,7 +35,9 @@ impl SyntheticSubject {
     /// (a zero nominal, such as the biceps femoris pennation, stays zero).
     pub fn draw(id: String, nominal: &ParameterSet, spread: f64, rng: &mut ChaCha8Rng) -> Self {
         let true_parameters = nominal.parameters().map(|p| {
-            let values = p.to_array().map(|v| v * (1.0 + rng.random_range(-spread..=spread)));
+            let values = p
+                .to_array()
+                .map(|v| v * (1.0 + rng.random_range(-spread..=spread)));
             MuscleParameters::from_array(values)
         });
         let body_mass_kg = rng.random_range(60.0..90.0);
@@ -49,7 +51,9 @@ impl SyntheticSubject {
         let exo_lower_segment_mass_kg = rng.random_range(1.0..1.6);
         let exo_com = rng.random_range(0.15..0.25);
         let total = shank_mass_kg + exo_lower_segment_mass_kg;
-        let com_distance_m = (leg_mass * leg_com + foot_mass * foot_com + exo_lower_segment_mass_kg * exo_com) / total;
+        let com_distance_m =
+            (leg_mass * leg_com + foot_mass * foot_com + exo_lower_segment_mass_kg * exo_com)
+                / total;
         let leg_gyration = LEG_GYRATION_FRACTION * leg_length_m;
         let inertia_kg_m2 = leg_mass * (leg_com * leg_com + leg_gyration * leg_gyration)
             + foot_mass * foot_com * foot_com

@@ -60,7 +60,10 @@ pub fn simulate_trial(
     rng: &mut ChaCha8Rng,
 ) -> Result<TrialSignals, SimulationError> {
     let tonic: [f64; 6] = std::array::from_fn(|_| rng.random_range(0.01..0.03));
-    let co = CoContraction { tonic, antagonist_per_nm: rng.random_range(0.0015..0.003) };
+    let co = CoContraction {
+        tonic,
+        antagonist_per_nm: rng.random_range(0.0015..0.003),
+    };
     if spec.task.is_mvc() {
         return simulate_mvc(subject, model, spec, rate_hz, &co);
     }
@@ -83,7 +86,10 @@ pub fn simulate_trial(
             Err(_) => target *= 0.75,
         }
     }
-    Err(SimulationError::Infeasible { subject: subject.id.clone(), trial: spec.id.clone() })
+    Err(SimulationError::Infeasible {
+        subject: subject.id.clone(),
+        trial: spec.id.clone(),
+    })
 }
 
 /// Start and peak angles for a quasi-static excursion that reaches about `target` N·m.
@@ -111,10 +117,20 @@ fn plan_motion(
     }
     let excursion = low.clamp(8f64.to_radians(), 75f64.to_radians());
     let (start_rad, peak_rad) = match spec.task {
-        Task::Flexion => (vertical + 2f64.to_radians(), vertical + 2f64.to_radians() + excursion),
+        Task::Flexion => (
+            vertical + 2f64.to_radians(),
+            vertical + 2f64.to_radians() + excursion,
+        ),
         _ => (vertical, vertical - excursion),
     };
-    KneeMotion { start_rad, peak_rad, rest_s: 0.75, move_s, hold_s, sway }
+    KneeMotion {
+        start_rad,
+        peak_rad,
+        rest_s: 0.75,
+        move_s,
+        hold_s,
+        sway,
+    }
 }
 
 fn integrate(
@@ -127,7 +143,10 @@ fn integrate(
 ) -> Result<TrialSignals, SimulationError> {
     let n = (motion.duration_s() * rate_hz).round() as usize;
     let vertical = spec.task.shank_vertical_knee_angle_rad();
-    let mut s = TrialSignals { rate_hz, ..TrialSignals::default() };
+    let mut s = TrialSignals {
+        rate_hz,
+        ..TrialSignals::default()
+    };
     let up = motion.rest_s;
     let down = motion.rest_s + motion.move_s + motion.hold_s;
     s.movement_events_s = vec![up, up + motion.move_s, down, down + motion.move_s];
@@ -136,12 +155,17 @@ fn integrate(
         let (q, qd, qdd) = motion.at(t);
         let exo = spec.exo_stiffness_nm_per_rad * (q - spec.exo_equilibrium_rad);
         let gravity = subject.gravity_moment_nm() * (q - vertical).sin(); // Eq. 13
-        // Eq. 12: J q̈ + D q̇ + τ_g + τ_e.
+                                                                          // Eq. 12: J q̈ + D q̇ + τ_g + τ_e.
         let human = subject.inertia_kg_m2 * qdd + subject.damping_nm_s_per_rad * qd + gravity + exo;
         let floors = co.floors(human);
-        let u = solve_excitations(model, human, q, qd, &floors).map_err(|e| SimulationError::Infeasible {
-            subject: subject.id.clone(),
-            trial: format!("{} (t = {t:.3} s needs {:.1} N·m, range {:.1}..{:.1})", spec.id, e.required_nm, e.achievable_min_nm, e.achievable_max_nm),
+        let u = solve_excitations(model, human, q, qd, &floors).map_err(|e| {
+            SimulationError::Infeasible {
+                subject: subject.id.clone(),
+                trial: format!(
+                    "{} (t = {t:.3} s needs {:.1} N·m, range {:.1}..{:.1})",
+                    spec.id, e.required_nm, e.achievable_min_nm, e.achievable_max_nm
+                ),
+            }
         })?;
         push_sample(&mut s, model, spec, q, qd, qdd, exo, gravity, human, u);
     }
@@ -162,7 +186,11 @@ fn simulate_mvc(
     let n = (duration * rate_hz).round() as usize;
     let q = spec.exo_equilibrium_rad;
     let agonist_is_flexor = spec.task == Task::MvcFlexion;
-    let mut s = TrialSignals { rate_hz, movement_events_s: vec![rest, rest + 2.0 * ramp + hold], ..Default::default() };
+    let mut s = TrialSignals {
+        rate_hz,
+        movement_events_s: vec![rest, rest + 2.0 * ramp + hold],
+        ..Default::default()
+    };
     for k in 0..n {
         let t = k as f64 / rate_hz;
         let effort = if t < rest {
@@ -185,7 +213,8 @@ fn simulate_mvc(
                 tonic + 0.15 * effort
             }
         });
-        let gravity = subject.gravity_moment_nm() * (q - spec.task.shank_vertical_knee_angle_rad()).sin();
+        let gravity =
+            subject.gravity_moment_nm() * (q - spec.task.shank_vertical_knee_angle_rad()).sin();
         let human = model.evaluate(&u, q, 0.0).torque_nm;
         push_sample(&mut s, model, spec, q, 0.0, 0.0, 0.0, gravity, human, u);
     }
@@ -214,12 +243,16 @@ fn push_sample(
     s.knee_velocity_rad_per_s.push(qd);
     s.knee_acceleration_rad_per_s2.push(qdd);
     s.exo_equilibrium_rad.push(spec.exo_equilibrium_rad);
-    s.exo_stiffness_nm_per_rad.push(spec.exo_stiffness_nm_per_rad);
+    s.exo_stiffness_nm_per_rad
+        .push(spec.exo_stiffness_nm_per_rad);
     s.exo_torque_nm.push(exo);
     s.gravity_torque_nm.push(gravity);
     s.human_torque_nm.push(human);
     s.model_torque_nm.push(state.torque_nm);
-    s.stiffness_trend_index_nm.push(state.stiffness_trend_index_nm);
+    s.stiffness_trend_index_nm
+        .push(state.stiffness_trend_index_nm);
     s.excitation.push(u);
-    s.activation.push(Muscle::ALL.map(|m| activation_from_excitation(u[m.index()], model.unit(m).parameters.activation_shape)));
+    s.activation.push(Muscle::ALL.map(|m| {
+        activation_from_excitation(u[m.index()], model.unit(m).parameters.activation_shape)
+    }));
 }

@@ -7,7 +7,10 @@ use emgpipe_model::{Muscle, ParameterSet, PARAMETER_NAMES, PARAMETER_SYMBOLS};
 use crate::subject::SyntheticSubject;
 use crate::trial::TrialSignals;
 
-pub fn parameters_table(subjects: &[SyntheticSubject], nominal: &ParameterSet) -> Result<RecordBatch, IoError> {
+pub fn parameters_table(
+    subjects: &[SyntheticSubject],
+    nominal: &ParameterSet,
+) -> Result<RecordBatch, IoError> {
     let nominal_parameters = nominal.parameters();
     let (mut subject, mut muscle, mut parameter, mut symbol) = (vec![], vec![], vec![], vec![]);
     let (mut nominal_values, mut true_values, mut deviation) = (vec![], vec![], vec![]);
@@ -22,7 +25,9 @@ pub fn parameters_table(subjects: &[SyntheticSubject], nominal: &ParameterSet) -
                 symbol.push(PARAMETER_SYMBOLS[k]);
                 nominal_values.push(nominal_array[k]);
                 true_values.push(true_array[k]);
-                deviation.push((nominal_array[k] != 0.0).then(|| true_array[k] / nominal_array[k] - 1.0));
+                deviation.push(
+                    (nominal_array[k] != 0.0).then(|| true_array[k] / nominal_array[k] - 1.0),
+                );
             }
         }
     }
@@ -37,21 +42,34 @@ pub fn parameters_table(subjects: &[SyntheticSubject], nominal: &ParameterSet) -
         .finish()
 }
 
-pub fn subjects_table(subjects: &[SyntheticSubject], series_stiffness_nm_per_rad: f64) -> Result<RecordBatch, IoError> {
+pub fn subjects_table(
+    subjects: &[SyntheticSubject],
+    series_stiffness_nm_per_rad: f64,
+) -> Result<RecordBatch, IoError> {
     let col = |f: fn(&SyntheticSubject) -> f64| subjects.iter().map(f).collect::<Vec<_>>();
     TableBuilder::new("ground_truth_subjects")
         .utf8("subject_id", subjects.iter().map(|s| s.id.as_str()))
         .f64("body_mass_kg", col(|s| s.body_mass_kg))
         .f64("shank_mass_kg", col(|s| s.shank_mass_kg))
-        .f64("exo_lower_segment_mass_kg", col(|s| s.exo_lower_segment_mass_kg))
+        .f64(
+            "exo_lower_segment_mass_kg",
+            col(|s| s.exo_lower_segment_mass_kg),
+        )
         .f64("com_distance_m", col(|s| s.com_distance_m))
         .f64("inertia_kg_m2", col(|s| s.inertia_kg_m2))
         .f64("damping_nm_s_per_rad", col(|s| s.damping_nm_s_per_rad))
-        .f64("series_stiffness_nm_per_rad", vec![series_stiffness_nm_per_rad; subjects.len()])
+        .f64(
+            "series_stiffness_nm_per_rad",
+            vec![series_stiffness_nm_per_rad; subjects.len()],
+        )
         .finish()
 }
 
-pub fn signals_table(subject_id: &str, trial_id: &str, s: &TrialSignals) -> Result<RecordBatch, IoError> {
+pub fn signals_table(
+    subject_id: &str,
+    trial_id: &str,
+    s: &TrialSignals,
+) -> Result<RecordBatch, IoError> {
     let n = s.len();
     let mut builder = TableBuilder::new("ground_truth_signals")
         .utf8_repeat("subject_id", subject_id, n)
@@ -60,20 +78,38 @@ pub fn signals_table(subject_id: &str, trial_id: &str, s: &TrialSignals) -> Resu
         .f64("time_s", (0..n).map(|k| k as f64 / s.rate_hz).collect())
         .f64("knee_angle_rad", s.knee_angle_rad.clone())
         .f64("knee_velocity_rad_per_s", s.knee_velocity_rad_per_s.clone())
-        .f64("knee_acceleration_rad_per_s2", s.knee_acceleration_rad_per_s2.clone())
+        .f64(
+            "knee_acceleration_rad_per_s2",
+            s.knee_acceleration_rad_per_s2.clone(),
+        )
         .f64("exo_equilibrium_rad", s.exo_equilibrium_rad.clone())
-        .f64("exo_stiffness_nm_per_rad", s.exo_stiffness_nm_per_rad.clone())
+        .f64(
+            "exo_stiffness_nm_per_rad",
+            s.exo_stiffness_nm_per_rad.clone(),
+        )
         .f64("exo_torque_nm", s.exo_torque_nm.clone())
         .f64("gravity_torque_nm", s.gravity_torque_nm.clone())
-        .f64("quasi_static_torque_nm", (0..n).map(|k| s.quasi_static_torque_nm(k)).collect())
+        .f64(
+            "quasi_static_torque_nm",
+            (0..n).map(|k| s.quasi_static_torque_nm(k)).collect(),
+        )
         .f64("human_torque_nm", s.human_torque_nm.clone())
         .f64("model_torque_nm", s.model_torque_nm.clone())
-        .f64("stiffness_trend_index_nm", s.stiffness_trend_index_nm.clone());
+        .f64(
+            "stiffness_trend_index_nm",
+            s.stiffness_trend_index_nm.clone(),
+        );
     for m in Muscle::ALL {
-        builder = builder.f64(&format!("excitation_{}", m.name()), s.excitation.iter().map(|u| u[m.index()]).collect());
+        builder = builder.f64(
+            &format!("excitation_{}", m.name()),
+            s.excitation.iter().map(|u| u[m.index()]).collect(),
+        );
     }
     for m in Muscle::ALL {
-        builder = builder.f64(&format!("activation_{}", m.name()), s.activation.iter().map(|a| a[m.index()]).collect());
+        builder = builder.f64(
+            &format!("activation_{}", m.name()),
+            s.activation.iter().map(|a| a[m.index()]).collect(),
+        );
     }
     builder.finish()
 }

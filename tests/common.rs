@@ -1,0 +1,82 @@
+//! Helpers shared by the end-to-end tests of the `emgpipe` binary.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use arrow::array::{Array, Float64Array, Int64Array, StringArray};
+use arrow::record_batch::RecordBatch;
+
+pub fn emgpipe() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_emgpipe"))
+}
+
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Runs the binary and returns stdout, failing the test with stderr on a non-zero exit.
+pub fn run_ok(args: &[&str]) -> String {
+    let output = emgpipe()
+        .args(args)
+        .current_dir(repo_root())
+        .output()
+        .expect("emgpipe runs");
+    assert!(
+        output.status.success(),
+        "emgpipe {args:?} failed ({}):\n{}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == extension) {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+pub fn read_one(path: &Path) -> RecordBatch {
+    let batches = emgpipe_io::read_parquet(path).unwrap();
+    arrow::compute::concat_batches(&batches[0].schema(), &batches).unwrap()
+}
+
+pub fn f64_column(batch: &RecordBatch, name: &str) -> Vec<f64> {
+    let a = batch
+        .column_by_name(name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    a.as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap_or(f64::NAN))
+        .collect()
+}
+
+pub fn i64_column(batch: &RecordBatch, name: &str) -> Vec<i64> {
+    let a = batch.column_by_name(name).unwrap();
+    a.as_any()
+        .downcast_ref::<Int64Array>()
+        .unwrap()
+        .values()
+        .to_vec()
+}
+
+pub fn str_column(batch: &RecordBatch, name: &str) -> Vec<String> {
+    let a = batch.column_by_name(name).unwrap();
+    let s = a.as_any().downcast_ref::<StringArray>().unwrap();
+    (0..s.len()).map(|i| s.value(i).to_string()).collect()
+}

@@ -1,0 +1,73 @@
+//! Every Parquet file the binary writes matches the schema file of its table, column for
+//! column, and carries provenance.
+
+mod common;
+use common::*;
+
+#[test]
+fn every_written_table_matches_its_schema_file_and_has_provenance() {
+    let dir = tempfile::tempdir().unwrap();
+    let cohort = dir.path().join("cohort");
+    let out = dir.path().join("out");
+    run_ok(&[
+        "simulate",
+        "--subjects",
+        "1",
+        "--seed",
+        "7",
+        "--out",
+        cohort.to_str().unwrap(),
+    ]);
+    run_ok(&[
+        "run",
+        "--dataset",
+        cohort.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let mut files = files_with_extension(&cohort, "parquet");
+    files.extend(files_with_extension(&out, "parquet"));
+    let mut tables_seen = std::collections::BTreeSet::new();
+    for path in &files {
+        let metadata: std::collections::HashMap<_, _> = emgpipe_io::read_parquet_metadata(path)
+            .unwrap()
+            .into_iter()
+            .collect();
+        let table = metadata
+            .get("emgpipe.table")
+            .unwrap_or_else(|| panic!("{} names no table", path.display()));
+        for key in [
+            "emgpipe.version",
+            "emgpipe.config",
+            "emgpipe.inputs",
+            "emgpipe.stage",
+        ] {
+            assert!(metadata.contains_key(key), "{} lacks {key}", path.display());
+        }
+        let expected = emgpipe_io::arrow_schema(table);
+        let batch = read_one(path);
+        let actual = batch.schema();
+        assert_eq!(
+            actual.fields().len(),
+            expected.fields().len(),
+            "{}",
+            path.display()
+        );
+        for (a, e) in actual.fields().iter().zip(expected.fields()) {
+            assert_eq!(
+                (a.name(), a.data_type(), a.is_nullable()),
+                (e.name(), e.data_type(), e.is_nullable()),
+                "{}: column differs from schemas/{table}.json",
+                path.display()
+            );
+        }
+        tables_seen.insert(table.clone());
+    }
+    // Every schema file is exercised by some writer.
+    for (name, _) in emgpipe_io::schema::SCHEMA_FILES {
+        assert!(
+            tables_seen.contains(*name),
+            "no output of table {name} was checked"
+        );
+    }
+}

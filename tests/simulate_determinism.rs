@@ -1,0 +1,89 @@
+//! `emgpipe simulate` is a pure function of its arguments, and the committed sample is exactly
+//! what the generator makes.
+
+mod common;
+use common::*;
+
+fn tree_bytes(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    let mut files = files_with_extension(dir, "mcap");
+    files.extend(files_with_extension(dir, "parquet"));
+    files.extend(files_with_extension(dir, "toml"));
+    files.sort();
+    files
+        .into_iter()
+        .map(|p| {
+            (
+                p.strip_prefix(dir).unwrap().to_path_buf(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_gives_byte_identical_outputs_and_another_seed_does_not() {
+    // The dataset is named after its folder, so each run writes a folder of the same name.
+    let run = |seed: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cohort");
+        run_ok(&[
+            "simulate",
+            "--subjects",
+            "1",
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        tree_bytes(&out)
+    };
+    let a = run("11");
+    let b = run("11");
+    let c = run("12");
+    assert_eq!(
+        a.len(),
+        42 + 2 + 42 + 1,
+        "42 MCAP files, 2 truth tables, 42 truth signal files, 1 manifest"
+    );
+    assert!(a == b, "two runs with the same seed differ");
+    let differing = a.iter().zip(&c).filter(|(x, y)| x.1 != y.1).count();
+    assert!(
+        differing > 80,
+        "only {differing} files changed with the seed"
+    );
+}
+
+#[test]
+fn the_committed_sample_is_reproduced_by_its_documented_command() {
+    let sample = repo_root().join("datasets/sample");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sample");
+    // The command datasets/README.md gives for the sample.
+    run_ok(&[
+        "simulate",
+        "--subjects",
+        "2",
+        "--seed",
+        "2015",
+        "--no-truth-signals",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let regenerated = tree_bytes(&out);
+    let committed = tree_bytes(&sample);
+    let names =
+        |t: &[(std::path::PathBuf, Vec<u8>)]| t.iter().map(|x| x.0.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&regenerated), names(&committed));
+    for ((path, new), (_, old)) in regenerated.iter().zip(&committed) {
+        if path.file_name().unwrap() == "manifest.toml" {
+            // The dataset name comes from the output folder name, which is the same here.
+            assert_eq!(String::from_utf8_lossy(new), String::from_utf8_lossy(old));
+        } else {
+            assert!(
+                new == old,
+                "{} differs from the committed sample",
+                path.display()
+            );
+        }
+    }
+}
