@@ -64,6 +64,9 @@ pub enum IngestProgress {
     TrialDone,
 }
 
+/// A trial's source digest (when the file could be read) and its sample counts or the reason it failed.
+type TrialOutcome = (Option<String>, Result<(usize, usize), String>);
+
 /// Hive-style location of a per-trial table: `<out>/<table>/subject=<id>/trial=<id>.parquet`.
 pub fn trial_table_path(out_dir: &Path, table: &str, subject_id: &str, trial_id: &str) -> PathBuf {
     out_dir
@@ -91,7 +94,7 @@ pub fn ingest_dataset(
         trials: manifest.trials.len(),
     });
     let config = serde_json::json!({ "dataset": manifest.dataset.name, "time_source": manifest.mcap.as_ref().map(|m| m.time_source) });
-    let results: Vec<(Option<String>, Result<(usize, usize), String>)> = manifest
+    let results: Vec<TrialOutcome> = manifest
         .trials
         .par_iter()
         .map(|trial| {

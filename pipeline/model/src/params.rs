@@ -48,6 +48,11 @@ pub struct ParameterSet {
     pub muscle: Vec<MuscleRecord>,
 }
 
+/// Finite and above zero (NaN fails).
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
 impl ParameterSet {
     pub fn gait2392() -> Self {
         Self::from_toml(GAIT2392_TOML, "built-in gait2392")
@@ -80,12 +85,12 @@ impl ParameterSet {
         }
         for r in &set.muscle {
             let name = r.muscle.name();
-            if !(r.max_isometric_force_n > 0.0) {
+            if !positive(r.max_isometric_force_n) {
                 return Err(invalid(format!(
                     "{name}: max_isometric_force_n must be > 0"
                 )));
             }
-            if !(r.optimal_fiber_length_m > 0.0) || !(r.tendon_slack_length_m > 0.0) {
+            if !positive(r.optimal_fiber_length_m) || !positive(r.tendon_slack_length_m) {
                 return Err(invalid(format!(
                     "{name}: fiber and tendon slack lengths must be > 0"
                 )));

@@ -170,9 +170,11 @@ pub fn synthesize(
         });
         for c in 0..6 {
             let mut v = own[c];
-            for j in 0..6 {
-                v += channels.crosstalk[c][j] * own[j];
-            }
+            v += channels.crosstalk[c]
+                .iter()
+                .zip(&own)
+                .map(|(k, x)| k * x)
+                .sum::<f64>();
             let omega = std::f64::consts::TAU * channels.mains_hz * t + channels.hum_phase_rad[c];
             v += channels.hum_amplitude_v[c] * (omega.sin() + 0.3 * (3.0 * omega).sin());
             for &(t0, amplitude, frequency, decay) in &artifacts[c] {

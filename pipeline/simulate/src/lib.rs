@@ -75,7 +75,7 @@ impl EncodingChoice {
         match self {
             EncodingChoice::Cdr => MessageEncoding::Cdr,
             EncodingChoice::Json => MessageEncoding::Json,
-            EncodingChoice::Alternate if index % 2 == 0 => MessageEncoding::Cdr,
+            EncodingChoice::Alternate if index.is_multiple_of(2) => MessageEncoding::Cdr,
             EncodingChoice::Alternate => MessageEncoding::Json,
         }
     }
