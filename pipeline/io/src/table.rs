@@ -119,3 +119,66 @@ impl TableBuilder {
         RecordBatch::try_new(self.schema.clone(), arrays).map_err(|e| drift(e.to_string()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn encoder(time_name: &str) -> TableBuilder {
+        TableBuilder::new("raw_encoder")
+            .utf8_repeat("subject_id", "S", 1)
+            .utf8_repeat("trial_id", "T", 1)
+            .i64("sample_index", vec![0])
+            .f64(time_name, vec![0.0])
+            .opt_f64("knee_angle_rad", vec![Some(0.0)])
+            .opt_f64("motor_position_rad", vec![None])
+    }
+
+    #[test]
+    fn a_complete_table_matches_its_schema() {
+        let batch = encoder("time_s")
+            .opt_f64("spring_deflection_rad", vec![None])
+            .finish()
+            .unwrap();
+        assert_eq!(batch.schema(), arrow_schema("raw_encoder"));
+    }
+
+    #[test]
+    fn drift_is_refused_with_the_column_named() {
+        let missing = encoder("time_s").finish().unwrap_err().to_string();
+        assert!(
+            missing.contains("raw_encoder") && missing.contains("spring_deflection_rad"),
+            "{missing}"
+        );
+        let renamed = encoder("t")
+            .opt_f64("spring_deflection_rad", vec![None])
+            .finish()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            renamed.contains("column t where the schema has time_s"),
+            "{renamed}"
+        );
+        let retyped = encoder("time_s")
+            .i64("spring_deflection_rad", vec![1])
+            .finish()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            retyped.contains("spring_deflection_rad is Int64"),
+            "{retyped}"
+        );
+        let nulls = TableBuilder::new("raw_encoder")
+            .opt_utf8("subject_id", vec![None::<&str>])
+            .utf8_repeat("trial_id", "T", 1)
+            .i64("sample_index", vec![0])
+            .f64("time_s", vec![0.0])
+            .opt_f64("knee_angle_rad", vec![None])
+            .opt_f64("motor_position_rad", vec![None])
+            .opt_f64("spring_deflection_rad", vec![None])
+            .finish()
+            .unwrap_err()
+            .to_string();
+        assert!(nulls.contains("subject_id has nulls"), "{nulls}");
+    }
+}

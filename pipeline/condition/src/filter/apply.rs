@@ -1,0 +1,85 @@
+//! Applying second-order sections: causal (`sosfilt`) and zero-phase (`sosfiltfilt`).
+
+use super::{FilterError, Sos};
+
+/// Filters `x` through the cascade in place (direct form II transposed, as scipy's `sosfilt`),
+/// starting from and updating the per-section state `zi`.
+pub fn sosfilt(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
+    assert_eq!(sos.len(), zi.len(), "one state pair per section");
+    // Section-major: each section streams over the whole signal, which keeps its five
+    // coefficients and two states in registers.
+    for (s, state) in sos.iter().zip(zi.iter_mut()) {
+        let [b0, b1, b2, _, a1, a2] = *s;
+        let [mut z0, mut z1] = *state;
+        for v in x.iter_mut() {
+            let input = *v;
+            let y = b0 * input + z0;
+            z0 = b1 * input - a1 * y + z1;
+            z1 = b2 * input - a2 * y;
+            *v = y;
+        }
+        *state = [z0, z1];
+    }
+}
+
+/// Steady-state initial conditions for a unit step, as `scipy.signal.sosfilt_zi`: each section's
+/// `lfilter_zi`, scaled by the DC gain of the sections before it.
+pub fn sosfilt_zi(sos: &Sos) -> Vec<[f64; 2]> {
+    let mut scale = 1.0;
+    sos.iter()
+        .map(|s| {
+            let [b0, b1, b2, a0, a1, a2] = *s;
+            let (b0, b1, b2, a1, a2) = (b0 / a0, b1 / a0, b2 / a0, a1 / a0, a2 / a0);
+            // (I − Aᵀ)·zi = b[1:] − a[1:]·b0 for the companion matrix A of a, solved in closed form.
+            let r0 = b1 - a1 * b0;
+            let r1 = b2 - a2 * b0;
+            let zi0 = (r0 + r1) / (1.0 + a1 + a2);
+            let zi1 = r1 - a2 * zi0;
+            let out = [scale * zi0, scale * zi1];
+            scale *= (s[0] + s[1] + s[2]) / (s[3] + s[4] + s[5]);
+            out
+        })
+        .collect()
+}
+
+/// scipy's default `padlen` for `sosfiltfilt`: 3 × (2·sections + 1 − the number of trailing
+/// zero coefficients shared by numerator and denominator, i.e. first-order sections).
+pub fn sosfiltfilt_padlen(sos: &Sos) -> usize {
+    let ntaps = 2 * sos.len() + 1;
+    let b2_zero = sos.iter().filter(|s| s[2] == 0.0).count();
+    let a2_zero = sos.iter().filter(|s| s[5] == 0.0).count();
+    3 * (ntaps - b2_zero.min(a2_zero))
+}
+
+/// Zero-phase filtering as `scipy.signal.sosfiltfilt(sos, x, padtype='odd', padlen=padlen)`:
+/// odd extension by `padlen` samples at both ends (scipy's default when `None`), a forward pass
+/// from the steady state of the first sample, a backward pass from the steady state of the last
+/// output, and the extension cut off again.
+pub fn sosfiltfilt(sos: &Sos, x: &[f64], padlen: Option<usize>) -> Result<Vec<f64>, FilterError> {
+    let edge = padlen.unwrap_or_else(|| sosfiltfilt_padlen(sos));
+    let n = x.len();
+    if n <= edge {
+        return Err(FilterError::TooShort {
+            len: n,
+            padlen: edge,
+        });
+    }
+    let mut ext = Vec::with_capacity(n + 2 * edge);
+    if edge > 0 {
+        let (first, last) = (x[0], x[n - 1]);
+        ext.extend((1..=edge).rev().map(|i| 2.0 * first - x[i]));
+        ext.extend_from_slice(x);
+        ext.extend((1..=edge).map(|i| 2.0 * last - x[n - 1 - i]));
+    } else {
+        ext.extend_from_slice(x);
+    }
+    let zi = sosfilt_zi(sos);
+    let mut state: Vec<[f64; 2]> = zi.iter().map(|z| [z[0] * ext[0], z[1] * ext[0]]).collect();
+    sosfilt(sos, &mut ext, &mut state);
+    ext.reverse();
+    let start = ext[0];
+    let mut state: Vec<[f64; 2]> = zi.iter().map(|z| [z[0] * start, z[1] * start]).collect();
+    sosfilt(sos, &mut ext, &mut state);
+    ext.reverse();
+    Ok(ext[edge..edge + n].to_vec())
+}

@@ -1,0 +1,29 @@
+//! IIR filter design and zero-phase application, numerically equal to `scipy.signal`
+//! (`butter(..., output='sos')`, `iirnotch`, `sosfilt`, `sosfilt_zi`, `sosfiltfilt`).
+//!
+//! Written here rather than taken from a crate because the pipeline's contract is agreement with
+//! scipy to 1e-9 (the tests compare against vectors scipy produced), which needs scipy's exact
+//! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
+//! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
+//! conditions of `sosfilt_zi`.
+
+mod apply;
+mod design;
+
+pub use apply::{sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_padlen};
+pub use design::{butter, iirnotch, Band};
+
+/// Second-order sections `[b0, b1, b2, a0, a1, a2]` with `a0 = 1`, applied in order.
+pub type Sos = Vec<[f64; 6]>;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FilterError {
+    #[error("filter order must be at least 1")]
+    Order,
+    #[error("critical frequencies must satisfy 0 < f < fs/2 = {nyquist_hz} Hz (and low < high); got {given}")]
+    Frequency { given: String, nyquist_hz: f64 },
+    #[error("notch quality factor must be positive, got {0}")]
+    Quality(f64),
+    #[error("a signal of {len} samples is too short for zero-phase filtering with padlen {padlen} (it needs more than padlen samples)")]
+    TooShort { len: usize, padlen: usize },
+}
