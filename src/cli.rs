@@ -82,9 +82,24 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Filter, rectify, envelope and normalize the EMG; derive knee kinematics and the torques of
+    /// paper 000 Eq. 12-13, all on the encoder clock.
+    ///
+    /// Reads <root>/ingest, writes <root>/condition/conditioned/subject=<id>/trial=<id>.parquet and
+    /// <root>/condition/normalization.parquet. Chain: DC removal, 20-450 Hz 4th-order band-pass,
+    /// 50 Hz (manifest mains) notch and 3rd harmonic, full-wave rectification, 6 Hz 4th-order
+    /// low-pass, all zero-phase; normalization by each group's MVC trial.
+    #[command(verbatim_doc_comment)]
+    Condition {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root holding ingest/ (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The main job: every stage that exists, in order, on one dataset.
     ///
-    /// Today: ingest. Conditioning, calibration, validation and replay join as they land.
+    /// Today: ingest, condition. Calibration, validation and replay join as they land.
     /// Outputs go to <out>/<stage>/.
     #[command(verbatim_doc_comment)]
     Run {
@@ -138,6 +153,7 @@ pub fn main() -> ExitCode {
             no_truth_signals,
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
         Command::Ingest { dataset, out } => ingest_command(&dataset, out, None),
+        Command::Condition { dataset, out } => condition_command(&dataset, out),
         Command::Run { dataset, out } => run(&dataset, out),
     };
     match result {
@@ -263,7 +279,43 @@ fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
         manifest.trials.len(),
         root.display()
     );
-    let code = ingest_command(dataset, None, Some(&root))?;
-    println!("stages not built yet: condition, calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
-    Ok(code)
+    let ingest = ingest_command(dataset, None, Some(&root))?;
+    let condition = condition_command(dataset, Some(root.clone()))?;
+    println!("stages not built yet: calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
+    Ok(if ingest == ExitCode::SUCCESS {
+        condition
+    } else {
+        ingest
+    })
+}
+
+fn condition_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let config = emgpipe_condition::ConditionConfig::default();
+    let started = Instant::now();
+    let progress = bar(manifest.trials.len() as u64, "condition");
+    let summary = emgpipe_condition::condition_dataset(
+        &manifest,
+        &root.join("ingest"),
+        &root.join("condition"),
+        &config,
+        &|| progress.inc(1),
+    )
+    .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
+    progress.finish_and_clear();
+    println!(
+        "condition: {} trials in {:.1} s\n  tables: {}",
+        summary.conditioned,
+        started.elapsed().as_secs_f64(),
+        summary.out_dir.display()
+    );
+    if summary.rejected.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("  rejected {} trials:", summary.rejected.len());
+    for r in &summary.rejected {
+        println!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
+    }
+    Ok(ExitCode::from(2))
 }

@@ -82,3 +82,79 @@ impl RawTrial {
             .finish()
     }
 }
+
+fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| format!("missing column {name}"))?
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| format!("column {name} has the wrong type"))
+}
+
+impl RawTrial {
+    /// Rebuilds a trial from its `raw_emg` and `raw_encoder` tables (as [`Self::emg_table`] and
+    /// [`Self::encoder_table`] write them: channel-major EMG).
+    pub fn from_tables(
+        emg: &RecordBatch,
+        encoder: &RecordBatch,
+        emg_rate_hz: f64,
+        encoder_rate_hz: f64,
+    ) -> Result<Self, String> {
+        use arrow::array::{Array, Float64Array, Int64Array, StringArray};
+        let subject = column::<StringArray>(encoder, "subject_id")?;
+        let trial = column::<StringArray>(encoder, "trial_id")?;
+        if subject.is_empty() {
+            return Err("empty raw_encoder table".into());
+        }
+        let mut raw = RawTrial {
+            subject_id: subject.value(0).to_string(),
+            trial_id: trial.value(0).to_string(),
+            ..RawTrial::default()
+        };
+        let opt = |name: &str| -> Result<Vec<Option<f64>>, String> {
+            Ok(column::<Float64Array>(encoder, name)?.iter().collect())
+        };
+        raw.encoder = RawEncoder {
+            rate_hz: encoder_rate_hz,
+            sample_index: column::<Int64Array>(encoder, "sample_index")?
+                .values()
+                .to_vec(),
+            time_s: column::<Float64Array>(encoder, "time_s")?.values().to_vec(),
+            knee_angle_rad: opt("knee_angle_rad")?,
+            motor_position_rad: opt("motor_position_rad")?,
+            spring_deflection_rad: opt("spring_deflection_rad")?,
+        };
+        let channel = column::<StringArray>(emg, "channel")?;
+        let muscle = column::<StringArray>(emg, "muscle")?;
+        let index = column::<Int64Array>(emg, "sample_index")?.values();
+        let time = column::<Float64Array>(emg, "time_s")?.values();
+        let value = column::<Float64Array>(emg, "value_v")?.values();
+        raw.emg.rate_hz = emg_rate_hz;
+        let mut start = 0;
+        while start < channel.len() {
+            let name = channel.value(start);
+            let mut end = start;
+            while end < channel.len() && channel.value(end) == name {
+                end += 1;
+            }
+            if raw.emg.channels.is_empty() {
+                raw.emg.sample_index = index[start..end].to_vec();
+                raw.emg.time_s = time[start..end].to_vec();
+            } else if end - start != raw.emg.time_s.len() {
+                return Err(format!(
+                    "channel {name} has {} samples, the first channel {}",
+                    end - start,
+                    raw.emg.time_s.len()
+                ));
+            }
+            raw.emg.channels.push(name.to_string());
+            raw.emg
+                .muscles
+                .push((!muscle.is_null(start)).then(|| muscle.value(start).to_string()));
+            raw.emg.values_v.push(value[start..end].to_vec());
+            start = end;
+        }
+        Ok(raw)
+    }
+}

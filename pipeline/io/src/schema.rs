@@ -46,6 +46,8 @@ schema_files!(
     "ground_truth_parameters",
     "ground_truth_subjects",
     "ground_truth_signals",
+    "conditioned",
+    "normalization",
 );
 
 fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {

@@ -138,11 +138,15 @@ impl KneeMotion {
         } else {
             (self.start_rad, 0.0, 0.0)
         };
-        // Sway enters through the window w(t) = 1 − exp(−(t/τ)²) so the trial starts at rest.
+        // Sway enters through the window w(t) = 1 − exp(−(t/τ)⁴), whose value and first two
+        // derivatives vanish at t = 0, so the trial starts at rest in angle, velocity and
+        // acceleration.
         let tau = self.rest_s.max(0.2);
-        let w = 1.0 - (-(t / tau).powi(2)).exp();
-        let dw = 2.0 * t / (tau * tau) * (-(t / tau).powi(2)).exp();
-        let ddw = (2.0 / (tau * tau) - 4.0 * t * t / tau.powi(4)) * (-(t / tau).powi(2)).exp();
+        let x = t / tau;
+        let e = (-x.powi(4)).exp();
+        let w = 1.0 - e;
+        let dw = 4.0 * x.powi(3) / tau * e;
+        let ddw = e * (12.0 * x * x - 16.0 * x.powi(6)) / (tau * tau);
         for &(amplitude, frequency, phase) in &self.sway {
             let omega = 2.0 * std::f64::consts::PI * frequency;
             let s = amplitude * (omega * t + phase).sin();

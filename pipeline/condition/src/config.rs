@@ -1,0 +1,95 @@
+//! The conditioning chain's configuration; it is written into every output's metadata.
+
+use serde::{Deserialize, Serialize};
+
+/// EMG band-pass, applied zero-phase (so the effective order doubles).
+///
+/// Default 20–450 Hz, 4th order: SENIAM and ISEK put the useful surface-EMG band at about
+/// 10/20–450/500 Hz, and De Luca et al. (2010, J. Biomech. 43:1573) found a 20 Hz corner the best
+/// trade-off between motion-artifact removal and EMG power lost. Paper 000 §2.1 only says
+/// "high-pass"; paper 001 §7 uses 10–500 Hz.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BandPass {
+    pub low_hz: f64,
+    pub high_hz: f64,
+    pub order: usize,
+}
+
+/// Mains notch at the manifest's mains frequency and the listed harmonics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Notch {
+    pub quality: f64,
+    /// Multiples of the mains frequency to remove (1 = fundamental).
+    pub harmonics: Vec<u32>,
+}
+
+/// How the rectified EMG becomes an envelope.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum Envelope {
+    /// Zero-phase Butterworth low-pass of the rectified signal (linear envelope).
+    LowPass { cutoff_hz: f64, order: usize },
+    /// Moving RMS over the last `window_samples` samples (paper 001 Eq. 45, N = 100); causal,
+    /// so it lags by about half a window.
+    MovingRms { window_samples: usize },
+}
+
+/// What each muscle's envelope is divided by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Normalization {
+    /// Peak envelope in the subject's MVC trial of the muscle's group (falls back to the peak
+    /// over all the subject's trials when the dataset has no MVC trial).
+    Mvc,
+    /// Peak envelope over all of the subject's trials.
+    PeakOverTrials,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConditionConfig {
+    /// Subtract each segment's mean before filtering (shortens the filter's start-up transient).
+    pub remove_dc: bool,
+    pub band_pass: BandPass,
+    pub notch: Option<Notch>,
+    pub envelope: Envelope,
+    pub normalization: Normalization,
+    /// Length of the window whose highest mean envelope is the normalization divisor.
+    pub normalization_window_s: f64,
+    /// Gaps in the encoder stream up to this long are interpolated; longer ones reject the trial.
+    pub max_interpolated_gap_s: f64,
+    /// Zero-phase low-pass applied to the knee angle before differentiation.
+    pub kinematics_cutoff_hz: f64,
+    /// J and D of Eq. 12; when both are `None` the torque is Eq. 13 (quasi-static).
+    pub inertia_kg_m2: Option<f64>,
+    pub damping_nm_s_per_rad: Option<f64>,
+}
+
+impl Default for ConditionConfig {
+    fn default() -> Self {
+        Self {
+            remove_dc: true,
+            band_pass: BandPass {
+                low_hz: 20.0,
+                high_hz: 450.0,
+                order: 4,
+            },
+            notch: Some(Notch {
+                quality: 30.0,
+                harmonics: vec![1, 3],
+            }),
+            envelope: Envelope::LowPass {
+                cutoff_hz: 6.0,
+                order: 4,
+            },
+            normalization: Normalization::Mvc,
+            normalization_window_s: 0.5,
+            max_interpolated_gap_s: 0.05,
+            kinematics_cutoff_hz: 10.0,
+            inertia_kg_m2: None,
+            damping_nm_s_per_rad: None,
+        }
+    }
+}

@@ -1,0 +1,57 @@
+//! The condition stage's tables (`conditioned`, `normalization`).
+
+use arrow::record_batch::RecordBatch;
+use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_model::Muscle;
+
+use crate::normalize::Divisor;
+use crate::trial::ConditionedTrial;
+
+pub fn conditioned_table(
+    t: &ConditionedTrial,
+    divisors: &[Divisor],
+) -> Result<RecordBatch, IoError> {
+    let n = t.time_s.len();
+    let optional = |v: &Option<Vec<f64>>| match v {
+        Some(v) => v.iter().map(|x| Some(*x)).collect(),
+        None => vec![None; n],
+    };
+    let mut b = TableBuilder::new("conditioned")
+        .utf8_repeat("subject_id", &t.subject_id, n)
+        .utf8_repeat("trial_id", &t.trial_id, n)
+        .i64("sample_index", t.sample_index.clone())
+        .f64("time_s", t.time_s.clone())
+        .bool("interpolated", t.interpolated.clone())
+        .f64("knee_angle_rad", t.knee_angle_rad.clone())
+        .f64("knee_velocity_rad_per_s", t.knee_velocity_rad_per_s.clone())
+        .f64(
+            "knee_acceleration_rad_per_s2",
+            t.knee_acceleration_rad_per_s2.clone(),
+        )
+        .opt_f64("exo_torque_nm", optional(&t.exo_torque_nm))
+        .opt_f64("gravity_torque_nm", optional(&t.gravity_torque_nm))
+        .opt_f64("human_torque_nm", optional(&t.human_torque_nm));
+    for m in Muscle::ALL {
+        let divisor = divisors.iter().find(|d| d.muscle == m).map(|d| d.divisor_v);
+        let column = match (&t.envelope_v[m.index()], divisor) {
+            (Some(env), Some(d)) => env.iter().map(|v| Some(v / d)).collect(),
+            _ => vec![None; n],
+        };
+        b = b.opt_f64(&format!("emg_{}", m.name()), column);
+    }
+    b.finish()
+}
+
+pub fn normalization_table(divisors: &[Divisor]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("normalization")
+        .utf8("subject_id", divisors.iter().map(|d| d.subject_id.as_str()))
+        .utf8("muscle", divisors.iter().map(|d| d.muscle.name()))
+        .utf8("channel", divisors.iter().map(|d| d.channel.as_str()))
+        .utf8("method", divisors.iter().map(|d| d.method))
+        .f64("divisor_v", divisors.iter().map(|d| d.divisor_v).collect())
+        .utf8(
+            "source_trial",
+            divisors.iter().map(|d| d.source_trial.as_str()),
+        )
+        .finish()
+}

@@ -1,0 +1,318 @@
+//! One trial from raw samples to model inputs on the encoder clock: envelopes, knee
+//! kinematics, and the measured human torque of paper 000 Eq. 12–13.
+
+use emgpipe_ingest::RawTrial;
+use emgpipe_io::manifest::{Sensors, Subject, Trial};
+use emgpipe_model::Muscle;
+
+use crate::config::ConditionConfig;
+use crate::emg::{contiguous_runs, EmgChain};
+use crate::filter::{butter, sosfiltfilt, Band, FilterError};
+
+const GRAVITY_M_PER_S2: f64 = 9.81;
+
+/// A conditioned trial before normalization: envelopes are still in volts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConditionedTrial {
+    pub subject_id: String,
+    pub trial_id: String,
+    pub task: String,
+    pub rate_hz: f64,
+    /// The full encoder grid from the first logged sample; dropped samples are filled.
+    pub sample_index: Vec<i64>,
+    pub time_s: Vec<f64>,
+    /// The sample was filled by interpolation (an encoder or EMG gap).
+    pub interpolated: Vec<bool>,
+    pub knee_angle_rad: Vec<f64>,
+    pub knee_velocity_rad_per_s: Vec<f64>,
+    pub knee_acceleration_rad_per_s2: Vec<f64>,
+    /// τ_e = K_s·θ_s; `None` without a spring encoder or K_s.
+    pub exo_torque_nm: Option<Vec<f64>>,
+    /// τ_g of Eq. 13; `None` without anthropometrics or posture.
+    pub gravity_torque_nm: Option<Vec<f64>>,
+    /// τ̂_h of Eq. 13 (or Eq. 12 when J and D are configured); `None` when either part is missing.
+    pub human_torque_nm: Option<Vec<f64>>,
+    /// Envelope of each model muscle [V], `None` for muscles without a channel.
+    pub envelope_v: [Option<Vec<f64>>; 6],
+    /// The channel each envelope came from.
+    pub envelope_channel: [Option<String>; 6],
+}
+
+/// Linear fill of the encoder grid; refuses gaps longer than `max_gap` samples.
+fn fill_grid(
+    index: &[i64],
+    values: &[Option<f64>],
+    max_gap: i64,
+    what: &str,
+    rate_hz: f64,
+) -> Result<(Vec<f64>, Vec<bool>), String> {
+    let points: Vec<(i64, f64)> = index
+        .iter()
+        .zip(values)
+        .filter_map(|(i, v)| v.filter(|x| x.is_finite()).map(|x| (*i, x)))
+        .collect();
+    let (first, last) = match (points.first(), points.last()) {
+        (Some(f), Some(l)) => (f.0, l.0),
+        _ => return Err(format!("no finite {what} samples")),
+    };
+    let mut out = Vec::with_capacity((last - first + 1) as usize);
+    let mut filled = Vec::with_capacity(out.capacity());
+    for pair in points.windows(2) {
+        let ((i0, v0), (i1, v1)) = (pair[0], pair[1]);
+        if i1 <= i0 {
+            return Err(format!(
+                "{what}: sample index {i1} after {i0} (not increasing)"
+            ));
+        }
+        if i1 - i0 > max_gap + 1 {
+            return Err(format!(
+                "{what}: gap of {} samples ({:.3} s) after sample {i0} (t = {:.3} s) exceeds the {:.3} s interpolation limit",
+                i1 - i0 - 1,
+                (i1 - i0 - 1) as f64 / rate_hz,
+                (i0 - first) as f64 / rate_hz,
+                max_gap as f64 / rate_hz
+            ));
+        }
+        for k in i0..i1 {
+            let w = (k - i0) as f64 / (i1 - i0) as f64;
+            out.push(v0 + w * (v1 - v0));
+            filled.push(k != i0);
+        }
+    }
+    out.push(points.last().unwrap().1);
+    filled.push(false);
+    Ok((out, filled))
+}
+
+/// Central differences (one-sided at the ends), as `numpy.gradient`.
+fn gradient(x: &[f64], dt: f64) -> Vec<f64> {
+    let n = x.len();
+    if n < 2 {
+        return vec![0.0; n];
+    }
+    (0..n)
+        .map(|k| match k {
+            0 => (x[1] - x[0]) / dt,
+            k if k == n - 1 => (x[n - 1] - x[n - 2]) / dt,
+            k => (x[k + 1] - x[k - 1]) / (2.0 * dt),
+        })
+        .collect()
+}
+
+/// Conditions one raw trial. Errors name what is wrong and where.
+pub fn condition_trial(
+    raw: &RawTrial,
+    trial: &Trial,
+    subject: Option<&Subject>,
+    sensors: &Sensors,
+    config: &ConditionConfig,
+) -> Result<ConditionedTrial, String> {
+    let enc = &raw.encoder;
+    let rate = enc.rate_hz;
+    if enc.sample_index.is_empty() {
+        return Err("no encoder samples".into());
+    }
+    let max_gap = (config.max_interpolated_gap_s * rate).floor() as i64;
+    let (knee, mut interpolated) = fill_grid(
+        &enc.sample_index,
+        &enc.knee_angle_rad,
+        max_gap,
+        "knee angle",
+        rate,
+    )?;
+    let first_index = enc.sample_index[0];
+    let n = knee.len();
+    let sample_index: Vec<i64> = (0..n as i64).map(|k| k + first_index).collect();
+    let t0 = enc.time_s[0];
+    let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
+
+    let smoother =
+        butter(2, Band::Lowpass(config.kinematics_cutoff_hz), rate).map_err(|e| e.to_string())?;
+    let smoothed = sosfiltfilt(&smoother, &knee, None).map_err(|e| format!("knee angle: {e}"))?;
+    let velocity = gradient(&smoothed, 1.0 / rate);
+    let acceleration = gradient(&velocity, 1.0 / rate);
+
+    let exo_torque_nm = match (
+        sensors.series_stiffness_nm_per_rad,
+        enc.spring_deflection_rad.iter().any(|v| v.is_some()),
+    ) {
+        (Some(k_s), true) => {
+            let (spring, gaps) = fill_grid(
+                &enc.sample_index,
+                &enc.spring_deflection_rad,
+                max_gap,
+                "spring deflection",
+                rate,
+            )?;
+            if spring.len() != n {
+                return Err("spring deflection and knee angle cover different samples".into());
+            }
+            interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
+            Some(spring.iter().map(|s| k_s * s).collect::<Vec<_>>())
+        }
+        _ => None,
+    };
+    let gravity_moment = subject.and_then(|s| {
+        match (
+            s.shank_mass_kg,
+            s.exo_lower_segment_mass_kg,
+            s.com_distance_m,
+        ) {
+            (Some(m_sh), Some(m_seg), Some(l)) => Some((m_sh + m_seg) * GRAVITY_M_PER_S2 * l),
+            _ => None,
+        }
+    });
+    let gravity_torque_nm = match (gravity_moment, trial.shank_vertical_knee_angle_deg) {
+        // Eq. 13 with the sine of the shank's angle from the vertical (0 standing, π/2 seated).
+        (Some(m), Some(vertical_deg)) => Some(
+            knee.iter()
+                .map(|q| m * (q - vertical_deg.to_radians()).sin())
+                .collect::<Vec<_>>(),
+        ),
+        _ => None,
+    };
+    let human_torque_nm = match (&exo_torque_nm, &gravity_torque_nm) {
+        (Some(e), Some(g)) => Some(
+            (0..n)
+                .map(|k| {
+                    // Eq. 12's inertial and damping terms when configured, else Eq. 13.
+                    let dynamic = config.inertia_kg_m2.unwrap_or(0.0) * acceleration[k]
+                        + config.damping_nm_s_per_rad.unwrap_or(0.0) * velocity[k];
+                    e[k] + g[k] + dynamic
+                })
+                .collect(),
+        ),
+        _ => None,
+    };
+
+    let chain =
+        EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz).map_err(|e| e.to_string())?;
+    let mut envelope_v: [Option<Vec<f64>>; 6] = Default::default();
+    let mut envelope_channel: [Option<String>; 6] = Default::default();
+    let runs = contiguous_runs(&raw.emg.sample_index);
+    for (c, name) in raw.emg.channels.iter().enumerate() {
+        let Some(muscle) = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name) else {
+            continue;
+        };
+        let mut times = Vec::with_capacity(raw.emg.time_s.len());
+        let mut values = Vec::with_capacity(raw.emg.time_s.len());
+        for &(a, b) in &runs {
+            let segment = &raw.emg.values_v[c][a..b];
+            if let Some(bad) = segment.iter().position(|v| !v.is_finite()) {
+                return Err(format!(
+                    "EMG channel {name}: non-finite value at t = {:.4} s",
+                    raw.emg.time_s[a + bad]
+                ));
+            }
+            let env = match chain.envelope(segment) {
+                Ok(env) => env,
+                // A fragment between two dropped blocks is too short to filter; it joins the gap,
+                // which the interpolation limit below then judges.
+                Err(FilterError::TooShort { .. }) => continue,
+                Err(e) => {
+                    return Err(format!(
+                        "EMG channel {name}, segment at t = {:.3} s: {e}",
+                        raw.emg.time_s[a]
+                    ))
+                }
+            };
+            times.extend_from_slice(&raw.emg.time_s[a..b]);
+            values.extend(env);
+        }
+        if times.is_empty() {
+            return Err(format!(
+                "EMG channel {name}: no segment long enough to filter"
+            ));
+        }
+        let max_gap_s = config.max_interpolated_gap_s;
+        let mut sampled = Vec::with_capacity(n);
+        let mut j = 0;
+        for (k, &t) in time_s.iter().enumerate() {
+            while j + 1 < times.len() && times[j + 1] <= t {
+                j += 1;
+            }
+            let (v, filled) = if t <= times[0] {
+                if times[0] - t > max_gap_s {
+                    return Err(format!(
+                        "EMG channel {name} starts {:.3} s after the encoders",
+                        times[0] - t
+                    ));
+                }
+                (values[0], times[0] - t > 1.0 / raw.emg.rate_hz)
+            } else if j + 1 >= times.len() {
+                if t - times[j] > max_gap_s {
+                    return Err(format!(
+                        "EMG channel {name} ends {:.3} s before the encoders",
+                        t - times[j]
+                    ));
+                }
+                (values[j], t - times[j] > 1.0 / raw.emg.rate_hz)
+            } else {
+                let span = times[j + 1] - times[j];
+                if span > max_gap_s {
+                    return Err(format!(
+                        "EMG channel {name}: gap of {span:.3} s at t = {:.3} s exceeds the {max_gap_s:.3} s interpolation limit",
+                        times[j]
+                    ));
+                }
+                // The envelope is band-limited far below either rate (e.g. 6 Hz), so linear
+                // interpolation onto the encoder clock needs no further anti-aliasing.
+                let w = (t - times[j]) / span;
+                (
+                    values[j] + w * (values[j + 1] - values[j]),
+                    span > 1.5 / raw.emg.rate_hz,
+                )
+            };
+            sampled.push(v);
+            interpolated[k] |= filled;
+        }
+        envelope_v[muscle.index()] = Some(sampled);
+        envelope_channel[muscle.index()] = Some(name.clone());
+    }
+
+    Ok(ConditionedTrial {
+        subject_id: raw.subject_id.clone(),
+        trial_id: raw.trial_id.clone(),
+        task: trial.task.clone(),
+        rate_hz: rate,
+        sample_index,
+        time_s,
+        interpolated,
+        knee_angle_rad: knee,
+        knee_velocity_rad_per_s: velocity,
+        knee_acceleration_rad_per_s2: acceleration,
+        exo_torque_nm,
+        gravity_torque_nm,
+        human_torque_nm,
+        envelope_v,
+        envelope_channel,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_gaps_are_filled_and_long_ones_named() {
+        let index = [0, 1, 2, 5, 6];
+        let values = [Some(0.0), Some(1.0), Some(2.0), Some(5.0), Some(6.0)];
+        let (filled, flags) = fill_grid(&index, &values, 2, "knee angle", 1000.0).unwrap();
+        assert_eq!(filled, vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(flags, vec![false, false, false, true, true, false, false]);
+        let err = fill_grid(&index, &values, 1, "knee angle", 1000.0).unwrap_err();
+        assert!(
+            err.contains("gap of 2 samples") && err.contains("after sample 2"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn gradient_of_a_parabola_is_exact_inside() {
+        let x: Vec<f64> = (0..10).map(|k| (k as f64 * 0.1).powi(2)).collect();
+        let g = gradient(&x, 0.1);
+        for (k, v) in g.iter().enumerate().take(9).skip(1) {
+            assert!((v - 2.0 * k as f64 * 0.1).abs() < 1e-12);
+        }
+    }
+}

@@ -1,0 +1,102 @@
+//! Conditioning the synthetic cohort recovers the generator's true excitations, and the
+//! measured torque of Eq. 13 is the true quasi-static torque within encoder quantization.
+
+mod common;
+use common::*;
+
+use emgpipe_model::Muscle;
+
+#[test]
+fn conditioned_envelopes_track_true_excitations() {
+    let dir = tempfile::tempdir().unwrap();
+    let cohort = dir.path().join("cohort");
+    let out = dir.path().join("out");
+    run_ok(&[
+        "simulate",
+        "--subjects",
+        "1",
+        "--seed",
+        "5",
+        "--out",
+        cohort.to_str().unwrap(),
+    ]);
+    let stdout = run_ok(&[
+        "run",
+        "--dataset",
+        cohort.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("condition: 42 trials"), "{stdout}");
+
+    let manifest = emgpipe_io::Manifest::from_path(&cohort.join("manifest.toml")).unwrap();
+    let mut e_all = vec![Vec::new(); 6];
+    let mut u_all = vec![Vec::new(); 6];
+    let mut worst_torque = 0.0_f64;
+    for trial in manifest.trials.iter().filter(|t| t.number.is_some()) {
+        let c = read_one(&out.join(format!(
+            "condition/conditioned/subject=S01/trial={}.parquet",
+            trial.id
+        )));
+        let t = read_one(&cohort.join(format!(
+            "ground_truth/signals/subject=S01/trial={}.parquet",
+            trial.id
+        )));
+        let index = i64_column(&c, "sample_index");
+        let truth_q = f64_column(&t, "knee_angle_rad");
+        let q = f64_column(&c, "knee_angle_rad");
+        // Align the logger's first sample with the truth (a dropped first message shifts it).
+        let offset = (0i64..=40)
+            .min_by(|a, b| {
+                let err = |o: i64| -> f64 {
+                    index
+                        .iter()
+                        .zip(&q)
+                        .map(|(i, v)| {
+                            (v - truth_q[((i + o) as usize).min(truth_q.len() - 1)]).abs()
+                        })
+                        .sum()
+                };
+                err(*a).total_cmp(&err(*b))
+            })
+            .unwrap();
+        let k: Vec<usize> = index
+            .iter()
+            .map(|i| ((i + offset) as usize).min(truth_q.len() - 1))
+            .collect();
+        for m in Muscle::ALL {
+            let e = f64_column(&c, &format!("emg_{}", m.name()));
+            let u = f64_column(&t, &format!("excitation_{}", m.name()));
+            e_all[m.index()].extend(e);
+            u_all[m.index()].extend(k.iter().map(|&j| u[j]));
+        }
+        let measured = f64_column(&c, "human_torque_nm");
+        let truth = f64_column(&t, "quasi_static_torque_nm");
+        for (row, &j) in k.iter().enumerate() {
+            worst_torque = worst_torque.max((measured[row] - truth[j]).abs());
+        }
+    }
+    // Spring (80 000 counts/rev at 200 N·m/rad) and knee (2^17 counts/rev) half-counts: < 0.0085 N·m.
+    assert!(
+        worst_torque < 0.0085,
+        "Eq. 13 from conditioned data off by {worst_torque} N·m"
+    );
+    for m in Muscle::ALL {
+        let (e, u) = (&e_all[m.index()], &u_all[m.index()]);
+        let n = e.len() as f64;
+        let (me, mu) = (e.iter().sum::<f64>() / n, u.iter().sum::<f64>() / n);
+        let cov: f64 = e.iter().zip(u).map(|(a, b)| (a - me) * (b - mu)).sum();
+        let var_e: f64 = e.iter().map(|a| (a - me).powi(2)).sum();
+        let var_u: f64 = u.iter().map(|b| (b - mu).powi(2)).sum();
+        let correlation = cov / (var_e * var_u).sqrt();
+        let slope =
+            e.iter().zip(u).map(|(a, b)| a * b).sum::<f64>() / u.iter().map(|b| b * b).sum::<f64>();
+        let rmse = (e.iter().zip(u).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n).sqrt();
+        // Measured on seed 5: correlation 0.97-0.99, slope 0.89-1.00, RMSE 0.005-0.047. The bounds
+        // leave room for other seeds while still failing a chain that loses phase, scale or
+        // normalization (e.g. the single-sample MVC peak gave slopes of 0.73-0.88).
+        assert!(correlation > 0.95, "{m:?}: correlation {correlation}");
+        assert!((0.85..1.1).contains(&slope), "{m:?}: slope {slope}");
+        assert!(rmse < 0.06, "{m:?}: RMSE {rmse}");
+    }
+}
