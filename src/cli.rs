@@ -259,14 +259,7 @@ fn ingest_command(
         summary.encoder_samples,
         out.display()
     );
-    if summary.rejected.is_empty() {
-        return Ok(ExitCode::SUCCESS);
-    }
-    println!("  rejected {} trials:", summary.rejected.len());
-    for r in &summary.rejected {
-        println!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
-    }
-    Ok(ExitCode::from(2))
+    Ok(report_rejected(&summary.rejected))
 }
 
 fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
@@ -310,12 +303,17 @@ fn condition_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<Exit
         started.elapsed().as_secs_f64(),
         summary.out_dir.display()
     );
-    if summary.rejected.is_empty() {
-        return Ok(ExitCode::SUCCESS);
+    Ok(report_rejected(&summary.rejected))
+}
+
+/// Lists rejected trials with their reasons; exit code 2 when there are any.
+fn report_rejected(rejected: &[emgpipe_ingest::Rejected]) -> ExitCode {
+    if rejected.is_empty() {
+        return ExitCode::SUCCESS;
     }
-    println!("  rejected {} trials:", summary.rejected.len());
-    for r in &summary.rejected {
+    println!("  rejected {} trials:", rejected.len());
+    for r in rejected {
         println!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
     }
-    Ok(ExitCode::from(2))
+    ExitCode::from(2)
 }

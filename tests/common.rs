@@ -80,3 +80,28 @@ pub fn str_column(batch: &RecordBatch, name: &str) -> Vec<String> {
     let s = a.as_any().downcast_ref::<StringArray>().unwrap();
     (0..s.len()).map(|i| s.value(i).to_string()).collect()
 }
+
+/// A freshly simulated one-subject cohort (with ground-truth signals) and the output root of
+/// `emgpipe <stage>` on it; the temporary folder lives as long as the returned guard.
+pub fn simulated_cohort(seed: u64, stage: &str) -> (tempfile::TempDir, PathBuf, PathBuf, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let cohort = dir.path().join("cohort");
+    let out = dir.path().join("out");
+    run_ok(&[
+        "simulate",
+        "--subjects",
+        "1",
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        cohort.to_str().unwrap(),
+    ]);
+    let stdout = run_ok(&[
+        stage,
+        "--dataset",
+        cohort.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    (dir, cohort, out, stdout)
+}

@@ -8,25 +8,7 @@ use emgpipe_model::Muscle;
 
 #[test]
 fn conditioned_envelopes_track_true_excitations() {
-    let dir = tempfile::tempdir().unwrap();
-    let cohort = dir.path().join("cohort");
-    let out = dir.path().join("out");
-    run_ok(&[
-        "simulate",
-        "--subjects",
-        "1",
-        "--seed",
-        "5",
-        "--out",
-        cohort.to_str().unwrap(),
-    ]);
-    let stdout = run_ok(&[
-        "run",
-        "--dataset",
-        cohort.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (_guard, cohort, out, stdout) = simulated_cohort(5, "run");
     assert!(stdout.contains("condition: 42 trials"), "{stdout}");
 
     let manifest = emgpipe_io::Manifest::from_path(&cohort.join("manifest.toml")).unwrap();

@@ -6,25 +6,7 @@ use common::*;
 
 #[test]
 fn every_written_table_matches_its_schema_file_and_has_provenance() {
-    let dir = tempfile::tempdir().unwrap();
-    let cohort = dir.path().join("cohort");
-    let out = dir.path().join("out");
-    run_ok(&[
-        "simulate",
-        "--subjects",
-        "1",
-        "--seed",
-        "7",
-        "--out",
-        cohort.to_str().unwrap(),
-    ]);
-    run_ok(&[
-        "run",
-        "--dataset",
-        cohort.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (_guard, cohort, out, _) = simulated_cohort(7, "run");
     let mut files = files_with_extension(&cohort, "parquet");
     files.extend(files_with_extension(&out, "parquet"));
     let mut tables_seen = std::collections::BTreeSet::new();

@@ -10,25 +10,7 @@ use emgpipe_model::{
 
 #[test]
 fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
-    let dir = tempfile::tempdir().unwrap();
-    let cohort = dir.path().join("cohort");
-    let out = dir.path().join("out");
-    run_ok(&[
-        "simulate",
-        "--subjects",
-        "1",
-        "--seed",
-        "99",
-        "--out",
-        cohort.to_str().unwrap(),
-    ]);
-    run_ok(&[
-        "ingest",
-        "--dataset",
-        cohort.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (_guard, cohort, out, _) = simulated_cohort(99, "ingest");
 
     // Rebuild the subject's true model from the parameters table alone.
     let params = read_one(&cohort.join("ground_truth/parameters.parquet"));

@@ -29,7 +29,8 @@ use std::path::Path;
 
 pub use manifest::Manifest;
 pub use parquet_io::{
-    read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_parquet, Provenance,
+    read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_bytes_atomic,
+    write_parquet, Provenance,
 };
 pub use schema::{arrow_schema, table_schema};
 pub use table::TableBuilder;

@@ -154,6 +154,22 @@ pub fn write_parquet(
     result
 }
 
+/// Writes bytes to a temporary sibling of `path`, then renames it into place, so a reader never
+/// sees a half-written file.
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| IoError::io(parent, e))?;
+    }
+    let temporary = temporary_path(path);
+    let result = std::fs::write(&temporary, bytes)
+        .map_err(|e| IoError::io(&temporary, e))
+        .and_then(|_| std::fs::rename(&temporary, path).map_err(|e| IoError::io(path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&temporary);
+    }
+    result
+}
+
 fn temporary_path(path: &Path) -> PathBuf {
     let name = path
         .file_name()

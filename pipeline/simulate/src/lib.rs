@@ -34,7 +34,7 @@ use emgpipe_io::manifest::{
     DatasetInfo, EmgChannel, Manifest, McapLayout, Sensors, Subject, TimeSource, Trial,
 };
 use emgpipe_io::msgs::MessageEncoding;
-use emgpipe_io::{sha256_hex, write_parquet, Provenance};
+use emgpipe_io::{sha256_hex, write_bytes_atomic, write_parquet, Provenance};
 use emgpipe_model::{model_with_parameters, ModelOptions, Muscle, ParameterSet};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -236,7 +236,7 @@ pub fn generate(
 
     let manifest = cohort_manifest(config, &logger, &synthetic, trials);
     let manifest_path = out_dir.join("manifest.toml");
-    write_atomic(&manifest_path, manifest.to_toml().as_bytes())?;
+    write_bytes_atomic(&manifest_path, manifest.to_toml().as_bytes())?;
     Ok(CohortSummary {
         subjects: synthetic.len(),
         trials: jobs.len(),
@@ -308,7 +308,7 @@ fn simulate_and_write(
     )?;
     let bytes = buffer.into_inner();
     let relative = format!("{}/{}.mcap", subject.id, spec.id);
-    write_atomic(&out_dir.join(&relative), &bytes)?;
+    write_bytes_atomic(&out_dir.join(&relative), &bytes)?;
     let truth_path = out_dir
         .join("ground_truth/signals")
         .join(format!("subject={}", subject.id))
@@ -420,19 +420,4 @@ fn cohort_manifest(
             .collect(),
         trials,
     }
-}
-
-/// Writes bytes to a temporary sibling, then renames it into place.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SimulationError> {
-    let io = |p: &Path, e: std::io::Error| SimulationError::Io(emgpipe_io::IoError::io(p, e));
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
-    }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let temporary = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    std::fs::write(&temporary, bytes).map_err(|e| io(&temporary, e))?;
-    std::fs::rename(&temporary, path).map_err(|e| io(path, e))
 }
