@@ -137,6 +137,65 @@ fn stream_seed(seed: u64, subject: usize, stream: usize) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Draws subject `i`, redrawing (from further deterministic streams) while its true model cannot
+/// hold the protocol's postures: the knee model has no hip angle (paper 000 Eq. 6), so some
+/// ±8 % draws leave the seated knee at 90° with more passive extensor torque than the flexors
+/// can balance, which no real subject has. Every accepted draw is still within the spread.
+fn draw_feasible_subject(
+    config: &SimulateConfig,
+    nominal: &ParameterSet,
+    i: usize,
+) -> Result<(SyntheticSubject, EmgChannels), SimulationError> {
+    const MAX_DRAWS: usize = 50;
+    for draw in 0..MAX_DRAWS {
+        // Draw 0 uses the subject's first stream, so cohorts that never redraw are unchanged.
+        let stream = if draw == 0 { 0 } else { 1000 + draw };
+        let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(config.seed, i, stream));
+        let subject = SyntheticSubject::draw(
+            format!("S{:02}", i + 1),
+            nominal,
+            config.parameter_spread,
+            &mut rng,
+        );
+        if holds_protocol_postures(&subject) {
+            let channels = EmgChannels::draw(config.emg_gain, config.mains_hz, &mut rng);
+            return Ok((subject, channels));
+        }
+    }
+    Err(SimulationError::Config(format!(
+        "no feasible subject S{:02} in {MAX_DRAWS} draws at spread {}",
+        i + 1,
+        config.parameter_spread
+    )))
+}
+
+/// Whether static optimization can hold every posture of both tasks against gravity alone
+/// and at zero torque (the exoskeleton-stiffness load is reduced by the trial's own retries).
+fn holds_protocol_postures(subject: &SyntheticSubject) -> bool {
+    let model = model_with_parameters(
+        &subject.true_parameters,
+        &subject.tendon_slack_lengths_m,
+        ModelOptions::default(),
+    );
+    let floors = [0.03; 6];
+    let gravity = subject.gravity_moment_nm();
+    (0..=16).all(|k| {
+        let flexion = (2.0 + 5.0 * k as f64).to_radians();
+        let seated = (90.0 - 5.0 * k as f64).to_radians();
+        [
+            (flexion, gravity * flexion.sin()),
+            (flexion, 0.0),
+            (
+                seated,
+                gravity * (seated - std::f64::consts::FRAC_PI_2).sin(),
+            ),
+            (seated, 0.0),
+        ]
+        .iter()
+        .all(|&(q, torque)| excitation::solve_excitations(&model, torque, q, 0.0, &floors).is_ok())
+    })
+}
+
 /// The EMG channel names of the synthetic logger, in [`Muscle::ALL`] order.
 pub fn channel_names() -> [String; 6] {
     Muscle::ALL.map(|m| format!("emg_{}", m.abbreviation().to_lowercase()))
@@ -166,18 +225,8 @@ pub fn generate(
     let nominal = ParameterSet::gait2392();
     let logger = LoggerSpec::default();
     let subjects: Vec<(SyntheticSubject, EmgChannels)> = (0..config.subjects)
-        .map(|i| {
-            let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(config.seed, i, 0));
-            let subject = SyntheticSubject::draw(
-                format!("S{:02}", i + 1),
-                &nominal,
-                config.parameter_spread,
-                &mut rng,
-            );
-            let channels = EmgChannels::draw(config.emg_gain, config.mains_hz, &mut rng);
-            (subject, channels)
-        })
-        .collect();
+        .map(|i| draw_feasible_subject(config, &nominal, i))
+        .collect::<Result<_, _>>()?;
     let specs = table1_trials();
     let jobs: Vec<(usize, usize)> = (0..subjects.len())
         .flat_map(|i| (0..specs.len()).map(move |j| (i, j)))
@@ -419,5 +468,38 @@ fn cohort_manifest(
             })
             .collect(),
         trials,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nominal_subject_holds_the_protocol_postures_and_a_weak_one_does_not() {
+        let nominal = ParameterSet::gait2392();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut subject = SyntheticSubject::draw("S".into(), &nominal, 0.0, &mut rng);
+        assert!(holds_protocol_postures(&subject));
+        // Flexors a tenth as strong cannot balance the seated passive extensor torque.
+        for p in subject.true_parameters.iter_mut().skip(3) {
+            p.max_isometric_force_n *= 0.1;
+        }
+        assert!(!holds_protocol_postures(&subject));
+    }
+
+    #[test]
+    fn stream_seeds_differ_per_subject_and_stream() {
+        let seeds = [
+            stream_seed(1, 0, 0),
+            stream_seed(1, 1, 0),
+            stream_seed(1, 0, 1),
+            stream_seed(2, 0, 0),
+        ];
+        for i in 0..seeds.len() {
+            for j in i + 1..seeds.len() {
+                assert_ne!(seeds[i], seeds[j]);
+            }
+        }
     }
 }

@@ -79,17 +79,16 @@ pub fn simulate_trial(
             )
         })
         .collect::<Vec<_>>();
+    let mut last = None;
     for _attempt in 0..6 {
         let motion = plan_motion(subject, spec, target, move_s, hold_s, sway.clone());
         match integrate(subject, model, spec, &motion, rate_hz, &co) {
             Ok(signals) => return Ok(signals),
-            Err(_) => target *= 0.75,
+            Err(e) => last = Some(e),
         }
+        target *= 0.75;
     }
-    Err(SimulationError::Infeasible {
-        subject: subject.id.clone(),
-        trial: spec.id.clone(),
-    })
+    Err(last.expect("at least one attempt"))
 }
 
 /// Start and peak angles for a quasi-static excursion that reaches about `target` N·m.
