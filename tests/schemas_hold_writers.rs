@@ -26,6 +26,22 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
         ] {
             assert!(metadata.contains_key(key), "{} lacks {key}", path.display());
         }
+        // Per-trial tables name the files they were computed from, with their hashes.
+        if [
+            "raw_emg",
+            "raw_encoder",
+            "conditioned",
+            "ground_truth_signals",
+        ]
+        .contains(&table.as_str())
+        {
+            let inputs: Vec<serde_json::Value> =
+                serde_json::from_str(&metadata["emgpipe.inputs"]).unwrap();
+            assert!(!inputs.is_empty(), "{} lists no inputs", path.display());
+            assert!(inputs
+                .iter()
+                .all(|i| i["sha256"].as_str().is_some_and(|h| h.len() == 64)));
+        }
         let expected = emgpipe_io::arrow_schema(table);
         let batch = read_one(path);
         let actual = batch.schema();

@@ -27,7 +27,7 @@ pub mod trial;
 use std::path::{Path, PathBuf};
 
 use emgpipe_ingest::{trial_table_path, RawTrial, Rejected};
-use emgpipe_io::{read_parquet, write_parquet, IoError, Manifest, Provenance};
+use emgpipe_io::{read_parquet, sha256_file, write_parquet, IoError, Manifest, Provenance};
 use rayon::prelude::*;
 
 pub use config::ConditionConfig;
@@ -126,11 +126,33 @@ pub fn condition_dataset(
         let divisors =
             normalize::divisors(&own, config.normalization, config.normalization_window_s);
         own.par_iter().try_for_each(|t| {
+            // Provenance: the trial's own raw tables, and the trials the divisors came from.
+            let mut inputs = vec![(t.subject_id.as_str(), t.trial_id.as_str())];
+            inputs.extend(
+                divisors
+                    .iter()
+                    .map(|d| (d.subject_id.as_str(), d.source_trial.as_str())),
+            );
+            inputs.sort();
+            inputs.dedup();
+            let mut trial_provenance = provenance.clone();
+            for (subject, trial) in inputs {
+                for table in ["raw_emg", "raw_encoder"] {
+                    let source = trial_table_path(ingest_dir, table, subject, trial);
+                    let relative = source
+                        .strip_prefix(ingest_dir)
+                        .unwrap_or(&source)
+                        .display()
+                        .to_string();
+                    trial_provenance = trial_provenance
+                        .with_input(format!("ingest/{relative}"), sha256_file(&source)?);
+                }
+            }
             let path = trial_table_path(out_dir, "conditioned", &t.subject_id, &t.trial_id);
             write_parquet(
                 &path,
                 &[tables::conditioned_table(t, &divisors)?],
-                &provenance,
+                &trial_provenance,
             )
         })?;
         all_divisors.extend(divisors);
