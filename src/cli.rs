@@ -82,13 +82,14 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Filter, rectify, envelope and normalize the EMG; derive knee kinematics and the torques of
-    /// paper 000 Eq. 12-13, all on the encoder clock.
+    /// Filter, rectify, envelope and normalize EMG; knee kinematics and Eq. 12-13 torques.
+    ///
+    /// Everything lands on the encoder clock.
     ///
     /// Reads <root>/ingest, writes <root>/condition/conditioned/subject=<id>/trial=<id>.parquet and
     /// <root>/condition/normalization.parquet. Chain: DC removal, 20-450 Hz 4th-order band-pass,
     /// 50 Hz (manifest mains) notch and 3rd harmonic, full-wave rectification, 6 Hz 4th-order
-    /// low-pass, all zero-phase; normalization by each group's MVC trial.
+    /// low-pass, all zero-phase; normalization by the highest 0.5 s mean in each group's MVC trial.
     #[command(verbatim_doc_comment)]
     Condition {
         #[command(flatten)]
