@@ -105,3 +105,21 @@ pub fn simulated_cohort(seed: u64, stage: &str) -> (tempfile::TempDir, PathBuf, 
     ]);
     (dir, cohort, out, stdout)
 }
+
+/// The ground-truth row of each logged encoder sample. Sample indices count from the first
+/// logged message, so when the logger dropped the very first ones the truth is a few samples
+/// ahead; the offset is the one that best matches the logged knee angle over the whole trial.
+pub fn truth_rows(sample_index: &[i64], logged_knee: &[f64], truth_knee: &[f64]) -> Vec<usize> {
+    let row = |i: i64, offset: i64| (i + offset).clamp(0, truth_knee.len() as i64 - 1) as usize;
+    let error = |offset: i64| -> f64 {
+        sample_index
+            .iter()
+            .zip(logged_knee)
+            .map(|(&i, q)| (q - truth_knee[row(i, offset)]).abs())
+            .sum()
+    };
+    let offset = (0i64..=40)
+        .min_by(|a, b| error(*a).total_cmp(&error(*b)))
+        .expect("a non-empty range");
+    sample_index.iter().map(|&i| row(i, offset)).collect()
+}

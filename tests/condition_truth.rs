@@ -27,25 +27,7 @@ fn conditioned_envelopes_track_true_excitations() {
         let index = i64_column(&c, "sample_index");
         let truth_q = f64_column(&t, "knee_angle_rad");
         let q = f64_column(&c, "knee_angle_rad");
-        // Align the logger's first sample with the truth (a dropped first message shifts it).
-        let offset = (0i64..=40)
-            .min_by(|a, b| {
-                let err = |o: i64| -> f64 {
-                    index
-                        .iter()
-                        .zip(&q)
-                        .map(|(i, v)| {
-                            (v - truth_q[((i + o) as usize).min(truth_q.len() - 1)]).abs()
-                        })
-                        .sum()
-                };
-                err(*a).total_cmp(&err(*b))
-            })
-            .unwrap();
-        let k: Vec<usize> = index
-            .iter()
-            .map(|i| ((i + offset) as usize).min(truth_q.len() - 1))
-            .collect();
+        let k = truth_rows(&index, &q, &truth_q);
         for m in Muscle::ALL {
             let e = f64_column(&c, &format!("emg_{}", m.name()));
             let u = f64_column(&t, &format!("excitation_{}", m.name()));

@@ -102,27 +102,11 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
         let knee = f64_column(&enc, "knee_angle_rad");
         let spring = f64_column(&enc, "spring_deflection_rad");
         let vertical = trial.shank_vertical_knee_angle_deg.unwrap().to_radians();
-        // Sample indices count from the first logged message; if the logger dropped the very
-        // first ones the truth is a few samples ahead. Find that offset from the whole trajectory.
-        let angle_error = |o: i64| {
-            (0..index.len())
-                .map(|i| {
-                    let k = (index[i] + o).clamp(0, q.len() as i64 - 1) as usize;
-                    (knee[i] - q[k]).abs()
-                })
-                .sum::<f64>()
-        };
-        let offset = (0i64..=40)
-            .min_by(|a, b| angle_error(*a).total_cmp(&angle_error(*b)))
-            .unwrap();
+        let rows = truth_rows(&index, &knee, &q);
         let mut worst = 0.0_f64;
-        for i in 0..index.len() {
-            let k = index[i] + offset;
-            if k < 0 || k as usize >= q.len() {
-                continue;
-            }
+        for (i, &k) in rows.iter().enumerate() {
             let measured = k_s * spring[i] + gravity_moment * (knee[i] - vertical).sin();
-            worst = worst.max((measured - quasi_static[k as usize]).abs());
+            worst = worst.max((measured - quasi_static[k]).abs());
         }
         assert!(
             worst <= bound,

@@ -24,6 +24,7 @@ pub mod normalize;
 pub mod tables;
 pub mod trial;
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use emgpipe_ingest::{trial_table_path, RawTrial, Rejected};
@@ -48,15 +49,26 @@ pub struct ConditionSummary {
     pub out_dir: PathBuf,
 }
 
+/// The raw tables of one trial, and their provenance entries (path under the output root, SHA-256).
 fn read_trial(
     ingest_dir: &Path,
     manifest: &Manifest,
     subject: &str,
     trial: &str,
-) -> Result<RawTrial, String> {
-    let read = |table: &str| -> Result<arrow::record_batch::RecordBatch, String> {
+) -> Result<(RawTrial, Vec<(String, String)>), String> {
+    let mut digests = Vec::with_capacity(2);
+    let mut read = |table: &str| -> Result<arrow::record_batch::RecordBatch, String> {
         let path = trial_table_path(ingest_dir, table, subject, trial);
         let batches = read_parquet(&path).map_err(|e| e.to_string())?;
+        let relative = path
+            .strip_prefix(ingest_dir)
+            .unwrap_or(&path)
+            .display()
+            .to_string();
+        digests.push((
+            format!("ingest/{relative}"),
+            sha256_file(&path).map_err(|e| e.to_string())?,
+        ));
         let schema = batches
             .first()
             .map(|b| b.schema())
@@ -67,12 +79,9 @@ fn read_trial(
         .sensors
         .encoder_rate_hz
         .ok_or("the manifest gives no encoder_rate_hz")?;
-    RawTrial::from_tables(
-        &read("raw_emg")?,
-        &read("raw_encoder")?,
-        manifest.sensors.emg_rate_hz,
-        encoder_rate,
-    )
+    let (emg, encoder) = (read("raw_emg")?, read("raw_encoder")?);
+    let raw = RawTrial::from_tables(&emg, &encoder, manifest.sensors.emg_rate_hz, encoder_rate)?;
+    Ok((raw, digests))
 }
 
 /// Conditions every trial that ingest accepted (those with tables in `ingest_dir`).
@@ -88,18 +97,21 @@ pub fn condition_dataset(
         .iter()
         .filter(|t| trial_table_path(ingest_dir, "raw_encoder", &t.subject, &t.id).exists())
         .collect();
-    let outcomes: Vec<Result<ConditionedTrial, Rejected>> = trials
+    type Digests = Vec<(String, String)>;
+    let outcomes: Vec<Result<(ConditionedTrial, Digests), Rejected>> = trials
         .par_iter()
         .map(|t| {
-            let result = read_trial(ingest_dir, manifest, &t.subject, &t.id).and_then(|raw| {
-                trial::condition_trial(
-                    &raw,
-                    t,
-                    manifest.subject(&t.subject),
-                    &manifest.sensors,
-                    config,
-                )
-            });
+            let result =
+                read_trial(ingest_dir, manifest, &t.subject, &t.id).and_then(|(raw, digests)| {
+                    let conditioned = trial::condition_trial(
+                        &raw,
+                        t,
+                        manifest.subject(&t.subject),
+                        &manifest.sensors,
+                        config,
+                    )?;
+                    Ok((conditioned, digests))
+                });
             progress();
             result.map_err(|reason| Rejected {
                 subject_id: t.subject.clone(),
@@ -110,9 +122,14 @@ pub fn condition_dataset(
         .collect();
     let mut rejected = Vec::new();
     let mut done = Vec::new();
+    // Each raw file is hashed once, when it is read; provenance entries are looked up here.
+    let mut digests: HashMap<(String, String), Digests> = HashMap::new();
     for o in outcomes {
         match o {
-            Ok(t) => done.push(t),
+            Ok((t, d)) => {
+                digests.insert((t.subject_id.clone(), t.trial_id.clone()), d);
+                done.push(t);
+            }
             Err(r) => rejected.push(r),
         }
     }
@@ -126,27 +143,18 @@ pub fn condition_dataset(
         let divisors =
             normalize::divisors(&own, config.normalization, config.normalization_window_s);
         own.par_iter().try_for_each(|t| {
-            // Provenance: the trial's own raw tables, and the trials the divisors came from.
-            let mut inputs = vec![(t.subject_id.as_str(), t.trial_id.as_str())];
-            inputs.extend(
+            // Provenance: the trial's own raw tables, and those of the trials the divisors came from.
+            let mut sources = vec![(t.subject_id.clone(), t.trial_id.clone())];
+            sources.extend(
                 divisors
                     .iter()
-                    .map(|d| (d.subject_id.as_str(), d.source_trial.as_str())),
+                    .map(|d| (d.subject_id.clone(), d.source_trial.clone())),
             );
-            inputs.sort();
-            inputs.dedup();
+            sources.sort();
+            sources.dedup();
             let mut trial_provenance = provenance.clone();
-            for (subject, trial) in inputs {
-                for table in ["raw_emg", "raw_encoder"] {
-                    let source = trial_table_path(ingest_dir, table, subject, trial);
-                    let relative = source
-                        .strip_prefix(ingest_dir)
-                        .unwrap_or(&source)
-                        .display()
-                        .to_string();
-                    trial_provenance = trial_provenance
-                        .with_input(format!("ingest/{relative}"), sha256_file(&source)?);
-                }
+            for (path, sha256) in sources.iter().flat_map(|key| &digests[key]) {
+                trial_provenance = trial_provenance.with_input(path.clone(), sha256.clone());
             }
             let path = trial_table_path(out_dir, "conditioned", &t.subject_id, &t.trial_id);
             write_parquet(

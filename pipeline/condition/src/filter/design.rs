@@ -127,8 +127,10 @@ fn cplxreal(values: &[C]) -> Vec<C> {
         .filter(|z| !is_real(z) && z.im < 0.0)
         .cloned()
         .collect();
-    // Butterworth designs never have two complex values of equal real part in one half, so the
-    // run re-sorting of scipy's _cplxreal is a no-op here; pairs are matched by position.
+    // scipy re-sorts runs of equal real part by |imag| before matching halves. In Butterworth
+    // designs the only such runs are repeated identical values (the band-stop zeros at ±i·wo,
+    // mapped onto the unit circle), for which any order is the same, so halves are matched by
+    // position.
     let mut out: Vec<C> = upper
         .iter()
         .zip(&lower)
