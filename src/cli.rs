@@ -3,6 +3,15 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+
+/// `println!` that tolerates a closed stdout (`emgpipe run | head`): the summary is a courtesy,
+/// the outputs are already written, so a broken pipe must not turn into a panic.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -212,7 +221,7 @@ fn simulate(
     })
     .with_context(|| format!("simulating into {}", out.display()))?;
     progress.finish_and_clear();
-    println!(
+    say!(
         "simulated {} subjects, {} trials, {:.1} MB in {:.1} s\n  manifest:     {}\n  trials:       {}/<subject>/<trial>.mcap\n  ground truth: {}/ground_truth/",
         summary.subjects,
         summary.trials,
@@ -251,7 +260,7 @@ fn ingest_command(
         })
         .with_context(|| format!("ingesting {}", manifest_path.display()))?;
     progress.finish_and_clear();
-    println!(
+    say!(
         "ingest: {} of {} trials in {:.1} s ({} EMG samples per channel, {} encoder samples)\n  tables: {}",
         summary.accepted,
         manifest.trials.len(),
@@ -266,7 +275,7 @@ fn ingest_command(
 fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    println!(
+    say!(
         "emgpipe run: dataset {} ({} subjects, {} trials) -> {}",
         manifest.dataset.name,
         manifest.subjects.len(),
@@ -275,7 +284,7 @@ fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     );
     let ingest = ingest_command(dataset, None, Some(&root))?;
     let condition = condition_command(dataset, Some(root.clone()))?;
-    println!("stages not built yet: calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
+    say!("stages not built yet: calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
     Ok(if ingest == ExitCode::SUCCESS {
         condition
     } else {
@@ -298,7 +307,7 @@ fn condition_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<Exit
     )
     .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
     progress.finish_and_clear();
-    println!(
+    say!(
         "condition: {} trials in {:.1} s\n  tables: {}",
         summary.conditioned,
         started.elapsed().as_secs_f64(),
@@ -312,9 +321,9 @@ fn report_rejected(rejected: &[emgpipe_ingest::Rejected]) -> ExitCode {
     if rejected.is_empty() {
         return ExitCode::SUCCESS;
     }
-    println!("  rejected {} trials:", rejected.len());
+    say!("  rejected {} trials:", rejected.len());
     for r in rejected {
-        println!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
+        say!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
     }
     ExitCode::from(2)
 }
