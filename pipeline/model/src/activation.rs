@@ -1,5 +1,7 @@
 //! Activation dynamics, paper 000 Eq. 1.
 
+use crate::Scalar;
+
 /// Below this |A| the closed form of Eq. 1 is numerically 0/0; its limit as A → 0 is `a = u`.
 const LINEAR_LIMIT: f64 = 1e-9;
 
@@ -8,9 +10,11 @@ const LINEAR_LIMIT: f64 = 1e-9;
 ///
 /// `expm1` keeps full precision for small `A·u` where `exp(A·u) − 1` would cancel.
 /// The input is not clamped: values outside [0, 1] are the conditioning stage's responsibility.
-pub fn activation_from_excitation(excitation: f64, shape_factor: f64) -> f64 {
-    if shape_factor.abs() < LINEAR_LIMIT {
-        return excitation;
+///
+/// Generic over [`Scalar`] in the shape factor, which calibration differentiates.
+pub fn activation_from_excitation<T: Scalar>(excitation: f64, shape_factor: T) -> T {
+    if shape_factor.re().abs() < LINEAR_LIMIT {
+        return T::from(excitation);
     }
     (shape_factor * excitation).exp_m1() / shape_factor.exp_m1()
 }

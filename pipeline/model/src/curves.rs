@@ -8,6 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::Scalar;
+
 /// Shape constants of the Thelen (2003) curves; the defaults are that paper's values for young adults.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -44,19 +46,22 @@ impl Default for CurveShapes {
 
 impl CurveShapes {
     /// Active force–length f(l), Thelen 2003 Eq. 5: unity at the optimal length.
-    pub fn active_force_length(&self, normalized_fiber_length: f64) -> f64 {
+    ///
+    /// Generic over [`Scalar`] so that calibration can differentiate it with dual numbers; with
+    /// `f64` it is the plain formula.
+    pub fn active_force_length<T: Scalar>(&self, normalized_fiber_length: T) -> T {
         let d = normalized_fiber_length - 1.0;
         (-d * d / self.active_force_length_width).exp()
     }
 
     /// Passive force–length f_p(l), Thelen 2003 Eq. 4, taken as zero below the optimal length
     /// (as OpenSim does; the raw formula turns slightly negative there, which is unphysical).
-    pub fn passive_force_length(&self, normalized_fiber_length: f64) -> f64 {
+    pub fn passive_force_length<T: Scalar>(&self, normalized_fiber_length: T) -> T {
         if normalized_fiber_length <= 1.0 {
-            return 0.0;
+            return T::from(0.0);
         }
         let k = self.passive_shape_factor;
-        (k * (normalized_fiber_length - 1.0) / self.passive_strain_at_max_force).exp_m1()
+        ((normalized_fiber_length - 1.0) * k / self.passive_strain_at_max_force).exp_m1()
             / k.exp_m1()
     }
 
@@ -68,13 +73,20 @@ impl CurveShapes {
     /// shortening: `f = (c + ṽ) / (c − ṽ/A_f)`, zero past `ṽ = −c`;
     /// lengthening: `f = (c + k·F_len) / (c + k)` with `k = ṽ·(2 + 2/A_f)/(F_len − 1)`.
     /// Both branches are 1 at ṽ = 0 and continuous.
-    pub fn force_velocity(&self, normalized_fiber_velocity: f64, activation: f64) -> f64 {
+    pub fn force_velocity<T: Scalar>(&self, normalized_fiber_velocity: T, activation: T) -> T {
         let v = normalized_fiber_velocity;
-        let c = 0.25 + 0.75 * activation.clamp(0.0, 1.0);
+        let bounded_activation = if activation < 0.0 {
+            T::from(0.0)
+        } else if activation > 1.0 {
+            T::from(1.0)
+        } else {
+            activation
+        };
+        let c = bounded_activation * 0.75 + 0.25;
         let af = self.force_velocity_shape_factor;
         if v <= 0.0 {
             if v <= -c {
-                return 0.0;
+                return T::from(0.0);
             }
             (c + v) / (c - v / af)
         } else {

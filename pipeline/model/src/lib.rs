@@ -30,13 +30,20 @@ pub mod knee;
 pub mod muscle;
 pub mod params;
 
+/// A number type the model's formulas can be evaluated in: `f64`, or a dual number of
+/// [`num_dual`] that carries derivatives along (forward-mode automatic differentiation, used by
+/// the calibration stage for its Jacobian). With `f64` every generic formula performs the same
+/// floating-point operations as a plain `f64` function would.
+pub trait Scalar: num_dual::DualNum<f64> + Copy {}
+impl<T: num_dual::DualNum<f64> + Copy> Scalar for T {}
+
 pub use activation::{activation_from_excitation, excitation_from_activation};
 pub use curves::CurveShapes;
 pub use geometry::LengthPolynomial;
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
-    ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit,
-    TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
+    rigid_tendon_flexion_torque, ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState,
+    MuscleTendonUnit, TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::activation::activation_from_excitation;
 use crate::curves::CurveShapes;
 use crate::geometry::LengthPolynomial;
+use crate::Scalar;
 
 /// The six thigh muscles of the model (paper 000 §2, Fig. 1), in the project's fixed order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -339,5 +340,157 @@ impl MuscleTendonUnit {
             }
         }
         0.5 * (low + high)
+    }
+}
+
+/// τ_i = −F·r of one muscle (Eq. 1–8 with the rigid tendon) as a function of its seven
+/// parameters in the order of [`PARAMETER_NAMES`], generic over [`Scalar`] so that a dual number
+/// yields ∂τ_i/∂p exactly. With `f64` it equals [`MuscleTendonUnit::evaluate`]'s
+/// `flexion_torque_nm` for [`TendonModel::Rigid`] to rounding (the tests hold it to 1e-12
+/// relative: `hypot` there, `sqrt` of the sum of squares here, because dual numbers have no
+/// `hypot`).
+///
+/// Only the rigid tendon is differentiable this way: the elastic equilibrium is a root found by
+/// bisection, whose derivative would need the implicit-function theorem.
+pub fn rigid_tendon_flexion_torque<T: Scalar>(
+    parameters: &[T; 7],
+    tendon_slack_length_m: f64,
+    options: &ModelOptions,
+    excitation: f64,
+    knee_angle_rad: f64,
+    knee_velocity_rad_per_s: f64,
+) -> T {
+    let [max_force, pennation_at_optimal, optimal_length, shape, c0, c1, c2] = *parameters;
+    let q = knee_angle_rad;
+    let activation = activation_from_excitation(excitation, shape);
+    // Eq. 6 and its derivative, Eq. 7-8.
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q;
+    let moment_arm = c1 + c2 * (2.0 * q);
+    let along_tendon = muscle_tendon_length - tendon_slack_length_m;
+    if along_tendon <= 0.0 {
+        return T::from(0.0);
+    }
+    // Eq. 3 with constant fiber width.
+    let width = optimal_length * pennation_at_optimal.sin();
+    let fiber_length = (along_tendon * along_tendon + width * width).sqrt();
+    let cos_pennation = along_tendon / fiber_length;
+    // Eq. 4.
+    let optimal_now =
+        optimal_length * ((-activation + 1.0) * options.optimal_length_activation_gain + 1.0);
+    let normalized_length = fiber_length / optimal_now;
+    let normalized_velocity = if options.use_force_velocity {
+        cos_pennation * moment_arm * knee_velocity_rad_per_s
+            / (optimal_length * options.curves.max_contraction_velocity_per_s)
+    } else {
+        T::from(0.0)
+    };
+    let c = &options.curves;
+    // Eq. 2.
+    let force = max_force
+        * (c.active_force_length(normalized_length)
+            * c.force_velocity(normalized_velocity, activation)
+            * activation
+            + c.passive_force_length(normalized_length))
+        * cos_pennation;
+    -force * moment_arm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ModelOptions, ParameterSet};
+    use num_dual::DualSVec64;
+
+    /// Excitations, angles and velocities that cover rest, shortening, lengthening and the
+    /// passive region.
+    fn operating_points() -> Vec<(f64, f64, f64)> {
+        let mut points = Vec::new();
+        for &u in &[0.0, 0.05, 0.4, 1.0] {
+            for &deg in &[2.0_f64, 35.0, 80.0, 115.0] {
+                for &qd in &[-3.0, -0.2, 0.0, 0.5, 4.0] {
+                    points.push((u, deg.to_radians(), qd));
+                }
+            }
+        }
+        points
+    }
+
+    #[test]
+    fn generic_kernel_equals_evaluate() {
+        let model = ParameterSet::gait2392().model(ModelOptions::default());
+        for unit in &model.units {
+            let p = unit.parameters.to_array();
+            for (u, q, qd) in operating_points() {
+                let expected = unit.evaluate(&model.options, u, q, qd).flexion_torque_nm;
+                let got = rigid_tendon_flexion_torque(
+                    &p,
+                    unit.tendon_slack_length_m,
+                    &model.options,
+                    u,
+                    q,
+                    qd,
+                );
+                assert!(
+                    (got - expected).abs() <= 1e-12 * expected.abs().max(1e-3),
+                    "{:?} at u={u} q={q} qd={qd}: {got} vs {expected}",
+                    unit.muscle
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn dual_gradient_equals_central_differences() {
+        let model = ParameterSet::gait2392().model(ModelOptions::default());
+        let mut checked = 0;
+        for unit in &model.units {
+            let p = unit.parameters.to_array();
+            for (u, q, qd) in operating_points() {
+                let dual: [DualSVec64<7>; 7] =
+                    std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
+                let torque = rigid_tendon_flexion_torque(
+                    &dual,
+                    unit.tendon_slack_length_m,
+                    &model.options,
+                    u,
+                    q,
+                    qd,
+                );
+                let gradient = torque
+                    .eps
+                    .clone()
+                    .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
+                for k in 0..7 {
+                    let h = 1e-6 * p[k].abs().max(1e-2);
+                    let at = |delta: f64| {
+                        let mut shifted = p;
+                        shifted[k] += delta;
+                        rigid_tendon_flexion_torque(
+                            &shifted,
+                            unit.tendon_slack_length_m,
+                            &model.options,
+                            u,
+                            q,
+                            qd,
+                        )
+                    };
+                    let fd = (at(h) - at(-h)) / (2.0 * h);
+                    // Central differences are O(h²) accurate, plus rounding of about
+                    // ε·|τ|/h; kinks of f(v) at ṽ = 0 and of the passive curve at l̃ = 1 are
+                    // avoided by the operating points.
+                    let tolerance =
+                        1e-5 * fd.abs().max(gradient[k].abs()) + 1e-12 * torque.re.abs() / h;
+                    assert!(
+                        (gradient[k] - fd).abs() <= tolerance,
+                        "{:?} ∂τ/∂{} at u={u} q={q} qd={qd}: dual {} vs fd {fd}",
+                        unit.muscle,
+                        PARAMETER_NAMES[k],
+                        gradient[k]
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 6 * 80 * 7);
     }
 }

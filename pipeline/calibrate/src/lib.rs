@@ -1,0 +1,2 @@
+//! Calibration (placeholder while the solver lands).
+pub mod solver;
