@@ -107,9 +107,29 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Fit the seven parameters of each muscle per subject (paper 000 §3.1, Eq. 1-9).
+    ///
+    /// Bounded nonlinear least squares (trust-region reflective, each parameter within ±10 % of
+    /// the nominal gait2392 value) of the model torque against the measured torque of Eq. 13 over
+    /// each subject's calibration trials (manifest role "calibration": the even-numbered trials of
+    /// the Table 1 protocol). Subjects run in parallel.
+    ///
+    /// Reads <root>/condition, writes <root>/calibrate/calibration_{parameters,correlations,trace,summary}.parquet:
+    /// fitted values, bound hits, standard errors and identifiability per parameter; the
+    /// convergence trace and fit summary per solver start.
+    #[command(verbatim_doc_comment)]
+    Calibrate {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root holding condition/ (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        calibration: CalibrationArgs,
+    },
     /// The main job: every stage that exists, in order, on one dataset.
     ///
-    /// Today: ingest, condition. Calibration, validation and replay join as they land.
+    /// Today: ingest, condition, calibrate. Validation and replay join as they land.
     /// Outputs go to <out>/<stage>/.
     #[command(verbatim_doc_comment)]
     Run {
@@ -118,7 +138,45 @@ enum Command {
         /// Output root (default: outputs/<dataset name>).
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        calibration: CalibrationArgs,
     },
+}
+
+/// How to calibrate: configuration file and nominal parameters.
+#[derive(clap::Args)]
+struct CalibrationArgs {
+    /// Calibration settings (TOML, fields of CalibrateConfig: split, bound_fraction, bounds,
+    /// fixed, trial_weights, decimate, starts, seed, [solver], [model]); defaults otherwise.
+    #[arg(long)]
+    calibration_config: Option<PathBuf>,
+    /// Nominal parameter set (TOML in the format of pipeline/model/data/nominal_gait2392.toml);
+    /// default: the built-in gait2392 set.
+    #[arg(long)]
+    nominal: Option<PathBuf>,
+}
+
+impl CalibrationArgs {
+    fn load(
+        &self,
+    ) -> Result<(
+        emgpipe_calibrate::CalibrateConfig,
+        emgpipe_model::ParameterSet,
+    )> {
+        let config = match &self.calibration_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+            }
+            None => emgpipe_calibrate::CalibrateConfig::default(),
+        };
+        let nominal = match &self.nominal {
+            Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
+            None => emgpipe_model::ParameterSet::gait2392(),
+        };
+        Ok((config, nominal))
+    }
 }
 
 /// Where a dataset lives: a folder with `manifest.toml`, or a manifest file plus a data root.
@@ -164,7 +222,16 @@ pub fn main() -> ExitCode {
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
         Command::Ingest { dataset, out } => ingest_command(&dataset, out, None),
         Command::Condition { dataset, out } => condition_command(&dataset, out),
-        Command::Run { dataset, out } => run(&dataset, out),
+        Command::Calibrate {
+            dataset,
+            out,
+            calibration,
+        } => calibrate_command(&dataset, out, &calibration),
+        Command::Run {
+            dataset,
+            out,
+            calibration,
+        } => run(&dataset, out, &calibration),
     };
     match result {
         Ok(code) => code,
@@ -272,7 +339,11 @@ fn ingest_command(
     Ok(report_rejected(&summary.rejected))
 }
 
-fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+fn run(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    calibration: &CalibrationArgs,
+) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
     say!(
@@ -284,12 +355,68 @@ fn run(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     );
     let ingest = ingest_command(dataset, None, Some(&root))?;
     let condition = condition_command(dataset, Some(root.clone()))?;
-    say!("stages not built yet: calibrate, validate, replay (see the issues); outputs so far are in {}", root.display());
-    Ok(if ingest == ExitCode::SUCCESS {
-        condition
-    } else {
-        ingest
-    })
+    let calibrate = calibrate_command(dataset, Some(root.clone()), calibration)?;
+    say!(
+        "stages not built yet: validate, replay (see the issues); outputs so far are in {}",
+        root.display()
+    );
+    Ok([ingest, condition, calibrate]
+        .into_iter()
+        .find(|c| *c != ExitCode::SUCCESS)
+        .unwrap_or(ExitCode::SUCCESS))
+}
+
+fn calibrate_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    calibration: &CalibrationArgs,
+) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let (config, nominal) = calibration.load()?;
+    let started = Instant::now();
+    let progress = bar(manifest.subjects.len() as u64, "calibrate");
+    progress.enable_steady_tick(std::time::Duration::from_millis(200));
+    let summary = emgpipe_calibrate::calibrate_dataset(
+        &manifest,
+        &root.join("condition"),
+        &root.join("calibrate"),
+        &nominal,
+        &config,
+        &|subject| {
+            progress.set_message(subject.to_string());
+            progress.inc(1);
+        },
+    )
+    .with_context(|| format!("calibrating {}", root.join("condition").display()))?;
+    progress.finish_and_clear();
+    say!(
+        "calibrate: {} subjects in {:.1} s",
+        summary.fits.len(),
+        started.elapsed().as_secs_f64()
+    );
+    for fit in &summary.fits {
+        let best = &fit.starts[fit.selected];
+        let poorly = fit
+            .parameters
+            .iter()
+            .filter(|p| p.free && !p.identifiable)
+            .count();
+        say!(
+            "  {}: RMSE {:.2} N·m on {} samples of {} trials, {} iterations ({}); of {} free parameters {} at a bound, {} poorly identified (the note column says why)",
+            fit.subject_id,
+            fit.rmse_nm,
+            fit.samples,
+            fit.trials.len(),
+            best.iterations,
+            best.termination,
+            fit.parameters.iter().filter(|p| p.free).count(),
+            fit.parameters.iter().filter(|p| p.at_bound).count(),
+            poorly,
+        );
+    }
+    say!("  tables: {}", summary.out_dir.display());
+    Ok(report_rejected(&summary.rejected))
 }
 
 fn condition_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {

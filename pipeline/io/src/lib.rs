@@ -19,6 +19,7 @@
 //! ```
 
 pub mod cdr;
+pub mod columns;
 pub mod manifest;
 pub mod msgs;
 pub mod parquet_io;

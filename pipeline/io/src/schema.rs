@@ -48,6 +48,10 @@ schema_files!(
     "ground_truth_signals",
     "conditioned",
     "normalization",
+    "calibration_parameters",
+    "calibration_correlations",
+    "calibration_trace",
+    "calibration_summary",
 );
 
 fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {

@@ -26,7 +26,7 @@ impl Decomposed {
             .eigenvalues
             .iter()
             .fold(0.0_f64, |m, &l| m.max(l.abs()));
-        let zero_threshold = largest * f64::EPSILON * b.nrows().max(1) as f64;
+        let zero_threshold = largest * 1e-10;
         Self {
             eigenvalues: eigen.eigenvalues,
             eigenvectors: eigen.eigenvectors,

@@ -1,0 +1,406 @@
+//! The least-squares problem of paper 000 §3.1: model torque (Eq. 9 with Eq. 1–8 per muscle)
+//! against the measured human torque τ̂_h (Eq. 13) over the calibration samples.
+//!
+//! The solver works in **normalized parameters** `x̃ = p / p_nominal` (so every free parameter
+//! is 1 at nominal and its ±10 % box is [0.9, 1.1]): Fmax (~10³ N) and C2 (~10⁻² m/rad) differ
+//! by five orders of magnitude, and the normalization makes the trust region and the
+//! tolerances mean the same for all of them.
+//!
+//! The Jacobian uses the model's structure: a muscle's seven parameters enter the torque only
+//! through that muscle's own τ_i, so each sample needs six 7-component forward-mode derivatives
+//! (dual numbers through [`rigid_tendon_flexion_torque`]), not a 42-component one. The
+//! Jacobian is never held whole: rows are formed in chunks of [`CHUNK`] samples, each chunk's
+//! `JᵀJ` and `Jᵀr` are accumulated in parallel, and the partial sums are added in chunk order,
+//! so the result does not depend on the thread count.
+
+use emgpipe_model::{rigid_tendon_flexion_torque, ModelOptions, Muscle, MuscleGroup};
+use nalgebra::{Const, DMatrix, DVector};
+use num_dual::DualSVec64;
+use rayon::prelude::*;
+
+use crate::solver::{BoundedLeastSquares, NormalEquations};
+
+/// Samples per parallel work item: large enough for an efficient `JᵀJ` product, small enough
+/// that the chunk's rows (CHUNK × 42 f64 = 336 kB) stay in cache.
+pub const CHUNK: usize = 1024;
+
+/// The calibration samples of one subject, column-wise.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CalibrationSamples {
+    /// u_i(t) in [`Muscle::ALL`] order.
+    pub excitations: Vec<[f64; 6]>,
+    pub knee_angle_rad: Vec<f64>,
+    pub knee_velocity_rad_per_s: Vec<f64>,
+    /// τ̂_h, the measured human torque (flexion positive).
+    pub measured_torque_nm: Vec<f64>,
+    /// Residual weight (the trial's), squared-residual scale.
+    pub weight: Vec<f64>,
+    /// Index of the sample's trial in the subject's list of calibration trials.
+    pub trial: Vec<u32>,
+}
+
+impl CalibrationSamples {
+    pub fn len(&self) -> usize {
+        self.measured_torque_nm.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.measured_torque_nm.is_empty()
+    }
+}
+
+/// Where the 42 parameters stand: nominal values, boxes, and which are free.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterLayout {
+    /// Muscle-major: index `7·muscle + k` with k in `PARAMETER_NAMES` order.
+    pub nominal: [f64; 42],
+    pub lower: [f64; 42],
+    pub upper: [f64; 42],
+    /// Indices (into the 42) of the parameters the solver moves.
+    pub free: Vec<usize>,
+    pub tendon_slack_lengths_m: [f64; 6],
+}
+
+impl ParameterLayout {
+    /// Physical parameters for normalized free values `x̃` (fixed ones at nominal).
+    pub fn physical(&self, normalized_free: &DVector<f64>) -> [f64; 42] {
+        let mut p = self.nominal;
+        for (column, &j) in self.free.iter().enumerate() {
+            p[j] = self.nominal[j] * normalized_free[column];
+        }
+        p
+    }
+
+    /// The free parameters' boxes in normalized units.
+    pub fn normalized_bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        let pairs: Vec<(f64, f64)> = self
+            .free
+            .iter()
+            .map(|&j| {
+                let (a, b) = (
+                    self.lower[j] / self.nominal[j],
+                    self.upper[j] / self.nominal[j],
+                );
+                (a.min(b), a.max(b))
+            })
+            .collect();
+        (
+            DVector::from_iterator(pairs.len(), pairs.iter().map(|p| p.0)),
+            DVector::from_iterator(pairs.len(), pairs.iter().map(|p| p.1)),
+        )
+    }
+}
+
+/// The problem handed to the solver.
+pub struct KneeCalibrationProblem<'a> {
+    pub samples: &'a CalibrationSamples,
+    pub layout: &'a ParameterLayout,
+    pub options: ModelOptions,
+    /// For each muscle: (k, column) of its free parameters.
+    columns: [Vec<(usize, usize)>; 6],
+}
+
+fn muscle_parameters<T: Copy>(p: &[T; 42], muscle: usize) -> [T; 7] {
+    std::array::from_fn(|k| p[7 * muscle + k])
+}
+
+impl<'a> KneeCalibrationProblem<'a> {
+    pub fn new(
+        samples: &'a CalibrationSamples,
+        layout: &'a ParameterLayout,
+        options: ModelOptions,
+    ) -> Self {
+        let mut columns: [Vec<(usize, usize)>; 6] = Default::default();
+        for (column, &j) in layout.free.iter().enumerate() {
+            columns[j / 7].push((j % 7, column));
+        }
+        Self {
+            samples,
+            layout,
+            options,
+            columns,
+        }
+    }
+
+    /// Model torque (Eq. 9) at sample `i` for physical parameters `p`.
+    fn torque_at(&self, p: &[f64; 42], i: usize) -> f64 {
+        let s = self.samples;
+        let (mut flexor, mut extensor) = (0.0, 0.0);
+        for m in Muscle::ALL {
+            let tau = rigid_tendon_flexion_torque(
+                &muscle_parameters(p, m.index()),
+                self.layout.tendon_slack_lengths_m[m.index()],
+                &self.options,
+                s.excitations[i][m.index()],
+                s.knee_angle_rad[i],
+                s.knee_velocity_rad_per_s[i],
+            );
+            match m.group() {
+                MuscleGroup::Flexor => flexor += tau,
+                MuscleGroup::Extensor => extensor += tau,
+            }
+        }
+        // Eq. 9: τ = |Σ flexor τ_i| − |Σ extensor τ_i|.
+        flexor.abs() - extensor.abs()
+    }
+
+    /// Model torque of every sample.
+    pub fn model_torque(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
+        let p = self.layout.physical(normalized_free);
+        (0..self.samples.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| self.torque_at(&p, i))
+            .collect()
+    }
+
+    /// Weighted residuals `√w·(τ_model − τ̂_h)`.
+    pub fn residuals(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
+        let s = self.samples;
+        self.model_torque(normalized_free)
+            .into_iter()
+            .enumerate()
+            .map(|(i, tau)| s.weight[i].sqrt() * (tau - s.measured_torque_nm[i]))
+            .collect()
+    }
+
+    /// Rows `start..end` of the Jacobian (w.r.t. the normalized free parameters) and of the
+    /// residual vector.
+    pub fn jacobian_rows(
+        &self,
+        normalized_free: &DVector<f64>,
+        start: usize,
+        end: usize,
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let p = self.layout.physical(normalized_free);
+        let s = self.samples;
+        let n = self.layout.free.len();
+        let mut jacobian = DMatrix::zeros(end - start, n);
+        let mut residual = DVector::zeros(end - start);
+        for (row, i) in (start..end).enumerate() {
+            let mut sums = [DualSVec64::<7>::from_re(0.0); 2];
+            let mut gradients = [[0.0; 7]; 6];
+            for m in Muscle::ALL {
+                let parameters = muscle_parameters(&p, m.index());
+                let dual: [DualSVec64<7>; 7] =
+                    std::array::from_fn(|k| DualSVec64::from_re(parameters[k]).derivative(k));
+                let tau = rigid_tendon_flexion_torque(
+                    &dual,
+                    self.layout.tendon_slack_lengths_m[m.index()],
+                    &self.options,
+                    s.excitations[i][m.index()],
+                    s.knee_angle_rad[i],
+                    s.knee_velocity_rad_per_s[i],
+                );
+                let group = usize::from(m.group() == MuscleGroup::Extensor);
+                sums[group].re += tau.re;
+                let g = tau.eps.unwrap_generic(Const::<7>, Const::<1>);
+                gradients[m.index()] = std::array::from_fn(|k| g[k]);
+            }
+            let (flexor, extensor) = (sums[0].re, sums[1].re);
+            let torque = flexor.abs() - extensor.abs();
+            let root_weight = s.weight[i].sqrt();
+            residual[row] = root_weight * (torque - s.measured_torque_nm[i]);
+            // ∂|F|/∂F = sign F (sign 0 taken as +), and τ = |F| − |E|.
+            let flexor_sign = if flexor >= 0.0 { 1.0 } else { -1.0 };
+            let extensor_sign = if extensor > 0.0 { -1.0 } else { 1.0 };
+            for m in Muscle::ALL {
+                let sign = match m.group() {
+                    MuscleGroup::Flexor => flexor_sign,
+                    MuscleGroup::Extensor => extensor_sign,
+                };
+                for &(k, column) in &self.columns[m.index()] {
+                    let j = 7 * m.index() + k;
+                    jacobian[(row, column)] =
+                        root_weight * sign * gradients[m.index()][k] * self.layout.nominal[j];
+                }
+            }
+        }
+        (jacobian, residual)
+    }
+
+    /// The chunk boundaries over the samples.
+    fn chunks(&self) -> Vec<(usize, usize)> {
+        let m = self.samples.len();
+        (0..m.div_ceil(CHUNK))
+            .map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(m)))
+            .collect()
+    }
+}
+
+impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
+        let p = self.layout.physical(x);
+        let s = self.samples;
+        let partial: Vec<f64> = self
+            .chunks()
+            .into_par_iter()
+            .map(|(start, end)| {
+                (start..end)
+                    .map(|i| {
+                        let r = self.torque_at(&p, i) - s.measured_torque_nm[i];
+                        s.weight[i] * r * r
+                    })
+                    .sum::<f64>()
+            })
+            .collect();
+        Ok(0.5 * partial.iter().sum::<f64>())
+    }
+
+    fn normal_equations(&self, x: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
+        let n = self.layout.free.len();
+        let partial: Vec<(DMatrix<f64>, DVector<f64>, f64)> = self
+            .chunks()
+            .into_par_iter()
+            .map(|(start, end)| {
+                let (j, r) = self.jacobian_rows(x, start, end);
+                (j.tr_mul(&j), j.tr_mul(&r), r.norm_squared())
+            })
+            .collect();
+        let mut gram = DMatrix::zeros(n, n);
+        let mut gradient = DVector::zeros(n);
+        let mut squares = 0.0;
+        for (g, v, s) in partial {
+            gram += g;
+            gradient += v;
+            squares += s;
+        }
+        Ok(NormalEquations {
+            cost: 0.5 * squares,
+            gram,
+            gradient,
+            residuals: self.samples.len(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emgpipe_model::ParameterSet;
+
+    /// A small problem: nominal gait2392, samples over a grid of angles, velocities and
+    /// co-contraction levels, torques from a perturbed model.
+    fn fixture() -> (CalibrationSamples, ParameterLayout) {
+        let set = ParameterSet::gait2392();
+        let nominal: [f64; 42] = {
+            let p = set.parameters();
+            std::array::from_fn(|j| p[j / 7].to_array()[j % 7])
+        };
+        let mut samples = CalibrationSamples::default();
+        // More than two chunks, the last one partial.
+        for k in 0..2500 {
+            let t = k as f64 * 0.0012;
+            let u = [
+                0.3 + 0.2 * (3.0 * t).sin(),
+                0.25 + 0.1 * t.cos(),
+                0.2 + 0.1 * (2.0 * t).sin(),
+                0.1 + 0.05 * t.sin().abs(),
+                0.15,
+                0.12 + 0.05 * (5.0 * t).cos(),
+            ];
+            samples.excitations.push(u);
+            samples
+                .knee_angle_rad
+                .push(0.2 + 1.5 * (0.7 * t).sin().abs());
+            samples.knee_velocity_rad_per_s.push(0.8 * (1.3 * t).cos());
+            samples.measured_torque_nm.push(5.0 * (t * 2.0).sin());
+            samples.weight.push(if k < 1200 { 1.0 } else { 2.0 });
+            samples.trial.push(u32::from(k >= 1200));
+        }
+        let free = (0..42).filter(|&j| nominal[j] != 0.0).collect();
+        let layout = ParameterLayout {
+            nominal,
+            lower: nominal.map(|v| v - 0.1 * v.abs()),
+            upper: nominal.map(|v| v + 0.1 * v.abs()),
+            free,
+            tendon_slack_lengths_m: set.tendon_slack_lengths_m(),
+        };
+        (samples, layout)
+    }
+
+    #[test]
+    fn jacobian_equals_central_differences_of_the_residuals() {
+        let (samples, layout) = fixture();
+        let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
+        let n = layout.free.len();
+        assert_eq!(n, 41, "all but the zero biceps femoris pennation");
+        let x = DVector::from_iterator(n, (0..n).map(|c| 1.0 + 0.03 * ((c as f64) * 1.7).sin()));
+        let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
+        let direct = problem.residuals(&x);
+        for i in 0..samples.len() {
+            assert!((residual[i] - direct[i]).abs() <= 1e-12 * direct[i].abs().max(1.0));
+        }
+        let h = 1e-6;
+        for c in 0..n {
+            let mut plus = x.clone();
+            plus[c] += h;
+            let mut minus = x.clone();
+            minus[c] -= h;
+            let (rp, rm) = (problem.residuals(&plus), problem.residuals(&minus));
+            for i in 0..samples.len() {
+                let fd = (rp[i] - rm[i]) / (2.0 * h);
+                let analytic = jacobian[(i, c)];
+                let tolerance = 1e-6 * fd.abs().max(analytic.abs()) + 1e-7;
+                assert!(
+                    (fd - analytic).abs() <= tolerance,
+                    "column {c} (parameter {}), sample {i}: {analytic} vs {fd}",
+                    layout.free[c]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn chunked_normal_equations_equal_the_dense_product() {
+        let (samples, layout) = fixture();
+        let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
+        let n = layout.free.len();
+        let x = DVector::from_element(n, 1.02);
+        let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
+        let equations = problem.normal_equations(&x).unwrap();
+        let gram = jacobian.tr_mul(&jacobian);
+        let gradient = jacobian.tr_mul(&residual);
+        assert!((&equations.gram - &gram).amax() <= 1e-9 * gram.amax());
+        assert!((&equations.gradient - &gradient).amax() <= 1e-9 * gradient.amax());
+        assert!((equations.cost - 0.5 * residual.norm_squared()).abs() <= 1e-12 * equations.cost);
+        assert!((problem.cost(&x).unwrap() - equations.cost).abs() <= 1e-12 * equations.cost);
+    }
+
+    #[test]
+    fn rigid_tendon_scaling_symmetry_leaves_the_torque_unchanged() {
+        // The finding behind fit::scaling_symmetry: lo_m, C0 − l_s, C1, C2 × λ and Fmax / λ.
+        let (samples, layout) = fixture();
+        let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
+        let n = layout.free.len();
+        let base = DVector::from_element(n, 1.0);
+        let mut scaled = base.clone();
+        let lambda = 1.07;
+        for m in 0..6 {
+            for (k, factor) in [(0, 1.0 / lambda), (2, lambda), (5, lambda), (6, lambda)] {
+                let c = layout.free.iter().position(|&j| j == 7 * m + k).unwrap();
+                scaled[c] *= factor;
+            }
+            let c0 = layout.nominal[7 * m + 4];
+            let slack = layout.tendon_slack_lengths_m[m];
+            let c = layout.free.iter().position(|&j| j == 7 * m + 4).unwrap();
+            scaled[c] = (slack + lambda * (c0 - slack)) / c0;
+        }
+        let (a, b) = (problem.model_torque(&base), problem.model_torque(&scaled));
+        for i in 0..a.len() {
+            assert!(
+                (a[i] - b[i]).abs() <= 1e-9 * a[i].abs().max(1.0),
+                "sample {i}: {} vs {}",
+                a[i],
+                b[i]
+            );
+        }
+        // And the detector in fit.rs sees it in JᵀJ.
+        let gram = problem.normal_equations(&base).unwrap().gram;
+        let physical = layout.physical(&base);
+        assert_eq!(
+            crate::fit::scaling_symmetry(&layout, &physical, &gram),
+            [true; 6]
+        );
+    }
+}

@@ -1,0 +1,170 @@
+//! The calibrate stage's tables (schemas in `schemas/calibration_*.json`).
+
+use arrow::record_batch::RecordBatch;
+use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
+
+use crate::fit::SubjectCalibration;
+
+pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    let rows: Vec<_> = fits
+        .iter()
+        .flat_map(|f| f.parameters.iter().map(move |p| (f.subject_id.as_str(), p)))
+        .collect();
+    TableBuilder::new("calibration_parameters")
+        .utf8("subject_id", rows.iter().map(|r| r.0))
+        .utf8("muscle", rows.iter().map(|r| r.1.muscle.name()))
+        .utf8("parameter", rows.iter().map(|r| PARAMETER_NAMES[r.1.index]))
+        .utf8("symbol", rows.iter().map(|r| PARAMETER_SYMBOLS[r.1.index]))
+        .f64("nominal", rows.iter().map(|r| r.1.nominal).collect())
+        .f64("lower", rows.iter().map(|r| r.1.lower).collect())
+        .f64("upper", rows.iter().map(|r| r.1.upper).collect())
+        .f64("fitted", rows.iter().map(|r| r.1.fitted).collect())
+        .bool("free", rows.iter().map(|r| r.1.free).collect())
+        .bool("at_bound", rows.iter().map(|r| r.1.at_bound).collect())
+        .opt_f64(
+            "standard_error",
+            rows.iter().map(|r| r.1.standard_error).collect(),
+        )
+        .bool(
+            "identifiable",
+            rows.iter().map(|r| r.1.identifiable).collect(),
+        )
+        .opt_utf8("note", rows.iter().map(|r| r.1.note.as_deref()))
+        .finish()
+}
+
+pub fn correlations_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    let rows: Vec<_> = fits
+        .iter()
+        .flat_map(|f| {
+            f.correlations
+                .iter()
+                .map(move |c| (f.subject_id.as_str(), c))
+        })
+        .collect();
+    TableBuilder::new("calibration_correlations")
+        .utf8("subject_id", rows.iter().map(|r| r.0))
+        .utf8("parameter_a", rows.iter().map(|r| r.1 .0.as_str()))
+        .utf8("parameter_b", rows.iter().map(|r| r.1 .1.as_str()))
+        .f64("correlation", rows.iter().map(|r| r.1 .2).collect())
+        .finish()
+}
+
+pub fn trace_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    let rows: Vec<_> = fits
+        .iter()
+        .flat_map(|f| {
+            f.starts.iter().flat_map(move |s| {
+                s.trace
+                    .iter()
+                    .map(move |t| (f.subject_id.as_str(), s.start, t))
+            })
+        })
+        .collect();
+    TableBuilder::new("calibration_trace")
+        .utf8("subject_id", rows.iter().map(|r| r.0))
+        .i64("start", rows.iter().map(|r| r.1 as i64).collect())
+        .i64(
+            "iteration",
+            rows.iter().map(|r| r.2.iteration as i64).collect(),
+        )
+        .f64("cost", rows.iter().map(|r| r.2.cost).collect())
+        .f64("step_norm", rows.iter().map(|r| r.2.step_norm).collect())
+        .f64("radius", rows.iter().map(|r| r.2.radius).collect())
+        .f64(
+            "gradient_norm",
+            rows.iter().map(|r| r.2.gradient_norm).collect(),
+        )
+        .i64(
+            "evaluations",
+            rows.iter().map(|r| r.2.evaluations as i64).collect(),
+        )
+        .finish()
+}
+
+pub fn summary_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    let rows: Vec<_> = fits
+        .iter()
+        .flat_map(|f| f.starts.iter().map(move |s| (f, s)))
+        .collect();
+    TableBuilder::new("calibration_summary")
+        .utf8(
+            "subject_id",
+            rows.iter().map(|(f, _)| f.subject_id.as_str()),
+        )
+        .i64("start", rows.iter().map(|(_, s)| s.start as i64).collect())
+        .bool(
+            "selected",
+            rows.iter().map(|(f, s)| s.start == f.selected).collect(),
+        )
+        .utf8("trials", rows.iter().map(|(f, _)| f.trials.join(",")))
+        .i64(
+            "samples",
+            rows.iter().map(|(f, _)| f.samples as i64).collect(),
+        )
+        .i64(
+            "free_parameters",
+            rows.iter()
+                .map(|(_, s)| s.normalized.len() as i64)
+                .collect(),
+        )
+        .f64(
+            "initial_cost",
+            rows.iter().map(|(_, s)| s.initial_cost).collect(),
+        )
+        .f64(
+            "final_cost",
+            rows.iter().map(|(_, s)| s.final_cost).collect(),
+        )
+        .f64("rmse_nm", rows.iter().map(|(_, s)| s.rmse_nm).collect())
+        .i64(
+            "iterations",
+            rows.iter().map(|(_, s)| s.iterations as i64).collect(),
+        )
+        .i64(
+            "cost_evaluations",
+            rows.iter()
+                .map(|(_, s)| s.cost_evaluations as i64)
+                .collect(),
+        )
+        .i64(
+            "jacobian_evaluations",
+            rows.iter()
+                .map(|(_, s)| s.jacobian_evaluations as i64)
+                .collect(),
+        )
+        .utf8(
+            "termination",
+            rows.iter().map(|(_, s)| s.termination.as_str()),
+        )
+        .f64(
+            "wall_time_s",
+            rows.iter().map(|(_, s)| s.wall_time_s).collect(),
+        )
+        .f64(
+            "residual_lag1_autocorrelation",
+            rows.iter()
+                .map(|(f, _)| f.uncertainty.lag1_autocorrelation)
+                .collect(),
+        )
+        .f64(
+            "standard_error_inflation",
+            rows.iter()
+                .map(|(f, _)| f.uncertainty.serial_inflation)
+                .collect(),
+        )
+        .i64(
+            "jtj_rank",
+            rows.iter()
+                .map(|(f, _)| f.uncertainty.rank as i64)
+                .collect(),
+        )
+        .f64(
+            "jtj_condition_number",
+            rows.iter()
+                .map(|(f, _)| f.uncertainty.condition_number)
+                .collect(),
+        )
+        .finish()
+}
