@@ -127,10 +127,41 @@ enum Command {
         #[command(flatten)]
         calibration: CalibrationArgs,
     },
-    /// The main job: every stage that exists, in order, on one dataset.
+    /// Score each calibrated model on its subject's held-out trials (paper 000 §3.2, Eq. 14).
     ///
-    /// Today: ingest, condition, calibrate. Validation and replay join as they land.
-    /// Outputs go to <out>/<stage>/.
+    /// Held out: manifest role "validation" (the odd-numbered Table 1 trials). Per trial: NRMSE
+    /// (RMSE / range of τ_measured = τ_g + τ_e), RMSE, R², peak error, lag-optimal correlation,
+    /// and the nominal model's NRMSE as a baseline; aggregates per subject, task and cohort by
+    /// polars lazy queries. Reads <root>/condition and <root>/calibrate, writes
+    /// <root>/validate/{validation_metrics,validation_summary}.parquet and validate/series/.
+    #[command(verbatim_doc_comment)]
+    Validate {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root holding condition/ and calibrate/ (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Nominal parameter set the calibration started from (default: built-in gait2392).
+        #[arg(long)]
+        nominal: Option<PathBuf>,
+    },
+    /// Draw the reports: <root>/report/index.html (cohort), <subject>.html, summary.md.
+    ///
+    /// Self-contained HTML with SVG figures: per subject the calibration (parameters, bound
+    /// hits, standard errors, identifiability, convergence) and every validation trial in the
+    /// manner of paper 000 Fig. 4; the cohort's NRMSE distribution per task.
+    #[command(verbatim_doc_comment)]
+    Report {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root holding calibrate/ and validate/ (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The main job: ingest → condition → calibrate → validate → report on one dataset.
+    ///
+    /// Replay joins when it lands. Outputs go to <out>/<stage>/; the report's path is printed
+    /// at the end.
     #[command(verbatim_doc_comment)]
     Run {
         #[command(flatten)]
@@ -227,6 +258,12 @@ pub fn main() -> ExitCode {
             out,
             calibration,
         } => calibrate_command(&dataset, out, &calibration),
+        Command::Validate {
+            dataset,
+            out,
+            nominal,
+        } => validate_command(&dataset, out, nominal.as_deref()),
+        Command::Report { dataset, out } => report_command(&dataset, out),
         Command::Run {
             dataset,
             out,
@@ -356,11 +393,17 @@ fn run(
     let ingest = ingest_command(dataset, None, Some(&root))?;
     let condition = condition_command(dataset, Some(root.clone()))?;
     let calibrate = calibrate_command(dataset, Some(root.clone()), calibration)?;
+    let validate = validate_command(
+        dataset,
+        Some(root.clone()),
+        calibration.nominal.as_deref(),
+    )?;
+    let report = report_command(dataset, Some(root.clone()))?;
     say!(
-        "stages not built yet: validate, replay (see the issues); outputs so far are in {}",
+        "done: outputs in {}; not built yet: replay (see the issues)",
         root.display()
     );
-    Ok([ingest, condition, calibrate]
+    Ok([ingest, condition, calibrate, validate, report]
         .into_iter()
         .find(|c| *c != ExitCode::SUCCESS)
         .unwrap_or(ExitCode::SUCCESS))
@@ -453,4 +496,61 @@ fn report_rejected(rejected: &[emgpipe_ingest::Rejected]) -> ExitCode {
         say!("    {}/{}: {}", r.subject_id, r.trial_id, r.reason);
     }
     ExitCode::from(2)
+}
+
+fn validate_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    nominal: Option<&std::path::Path>,
+) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let nominal = match nominal {
+        Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
+        None => emgpipe_model::ParameterSet::gait2392(),
+    };
+    let config = emgpipe_validate::ValidateConfig::default();
+    let started = Instant::now();
+    let progress = bar(0, "validate");
+    let summary =
+        emgpipe_validate::validate_dataset(&manifest, &root, &nominal, &config, &|| progress.inc(1))
+            .with_context(|| format!("validating {}", root.display()))?;
+    progress.finish_and_clear();
+    say!(
+        "validate: {} held-out trials in {:.1} s",
+        summary.trials.len(),
+        started.elapsed().as_secs_f64()
+    );
+    for row in summary.summary.iter().filter(|r| r.level != "subject_task") {
+        say!(
+            "  {:<8} {:<6} {:<10} NRMSE {:5.1} % ± {:4.1} (nominal model {:5.1} %) over {} trials",
+            row.level,
+            row.subject_id.as_deref().unwrap_or("all"),
+            row.task.as_deref().unwrap_or("all"),
+            100.0 * row.nrmse_mean,
+            100.0 * row.nrmse_sd.unwrap_or(f64::NAN),
+            100.0 * row.nominal_nrmse_mean,
+            row.trials
+        );
+    }
+    say!("  (paper 000 §3.2 reports a 12.4 % mean)\n  tables: {}", summary.out_dir.display());
+    Ok(report_rejected(&summary.rejected))
+}
+
+fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let started = Instant::now();
+    let summary = emgpipe_report::report_dataset(&root, &manifest.dataset.name)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("reporting {}", root.display()))?;
+    say!(
+        "report: {} subject pages, {} validation figures in {:.1} s\n  open: {}\n  summary: {}",
+        summary.subject_pages.len(),
+        summary.figures,
+        started.elapsed().as_secs_f64(),
+        summary.index.display(),
+        summary.markdown.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }

@@ -32,6 +32,9 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
             "raw_encoder",
             "conditioned",
             "ground_truth_signals",
+            "calibration_parameters",
+            "validation_series",
+            "validation_metrics",
         ]
         .contains(&table.as_str())
         {

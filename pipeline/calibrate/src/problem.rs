@@ -7,15 +7,19 @@
 //! tolerances mean the same for all of them.
 //!
 //! The Jacobian uses the model's structure: a muscle's seven parameters enter the torque only
-//! through that muscle's own τ_i, so each sample needs six 7-component forward-mode derivatives
-//! (dual numbers through [`rigid_tendon_flexion_torque`]), not a 42-component one. The
+//! through that muscle's own τ_i, so each sample needs six 7-component gradients
+//! ([`rigid_tendon_flexion_torque_gradient`], the chain rule by hand, held in the model crate's
+//! tests to the exact dual-number derivative of [`rigid_tendon_flexion_torque`]), not a
+//! 42-component one. The
 //! Jacobian is never held whole: rows are formed in chunks of [`CHUNK`] samples, each chunk's
 //! `JᵀJ` and `Jᵀr` are accumulated in parallel, and the partial sums are added in chunk order,
 //! so the result does not depend on the thread count.
 
-use emgpipe_model::{rigid_tendon_flexion_torque, ModelOptions, Muscle, MuscleGroup};
-use nalgebra::{Const, DMatrix, DVector};
-use num_dual::DualSVec64;
+use emgpipe_model::{
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, ModelOptions, Muscle,
+    MuscleGroup,
+};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use crate::solver::{BoundedLeastSquares, NormalEquations};
@@ -178,26 +182,21 @@ impl<'a> KneeCalibrationProblem<'a> {
         let mut jacobian = DMatrix::zeros(end - start, n);
         let mut residual = DVector::zeros(end - start);
         for (row, i) in (start..end).enumerate() {
-            let mut sums = [DualSVec64::<7>::from_re(0.0); 2];
+            let mut sums = [0.0; 2];
             let mut gradients = [[0.0; 7]; 6];
             for m in Muscle::ALL {
-                let parameters = muscle_parameters(&p, m.index());
-                let dual: [DualSVec64<7>; 7] =
-                    std::array::from_fn(|k| DualSVec64::from_re(parameters[k]).derivative(k));
-                let tau = rigid_tendon_flexion_torque(
-                    &dual,
+                let (tau, gradient) = rigid_tendon_flexion_torque_gradient(
+                    &muscle_parameters(&p, m.index()),
                     self.layout.tendon_slack_lengths_m[m.index()],
                     &self.options,
                     s.excitations[i][m.index()],
                     s.knee_angle_rad[i],
                     s.knee_velocity_rad_per_s[i],
                 );
-                let group = usize::from(m.group() == MuscleGroup::Extensor);
-                sums[group].re += tau.re;
-                let g = tau.eps.unwrap_generic(Const::<7>, Const::<1>);
-                gradients[m.index()] = std::array::from_fn(|k| g[k]);
+                sums[usize::from(m.group() == MuscleGroup::Extensor)] += tau;
+                gradients[m.index()] = gradient;
             }
-            let (flexor, extensor) = (sums[0].re, sums[1].re);
+            let (flexor, extensor) = (sums[0], sums[1]);
             let torque = flexor.abs() - extensor.abs();
             let root_weight = s.weight[i].sqrt();
             residual[row] = root_weight * (torque - s.measured_torque_nm[i]);

@@ -52,6 +52,9 @@ schema_files!(
     "calibration_correlations",
     "calibration_trace",
     "calibration_summary",
+    "validation_metrics",
+    "validation_series",
+    "validation_summary",
 );
 
 fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {

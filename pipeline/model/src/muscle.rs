@@ -395,6 +395,158 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
     -force * moment_arm
 }
 
+/// [`rigid_tendon_flexion_torque`] and its gradient with respect to the seven parameters,
+/// differentiated by hand (chain rule through Eq. 1–8 and the Thelen curves) for speed: about
+/// five times fewer operations than the 7-component dual number, which carries every
+/// derivative through every operation. The tests hold it to the dual-number result.
+pub fn rigid_tendon_flexion_torque_gradient(
+    parameters: &[f64; 7],
+    tendon_slack_length_m: f64,
+    options: &ModelOptions,
+    excitation: f64,
+    knee_angle_rad: f64,
+    knee_velocity_rad_per_s: f64,
+) -> (f64, [f64; 7]) {
+    const FMAX: usize = 0;
+    const PSI: usize = 1;
+    const LO: usize = 2;
+    const SHAPE: usize = 3;
+    const C0: usize = 4;
+    const C1: usize = 5;
+    const C2: usize = 6;
+    let [max_force, pennation_at_optimal, optimal_length, shape, c0, c1, c2] = *parameters;
+    let q = knee_angle_rad;
+    let u = excitation;
+    // Eq. 1 and ∂a/∂A.
+    let (activation, d_activation) = if shape.abs() < 1e-9 {
+        (u, 0.0)
+    } else {
+        let denominator = shape.exp_m1();
+        let numerator = (shape * u).exp_m1();
+        let a = numerator / denominator;
+        let da = (u * (shape * u).exp() * denominator - numerator * shape.exp())
+            / (denominator * denominator);
+        (a, da)
+    };
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q;
+    let moment_arm = c1 + c2 * (2.0 * q);
+    let along = muscle_tendon_length - tendon_slack_length_m;
+    if along <= 0.0 {
+        return (0.0, [0.0; 7]);
+    }
+    // Derivatives are 7-vectors; most entries are structurally zero.
+    let mut d_along = [0.0; 7];
+    d_along[C0] = 1.0;
+    d_along[C1] = q;
+    d_along[C2] = q * q;
+    let mut d_moment_arm = [0.0; 7];
+    d_moment_arm[C1] = 1.0;
+    d_moment_arm[C2] = 2.0 * q;
+    let (sin_psi, cos_psi) = pennation_at_optimal.sin_cos();
+    let width = optimal_length * sin_psi;
+    let mut d_width = [0.0; 7];
+    d_width[LO] = sin_psi;
+    d_width[PSI] = optimal_length * cos_psi;
+    let fiber = (along * along + width * width).sqrt();
+    let d_fiber: [f64; 7] =
+        std::array::from_fn(|k| (along * d_along[k] + width * d_width[k]) / fiber);
+    let cos_pennation = along / fiber;
+    let d_cos: [f64; 7] =
+        std::array::from_fn(|k| (d_along[k] * fiber - along * d_fiber[k]) / (fiber * fiber));
+    let gamma = options.optimal_length_activation_gain;
+    let stretch = (-activation + 1.0) * gamma + 1.0;
+    let optimal_now = optimal_length * stretch;
+    let mut d_optimal_now = [0.0; 7];
+    d_optimal_now[LO] = stretch;
+    d_optimal_now[SHAPE] = -optimal_length * gamma * d_activation;
+    let normalized_length = fiber / optimal_now;
+    let d_length: [f64; 7] = std::array::from_fn(|k| {
+        (d_fiber[k] * optimal_now - fiber * d_optimal_now[k]) / (optimal_now * optimal_now)
+    });
+    let c = &options.curves;
+    let (normalized_velocity, d_velocity) = if options.use_force_velocity {
+        let scale = knee_velocity_rad_per_s / (optimal_length * c.max_contraction_velocity_per_s);
+        let v = cos_pennation * moment_arm * scale;
+        let mut dv: [f64; 7] = std::array::from_fn(|k| {
+            (d_cos[k] * moment_arm + cos_pennation * d_moment_arm[k]) * scale
+        });
+        dv[LO] -= v / optimal_length;
+        (v, dv)
+    } else {
+        (0.0, [0.0; 7])
+    };
+    let mut d_act = [0.0; 7];
+    d_act[SHAPE] = d_activation;
+    // Thelen curves and their derivatives in l̃, ṽ, a.
+    let active = c.active_force_length(normalized_length);
+    let d_active_dl = active * (-2.0 * (normalized_length - 1.0) / c.active_force_length_width);
+    let (passive, d_passive_dl) = if normalized_length <= 1.0 {
+        (0.0, 0.0)
+    } else {
+        let k = c.passive_shape_factor;
+        let e = c.passive_strain_at_max_force;
+        let x = (normalized_length - 1.0) * k / e;
+        (x.exp_m1() / k.exp_m1(), x.exp() * k / e / k.exp_m1())
+    };
+    let (bounded, d_bounded) = if activation < 0.0 {
+        (0.0, 0.0)
+    } else if activation > 1.0 {
+        (1.0, 0.0)
+    } else {
+        (activation, 1.0)
+    };
+    let cc = bounded * 0.75 + 0.25;
+    let d_cc: [f64; 7] = std::array::from_fn(|k| 0.75 * d_bounded * d_act[k]);
+    let af = c.force_velocity_shape_factor;
+    let v = normalized_velocity;
+    let (velocity_factor, d_velocity_factor): (f64, [f64; 7]) = if v <= 0.0 {
+        if v <= -cc {
+            (0.0, [0.0; 7])
+        } else {
+            let (num, den) = (cc + v, cc - v / af);
+            (
+                num / den,
+                std::array::from_fn(|k| {
+                    let dn = d_cc[k] + d_velocity[k];
+                    let dd = d_cc[k] - d_velocity[k] / af;
+                    (dn * den - num * dd) / (den * den)
+                }),
+            )
+        }
+    } else {
+        let f_len = c.max_eccentric_force;
+        let slope = (2.0 + 2.0 / af) / (f_len - 1.0);
+        let kk = v * slope;
+        let (num, den) = (cc + kk * f_len, cc + kk);
+        (
+            num / den,
+            std::array::from_fn(|k| {
+                let dk = d_velocity[k] * slope;
+                let dn = d_cc[k] + dk * f_len;
+                let dd = d_cc[k] + dk;
+                (dn * den - num * dd) / (den * den)
+            }),
+        )
+    };
+    // Eq. 2 and τ = −F·r.
+    let shape_term = active * velocity_factor * activation + passive;
+    let force = max_force * shape_term * cos_pennation;
+    let torque = -force * moment_arm;
+    let gradient = std::array::from_fn(|k| {
+        let d_shape_term = d_active_dl * d_length[k] * velocity_factor * activation
+            + active * d_velocity_factor[k] * activation
+            + active * velocity_factor * d_act[k]
+            + d_passive_dl * d_length[k];
+        let mut d_force =
+            max_force * (d_shape_term * cos_pennation + shape_term * d_cos[k]);
+        if k == FMAX {
+            d_force += shape_term * cos_pennation;
+        }
+        -(d_force * moment_arm + force * d_moment_arm[k])
+    });
+    (torque, gradient)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -435,6 +587,55 @@ mod tests {
                     "{:?} at u={u} q={q} qd={qd}: {got} vs {expected}",
                     unit.muscle
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn hand_gradient_equals_the_dual_number_gradient() {
+        let model = ParameterSet::gait2392().model(ModelOptions::default());
+        for unit in &model.units {
+            let mut p = unit.parameters.to_array();
+            // Off-nominal too, and a non-zero pennation for the biceps femoris.
+            for (k, v) in p.iter_mut().enumerate() {
+                *v *= 1.0 + 0.03 * (k as f64 - 3.0) / 3.0;
+            }
+            p[1] = p[1].max(0.05);
+            for (u, q, qd) in operating_points() {
+                let dual: [DualSVec64<7>; 7] =
+                    std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
+                let reference = rigid_tendon_flexion_torque(
+                    &dual,
+                    unit.tendon_slack_length_m,
+                    &model.options,
+                    u,
+                    q,
+                    qd,
+                );
+                let expected = reference
+                    .eps
+                    .clone()
+                    .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
+                let (torque, gradient) = rigid_tendon_flexion_torque_gradient(
+                    &p,
+                    unit.tendon_slack_length_m,
+                    &model.options,
+                    u,
+                    q,
+                    qd,
+                );
+                assert!((torque - reference.re).abs() <= 1e-12 * reference.re.abs().max(1e-3));
+                let scale = expected.amax().max(1e-9);
+                for k in 0..7 {
+                    assert!(
+                        (gradient[k] - expected[k]).abs() <= 1e-10 * scale,
+                        "{:?} ∂τ/∂{} at u={u} q={q} qd={qd}: hand {} vs dual {}",
+                        unit.muscle,
+                        PARAMETER_NAMES[k],
+                        gradient[k],
+                        expected[k]
+                    );
+                }
             }
         }
     }

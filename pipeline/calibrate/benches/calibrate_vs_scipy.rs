@@ -1,0 +1,204 @@
+//! Benchmark: the calibration problem solved by emgpipe's trust-region reflective solver and by
+//! `scipy.optimize.least_squares(method='trf')` on the identical exported problem (samples,
+//! model, start, bounds, tolerances), in one run, printing both costs and the time ratio.
+//!
+//! ```sh
+//! cargo bench -p emgpipe-calibrate --bench calibrate_vs_scipy            # 100 000 residuals
+//! EMGPIPE_BENCH_SAMPLES=20000 cargo bench -p emgpipe-calibrate --bench calibrate_vs_scipy
+//! ```
+//! Needs python3 with numpy and scipy (`pip install numpy scipy`); without them only the Rust
+//! side runs and the ratio is not printed.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use argmin::core::{Executor, State};
+use emgpipe_calibrate::fit::build_layout;
+use emgpipe_calibrate::problem::{CalibrationSamples, KneeCalibrationProblem};
+use emgpipe_calibrate::solver::TrustRegionReflective;
+use emgpipe_calibrate::CalibrateConfig;
+use emgpipe_model::{model_with_parameters, Muscle, MuscleGroup, MuscleParameters, ParameterSet};
+use nalgebra::DVector;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Quasi-static calibration-like samples: slow knee excursions with co-contracting muscles,
+/// torque from a "true" model 5 % off nominal plus 0.5 N·m noise.
+fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
+    let mut rng = ChaCha8Rng::seed_from_u64(2015);
+    let nominal = set.parameters();
+    let truth: [MuscleParameters; 6] = std::array::from_fn(|i| {
+        let p = nominal[i].to_array();
+        MuscleParameters::from_array(std::array::from_fn(|k| {
+            if k == 2 {
+                p[k] // lo_m is held at nominal by the default configuration
+            } else {
+                p[k] * (1.0 + 0.05 * ((7 * i + k) as f64 * 1.3).sin())
+            }
+        }))
+    });
+    let model = model_with_parameters(&truth, &set.tendon_slack_lengths_m(), Default::default());
+    let mut s = CalibrationSamples::default();
+    for i in 0..m {
+        let t = i as f64 * 0.01; // 100 Hz
+        let trial = (i / 800) as u32;
+        let flexion = trial % 2 == 0;
+        let q = if flexion {
+            0.15 + 0.9 * (0.5 - 0.5 * (t * 0.8).cos())
+        } else {
+            1.57 - 1.0 * (0.5 - 0.5 * (t * 0.8).cos())
+        };
+        let qd = if flexion { 0.36 } else { -0.4 } * (t * 0.8).sin();
+        let level = 0.1 + 0.25 * (0.5 - 0.5 * (t * 0.8).cos());
+        let u: [f64; 6] = std::array::from_fn(|k| {
+            let agonist = (Muscle::ALL[k].group() == MuscleGroup::Flexor) == flexion;
+            let base = if agonist { level } else { 0.03 };
+            (base * (1.0 + 0.1 * (t * (1.0 + k as f64)).sin())).clamp(0.0, 1.0)
+        });
+        let torque = model.evaluate(&u, q, qd).torque_nm + 0.5 * (rng.random::<f64>() - 0.5) * 3.46;
+        s.excitations.push(u);
+        s.knee_angle_rad.push(q);
+        s.knee_velocity_rad_per_s.push(qd);
+        s.measured_torque_nm.push(torque);
+        s.weight.push(1.0);
+        s.trial.push(trial);
+    }
+    s
+}
+
+fn write_f64(path: &Path, values: impl IntoIterator<Item = f64>) {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    for v in values {
+        f.write_all(&v.to_le_bytes()).unwrap();
+    }
+}
+
+fn main() {
+    let m: usize = std::env::var("EMGPIPE_BENCH_SAMPLES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000);
+    let set = ParameterSet::gait2392();
+    let config = CalibrateConfig::default();
+    let layout = build_layout(&set, &config).unwrap();
+    let s = samples(m, &set);
+    let n = layout.free.len();
+    let (lower, upper) = layout.normalized_bounds();
+    let x0 = DVector::from_element(n, 1.0);
+    let settings = config.solver;
+    let max_evaluations = 100 * (n as u64 + 1);
+
+    // Export.
+    let dir = tempfile::tempdir().unwrap();
+    let problem = KneeCalibrationProblem::new(&s, &layout, config.model);
+    let rows = m.min(2000);
+    let (jacobian, _) = problem.jacobian_rows(&x0, 0, rows);
+    write_f64(
+        &dir.path().join("jacobian_at_start.f64"),
+        (0..rows).flat_map(|r| (0..n).map(move |c| (r, c))).map(|(r, c)| jacobian[(r, c)]),
+    );
+    let mut columns: Vec<Vec<f64>> = (0..6)
+        .map(|k| s.excitations.iter().map(|u| u[k]).collect())
+        .collect();
+    columns.push(s.knee_angle_rad.clone());
+    columns.push(s.knee_velocity_rad_per_s.clone());
+    columns.push(s.measured_torque_nm.clone());
+    columns.push(s.weight.clone());
+    write_f64(&dir.path().join("samples.f64"), columns.into_iter().flatten());
+    let curves = config.model.curves;
+    let meta = serde_json::json!({
+        "samples": m,
+        "nominal": layout.nominal.to_vec(),
+        "free": layout.free,
+        "lower": lower.as_slice(),
+        "upper": upper.as_slice(),
+        "x0": x0.as_slice(),
+        "tendon_slack_lengths_m": layout.tendon_slack_lengths_m.to_vec(),
+        "extensor": Muscle::ALL.iter().map(|m| m.group() == MuscleGroup::Extensor).collect::<Vec<_>>(),
+        "curves": {
+            "gamma": config.model.optimal_length_activation_gain,
+            "vmax": curves.max_contraction_velocity_per_s,
+            "width": curves.active_force_length_width,
+            "kpe": curves.passive_shape_factor,
+            "e0": curves.passive_strain_at_max_force,
+            "af": curves.force_velocity_shape_factor,
+            "flen": curves.max_eccentric_force,
+        },
+        "solver": {
+            "cost_tolerance": settings.cost_tolerance,
+            "step_tolerance": settings.step_tolerance,
+            "gradient_tolerance": settings.gradient_tolerance,
+            "max_evaluations": max_evaluations,
+        },
+    });
+    std::fs::write(dir.path().join("problem.json"), meta.to_string()).unwrap();
+
+    // emgpipe, on all cores and on one.
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let solver = TrustRegionReflective::new(lower.clone(), upper.clone())
+                .unwrap()
+                .with_max_evaluations(max_evaluations)
+                .unwrap();
+            let started = Instant::now();
+            let result = Executor::new(KneeCalibrationProblem::new(&s, &layout, config.model), solver)
+                .configure(|state| state.param(x0.clone()).max_iters(10_000))
+                .run()
+                .unwrap();
+            let elapsed = started.elapsed().as_secs_f64();
+            let reason = result.state.get_termination_reason().cloned();
+            (result.state.get_best_cost(), result.state.get_iter(), result.solver.cost_evaluations(), elapsed, reason)
+        })
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("calibration problem: {m} residuals, {n} free parameters, start = nominal, ±10 % boxes");
+    let (cost_all, iterations, evaluations, time_all, reason) = run(cores);
+    println!(
+        "emgpipe trf ({cores} threads): cost {cost_all:.10e}, {iterations} iterations, {evaluations} cost evaluations, {time_all:.3} s ({reason:?})"
+    );
+    let (cost_one, _, _, time_one, _) = run(1);
+    println!("emgpipe trf (1 thread):  cost {cost_one:.10e}, {time_one:.3} s");
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/calibrate_scipy.py");
+    let output = Command::new("python3").arg(&script).arg(dir.path()).output();
+    let output = match output {
+        Ok(o) if o.status.success() => o,
+        Ok(o) => {
+            println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
+            return;
+        }
+        Err(e) => {
+            println!("scipy peer not run (python3: {e})");
+            return;
+        }
+    };
+    let line = String::from_utf8_lossy(&output.stdout);
+    let peer: serde_json::Value = serde_json::from_str(line.trim()).expect("scipy peer prints JSON");
+    let cost_scipy = peer["cost"].as_f64().unwrap();
+    let time_scipy = peer["time_s"].as_f64().unwrap();
+    println!(
+        "scipy {} least_squares trf (numpy {}): cost {cost_scipy:.10e}, {} evaluations, {} Jacobians, {time_scipy:.3} s ({})",
+        peer["scipy"].as_str().unwrap_or("?"),
+        peer["numpy"].as_str().unwrap_or("?"),
+        peer["nfev"],
+        peer["njev"],
+        peer["message"].as_str().unwrap_or("")
+    );
+    println!(
+        "Jacobian at the start, numpy dual numbers vs emgpipe: max relative difference {:.2e}",
+        peer["jacobian_max_relative_difference"].as_f64().unwrap_or(f64::NAN)
+    );
+    let relative = (cost_all - cost_scipy) / cost_scipy;
+    println!(
+        "final cost emgpipe vs scipy: {relative:+.3e} relative ({})",
+        if relative <= 1e-6 { "agrees within 1e-6 or lower" } else { "HIGHER than scipy by more than 1e-6" }
+    );
+    println!(
+        "time ratio scipy / emgpipe: {:.1}x ({cores} threads), {:.1}x (1 thread)",
+        time_scipy / time_all,
+        time_scipy / time_one
+    );
+}

@@ -1,0 +1,458 @@
+//! Reports a scientist would rather look at than read: for each subject a self-contained HTML
+//! page (inline SVG, no scripts, no external files) with the calibration summary (parameters,
+//! bound hits, standard errors, identifiability findings, convergence plot) and, for every
+//! held-out trial, the validation figure in the manner of paper 000 Fig. 4; a cohort page with
+//! the NRMSE distribution per task; and a short Markdown summary for the terminal or a lab log.
+//!
+//! Everything is read back from the stages' Parquet outputs, so a report can be regenerated
+//! without recomputing anything: [`report_dataset`] takes the output root of `emgpipe run`.
+//!
+//! ```no_run
+//! let summary = emgpipe_report::report_dataset("outputs/sample".as_ref(), "sample")?;
+//! println!("open {}", summary.index.display());
+//! # Ok::<(), String>(())
+//! ```
+
+pub mod html;
+pub mod plots;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use emgpipe_ingest::trial_table_path;
+use emgpipe_io::columns::{bool_values, f64_values, i64_values, read_table, str_values};
+use emgpipe_io::write_bytes_atomic;
+use emgpipe_model::{Muscle, MuscleGroup};
+use plotters::style::RGBColor;
+
+use html::{escape, page};
+use plots::{decimate, Line};
+
+/// The published mean NRMSE over the test trials, paper 000 §3.2.
+pub const PUBLISHED_MEAN_NRMSE: f64 = 0.124;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportSummary {
+    pub index: PathBuf,
+    pub markdown: PathBuf,
+    pub subject_pages: Vec<PathBuf>,
+    /// Validation figures drawn.
+    pub figures: usize,
+}
+
+/// Rows of a table as string-keyed columns (small tables only: calibration and metrics).
+struct Table {
+    batch: arrow::record_batch::RecordBatch,
+    origin: String,
+}
+
+impl Table {
+    fn read(path: &Path) -> Result<Self, String> {
+        Ok(Self {
+            batch: read_table(path).map_err(|e| e.to_string())?,
+            origin: path.display().to_string(),
+        })
+    }
+    fn text(&self, name: &str) -> Result<Vec<String>, String> {
+        Ok(str_values(&self.batch, name, &self.origin)?
+            .into_iter()
+            .map(Option::unwrap_or_default)
+            .collect())
+    }
+    fn opt_text(&self, name: &str) -> Result<Vec<Option<String>>, String> {
+        str_values(&self.batch, name, &self.origin)
+    }
+    fn float(&self, name: &str) -> Result<Vec<f64>, String> {
+        f64_values(&self.batch, name, &self.origin)
+    }
+    fn int(&self, name: &str) -> Result<Vec<i64>, String> {
+        i64_values(&self.batch, name, &self.origin)
+    }
+    fn flag(&self, name: &str) -> Result<Vec<bool>, String> {
+        bool_values(&self.batch, name, &self.origin)
+    }
+}
+
+const TORQUE_COLORS: [RGBColor; 3] = [
+    RGBColor(0, 0, 0),
+    RGBColor(214, 39, 40),
+    RGBColor(150, 150, 150),
+];
+const ANGLE_COLOR: RGBColor = RGBColor(31, 119, 180);
+const MUSCLE_COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+fn percent(v: f64) -> String {
+    if v.is_finite() {
+        format!("{:.1} %", 100.0 * v)
+    } else {
+        "–".into()
+    }
+}
+
+fn number(v: f64) -> String {
+    if !v.is_finite() {
+        return if v.is_nan() { "–".into() } else { "∞".into() };
+    }
+    if v == 0.0 {
+        return "0".into();
+    }
+    let magnitude = v.abs().log10();
+    if (-2.0..4.0).contains(&magnitude) {
+        format!("{v:.4}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+/// The muscles whose envelopes the figure shows: the agonists of the task (flexors in flexion,
+/// extensors in extension), all six otherwise.
+fn contributing(task: &str) -> Vec<Muscle> {
+    let group = match task {
+        "flexion" => Some(MuscleGroup::Flexor),
+        "extension" => Some(MuscleGroup::Extensor),
+        _ => None,
+    };
+    Muscle::ALL
+        .into_iter()
+        .filter(|m| group.is_none_or(|g| m.group() == g))
+        .collect()
+}
+
+/// Writes `<root>/report/`: `index.html`, one `<subject>.html` per calibrated subject and
+/// `summary.md`, from the Parquet outputs under `root`.
+pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, String> {
+    let out = root.join("report");
+    let parameters = Table::read(&root.join("calibrate/calibration_parameters.parquet"))?;
+    let summary = Table::read(&root.join("calibrate/calibration_summary.parquet"))?;
+    let trace = Table::read(&root.join("calibrate/calibration_trace.parquet"))?;
+    let metrics = Table::read(&root.join("validate/validation_metrics.parquet"))?;
+    let cohort = Table::read(&root.join("validate/validation_summary.parquet"))?;
+
+    let metric_subjects = metrics.text("subject_id")?;
+    let metric_trials = metrics.text("trial_id")?;
+    let metric_tasks = metrics.text("task")?;
+    let nrmse = metrics.float("nrmse")?;
+    let nominal_nrmse = metrics.float("nominal_nrmse")?;
+    let rmse = metrics.float("rmse_nm")?;
+    let r2 = metrics.float("r_squared")?;
+    let lag = metrics.float("best_lag_s")?;
+    let lag_r = metrics.float("best_lag_correlation")?;
+
+    let mut subjects: Vec<String> = summary.text("subject_id")?;
+    subjects.dedup();
+    let mut pages = Vec::new();
+    let mut figures = 0;
+    for subject in &subjects {
+        let mut body = String::new();
+        body += &format!(
+            "<p><a href=\"index.html\">← cohort</a></p><h1>Subject {} <small>{}</small></h1>",
+            escape(subject),
+            escape(dataset_name)
+        );
+        body += &calibration_section(subject, &parameters, &summary, &trace)?;
+        body += "<h2>Validation on held-out trials (paper 000 Fig. 4)</h2>";
+        body += "<p>Upper panel: measured torque τ<sub>measured</sub> = τ<sub>g</sub> + τ<sub>e</sub> (Eq. 13), the calibrated model torque (Eq. 9) and the nominal model, with the knee angle on the right axis. Lower panel: the normalized EMG envelopes u<sub>i</sub> of the task's agonists (the model inputs).</p>";
+        body += "<table><tr><th>trial</th><th>task</th><th>NRMSE</th><th>nominal NRMSE</th><th>RMSE [N·m]</th><th>R²</th><th>best lag [ms]</th><th>r at lag</th></tr>";
+        let rows: Vec<usize> = (0..metric_subjects.len())
+            .filter(|&i| &metric_subjects[i] == subject)
+            .collect();
+        for &i in &rows {
+            body += &format!(
+                "<tr><td><a href=\"#trial-{t}\">{t}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.0}</td><td>{}</td></tr>",
+                escape(&metric_tasks[i]),
+                percent(nrmse[i]),
+                percent(nominal_nrmse[i]),
+                number(rmse[i]),
+                number(r2[i]),
+                1000.0 * lag[i],
+                number(lag_r[i]),
+                t = escape(&metric_trials[i]),
+            );
+        }
+        body += "</table>";
+        for &i in &rows {
+            let series = Table::read(&trial_table_path(
+                &root.join("validate"),
+                "series",
+                subject,
+                &metric_trials[i],
+            ))?;
+            let time = series.float("time_s")?;
+            let span = (
+                time.first().copied().unwrap_or(0.0),
+                time.last().copied().unwrap_or(1.0),
+            );
+            let torque_lines: Vec<Line> = [
+                ("measured τ (Eq. 13)", "measured_torque_nm"),
+                ("calibrated model τ (Eq. 9)", "model_torque_nm"),
+                ("nominal model τ", "nominal_model_torque_nm"),
+            ]
+            .iter()
+            .enumerate()
+            .map(|(k, (label, column))| {
+                Ok(Line {
+                    label,
+                    points: decimate(&time, &series.float(column)?),
+                    color: TORQUE_COLORS[k],
+                })
+            })
+            .collect::<Result<_, String>>()?;
+            let angle_deg: Vec<f64> = series
+                .float("knee_angle_rad")?
+                .iter()
+                .map(|a| a.to_degrees())
+                .collect();
+            let angle = Line {
+                label: "knee angle",
+                points: decimate(&time, &angle_deg),
+                color: ANGLE_COLOR,
+            };
+            let emg: Vec<Line> = contributing(&metric_tasks[i])
+                .into_iter()
+                .map(|m| {
+                    Ok(Line {
+                        label: m.name(),
+                        points: decimate(&time, &series.float(&format!("emg_{}", m.name()))?),
+                        color: MUSCLE_COLORS[m.index()],
+                    })
+                })
+                .collect::<Result<_, String>>()?;
+            let title = format!(
+                "{subject} {} ({}): NRMSE {}",
+                metric_trials[i],
+                metric_tasks[i],
+                percent(nrmse[i])
+            );
+            let svg = plots::validation_figure(&title, span, &torque_lines, &angle, &emg)?;
+            body += &format!(
+                "<figure id=\"trial-{t}\" data-trial=\"{t}\">{svg}<figcaption>{}</figcaption></figure>",
+                escape(&title),
+                t = escape(&metric_trials[i])
+            );
+            figures += 1;
+        }
+        let path = out.join(format!("{subject}.html"));
+        write_bytes_atomic(&path, page(&format!("emgpipe — {subject}"), &body).as_bytes())
+            .map_err(|e| e.to_string())?;
+        pages.push(path);
+    }
+
+    // Cohort page.
+    let mut by_task: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for i in 0..nrmse.len() {
+        by_task.entry(metric_tasks[i].clone()).or_default().push(nrmse[i]);
+    }
+    let tasks: Vec<(String, Vec<f64>)> = by_task.into_iter().collect();
+    let distribution = plots::nrmse_distribution(&tasks, PUBLISHED_MEAN_NRMSE)?;
+    let level = cohort.text("level")?;
+    let c_subject = cohort.opt_text("subject_id")?;
+    let c_task = cohort.opt_text("task")?;
+    let c_trials = cohort.int("trials")?;
+    let c_mean = cohort.float("nrmse_mean")?;
+    let c_sd = cohort.float("nrmse_sd")?;
+    let c_nominal = cohort.float("nominal_nrmse_mean")?;
+    let c_r2 = cohort.float("r_squared_mean")?;
+    let mut body = format!(
+        "<h1>emgpipe report — {}</h1><p>Calibrated EMG-driven knee models (paper 000 §3.1) validated on held-out trials (§3.2). The paper reports a mean NRMSE of 12.4 % over its test trials.</p>",
+        escape(dataset_name)
+    );
+    body += &format!("<figure id=\"nrmse-distribution\">{distribution}<figcaption>NRMSE of every held-out trial by task; bars: task means; grey line: the published mean.</figcaption></figure>");
+    body += "<table><tr><th>level</th><th>subject</th><th>task</th><th>trials</th><th>NRMSE mean</th><th>NRMSE sd</th><th>nominal model NRMSE</th><th>R² mean</th></tr>";
+    for i in 0..level.len() {
+        let subject_cell = match &c_subject[i] {
+            Some(s) => format!("<a href=\"{0}.html\">{0}</a>", escape(s)),
+            None => "all".into(),
+        };
+        body += &format!(
+            "<tr><td>{}</td><td>{subject_cell}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            escape(&level[i]),
+            escape(c_task[i].as_deref().unwrap_or("all")),
+            c_trials[i],
+            percent(c_mean[i]),
+            percent(c_sd[i]),
+            percent(c_nominal[i]),
+            number(c_r2[i])
+        );
+    }
+    body += "</table><h2>Subjects</h2><ul>";
+    for subject in &subjects {
+        body += &format!("<li><a href=\"{0}.html\">{0}</a></li>", escape(subject));
+    }
+    body += "</ul>";
+    let index = out.join("index.html");
+    write_bytes_atomic(&index, page(&format!("emgpipe — {dataset_name}"), &body).as_bytes())
+        .map_err(|e| e.to_string())?;
+
+    // Markdown summary.
+    let mut md = format!("# emgpipe: {dataset_name}\n\n| level | subject | task | trials | NRMSE mean | sd | nominal NRMSE |\n|---|---|---|---|---|---|---|\n");
+    for i in 0..level.len() {
+        md += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            level[i],
+            c_subject[i].as_deref().unwrap_or("all"),
+            c_task[i].as_deref().unwrap_or("all"),
+            c_trials[i],
+            percent(c_mean[i]),
+            percent(c_sd[i]),
+            percent(c_nominal[i])
+        );
+    }
+    md += &format!(
+        "\nPublished (paper 000 §3.2): 12.4 % mean NRMSE. NRMSE here is RMSE / range (Eq. 14 with the mean; see the validate crate).\nReport: {}\n",
+        index.display()
+    );
+    let markdown = out.join("summary.md");
+    write_bytes_atomic(&markdown, md.as_bytes()).map_err(|e| e.to_string())?;
+    Ok(ReportSummary {
+        index,
+        markdown,
+        subject_pages: pages,
+        figures,
+    })
+}
+
+fn calibration_section(
+    subject: &str,
+    parameters: &Table,
+    summary: &Table,
+    trace: &Table,
+) -> Result<String, String> {
+    let mut s = String::from("<h2>Calibration (paper 000 §3.1)</h2>");
+    let subjects = summary.text("subject_id")?;
+    let selected = summary.flag("selected")?;
+    let start = summary.int("start")?;
+    let final_cost = summary.float("final_cost")?;
+    let rmse = summary.float("rmse_nm")?;
+    let iterations = summary.int("iterations")?;
+    let termination = summary.text("termination")?;
+    let wall = summary.float("wall_time_s")?;
+    let samples = summary.int("samples")?;
+    let trials = summary.text("trials")?;
+    let inflation = summary.float("standard_error_inflation")?;
+    let rank = summary.int("jtj_rank")?;
+    let free = summary.int("free_parameters")?;
+    s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>time [s]</th></tr>";
+    let mut info = String::new();
+    for i in (0..subjects.len()).filter(|&i| subjects[i] == subject) {
+        s += &format!(
+            "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
+            if selected[i] { " class=\"selected\"" } else { "" },
+            start[i],
+            if selected[i] { "✔" } else { "" },
+            number(final_cost[i]),
+            number(rmse[i]),
+            iterations[i],
+            escape(&termination[i]),
+            wall[i]
+        );
+        if selected[i] {
+            info = format!(
+                "<p>{} calibration samples from trials {}; {} free parameters; JᵀJ numerical rank {}; standard errors inflated ×{:.2} for the serial correlation of the residuals.</p>",
+                samples[i],
+                escape(&trials[i]),
+                free[i],
+                rank[i],
+                inflation[i]
+            );
+        }
+    }
+    s += "</table>";
+    s += &info;
+    // Convergence plot.
+    let t_subject = trace.text("subject_id")?;
+    let t_start = trace.int("start")?;
+    let t_iteration = trace.int("iteration")?;
+    let t_cost = trace.float("cost")?;
+    let mut lines = Vec::new();
+    let mut starts: Vec<i64> = (0..t_subject.len())
+        .filter(|&i| t_subject[i] == subject)
+        .map(|i| t_start[i])
+        .collect();
+    starts.dedup();
+    let labels: Vec<String> = starts.iter().map(|k| format!("start {k}")).collect();
+    for (n, k) in starts.iter().enumerate() {
+        let points = (0..t_subject.len())
+            .filter(|&i| t_subject[i] == subject && t_start[i] == *k)
+            .map(|i| (t_iteration[i] as f64, t_cost[i]))
+            .collect();
+        lines.push(Line {
+            label: &labels[n],
+            points,
+            color: MUSCLE_COLORS[n % MUSCLE_COLORS.len()],
+        });
+    }
+    let svg = plots::convergence_figure(&format!("{subject}: convergence"), &lines)?;
+    s += &format!("<figure id=\"convergence\">{svg}<figcaption>Cost per outer iteration of the trust-region reflective solver, each start.</figcaption></figure>");
+    // Parameter table and findings.
+    let p_subject = parameters.text("subject_id")?;
+    let muscle = parameters.text("muscle")?;
+    let symbol = parameters.text("symbol")?;
+    let nominal = parameters.float("nominal")?;
+    let lower = parameters.float("lower")?;
+    let upper = parameters.float("upper")?;
+    let fitted = parameters.float("fitted")?;
+    let is_free = parameters.flag("free")?;
+    let at_bound = parameters.flag("at_bound")?;
+    let se = parameters.float("standard_error")?;
+    let identifiable = parameters.flag("identifiable")?;
+    let note = parameters.opt_text("note")?;
+    let rows: Vec<usize> = (0..p_subject.len())
+        .filter(|&i| p_subject[i] == subject)
+        .collect();
+    let poorly: Vec<usize> = rows
+        .iter()
+        .copied()
+        .filter(|&i| is_free[i] && !identifiable[i])
+        .collect();
+    s += &format!(
+        "<h3>Identifiability</h3><p>{} of {} free parameters are not pinned down by the calibration data (standard error above half the box, correlation above 0.95, or a direction the torque does not see). Their fitted values are one of many that fit equally well; do not interpret them individually.</p><ul>",
+        poorly.len(),
+        rows.iter().filter(|&&i| is_free[i]).count()
+    );
+    for &i in &poorly {
+        s += &format!(
+            "<li><b>{} {}</b>: {}</li>",
+            escape(&muscle[i]),
+            escape(&symbol[i]),
+            escape(note[i].as_deref().unwrap_or(""))
+        );
+    }
+    s += "</ul><h3>Parameters</h3><table><tr><th>muscle</th><th>parameter</th><th>nominal</th><th>box</th><th>fitted</th><th>change</th><th>standard error</th><th>status</th></tr>";
+    for &i in &rows {
+        let status = if !is_free[i] {
+            "fixed".to_string()
+        } else if at_bound[i] {
+            "at bound".to_string()
+        } else if identifiable[i] {
+            "identified".to_string()
+        } else {
+            "poorly identified".to_string()
+        };
+        let change = if nominal[i] != 0.0 {
+            format!("{:+.1} %", 100.0 * (fitted[i] / nominal[i] - 1.0))
+        } else {
+            "–".into()
+        };
+        s += &format!(
+            "<tr class=\"{}\"><td>{}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td>{}</td><td>{change}</td><td>{}</td><td title=\"{}\">{status}</td></tr>",
+            status.replace(' ', "-"),
+            escape(&muscle[i]),
+            escape(&symbol[i]),
+            number(nominal[i]),
+            number(lower[i]),
+            number(upper[i]),
+            number(fitted[i]),
+            number(se[i]),
+            escape(note[i].as_deref().unwrap_or("")),
+        );
+    }
+    s += "</table>";
+    Ok(s)
+}

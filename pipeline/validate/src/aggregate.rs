@@ -1,0 +1,138 @@
+//! Cohort aggregates of the per-trial metrics as polars lazy queries over the
+//! `validation_metrics` Parquet output, so the same queries serve two subjects or hundreds.
+//!
+//! The file is read with arrow-rs (the project's Parquet reader) and handed to polars as a
+//! frame, not scanned by polars itself: polars 0.46 (the last release whose `lazy` + `parquet`
+//! features do not pull in an HTTP/cloud stack) rejects the footer that arrow-rs 60 writes
+//! ("Invalid thrift: bad data", for every file, whatever the writer options: measured). The
+//! metrics table has one row per trial, so reading it whole costs nothing even for a cohort of
+//! hundreds of subjects; the per-sample tables are never loaded for aggregation.
+
+use std::path::Path;
+
+use emgpipe_io::columns::{f64_values, read_table, str_values};
+use polars::prelude::*;
+
+/// One row of `validation_summary`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryRow {
+    pub level: &'static str,
+    pub subject_id: Option<String>,
+    pub task: Option<String>,
+    pub trials: i64,
+    pub nrmse_mean: f64,
+    pub nrmse_sd: Option<f64>,
+    pub nrmse_median: f64,
+    pub nrmse_min: f64,
+    pub nrmse_max: f64,
+    pub rmse_mean_nm: f64,
+    pub r_squared_mean: f64,
+    pub nominal_nrmse_mean: f64,
+}
+
+fn aggregates() -> Vec<Expr> {
+    vec![
+        len().cast(DataType::Int64).alias("trials"),
+        col("nrmse").mean().alias("nrmse_mean"),
+        col("nrmse").std(1).alias("nrmse_sd"),
+        col("nrmse").median().alias("nrmse_median"),
+        col("nrmse").min().alias("nrmse_min"),
+        col("nrmse").max().alias("nrmse_max"),
+        col("rmse_nm").mean().alias("rmse_mean_nm"),
+        col("r_squared").mean().alias("r_squared_mean"),
+        col("nominal_nrmse").mean().alias("nominal_nrmse_mean"),
+    ]
+}
+
+fn rows(
+    frame: DataFrame,
+    level: &'static str,
+    by_subject: bool,
+    by_task: bool,
+) -> PolarsResult<Vec<SummaryRow>> {
+    let text = |name: &str| -> PolarsResult<Vec<Option<String>>> {
+        Ok(frame
+            .column(name)?
+            .str()?
+            .into_iter()
+            .map(|v| v.map(str::to_string))
+            .collect())
+    };
+    let float = |name: &str| -> PolarsResult<Vec<Option<f64>>> {
+        Ok(frame.column(name)?.f64()?.into_iter().collect())
+    };
+    let n = frame.height();
+    let subjects = if by_subject { text("subject_id")? } else { vec![None; n] };
+    let tasks = if by_task { text("task")? } else { vec![None; n] };
+    let trials: Vec<Option<i64>> = frame.column("trials")?.i64()?.into_iter().collect();
+    let (mean, sd, median, min, max, rmse, r2, nominal) = (
+        float("nrmse_mean")?,
+        float("nrmse_sd")?,
+        float("nrmse_median")?,
+        float("nrmse_min")?,
+        float("nrmse_max")?,
+        float("rmse_mean_nm")?,
+        float("r_squared_mean")?,
+        float("nominal_nrmse_mean")?,
+    );
+    let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+    Ok((0..n)
+        .map(|i| SummaryRow {
+            level,
+            subject_id: subjects[i].clone(),
+            task: tasks[i].clone(),
+            trials: trials[i].unwrap_or(0),
+            nrmse_mean: nan(mean[i]),
+            nrmse_sd: sd[i].filter(|v| v.is_finite()),
+            nrmse_median: nan(median[i]),
+            nrmse_min: nan(min[i]),
+            nrmse_max: nan(max[i]),
+            rmse_mean_nm: nan(rmse[i]),
+            r_squared_mean: nan(r2[i]),
+            nominal_nrmse_mean: nan(nominal[i]),
+        })
+        .collect())
+}
+
+/// The columns the aggregates need, as a polars frame.
+fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
+    let origin = metrics_path.display().to_string();
+    let batch = read_table(metrics_path).map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
+    let fail = |e: String| PolarsError::ComputeError(e.into());
+    let text = |name: &str| -> PolarsResult<Column> {
+        let values = str_values(&batch, name, &origin).map_err(fail)?;
+        Ok(Column::new(name.into(), values))
+    };
+    let float = |name: &str| -> PolarsResult<Column> {
+        let values = f64_values(&batch, name, &origin).map_err(fail)?;
+        Ok(Column::new(name.into(), values))
+    };
+    DataFrame::new(vec![
+        text("subject_id")?,
+        text("task")?,
+        float("nrmse")?,
+        float("rmse_nm")?,
+        float("r_squared")?,
+        float("nominal_nrmse")?,
+    ])
+}
+
+/// Subject × task, subject, task and cohort aggregates of `validation_metrics.parquet`.
+pub fn summarize(metrics_path: &Path) -> PolarsResult<Vec<SummaryRow>> {
+    let frame = metrics_frame(metrics_path)?;
+    let scan = || -> PolarsResult<LazyFrame> { Ok(frame.clone().lazy()) };
+    let grouped = |keys: &[&str]| -> PolarsResult<DataFrame> {
+        let by: Vec<Expr> = keys.iter().map(|k| col(*k)).collect();
+        scan()?
+            .group_by(by)
+            .agg(aggregates())
+            .sort(keys.to_vec(), SortMultipleOptions::default())
+            .collect()
+    };
+    let mut out = rows(grouped(&["subject_id", "task"])?, "subject_task", true, true)?;
+    out.extend(rows(grouped(&["subject_id"])?, "subject", true, false)?);
+    out.extend(rows(grouped(&["task"])?, "task", false, true)?);
+    let cohort = scan()?.select(aggregates()).collect()?;
+    out.extend(rows(cohort, "cohort", false, false)?);
+    Ok(out)
+}

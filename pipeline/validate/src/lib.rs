@@ -1,0 +1,200 @@
+//! Validation of calibrated subject models on held-out trials (paper 000 §3.2, Fig. 4,
+//! Eq. 14): NRMSE, RMSE, R², peak error and lag-optimal correlation of the model torque
+//! (Eq. 9) against the measured torque τ_measured = τ_g + τ_e (Eq. 13), per trial, with the
+//! uncalibrated nominal model as a baseline; then aggregates per subject, task and cohort.
+//!
+//! - [`metrics::metrics`]: the metrics of one pair of series (which form of Eq. 14, and why).
+//! - [`trial::validate_trial`]: the pure core for one trial.
+//! - [`aggregate::summarize`]: polars lazy queries over `validation_metrics.parquet`.
+//! - [`validate_dataset`]: the I/O edge (reads `condition/` and `calibrate/`, writes
+//!   `validate/validation_metrics.parquet`, `validate/series/…`, `validate/validation_summary.parquet`).
+//!
+//! ```
+//! use emgpipe_validate::metrics::metrics;
+//! let measured = [0.0, 1.0, 2.0, 3.0];
+//! let model = [0.5, 1.0, 2.0, 2.0];
+//! let m = metrics(&measured, &model, 1000.0, 0.0);
+//! assert!((m.nrmse - (1.25f64 / 4.0).sqrt() / 3.0).abs() < 1e-15);
+//! ```
+
+pub mod aggregate;
+pub mod metrics;
+pub mod tables;
+pub mod trial;
+
+use std::path::{Path, PathBuf};
+
+use emgpipe_ingest::{trial_table_path, Rejected};
+use emgpipe_io::{read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, Provenance};
+use emgpipe_model::{model_with_parameters, ModelOptions, ParameterSet};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+pub use trial::{validate_trial, TrialValidation};
+
+/// Which trials are held out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", content = "trials")]
+pub enum ValidationSplit {
+    /// Trials whose manifest role is `validation` (the odd-numbered Table 1 trials).
+    ManifestRole,
+    OddNumbered,
+    Trials(Vec<String>),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidateConfig {
+    pub split: ValidationSplit,
+    /// Largest lag searched for the lag-optimal correlation. 0.25 s covers the electromechanical
+    /// delay of surface EMG (tens of ms) and the group delay a causal envelope would add.
+    pub max_lag_s: f64,
+}
+
+impl Default for ValidateConfig {
+    fn default() -> Self {
+        Self {
+            split: ValidationSplit::ManifestRole,
+            max_lag_s: 0.25,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    #[error(transparent)]
+    Io(#[from] IoError),
+    #[error("{0}")]
+    Input(String),
+    #[error("aggregating {path}: {source}")]
+    Aggregate {
+        path: String,
+        source: polars::error::PolarsError,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub struct ValidateSummary {
+    pub trials: Vec<TrialValidation>,
+    pub summary: Vec<aggregate::SummaryRow>,
+    pub rejected: Vec<Rejected>,
+    pub out_dir: PathBuf,
+}
+
+/// The model options the calibration ran with, from its provenance metadata.
+pub fn calibration_model_options(parameters_path: &Path) -> Result<ModelOptions, String> {
+    let metadata = read_parquet_metadata(parameters_path).map_err(|e| e.to_string())?;
+    let config = metadata
+        .iter()
+        .find(|(k, _)| k == "emgpipe.config")
+        .map(|(_, v)| v.clone())
+        .ok_or_else(|| format!("{}: no emgpipe.config metadata", parameters_path.display()))?;
+    let json: serde_json::Value = serde_json::from_str(&config)
+        .map_err(|e| format!("{}: emgpipe.config: {e}", parameters_path.display()))?;
+    serde_json::from_value(json["calibrate"]["model"].clone())
+        .map_err(|e| format!("{}: calibrate.model: {e}", parameters_path.display()))
+}
+
+/// Validates every calibrated subject on its held-out trials and writes the validate tables.
+pub fn validate_dataset(
+    manifest: &Manifest,
+    root: &Path,
+    nominal: &ParameterSet,
+    config: &ValidateConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<ValidateSummary, ValidateError> {
+    let out_dir = root.join("validate");
+    let parameters_path = root.join("calibrate/calibration_parameters.parquet");
+    let fitted = emgpipe_calibrate::read_fitted_parameters(&parameters_path)
+        .map_err(ValidateError::Input)?;
+    let options = calibration_model_options(&parameters_path).map_err(ValidateError::Input)?;
+    let slack = nominal.tendon_slack_lengths_m();
+    let nominal_model = nominal.model(options);
+    let held_out: Vec<_> = manifest
+        .trials
+        .iter()
+        .filter(|t| match &config.split {
+            ValidationSplit::ManifestRole => t.role == "validation",
+            ValidationSplit::OddNumbered => t.number.is_some_and(|n| n % 2 == 1),
+            ValidationSplit::Trials(ids) => ids.contains(&t.id),
+        })
+        .filter(|t| fitted.contains_key(&t.subject))
+        .collect();
+    let condition_dir = root.join("condition");
+    let outcomes: Vec<Result<(TrialValidation, (String, String)), Rejected>> = held_out
+        .par_iter()
+        .map(|t| {
+            let path = trial_table_path(&condition_dir, "conditioned", &t.subject, &t.id);
+            let result = sha256_file(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|sha| Ok((trial::TrialInputs::read(&path)?, sha)))
+                .map(|(inputs, sha)| {
+                    let model = model_with_parameters(&fitted[&t.subject], &slack, options);
+                    let v = validate_trial(
+                        &t.subject,
+                        &t.id,
+                        t.number,
+                        &t.task,
+                        inputs,
+                        &model,
+                        &nominal_model,
+                        config.max_lag_s,
+                    );
+                    let relative = path.strip_prefix(root).unwrap_or(&path);
+                    (v, (relative.display().to_string(), sha))
+                });
+            progress();
+            result.map_err(|reason| Rejected {
+                subject_id: t.subject.clone(),
+                trial_id: t.id.clone(),
+                reason,
+            })
+        })
+        .collect();
+    let mut trials = Vec::new();
+    let mut rejected = Vec::new();
+    let mut provenance = Provenance::new(
+        "validate",
+        serde_json::json!({"validate": config, "nominal_parameter_set": nominal.name, "model": options}),
+    )
+    .with_input(
+        "calibrate/calibration_parameters.parquet",
+        sha256_file(&parameters_path)?,
+    );
+    for o in outcomes {
+        match o {
+            Ok((v, (path, sha))) => {
+                provenance = provenance.clone().with_input(path, sha);
+                trials.push(v);
+            }
+            Err(r) => rejected.push(r),
+        }
+    }
+    trials.sort_by(|a, b| (&a.subject_id, &a.trial_id).cmp(&(&b.subject_id, &b.trial_id)));
+    trials.par_iter().try_for_each(|v| {
+        write_parquet(
+            &trial_table_path(&out_dir, "series", &v.subject_id, &v.trial_id),
+            &[tables::series_table(v)?],
+            &provenance,
+        )
+    })?;
+    let metrics_path = out_dir.join("validation_metrics.parquet");
+    write_parquet(&metrics_path, &[tables::metrics_table(&trials)?], &provenance)?;
+    let summary = aggregate::summarize(&metrics_path).map_err(|source| ValidateError::Aggregate {
+        path: metrics_path.display().to_string(),
+        source,
+    })?;
+    let summary_provenance = Provenance::new("validate", serde_json::json!({"validate": config}))
+        .with_input("validate/validation_metrics.parquet", sha256_file(&metrics_path)?);
+    write_parquet(
+        &out_dir.join("validation_summary.parquet"),
+        &[tables::summary_table(&summary)?],
+        &summary_provenance,
+    )?;
+    Ok(ValidateSummary {
+        trials,
+        summary,
+        rejected,
+        out_dir,
+    })
+}
