@@ -393,11 +393,7 @@ fn run(
     let ingest = ingest_command(dataset, None, Some(&root))?;
     let condition = condition_command(dataset, Some(root.clone()))?;
     let calibrate = calibrate_command(dataset, Some(root.clone()), calibration)?;
-    let validate = validate_command(
-        dataset,
-        Some(root.clone()),
-        calibration.nominal.as_deref(),
-    )?;
+    let validate = validate_command(dataset, Some(root.clone()), calibration.nominal.as_deref())?;
     let report = report_command(dataset, Some(root.clone()))?;
     say!(
         "done: outputs in {}; not built yet: replay (see the issues)",
@@ -512,9 +508,10 @@ fn validate_command(
     let config = emgpipe_validate::ValidateConfig::default();
     let started = Instant::now();
     let progress = bar(0, "validate");
-    let summary =
-        emgpipe_validate::validate_dataset(&manifest, &root, &nominal, &config, &|| progress.inc(1))
-            .with_context(|| format!("validating {}", root.display()))?;
+    let summary = emgpipe_validate::validate_dataset(&manifest, &root, &nominal, &config, &|| {
+        progress.inc(1)
+    })
+    .with_context(|| format!("validating {}", root.display()))?;
     progress.finish_and_clear();
     say!(
         "validate: {} held-out trials in {:.1} s",
@@ -533,7 +530,10 @@ fn validate_command(
             row.trials
         );
     }
-    say!("  (paper 000 §3.2 reports a 12.4 % mean)\n  tables: {}", summary.out_dir.display());
+    say!(
+        "  (paper 000 §3.2 reports a 12.4 % mean)\n  tables: {}",
+        summary.out_dir.display()
+    );
     Ok(report_rejected(&summary.rejected))
 }
 

@@ -11,7 +11,13 @@ use std::collections::BTreeSet;
 fn run_on_the_sample_writes_a_complete_report() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sample");
-    let stdout = run_ok(&["run", "--dataset", "datasets/sample", "--out", out.to_str().unwrap()]);
+    let stdout = run_ok(&[
+        "run",
+        "--dataset",
+        "datasets/sample",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let index = out.join("report/index.html");
     assert!(
         stdout.contains(&format!("open: {}", index.display())),
@@ -19,7 +25,8 @@ fn run_on_the_sample_writes_a_complete_report() {
     );
     assert!(stdout.contains("validate: 40 held-out trials"), "{stdout}");
 
-    let manifest = emgpipe_io::Manifest::from_path("datasets/sample/manifest.toml".as_ref()).unwrap();
+    let manifest =
+        emgpipe_io::Manifest::from_path("datasets/sample/manifest.toml".as_ref()).unwrap();
     let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
     let nrmse = f64_column(&metrics, "nrmse");
     assert_eq!(nrmse.len(), 40);
@@ -36,13 +43,20 @@ fn run_on_the_sample_writes_a_complete_report() {
         {
             let anchor = format!("<figure id=\"trial-{}\"", trial.id);
             let start = page.find(&anchor).unwrap_or_else(|| {
-                panic!("{}: no figure for validation trial {}", subject.id, trial.id)
+                panic!(
+                    "{}: no figure for validation trial {}",
+                    subject.id, trial.id
+                )
             });
             let figure = &page[start..start + page[start..].find("</figure>").unwrap()];
             // The figure is an SVG with the torque, angle and EMG series drawn as lines and
             // named in its legend.
             assert!(figure.contains("<svg"), "{}", trial.id);
-            for label in ["measured τ (Eq. 13)", "calibrated model τ (Eq. 9)", "knee angle"] {
+            for label in [
+                "measured τ (Eq. 13)",
+                "calibrated model τ (Eq. 9)",
+                "knee angle",
+            ] {
                 assert!(figure.contains(label), "{} lacks {label}", trial.id);
             }
             let muscles = if trial.task == "flexion" {
@@ -69,7 +83,10 @@ fn run_on_the_sample_writes_a_complete_report() {
     assert!(index_page.contains("id=\"nrmse-distribution\""));
     check_links(&report, &index_page);
     for page in &pages {
-        assert!(index_page.contains(&format!("href=\"{page}\"")), "index does not link {page}");
+        assert!(
+            index_page.contains(&format!("href=\"{page}\"")),
+            "index does not link {page}"
+        );
     }
     let summary = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(summary.contains("| cohort | all | all | 40 |"), "{summary}");
@@ -77,9 +94,16 @@ fn run_on_the_sample_writes_a_complete_report() {
 
 /// Every `href` points at an existing file in the report folder or an id on the page.
 fn check_links(report: &std::path::Path, page: &str) {
-    for href in page.split("href=\"").skip(1).map(|s| &s[..s.find('"').unwrap()]) {
+    for href in page
+        .split("href=\"")
+        .skip(1)
+        .map(|s| &s[..s.find('"').unwrap()])
+    {
         if let Some(id) = href.strip_prefix('#') {
-            assert!(page.contains(&format!("id=\"{id}\"")), "dangling anchor #{id}");
+            assert!(
+                page.contains(&format!("id=\"{id}\"")),
+                "dangling anchor #{id}"
+            );
         } else {
             assert!(report.join(href).exists(), "dangling link {href}");
         }

@@ -172,6 +172,15 @@ def main(folder):
     scale = np.abs(jac0[:rows]).max()
     jac_error = float(np.abs(jac0[:rows] - rust_jac).max() / scale)
 
+    # Where scipy's time goes: one residual+Jacobian evaluation and one thin SVD of J, as its
+    # 'trf' does every iteration (timed once each, on the start).
+    t = time.perf_counter()
+    evaluate(x0, True)
+    jacobian_eval_s = time.perf_counter() - t
+    t = time.perf_counter()
+    np.linalg.svd(jac0, full_matrices=False)
+    svd_s = time.perf_counter() - t
+
     settings = meta["solver"]
     started = time.perf_counter()
     result = least_squares(
@@ -197,6 +206,8 @@ def main(folder):
                 "status": int(result.status),
                 "message": result.message,
                 "jacobian_max_relative_difference": jac_error,
+                "jacobian_eval_s": jacobian_eval_s,
+                "svd_s": svd_s,
                 "scipy": __import__("scipy").__version__,
                 "numpy": np.__version__,
             }

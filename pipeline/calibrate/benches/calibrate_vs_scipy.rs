@@ -97,7 +97,9 @@ fn main() {
     let (jacobian, _) = problem.jacobian_rows(&x0, 0, rows);
     write_f64(
         &dir.path().join("jacobian_at_start.f64"),
-        (0..rows).flat_map(|r| (0..n).map(move |c| (r, c))).map(|(r, c)| jacobian[(r, c)]),
+        (0..rows)
+            .flat_map(|r| (0..n).map(move |c| (r, c)))
+            .map(|(r, c)| jacobian[(r, c)]),
     );
     let mut columns: Vec<Vec<f64>> = (0..6)
         .map(|k| s.excitations.iter().map(|u| u[k]).collect())
@@ -106,7 +108,10 @@ fn main() {
     columns.push(s.knee_velocity_rad_per_s.clone());
     columns.push(s.measured_torque_nm.clone());
     columns.push(s.weight.clone());
-    write_f64(&dir.path().join("samples.f64"), columns.into_iter().flatten());
+    write_f64(
+        &dir.path().join("samples.f64"),
+        columns.into_iter().flatten(),
+    );
     let curves = config.model.curves;
     let meta = serde_json::json!({
         "samples": m,
@@ -137,24 +142,38 @@ fn main() {
 
     // emgpipe, on all cores and on one.
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let solver = TrustRegionReflective::new(lower.clone(), upper.clone())
                 .unwrap()
                 .with_max_evaluations(max_evaluations)
                 .unwrap();
             let started = Instant::now();
-            let result = Executor::new(KneeCalibrationProblem::new(&s, &layout, config.model), solver)
-                .configure(|state| state.param(x0.clone()).max_iters(10_000))
-                .run()
-                .unwrap();
+            let result = Executor::new(
+                KneeCalibrationProblem::new(&s, &layout, config.model),
+                solver,
+            )
+            .configure(|state| state.param(x0.clone()).max_iters(10_000))
+            .run()
+            .unwrap();
             let elapsed = started.elapsed().as_secs_f64();
             let reason = result.state.get_termination_reason().cloned();
-            (result.state.get_best_cost(), result.state.get_iter(), result.solver.cost_evaluations(), elapsed, reason)
+            (
+                result.state.get_best_cost(),
+                result.state.get_iter(),
+                result.solver.cost_evaluations(),
+                elapsed,
+                reason,
+            )
         })
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!("calibration problem: {m} residuals, {n} free parameters, start = nominal, ±10 % boxes");
+    println!(
+        "calibration problem: {m} residuals, {n} free parameters, start = nominal, ±10 % boxes"
+    );
     let (cost_all, iterations, evaluations, time_all, reason) = run(cores);
     println!(
         "emgpipe trf ({cores} threads): cost {cost_all:.10e}, {iterations} iterations, {evaluations} cost evaluations, {time_all:.3} s ({reason:?})"
@@ -163,7 +182,10 @@ fn main() {
     println!("emgpipe trf (1 thread):  cost {cost_one:.10e}, {time_one:.3} s");
 
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/calibrate_scipy.py");
-    let output = Command::new("python3").arg(&script).arg(dir.path()).output();
+    let output = Command::new("python3")
+        .arg(&script)
+        .arg(dir.path())
+        .output();
     let output = match output {
         Ok(o) if o.status.success() => o,
         Ok(o) => {
@@ -176,7 +198,8 @@ fn main() {
         }
     };
     let line = String::from_utf8_lossy(&output.stdout);
-    let peer: serde_json::Value = serde_json::from_str(line.trim()).expect("scipy peer prints JSON");
+    let peer: serde_json::Value =
+        serde_json::from_str(line.trim()).expect("scipy peer prints JSON");
     let cost_scipy = peer["cost"].as_f64().unwrap();
     let time_scipy = peer["time_s"].as_f64().unwrap();
     println!(
@@ -189,12 +212,23 @@ fn main() {
     );
     println!(
         "Jacobian at the start, numpy dual numbers vs emgpipe: max relative difference {:.2e}",
-        peer["jacobian_max_relative_difference"].as_f64().unwrap_or(f64::NAN)
+        peer["jacobian_max_relative_difference"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    );
+    println!(
+        "scipy per iteration: one numpy residual + Jacobian evaluation {:.2} s, one thin SVD of J {:.2} s",
+        peer["jacobian_eval_s"].as_f64().unwrap_or(f64::NAN),
+        peer["svd_s"].as_f64().unwrap_or(f64::NAN)
     );
     let relative = (cost_all - cost_scipy) / cost_scipy;
     println!(
         "final cost emgpipe vs scipy: {relative:+.3e} relative ({})",
-        if relative <= 1e-6 { "agrees within 1e-6 or lower" } else { "HIGHER than scipy by more than 1e-6" }
+        if relative <= 1e-6 {
+            "agrees within 1e-6 or lower"
+        } else {
+            "HIGHER than scipy by more than 1e-6"
+        }
     );
     println!(
         "time ratio scipy / emgpipe: {:.1}x ({cores} threads), {:.1}x (1 thread)",

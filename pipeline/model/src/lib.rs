@@ -42,8 +42,9 @@ pub use curves::CurveShapes;
 pub use geometry::LengthPolynomial;
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState,
-    MuscleTendonUnit, TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, ModelOptions, Muscle,
+    MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, TendonModel, PARAMETER_NAMES,
+    PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 

@@ -537,8 +537,7 @@ pub fn rigid_tendon_flexion_torque_gradient(
             + active * d_velocity_factor[k] * activation
             + active * velocity_factor * d_act[k]
             + d_passive_dl * d_length[k];
-        let mut d_force =
-            max_force * (d_shape_term * cos_pennation + shape_term * d_cos[k]);
+        let mut d_force = max_force * (d_shape_term * cos_pennation + shape_term * d_cos[k]);
         if k == FMAX {
             d_force += shape_term * cos_pennation;
         }

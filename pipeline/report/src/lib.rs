@@ -98,7 +98,11 @@ fn percent(v: f64) -> String {
 
 fn number(v: f64) -> String {
     if !v.is_finite() {
-        return if v.is_nan() { "–".into() } else { "∞".into() };
+        return if v.is_nan() {
+            "–".into()
+        } else {
+            "∞".into()
+        };
     }
     if v == 0.0 {
         return "0".into();
@@ -239,15 +243,21 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
             figures += 1;
         }
         let path = out.join(format!("{subject}.html"));
-        write_bytes_atomic(&path, page(&format!("emgpipe — {subject}"), &body).as_bytes())
-            .map_err(|e| e.to_string())?;
+        write_bytes_atomic(
+            &path,
+            page(&format!("emgpipe — {subject}"), &body).as_bytes(),
+        )
+        .map_err(|e| e.to_string())?;
         pages.push(path);
     }
 
     // Cohort page.
     let mut by_task: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for i in 0..nrmse.len() {
-        by_task.entry(metric_tasks[i].clone()).or_default().push(nrmse[i]);
+        by_task
+            .entry(metric_tasks[i].clone())
+            .or_default()
+            .push(nrmse[i]);
     }
     let tasks: Vec<(String, Vec<f64>)> = by_task.into_iter().collect();
     let distribution = plots::nrmse_distribution(&tasks, PUBLISHED_MEAN_NRMSE)?;
@@ -287,8 +297,11 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
     }
     body += "</ul>";
     let index = out.join("index.html");
-    write_bytes_atomic(&index, page(&format!("emgpipe — {dataset_name}"), &body).as_bytes())
-        .map_err(|e| e.to_string())?;
+    write_bytes_atomic(
+        &index,
+        page(&format!("emgpipe — {dataset_name}"), &body).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
 
     // Markdown summary.
     let mut md = format!("# emgpipe: {dataset_name}\n\n| level | subject | task | trials | NRMSE mean | sd | nominal NRMSE |\n|---|---|---|---|---|---|---|\n");

@@ -108,7 +108,10 @@ pub fn validation_figure(
         for line in torques {
             let color = line.color;
             chart
-                .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    line.points.iter().copied(),
+                    color.stroke_width(2),
+                ))
                 .map_err(err)?
                 .label(line.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
@@ -148,7 +151,10 @@ pub fn validation_figure(
         for line in emg {
             let color = line.color;
             lower
-                .draw_series(LineSeries::new(line.points.iter().copied(), color.stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    line.points.iter().copied(),
+                    color.stroke_width(1),
+                ))
                 .map_err(err)?
                 .label(line.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
@@ -238,7 +244,10 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
             * 1.15;
         let n = tasks.len().max(1) as f64;
         let mut chart = ChartBuilder::on(&root)
-            .caption("NRMSE per held-out trial (Eq. 14, RMSE / range)", ("sans-serif", 16))
+            .caption(
+                "NRMSE per held-out trial (Eq. 14, RMSE / range)",
+                ("sans-serif", 16),
+            )
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(60)
@@ -285,7 +294,10 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
         }
         chart
             .draw_series(LineSeries::new(
-                [(-0.5, published_mean * 100.0), (n - 0.5, published_mean * 100.0)],
+                [
+                    (-0.5, published_mean * 100.0),
+                    (n - 0.5, published_mean * 100.0),
+                ],
                 ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(1),
             ))
             .map_err(err)?
@@ -320,7 +332,9 @@ mod tests {
 
     #[test]
     fn figures_are_svg_with_their_labels() {
-        let points: Vec<(f64, f64)> = (0..50).map(|i| (i as f64 * 0.1, (i as f64).sin())).collect();
+        let points: Vec<(f64, f64)> = (0..50)
+            .map(|i| (i as f64 * 0.1, (i as f64).sin()))
+            .collect();
         let line = |label| Line {
             label,
             points: points.clone(),
@@ -335,7 +349,13 @@ mod tests {
         )
         .unwrap();
         assert!(svg.starts_with("<svg"));
-        for label in ["measured τ", "model τ", "knee angle", "biceps femoris", "T03"] {
+        for label in [
+            "measured τ",
+            "model τ",
+            "knee angle",
+            "biceps femoris",
+            "T03",
+        ] {
             assert!(svg.contains(label), "{label} missing");
         }
         assert!(svg.matches("<polyline").count() >= 4);

@@ -62,8 +62,16 @@ fn rows(
         Ok(frame.column(name)?.f64()?.into_iter().collect())
     };
     let n = frame.height();
-    let subjects = if by_subject { text("subject_id")? } else { vec![None; n] };
-    let tasks = if by_task { text("task")? } else { vec![None; n] };
+    let subjects = if by_subject {
+        text("subject_id")?
+    } else {
+        vec![None; n]
+    };
+    let tasks = if by_task {
+        text("task")?
+    } else {
+        vec![None; n]
+    };
     let trials: Vec<Option<i64>> = frame.column("trials")?.i64()?.into_iter().collect();
     let (mean, sd, median, min, max, rmse, r2, nominal) = (
         float("nrmse_mean")?,
@@ -97,7 +105,8 @@ fn rows(
 /// The columns the aggregates need, as a polars frame.
 fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
     let origin = metrics_path.display().to_string();
-    let batch = read_table(metrics_path).map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
+    let batch =
+        read_table(metrics_path).map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
     let fail = |e: String| PolarsError::ComputeError(e.into());
     let text = |name: &str| -> PolarsResult<Column> {
         let values = str_values(&batch, name, &origin).map_err(fail)?;
@@ -129,7 +138,12 @@ pub fn summarize(metrics_path: &Path) -> PolarsResult<Vec<SummaryRow>> {
             .sort(keys.to_vec(), SortMultipleOptions::default())
             .collect()
     };
-    let mut out = rows(grouped(&["subject_id", "task"])?, "subject_task", true, true)?;
+    let mut out = rows(
+        grouped(&["subject_id", "task"])?,
+        "subject_task",
+        true,
+        true,
+    )?;
     out.extend(rows(grouped(&["subject_id"])?, "subject", true, false)?);
     out.extend(rows(grouped(&["task"])?, "task", false, true)?);
     let cohort = scan()?.select(aggregates()).collect()?;

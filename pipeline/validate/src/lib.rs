@@ -25,7 +25,9 @@ pub mod trial;
 use std::path::{Path, PathBuf};
 
 use emgpipe_ingest::{trial_table_path, Rejected};
-use emgpipe_io::{read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, Provenance};
+use emgpipe_io::{
+    read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, Provenance,
+};
 use emgpipe_model::{model_with_parameters, ModelOptions, ParameterSet};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -179,13 +181,21 @@ pub fn validate_dataset(
         )
     })?;
     let metrics_path = out_dir.join("validation_metrics.parquet");
-    write_parquet(&metrics_path, &[tables::metrics_table(&trials)?], &provenance)?;
-    let summary = aggregate::summarize(&metrics_path).map_err(|source| ValidateError::Aggregate {
-        path: metrics_path.display().to_string(),
-        source,
-    })?;
+    write_parquet(
+        &metrics_path,
+        &[tables::metrics_table(&trials)?],
+        &provenance,
+    )?;
+    let summary =
+        aggregate::summarize(&metrics_path).map_err(|source| ValidateError::Aggregate {
+            path: metrics_path.display().to_string(),
+            source,
+        })?;
     let summary_provenance = Provenance::new("validate", serde_json::json!({"validate": config}))
-        .with_input("validate/validation_metrics.parquet", sha256_file(&metrics_path)?);
+        .with_input(
+            "validate/validation_metrics.parquet",
+            sha256_file(&metrics_path)?,
+        );
     write_parquet(
         &out_dir.join("validation_summary.parquet"),
         &[tables::summary_table(&summary)?],

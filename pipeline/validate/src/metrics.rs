@@ -85,9 +85,11 @@ pub fn metrics(measured: &[f64], model: &[f64], rate_hz: f64, max_lag_s: f64) ->
         };
     }
     let squares: f64 = pairs.iter().map(|(a, b)| (b - a) * (b - a)).sum();
-    let (min, max) = pairs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (a, _)| {
-        (lo.min(*a), hi.max(*a))
-    });
+    let (min, max) = pairs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (a, _)| {
+            (lo.min(*a), hi.max(*a))
+        });
     let range = max - min;
     let mean = pairs.iter().map(|(a, _)| a).sum::<f64>() / n as f64;
     let total: f64 = pairs.iter().map(|(a, _)| (a - mean) * (a - mean)).sum();
@@ -169,7 +171,12 @@ mod tests {
 
     #[test]
     fn non_finite_samples_are_skipped_not_propagated() {
-        let m = metrics(&[0.0, f64::NAN, 2.0, 4.0], &[0.0, 1.0, f64::INFINITY, 4.0], 1.0, 0.0);
+        let m = metrics(
+            &[0.0, f64::NAN, 2.0, 4.0],
+            &[0.0, 1.0, f64::INFINITY, 4.0],
+            1.0,
+            0.0,
+        );
         assert_eq!(m.samples, 2);
         assert_eq!(m.rmse_nm, 0.0);
         let empty = metrics(&[], &[], 1.0, 0.0);

@@ -20,10 +20,19 @@ pub fn series_table(v: &TrialValidation) -> Result<RecordBatch, IoError> {
         .f64("knee_angle_rad", v.inputs.knee_angle_rad.clone())
         .opt_f64("measured_torque_nm", optional(&v.inputs.measured_torque_nm))
         .opt_f64("model_torque_nm", optional(&v.model_torque_nm))
-        .opt_f64("nominal_model_torque_nm", optional(&v.nominal_model_torque_nm))
-        .opt_f64("stiffness_trend_index_nm", optional(&v.stiffness_trend_index_nm));
+        .opt_f64(
+            "nominal_model_torque_nm",
+            optional(&v.nominal_model_torque_nm),
+        )
+        .opt_f64(
+            "stiffness_trend_index_nm",
+            optional(&v.stiffness_trend_index_nm),
+        );
     for m in Muscle::ALL {
-        b = b.opt_f64(&format!("emg_{}", m.name()), optional(&v.inputs.emg[m.index()]));
+        b = b.opt_f64(
+            &format!("emg_{}", m.name()),
+            optional(&v.inputs.emg[m.index()]),
+        );
     }
     b.finish()
 }
@@ -33,9 +42,15 @@ pub fn metrics_table(trials: &[TrialValidation]) -> Result<RecordBatch, IoError>
     TableBuilder::new("validation_metrics")
         .utf8("subject_id", trials.iter().map(|t| t.subject_id.as_str()))
         .utf8("trial_id", trials.iter().map(|t| t.trial_id.as_str()))
-        .opt_i32("trial_number", trials.iter().map(|t| t.trial_number).collect())
+        .opt_i32(
+            "trial_number",
+            trials.iter().map(|t| t.trial_number).collect(),
+        )
         .utf8("task", trials.iter().map(|t| t.task.as_str()))
-        .i64("samples", trials.iter().map(|t| t.metrics.samples as i64).collect())
+        .i64(
+            "samples",
+            trials.iter().map(|t| t.metrics.samples as i64).collect(),
+        )
         .f64("rmse_nm", m(|t| t.metrics.rmse_nm))
         .f64("range_nm", m(|t| t.metrics.range_nm))
         .f64("nrmse", m(|t| t.metrics.nrmse))
@@ -44,7 +59,10 @@ pub fn metrics_table(trials: &[TrialValidation]) -> Result<RecordBatch, IoError>
         .f64("peak_abs_error_nm", m(|t| t.metrics.peak_abs_error_nm))
         .f64("correlation", m(|t| t.metrics.correlation))
         .f64("best_lag_s", m(|t| t.metrics.best_lag_s))
-        .f64("best_lag_correlation", m(|t| t.metrics.best_lag_correlation))
+        .f64(
+            "best_lag_correlation",
+            m(|t| t.metrics.best_lag_correlation),
+        )
         .f64("nominal_rmse_nm", m(|t| t.nominal_metrics.rmse_nm))
         .f64("nominal_nrmse", m(|t| t.nominal_metrics.nrmse))
         .finish()
@@ -58,11 +76,23 @@ pub fn summary_table(rows: &[SummaryRow]) -> Result<RecordBatch, IoError> {
         .i64("trials", rows.iter().map(|r| r.trials).collect())
         .f64("nrmse_mean", rows.iter().map(|r| r.nrmse_mean).collect())
         .opt_f64("nrmse_sd", rows.iter().map(|r| r.nrmse_sd).collect())
-        .f64("nrmse_median", rows.iter().map(|r| r.nrmse_median).collect())
+        .f64(
+            "nrmse_median",
+            rows.iter().map(|r| r.nrmse_median).collect(),
+        )
         .f64("nrmse_min", rows.iter().map(|r| r.nrmse_min).collect())
         .f64("nrmse_max", rows.iter().map(|r| r.nrmse_max).collect())
-        .f64("rmse_mean_nm", rows.iter().map(|r| r.rmse_mean_nm).collect())
-        .f64("r_squared_mean", rows.iter().map(|r| r.r_squared_mean).collect())
-        .f64("nominal_nrmse_mean", rows.iter().map(|r| r.nominal_nrmse_mean).collect())
+        .f64(
+            "rmse_mean_nm",
+            rows.iter().map(|r| r.rmse_mean_nm).collect(),
+        )
+        .f64(
+            "r_squared_mean",
+            rows.iter().map(|r| r.r_squared_mean).collect(),
+        )
+        .f64(
+            "nominal_nrmse_mean",
+            rows.iter().map(|r| r.nominal_nrmse_mean).collect(),
+        )
         .finish()
 }

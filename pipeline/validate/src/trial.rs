@@ -96,7 +96,12 @@ pub fn validate_trial(
     let (model_torque_nm, stiffness_trend_index_nm) = model_series(model, &inputs);
     let (nominal_model_torque_nm, _) = model_series(nominal, &inputs);
     let rate = inputs.rate_hz();
-    let metrics = metrics(&inputs.measured_torque_nm, &model_torque_nm, rate, max_lag_s);
+    let metrics = metrics(
+        &inputs.measured_torque_nm,
+        &model_torque_nm,
+        rate,
+        max_lag_s,
+    );
     let nominal_metrics = metrics_for(&inputs, &nominal_model_torque_nm, rate);
     TrialValidation {
         subject_id: subject_id.to_string(),
