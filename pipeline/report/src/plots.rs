@@ -1,6 +1,8 @@
 //! SVG figures drawn with plotters: the validation figure in the manner of paper 000 Fig. 4,
 //! the convergence trace, and the cohort NRMSE distribution.
 
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::CoordTranslate;
 use plotters::prelude::*;
 
 /// At most this many points per drawn line: each bin keeps its minimum and maximum, so peaks
@@ -61,6 +63,41 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plot: {e:?}")
 }
 
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws each line with its legend entry.
+fn draw_lines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    lines: &[Line],
+    width: u32,
+) -> Result<(), String> {
+    for line in lines {
+        let color = line.color;
+        chart
+            .draw_series(LineSeries::new(
+                line.points.iter().copied(),
+                color.stroke_width(width),
+            ))
+            .map_err(err)?
+            .label(line.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
+    }
+    Ok(())
+}
+
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(position)
+        .draw()
+        .map_err(err)
+}
+
 /// One line of a figure.
 pub struct Line<'a> {
     pub label: &'a str,
@@ -105,17 +142,7 @@ pub fn validation_figure(
             .y_desc("knee angle [deg]")
             .draw()
             .map_err(err)?;
-        for line in torques {
-            let color = line.color;
-            chart
-                .draw_series(LineSeries::new(
-                    line.points.iter().copied(),
-                    color.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(line.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
-        }
+        draw_lines(&mut chart, torques, 2)?;
         let color = knee_angle_deg.color;
         chart
             .draw_secondary_series(LineSeries::new(
@@ -125,13 +152,7 @@ pub fn validation_figure(
             .map_err(err)?
             .label(knee_angle_deg.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
 
         let (_, e_hi) = range_of(emg.iter().map(|l| l.points.as_slice()));
         let mut lower = ChartBuilder::on(&bottom)
@@ -148,24 +169,8 @@ pub fn validation_figure(
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(err)?;
-        for line in emg {
-            let color = line.color;
-            lower
-                .draw_series(LineSeries::new(
-                    line.points.iter().copied(),
-                    color.stroke_width(1),
-                ))
-                .map_err(err)?
-                .label(line.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
-        }
-        lower
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)?;
+        draw_lines(&mut lower, emg, 1)?;
+        draw_legend(&mut lower, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
@@ -217,12 +222,7 @@ pub fn convergence_figure(title: &str, starts: &[Line]) -> PlotResult {
                 .label(line.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
@@ -303,12 +303,7 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
             .map_err(err)?
             .label("paper 000 mean 12.4 %")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(120, 120, 120)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
