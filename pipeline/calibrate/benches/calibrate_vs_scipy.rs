@@ -44,7 +44,7 @@ fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
     for i in 0..m {
         let t = i as f64 * 0.01; // 100 Hz
         let trial = (i / 800) as u32;
-        let flexion = trial % 2 == 0;
+        let flexion = trial.is_multiple_of(2);
         let q = if flexion {
             0.15 + 0.9 * (0.5 - 0.5 * (t * 0.8).cos())
         } else {

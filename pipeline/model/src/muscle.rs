@@ -613,7 +613,6 @@ mod tests {
                 );
                 let expected = reference
                     .eps
-                    .clone()
                     .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
                 let (torque, gradient) = rigid_tendon_flexion_torque_gradient(
                     &p,
@@ -658,7 +657,6 @@ mod tests {
                 );
                 let gradient = torque
                     .eps
-                    .clone()
                     .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
                 for k in 0..7 {
                     let h = 1e-6 * p[k].abs().max(1e-2);

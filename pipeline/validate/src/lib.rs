@@ -123,7 +123,9 @@ pub fn validate_dataset(
         .filter(|t| fitted.contains_key(&t.subject))
         .collect();
     let condition_dir = root.join("condition");
-    let outcomes: Vec<Result<(TrialValidation, (String, String)), Rejected>> = held_out
+    // A validated trial and its input's provenance entry (path, SHA-256).
+    type Outcome = Result<(TrialValidation, (String, String)), Rejected>;
+    let outcomes: Vec<Outcome> = held_out
         .par_iter()
         .map(|t| {
             let path = trial_table_path(&condition_dir, "conditioned", &t.subject, &t.id);

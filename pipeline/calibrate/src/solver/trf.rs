@@ -112,7 +112,9 @@ impl TrustRegionReflective {
                 upper.len()
             )));
         }
-        if let Some(i) = (0..lower.len()).find(|&i| !(lower[i] < upper[i])) {
+        if let Some(i) = (0..lower.len())
+            .find(|&i| lower[i].is_nan() || upper[i].is_nan() || lower[i] >= upper[i])
+        {
             return Err(invalid(format!(
                 "bound {i}: lower {} is not below upper {}",
                 lower[i], upper[i]
@@ -477,7 +479,7 @@ impl<O: BoundedLeastSquares> Solver<O, TrfState> for TrustRegionReflective {
                 ));
                 break;
             }
-            if !(self.radius > f64::MIN_POSITIVE) {
+            if self.radius.is_nan() || self.radius <= f64::MIN_POSITIVE {
                 self.stop = Some("trust region collapsed".into());
                 break;
             }
