@@ -22,9 +22,9 @@ use emgpipe_simulate::{EncodingChoice, Progress, SimulateConfig};
 /// The stages follow Karavas et al. 2015 (paper 000) and run as batch jobs, each writing
 /// Parquet tables whose schemas live in `schemas/`:
 ///
-///   ingest → condition → calibrate → validate → replay
+///   ingest → condition → calibrate → validate → report (→ replay, not built yet)
 ///
-/// Start with the bundled synthetic cohort:
+/// Start with the bundled synthetic cohort (it ends by printing where the HTML report is):
 ///
 ///   emgpipe run --dataset datasets/sample
 ///
@@ -107,8 +107,11 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Fit the seven parameters of each muscle per subject (paper 000 §3.1, Eq. 1-9).
+    /// Fit each muscle's parameters per subject (paper 000 §3.1, Eq. 1-9).
     ///
+    /// The paper's seven per muscle (Fmax, ψo, lo_m, A, C0, C1, C2), except lo_m, which is held at
+    /// nominal by default: with a rigid tendon, torque data cannot separate it from Fmax and
+    /// C0-C2 (an exact scaling symmetry; `fixed = []` in --calibration-config frees it).
     /// Bounded nonlinear least squares (trust-region reflective, each parameter within ±10 % of
     /// the nominal gait2392 value) of the model torque against the measured torque of Eq. 13 over
     /// each subject's calibration trials (manifest role "calibration": the even-numbered trials of
