@@ -188,11 +188,7 @@ pub fn calibrate_dataset(
                         inputs.push((format!("condition/{}", relative.display()), sha));
                         used.push(t.id.clone());
                     }
-                    Err(reason) => trial_rejects.push(Rejected {
-                        subject_id: subject.id.clone(),
-                        trial_id: t.id.clone(),
-                        reason,
-                    }),
+                    Err(reason) => trial_rejects.push(Rejected::trial(t, reason)),
                 }
             }
             let outcome = if used.is_empty() {

@@ -113,11 +113,7 @@ pub fn condition_dataset(
                     Ok((conditioned, digests))
                 });
             progress();
-            result.map_err(|reason| Rejected {
-                subject_id: t.subject.clone(),
-                trial_id: t.id.clone(),
-                reason,
-            })
+            result.map_err(|reason| Rejected::trial(t, reason))
         })
         .collect();
     let mut rejected = Vec::new();

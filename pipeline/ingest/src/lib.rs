@@ -50,6 +50,17 @@ pub struct Rejected {
     pub reason: String,
 }
 
+impl Rejected {
+    /// A rejected manifest trial.
+    pub fn trial(trial: &emgpipe_io::manifest::Trial, reason: String) -> Self {
+        Self {
+            subject_id: trial.subject.clone(),
+            trial_id: trial.id.clone(),
+            reason,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestSummary {
     pub accepted: usize,
@@ -144,11 +155,7 @@ pub fn ingest_dataset(
                 summary.emg_samples += emg;
                 summary.encoder_samples += enc;
             }
-            Err(reason) => summary.rejected.push(Rejected {
-                subject_id: trial.subject.clone(),
-                trial_id: trial.id.clone(),
-                reason,
-            }),
+            Err(reason) => summary.rejected.push(Rejected::trial(trial, reason)),
         }
         digests.push(digest);
     }

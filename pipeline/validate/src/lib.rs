@@ -148,11 +148,7 @@ pub fn validate_dataset(
                     (v, (relative.display().to_string(), sha))
                 });
             progress();
-            result.map_err(|reason| Rejected {
-                subject_id: t.subject.clone(),
-                trial_id: t.id.clone(),
-                reason,
-            })
+            result.map_err(|reason| Rejected::trial(t, reason))
         })
         .collect();
     let mut trials = Vec::new();
