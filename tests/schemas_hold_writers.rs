@@ -44,6 +44,18 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
             assert!(inputs
                 .iter()
                 .all(|i| i["sha256"].as_str().is_some_and(|h| h.len() == 64)));
+            if table == "validation_series" {
+                // The calibrated parameters and this trial's own conditioned table, no others.
+                let trial = path
+                    .file_stem()
+                    .unwrap()
+                    .to_string_lossy()
+                    .replace("trial=", "");
+                assert_eq!(inputs.len(), 2, "{}", path.display());
+                assert!(inputs.iter().any(|i| i["path"]
+                    .as_str()
+                    .is_some_and(|p| p.ends_with(&format!("trial={trial}.parquet")))));
+            }
         }
         let expected = emgpipe_io::arrow_schema(table);
         let batch = read_one(path);

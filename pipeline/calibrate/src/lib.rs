@@ -226,26 +226,22 @@ pub fn calibrate_dataset(
     for (path, sha) in all_inputs {
         provenance = provenance.with_input(path, sha);
     }
-    write_parquet(
-        &out_dir.join("calibration_parameters.parquet"),
-        &[tables::parameters_table(&fits)?],
-        &provenance,
-    )?;
-    write_parquet(
-        &out_dir.join("calibration_correlations.parquet"),
-        &[tables::correlations_table(&fits)?],
-        &provenance,
-    )?;
-    write_parquet(
-        &out_dir.join("calibration_trace.parquet"),
-        &[tables::trace_table(&fits)?],
-        &provenance,
-    )?;
-    write_parquet(
-        &out_dir.join("calibration_summary.parquet"),
-        &[tables::summary_table(&fits)?],
-        &provenance,
-    )?;
+    let tables = [
+        ("calibration_parameters", tables::parameters_table(&fits)?),
+        (
+            "calibration_correlations",
+            tables::correlations_table(&fits)?,
+        ),
+        ("calibration_trace", tables::trace_table(&fits)?),
+        ("calibration_summary", tables::summary_table(&fits)?),
+    ];
+    for (name, batch) in tables {
+        write_parquet(
+            &out_dir.join(format!("{name}.parquet")),
+            &[batch],
+            &provenance,
+        )?;
+    }
     Ok(CalibrateSummary {
         fits,
         rejected,

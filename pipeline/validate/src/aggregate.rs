@@ -129,10 +129,10 @@ fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
 /// Subject × task, subject, task and cohort aggregates of `validation_metrics.parquet`.
 pub fn summarize(metrics_path: &Path) -> PolarsResult<Vec<SummaryRow>> {
     let frame = metrics_frame(metrics_path)?;
-    let scan = || -> PolarsResult<LazyFrame> { Ok(frame.clone().lazy()) };
+    let query = || -> PolarsResult<LazyFrame> { Ok(frame.clone().lazy()) };
     let grouped = |keys: &[&str]| -> PolarsResult<DataFrame> {
         let by: Vec<Expr> = keys.iter().map(|k| col(*k)).collect();
-        scan()?
+        query()?
             .group_by(by)
             .agg(aggregates())
             .sort(keys.to_vec(), SortMultipleOptions::default())
@@ -146,7 +146,7 @@ pub fn summarize(metrics_path: &Path) -> PolarsResult<Vec<SummaryRow>> {
     )?;
     out.extend(rows(grouped(&["subject_id"])?, "subject", true, false)?);
     out.extend(rows(grouped(&["task"])?, "task", false, true)?);
-    let cohort = scan()?.select(aggregates()).collect()?;
+    let cohort = query()?.select(aggregates()).collect()?;
     out.extend(rows(cohort, "cohort", false, false)?);
     Ok(out)
 }

@@ -151,9 +151,7 @@ pub fn validate_dataset(
             result.map_err(|reason| Rejected::trial(t, reason))
         })
         .collect();
-    let mut trials = Vec::new();
-    let mut rejected = Vec::new();
-    let mut provenance = Provenance::new(
+    let base = Provenance::new(
         "validate",
         serde_json::json!({"validate": config, "nominal_parameter_set": nominal.name, "model": options}),
     )
@@ -161,23 +159,30 @@ pub fn validate_dataset(
         "calibrate/calibration_parameters.parquet",
         sha256_file(&parameters_path)?,
     );
+    let mut validated = Vec::new();
+    let mut rejected = Vec::new();
     for o in outcomes {
         match o {
-            Ok((v, (path, sha))) => {
-                provenance = provenance.clone().with_input(path, sha);
-                trials.push(v);
-            }
+            Ok(pair) => validated.push(pair),
             Err(r) => rejected.push(r),
         }
     }
-    trials.sort_by(|a, b| (&a.subject_id, &a.trial_id).cmp(&(&b.subject_id, &b.trial_id)));
-    trials.par_iter().try_for_each(|v| {
+    validated
+        .sort_by(|a, b| (&a.0.subject_id, &a.0.trial_id).cmp(&(&b.0.subject_id, &b.0.trial_id)));
+    // A trial's series names its own conditioned input; the metrics table names all of them.
+    validated.par_iter().try_for_each(|(v, (path, sha))| {
         write_parquet(
             &trial_table_path(&out_dir, "series", &v.subject_id, &v.trial_id),
             &[tables::series_table(v)?],
-            &provenance,
+            &base.clone().with_input(path.clone(), sha.clone()),
         )
     })?;
+    let mut provenance = base;
+    let mut trials = Vec::with_capacity(validated.len());
+    for (v, (path, sha)) in validated {
+        provenance = provenance.with_input(path, sha);
+        trials.push(v);
+    }
     let metrics_path = out_dir.join("validation_metrics.parquet");
     write_parquet(
         &metrics_path,

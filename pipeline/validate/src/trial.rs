@@ -102,7 +102,13 @@ pub fn validate_trial(
         rate,
         max_lag_s,
     );
-    let nominal_metrics = metrics_for(&inputs, &nominal_model_torque_nm, rate);
+    // The baseline needs no lag search.
+    let nominal_metrics = crate::metrics::metrics(
+        &inputs.measured_torque_nm,
+        &nominal_model_torque_nm,
+        rate,
+        0.0,
+    );
     TrialValidation {
         subject_id: subject_id.to_string(),
         trial_id: trial_id.to_string(),
@@ -115,9 +121,4 @@ pub fn validate_trial(
         metrics,
         nominal_metrics,
     }
-}
-
-fn metrics_for(inputs: &TrialInputs, model: &[f64], rate: f64) -> Metrics {
-    // The baseline needs no lag search.
-    metrics(&inputs.measured_torque_nm, model, rate, 0.0)
 }
