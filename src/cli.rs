@@ -106,6 +106,8 @@ enum Command {
         /// Output root holding ingest/ (default: outputs/<dataset name>).
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        conditioning: ConditionArgs,
     },
     /// Fit each muscle's parameters per subject (paper 000 §3.1, Eq. 1-9).
     ///
@@ -173,15 +175,41 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        conditioning: ConditionArgs,
+        #[command(flatten)]
         calibration: CalibrationArgs,
     },
+}
+
+/// How to condition: a configuration file.
+#[derive(clap::Args)]
+struct ConditionArgs {
+    /// Conditioning settings (TOML, fields of ConditionConfig: remove_dc, [band_pass],
+    /// [notch], [envelope], envelope_padding, clamp_envelope_at_zero, normalization,
+    /// normalization_window_s, max_interpolated_gap_s, kinematics_cutoff_hz, inertia_kg_m2,
+    /// damping_nm_s_per_rad); defaults otherwise.
+    #[arg(long)]
+    condition_config: Option<PathBuf>,
+}
+
+impl ConditionArgs {
+    fn load(&self) -> Result<emgpipe_condition::ConditionConfig> {
+        Ok(match &self.condition_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+            }
+            None => emgpipe_condition::ConditionConfig::default(),
+        })
+    }
 }
 
 /// How to calibrate: configuration file and nominal parameters.
 #[derive(clap::Args)]
 struct CalibrationArgs {
     /// Calibration settings (TOML, fields of CalibrateConfig: split, bound_fraction, bounds,
-    /// fixed, trial_weights, decimate, starts, seed, [solver], [model]); defaults otherwise.
+    /// fixed, trial_weights, residual_rate_hz, starts, seed, [solver], [model]); defaults otherwise.
     #[arg(long)]
     calibration_config: Option<PathBuf>,
     /// Nominal parameter set (TOML in the format of pipeline/model/data/nominal_gait2392.toml);
@@ -255,7 +283,11 @@ pub fn main() -> ExitCode {
             no_truth_signals,
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
         Command::Ingest { dataset, out } => ingest_command(&dataset, out, None),
-        Command::Condition { dataset, out } => condition_command(&dataset, out),
+        Command::Condition {
+            dataset,
+            out,
+            conditioning,
+        } => condition_command(&dataset, out, &conditioning),
         Command::Calibrate {
             dataset,
             out,
@@ -270,8 +302,9 @@ pub fn main() -> ExitCode {
         Command::Run {
             dataset,
             out,
+            conditioning,
             calibration,
-        } => run(&dataset, out, &calibration),
+        } => run(&dataset, out, &conditioning, &calibration),
     };
     match result {
         Ok(code) => code,
@@ -368,13 +401,15 @@ fn ingest_command(
         .with_context(|| format!("ingesting {}", manifest_path.display()))?;
     progress.finish_and_clear();
     say!(
-        "ingest: {} of {} trials in {:.1} s ({} EMG samples per channel, {} encoder samples)\n  tables: {}",
+        "ingest: {} of {} trials in {:.1} s ({} EMG samples over all channels, {} kinematics samples, {} warnings)\n  tables: {}\n  report: {}",
         summary.accepted,
         manifest.trials.len(),
         started.elapsed().as_secs_f64(),
         summary.emg_samples,
         summary.encoder_samples,
-        out.display()
+        summary.warnings,
+        out.display(),
+        out.join("ingest_report.parquet").display()
     );
     Ok(report_rejected(&summary.rejected))
 }
@@ -382,6 +417,7 @@ fn ingest_command(
 fn run(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
+    conditioning: &ConditionArgs,
     calibration: &CalibrationArgs,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
@@ -394,8 +430,19 @@ fn run(
         root.display()
     );
     let ingest = ingest_command(dataset, None, Some(&root))?;
-    let condition = condition_command(dataset, Some(root.clone()))?;
-    let calibrate = calibrate_command(dataset, Some(root.clone()), calibration)?;
+    let condition = condition_command(dataset, Some(root.clone()), conditioning)?;
+    let (calibrate, fitted) = calibrate_stage(dataset, Some(root.clone()), calibration)?;
+    if fitted == 0 {
+        // Nothing to score: a dataset without measured torque (e.g. UCI) ends at conditioning.
+        say!(
+            "done: no subject was calibrated (no calibration trial with a measured torque), so validate and report were skipped; outputs in {}",
+            root.display()
+        );
+        return Ok([ingest, condition, calibrate]
+            .into_iter()
+            .find(|c| *c != ExitCode::SUCCESS)
+            .unwrap_or(ExitCode::SUCCESS));
+    }
     let validate = validate_command(dataset, Some(root.clone()), calibration.nominal.as_deref())?;
     let report = report_command(dataset, Some(root.clone()))?;
     say!(
@@ -413,6 +460,15 @@ fn calibrate_command(
     out: Option<PathBuf>,
     calibration: &CalibrationArgs,
 ) -> Result<ExitCode> {
+    calibrate_stage(dataset, out, calibration).map(|(code, _)| code)
+}
+
+/// Calibrates and says how many subjects were fitted.
+fn calibrate_stage(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    calibration: &CalibrationArgs,
+) -> Result<(ExitCode, usize)> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
     let (config, nominal) = calibration.load()?;
@@ -458,13 +514,17 @@ fn calibrate_command(
         );
     }
     say!("  tables: {}", summary.out_dir.display());
-    Ok(report_rejected(&summary.rejected))
+    Ok((report_rejected(&summary.rejected), summary.fits.len()))
 }
 
-fn condition_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+fn condition_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    conditioning: &ConditionArgs,
+) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    let config = emgpipe_condition::ConditionConfig::default();
+    let config = conditioning.load()?;
     let started = Instant::now();
     let progress = bar(manifest.trials.len() as u64, "condition");
     let summary = emgpipe_condition::condition_dataset(
@@ -523,12 +583,15 @@ fn validate_command(
     );
     for row in summary.summary.iter().filter(|r| r.level != "subject_task") {
         say!(
-            "  {:<8} {:<6} {:<10} NRMSE {:5.1} % ± {:4.1} (nominal model {:5.1} %) over {} trials",
+            "  {:<8} {:<6} {:<10} NRMSE {:5.1} % ± {:>4} (nominal model {:5.1} %) over {} trials",
             row.level,
             row.subject_id.as_deref().unwrap_or("all"),
             row.task.as_deref().unwrap_or("all"),
             100.0 * row.nrmse_mean,
-            100.0 * row.nrmse_sd.unwrap_or(f64::NAN),
+            // One trial has no spread.
+            row.nrmse_sd
+                .filter(|sd| sd.is_finite())
+                .map_or("—".to_string(), |sd| format!("{:.1}", 100.0 * sd)),
             100.0 * row.nominal_nrmse_mean,
             row.trials
         );

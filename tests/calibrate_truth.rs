@@ -70,7 +70,7 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     for (i, t) in trials.iter().enumerate() {
         let path =
             emgpipe_ingest::trial_table_path(&out.join("condition"), "conditioned", "S01", &t.id);
-        append_trial_samples(&path, i as u32, 1.0, config.decimate, &mut samples).unwrap();
+        append_trial_samples(&path, i as u32, 1.0, config.residual_rate_hz, &mut samples).unwrap();
     }
     let problem = KneeCalibrationProblem::new(&samples, &layout, config.model);
     let (rmse_true, rmse_fit) = (rmse(&problem, &truth), rmse(&problem, &fitted));
@@ -98,7 +98,8 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
             .iter()
             .map(|m| f64_column(&g, &format!("excitation_{}", m.name())))
             .collect();
-        for k in (0..q.len()).step_by(config.decimate) {
+        let t = f64_column(&g, "time_s");
+        for k in (0..q.len()).step_by(emgpipe_calibrate::decimation(&t, config.residual_rate_hz)) {
             clean.excitations.push(std::array::from_fn(|m| u[m][k]));
             clean.knee_angle_rad.push(q[k]);
             clean.knee_velocity_rad_per_s.push(qd[k]);

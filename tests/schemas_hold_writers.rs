@@ -9,6 +9,17 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
     let (_guard, cohort, out, _) = simulated_cohort(7, "run");
     let mut files = files_with_extension(&cohort, "parquet");
     files.extend(files_with_extension(&out, "parquet"));
+    // OpenSim envelopes (raw_envelope) and an external knee moment: the CEINMS-RT excerpt.
+    let opensim = tempfile::tempdir().unwrap();
+    let opensim_out = opensim.path().to_str().unwrap();
+    run_ok(&[
+        "run",
+        "--dataset",
+        "tests/fixtures/ceinmsrt-excerpt.toml",
+        "--out",
+        opensim_out,
+    ]);
+    files.extend(files_with_extension(opensim.path(), "parquet"));
     let mut tables_seen = std::collections::BTreeSet::new();
     for path in &files {
         let metadata: std::collections::HashMap<_, _> = emgpipe_io::read_parquet_metadata(path)
@@ -30,6 +41,7 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
         if [
             "raw_emg",
             "raw_encoder",
+            "raw_envelope",
             "conditioned",
             "ground_truth_signals",
             "calibration_parameters",

@@ -67,11 +67,12 @@ pub struct CalibrateConfig {
     pub fixed: Vec<String>,
     /// Weight of each trial's residuals, by trial id (default 1).
     pub trial_weights: BTreeMap<String, f64>,
-    /// Keep every k-th sample. The envelopes are low-passed at 6 Hz and the kinematics at
-    /// 10 Hz, so 100 Hz (k = 10 on a 1 kHz encoder clock) keeps every feature the model can
-    /// respond to, and neighbouring residuals are less correlated, which keeps the
+    /// Rate the residuals are taken at: every k-th sample with k = round(trial rate / this),
+    /// at least 1. The envelopes are low-passed at 6 Hz and the kinematics at 10 Hz, so 100 Hz
+    /// (k = 10 on a 1 kHz encoder clock, k = 1 on the 100 Hz CEINMS-RT files) keeps every feature
+    /// the model can respond to, and neighbouring residuals are less correlated, which keeps the
     /// Gauss–Newton standard errors less optimistic (see [`crate::identifiability`]).
-    pub decimate: usize,
+    pub residual_rate_hz: f64,
     /// Number of starts: the nominal values, then seeded uniform draws inside the box. The
     /// lowest final cost wins.
     pub starts: usize,
@@ -94,7 +95,7 @@ impl Default for CalibrateConfig {
             bounds: BTreeMap::new(),
             fixed: vec!["lo_m".into()],
             trial_weights: BTreeMap::new(),
-            decimate: 10,
+            residual_rate_hz: 100.0,
             starts: 3,
             seed: 2015,
             solver: SolverSettings::default(),
@@ -129,8 +130,11 @@ impl CalibrateConfig {
                 self.bound_fraction
             ));
         }
-        if self.decimate == 0 {
-            return Err("decimate must be ≥ 1".into());
+        if self.residual_rate_hz.is_nan() || self.residual_rate_hz <= 0.0 {
+            return Err(format!(
+                "residual_rate_hz must be positive, got {}",
+                self.residual_rate_hz
+            ));
         }
         if self.starts == 0 {
             return Err("starts must be ≥ 1".into());

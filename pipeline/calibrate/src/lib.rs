@@ -82,17 +82,27 @@ pub fn calibration_trials<'a>(
         .collect()
 }
 
-/// One conditioned trial's usable rows (not interpolated, every input finite), decimated, appended
-/// to `samples`. Returns how many rows were dropped for missing inputs.
+/// Every k-th row, k = round(rate / `residual_rate_hz`) ≥ 1, for a table on a clock of `time_s`.
+pub fn decimation(time_s: &[f64], residual_rate_hz: f64) -> usize {
+    if time_s.len() < 2 {
+        return 1;
+    }
+    let rate = (time_s.len() - 1) as f64 / (time_s[time_s.len() - 1] - time_s[0]);
+    ((rate / residual_rate_hz).round() as usize).max(1)
+}
+
+/// One conditioned trial's usable rows (not interpolated, every input finite), decimated to about
+/// `residual_rate_hz`, appended to `samples`. Returns how many rows were dropped for missing inputs.
 pub fn append_trial_samples(
     path: &Path,
     trial_index: u32,
     weight: f64,
-    decimate: usize,
+    residual_rate_hz: f64,
     samples: &mut CalibrationSamples,
 ) -> Result<usize, String> {
     let origin = path.display().to_string();
     let batch = read_table(path).map_err(|e| e.to_string())?;
+    let decimate = decimation(&f64_values(&batch, "time_s", &origin)?, residual_rate_hz);
     let angle = f64_values(&batch, "knee_angle_rad", &origin)?;
     let velocity = f64_values(&batch, "knee_velocity_rad_per_s", &origin)?;
     let torque = f64_values(&batch, "human_torque_nm", &origin)?;
@@ -177,7 +187,7 @@ pub fn calibrate_dataset(
                             &path,
                             used.len() as u32,
                             weight,
-                            config.decimate,
+                            config.residual_rate_hz,
                             &mut samples,
                         )
                         .map(|_| sha)

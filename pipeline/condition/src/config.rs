@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::filter::PadType;
+
 /// EMG band-pass, applied zero-phase (so the effective order doubles).
 ///
 /// Default 20–450 Hz, 4th order: SENIAM and ISEK put the useful surface-EMG band at about
@@ -43,7 +45,7 @@ pub enum Normalization {
     /// Peak envelope in the subject's MVC trial of the muscle's group (falls back to the peak
     /// over all the subject's trials when the dataset has no MVC trial).
     Mvc,
-    /// Peak envelope over all of the subject's trials.
+    /// Highest envelope sample over all of the subject's trials.
     PeakOverTrials,
 }
 
@@ -55,8 +57,16 @@ pub struct ConditionConfig {
     pub band_pass: BandPass,
     pub notch: Option<Notch>,
     pub envelope: Envelope,
+    /// Edge extension of the envelope low-pass at each segment's ends. `even` (mirror) by default:
+    /// scipy's `odd` reflects the rectified signal about its single (noisy, often near-zero) end
+    /// sample and drags the envelope to zero at every segment edge.
+    pub envelope_padding: PadType,
+    /// Envelope values below zero (the ringing of a low-pass after a sharp drop) are set to 0: an
+    /// activation is non-negative (paper 000 Eq. 1–2).
+    pub clamp_envelope_at_zero: bool,
     pub normalization: Normalization,
-    /// Length of the window whose highest mean envelope is the normalization divisor.
+    /// Length of the window whose highest mean envelope in the MVC trial is the divisor. The
+    /// peak-over-trials divisor is the single highest sample, so normalized values are in [0, 1].
     pub normalization_window_s: f64,
     /// Gaps in the encoder stream up to this long are interpolated; longer ones reject the trial.
     pub max_interpolated_gap_s: f64,
@@ -84,6 +94,8 @@ impl Default for ConditionConfig {
                 cutoff_hz: 6.0,
                 order: 4,
             },
+            envelope_padding: PadType::Even,
+            clamp_envelope_at_zero: true,
             normalization: Normalization::Mvc,
             normalization_window_s: 0.5,
             max_interpolated_gap_s: 0.05,

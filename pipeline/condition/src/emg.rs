@@ -3,7 +3,9 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::{butter, iirnotch, sosfiltfilt, Band, FilterError, Sos};
+use crate::filter::{
+    butter, iirnotch, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType, Sos,
+};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]
@@ -13,6 +15,8 @@ pub struct EmgChain {
     envelope: Option<Sos>,
     moving_rms: Option<usize>,
     remove_dc: bool,
+    envelope_padding: PadType,
+    clamp_at_zero: bool,
 }
 
 impl EmgChain {
@@ -51,6 +55,8 @@ impl EmgChain {
             envelope,
             moving_rms,
             remove_dc: config.remove_dc,
+            envelope_padding: config.envelope_padding,
+            clamp_at_zero: config.clamp_envelope_at_zero,
         })
     }
 
@@ -67,10 +73,13 @@ impl EmgChain {
         }
         x.iter_mut().for_each(|v| *v = v.abs());
         if let Some(sos) = &self.envelope {
-            x = sosfiltfilt(sos, &x, None)?;
+            x = sosfiltfilt_padded(sos, &x, None, self.envelope_padding)?;
         }
         if let Some(window) = self.moving_rms {
             x = moving_rms(&x, window);
+        }
+        if self.clamp_at_zero {
+            x.iter_mut().for_each(|v| *v = v.max(0.0));
         }
         Ok(x)
     }

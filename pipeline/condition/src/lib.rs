@@ -56,9 +56,12 @@ fn read_trial(
     subject: &str,
     trial: &str,
 ) -> Result<(RawTrial, Vec<(String, String)>), String> {
-    let mut digests = Vec::with_capacity(2);
-    let mut read = |table: &str| -> Result<arrow::record_batch::RecordBatch, String> {
+    let mut digests = Vec::with_capacity(3);
+    let mut read = |table: &str| -> Result<Option<arrow::record_batch::RecordBatch>, String> {
         let path = trial_table_path(ingest_dir, table, subject, trial);
+        if !path.exists() && table != "raw_encoder" {
+            return Ok(None);
+        }
         let batches = read_parquet(&path).map_err(|e| e.to_string())?;
         let relative = path
             .strip_prefix(ingest_dir)
@@ -73,14 +76,22 @@ fn read_trial(
             .first()
             .map(|b| b.schema())
             .ok_or_else(|| format!("{}: empty", path.display()))?;
-        arrow::compute::concat_batches(&schema, &batches).map_err(|e| e.to_string())
+        arrow::compute::concat_batches(&schema, &batches)
+            .map(Some)
+            .map_err(|e| e.to_string())
     };
-    let encoder_rate = manifest
-        .sensors
-        .encoder_rate_hz
-        .ok_or("the manifest gives no encoder_rate_hz")?;
-    let (emg, encoder) = (read("raw_emg")?, read("raw_encoder")?);
-    let raw = RawTrial::from_tables(&emg, &encoder, manifest.sensors.emg_rate_hz, encoder_rate)?;
+    let emg_rate = manifest.sensors.emg_rate_hz;
+    let encoder_rate = manifest.sensors.encoder_rate_hz.unwrap_or(emg_rate);
+    let emg = read("raw_emg")?;
+    let envelope = read("raw_envelope")?;
+    let encoder = read("raw_encoder")?.ok_or("no raw_encoder table")?;
+    let raw = RawTrial::from_tables(
+        emg.as_ref(),
+        envelope.as_ref(),
+        &encoder,
+        emg_rate,
+        encoder_rate,
+    )?;
     Ok((raw, digests))
 }
 
@@ -108,6 +119,7 @@ pub fn condition_dataset(
                         t,
                         manifest.subject(&t.subject),
                         &manifest.sensors,
+                        &manifest.channels,
                         config,
                     )?;
                     Ok((conditioned, digests))

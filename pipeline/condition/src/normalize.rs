@@ -14,6 +14,8 @@ pub struct Divisor {
     pub method: &'static str,
     pub divisor_v: f64,
     pub source_trial: String,
+    /// For `declared`: what the source says the envelopes are normalized to.
+    pub declared_reference: Option<String>,
 }
 
 fn mvc_task(muscle: Muscle) -> &'static str {
@@ -36,7 +38,8 @@ fn peak_window_mean(x: &[f64], window: usize) -> f64 {
 }
 
 /// Divisors for one subject's trials: for each muscle, the largest `window_s` mean of its
-/// envelope in its group's MVC trial(s), or over all trials. A window mean rather than the
+/// envelope in its group's MVC trial(s), or its highest sample over all trials; envelopes the
+/// dataset declares normalized keep divisor 1. A window mean rather than the
 /// single highest sample, because the envelope of a steady contraction still fluctuates by
 /// 10-20 % and its maximum would bias every normalized value low (the "highest 500 ms mean" of
 /// common practice, e.g. Konrad 2005, "The ABC of EMG").
@@ -47,24 +50,45 @@ pub fn divisors(
 ) -> Vec<Divisor> {
     let mut out = Vec::new();
     for muscle in Muscle::ALL {
-        let peak_in =
-            |filter: &dyn Fn(&ConditionedTrial) -> bool| -> Option<(f64, &ConditionedTrial)> {
-                trials
-                    .iter()
-                    .filter(|t| filter(t))
-                    .filter_map(|t| {
-                        let env = t.envelope_v[muscle.index()].as_ref()?;
-                        let peak = peak_window_mean(env, (window_s * t.rate_hz).round() as usize);
-                        Some((peak, *t))
-                    })
-                    .max_by(|a, b| a.0.total_cmp(&b.0))
-            };
+        // Envelopes the dataset normalized itself are used as they are (divisor 1).
+        if let Some((trial, reference)) = trials.iter().find_map(|t| {
+            t.declared_normalization[muscle.index()]
+                .as_ref()
+                .map(|r| (*t, r))
+        }) {
+            out.push(Divisor {
+                subject_id: trial.subject_id.clone(),
+                muscle,
+                channel: trial.envelope_channel[muscle.index()]
+                    .clone()
+                    .unwrap_or_default(),
+                method: "declared",
+                divisor_v: 1.0,
+                source_trial: trial.trial_id.clone(),
+                declared_reference: Some(reference.clone()),
+            });
+            continue;
+        }
+        let peak_in = |filter: &dyn Fn(&ConditionedTrial) -> bool,
+                       window_s: f64|
+         -> Option<(f64, &ConditionedTrial)> {
+            trials
+                .iter()
+                .filter(|t| filter(t))
+                .filter_map(|t| {
+                    let env = t.envelope_v[muscle.index()].as_ref()?;
+                    let peak = peak_window_mean(env, (window_s * t.rate_hz).round() as usize);
+                    Some((peak, *t))
+                })
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+        };
+        // Zero-length window: the single highest sample, so that every normalized value is ≤ 1.
         let (found, name) = match method {
-            Normalization::Mvc => match peak_in(&|t| t.task == mvc_task(muscle)) {
+            Normalization::Mvc => match peak_in(&|t| t.task == mvc_task(muscle), window_s) {
                 Some(p) => (Some(p), "mvc"),
-                None => (peak_in(&|_| true), "peak_over_trials"),
+                None => (peak_in(&|_| true, 0.0), "peak_over_trials"),
             },
-            Normalization::PeakOverTrials => (peak_in(&|_| true), "peak_over_trials"),
+            Normalization::PeakOverTrials => (peak_in(&|_| true, 0.0), "peak_over_trials"),
         };
         if let Some((peak, trial)) = found {
             if peak > 0.0 {
@@ -77,6 +101,7 @@ pub fn divisors(
                     method: name,
                     divisor_v: peak,
                     source_trial: trial.trial_id.clone(),
+                    declared_reference: None,
                 });
             }
         }

@@ -53,5 +53,9 @@ pub fn normalization_table(divisors: &[Divisor]) -> Result<RecordBatch, IoError>
             "source_trial",
             divisors.iter().map(|d| d.source_trial.as_str()),
         )
+        .opt_utf8(
+            "declared_reference",
+            divisors.iter().map(|d| d.declared_reference.as_deref()),
+        )
         .finish()
 }

@@ -2,7 +2,7 @@
 //! kinematics, and the measured human torque of paper 000 Eq. 12–13.
 
 use emgpipe_ingest::RawTrial;
-use emgpipe_io::manifest::{Sensors, Subject, Trial};
+use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
 use emgpipe_model::Muscle;
 
 use crate::config::ConditionConfig;
@@ -36,6 +36,8 @@ pub struct ConditionedTrial {
     pub envelope_v: [Option<Vec<f64>>; 6],
     /// The channel each envelope came from.
     pub envelope_channel: [Option<String>; 6],
+    /// For envelopes the dataset provided already normalized: what they are normalized to.
+    pub declared_normalization: [Option<String>; 6],
 }
 
 /// Linear fill of the encoder grid; refuses gaps longer than `max_gap` samples.
@@ -105,6 +107,7 @@ pub fn condition_trial(
     trial: &Trial,
     subject: Option<&Subject>,
     sensors: &Sensors,
+    channels: &[EmgChannel],
     config: &ConditionConfig,
 ) -> Result<ConditionedTrial, String> {
     let enc = &raw.encoder;
@@ -171,7 +174,7 @@ pub fn condition_trial(
         ),
         _ => None,
     };
-    let human_torque_nm = match (&exo_torque_nm, &gravity_torque_nm) {
+    let eq13_torque_nm = match (&exo_torque_nm, &gravity_torque_nm) {
         (Some(e), Some(g)) => Some(
             (0..n)
                 .map(|k| {
@@ -185,89 +188,125 @@ pub fn condition_trial(
         _ => None,
     };
 
-    let chain =
-        EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz).map_err(|e| e.to_string())?;
+    // An external knee moment (inverse dynamics, a torque sensor) is the measured torque itself;
+    // it takes precedence over Eq. 12–13, which estimate the same quantity from the exoskeleton.
+    let mut human_torque_nm = eq13_torque_nm;
+    if enc.knee_moment_nm.iter().any(|v| v.is_some()) {
+        let (moment, gaps) = fill_grid(
+            &enc.sample_index,
+            &enc.knee_moment_nm,
+            max_gap,
+            "knee moment",
+            rate,
+        )?;
+        if moment.len() != n {
+            return Err("knee moment and knee angle cover different samples".into());
+        }
+        interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
+        human_torque_nm = Some(moment);
+    }
+
     let mut envelope_v: [Option<Vec<f64>>; 6] = Default::default();
     let mut envelope_channel: [Option<String>; 6] = Default::default();
-    let runs = contiguous_runs(&raw.emg.sample_index);
-    for (c, name) in raw.emg.channels.iter().enumerate() {
-        let Some(muscle) = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name) else {
-            continue;
-        };
-        let mut times = Vec::with_capacity(raw.emg.time_s.len());
-        let mut values = Vec::with_capacity(raw.emg.time_s.len());
-        for &(a, b) in &runs {
-            let segment = &raw.emg.values_v[c][a..b];
-            if let Some(bad) = segment.iter().position(|v| !v.is_finite()) {
+    let mut declared_normalization: [Option<String>; 6] = Default::default();
+    let grid = Grid {
+        time_s: &time_s,
+        max_gap_s: config.max_interpolated_gap_s,
+    };
+    if !raw.emg.channels.is_empty() {
+        let chain = EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz)
+            .map_err(|e| e.to_string())?;
+        let runs = contiguous_runs(&raw.emg.sample_index);
+        for (c, name) in raw.emg.channels.iter().enumerate() {
+            let Some(muscle) = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name) else {
+                continue;
+            };
+            let mut times = Vec::with_capacity(raw.emg.time_s.len());
+            let mut values = Vec::with_capacity(raw.emg.time_s.len());
+            for &(a, b) in &runs {
+                let segment = &raw.emg.values_v[c][a..b];
+                if let Some(bad) = segment.iter().position(|v| !v.is_finite()) {
+                    return Err(format!(
+                        "EMG channel {name}: non-finite value at t = {:.4} s",
+                        raw.emg.time_s[a + bad]
+                    ));
+                }
+                let env = match chain.envelope(segment) {
+                    Ok(env) => env,
+                    // A fragment between two dropped blocks is too short to filter; it joins the
+                    // gap, which the interpolation limit then judges.
+                    Err(FilterError::TooShort { .. }) => continue,
+                    Err(e) => {
+                        return Err(format!(
+                            "EMG channel {name}, segment at t = {:.3} s: {e}",
+                            raw.emg.time_s[a]
+                        ))
+                    }
+                };
+                times.extend_from_slice(&raw.emg.time_s[a..b]);
+                values.extend(env);
+            }
+            let sampled =
+                grid.resample(name, &times, &values, raw.emg.rate_hz, &mut interpolated)?;
+            envelope_v[muscle.index()] = Some(sampled);
+            envelope_channel[muscle.index()] = Some(name.clone());
+        }
+    }
+    if let Some(env) = &raw.envelope {
+        // Processed envelopes pass through: no filtering, their declared normalization kept.
+        for (c, name) in env.channels.iter().enumerate() {
+            let Some(muscle) = env.muscles[c].as_deref().and_then(Muscle::from_name) else {
+                continue;
+            };
+            if let Some(k) = env.values[c].iter().position(|v| !v.is_finite()) {
                 return Err(format!(
-                    "EMG channel {name}: non-finite value at t = {:.4} s",
-                    raw.emg.time_s[a + bad]
+                    "envelope channel {name}: non-finite value at t = {:.4} s",
+                    env.time_s[k]
                 ));
             }
-            let env = match chain.envelope(segment) {
-                Ok(env) => env,
-                // A fragment between two dropped blocks is too short to filter; it joins the gap,
-                // which the interpolation limit below then judges.
-                Err(FilterError::TooShort { .. }) => continue,
-                Err(e) => {
-                    return Err(format!(
-                        "EMG channel {name}, segment at t = {:.3} s: {e}",
-                        raw.emg.time_s[a]
-                    ))
-                }
-            };
-            times.extend_from_slice(&raw.emg.time_s[a..b]);
-            values.extend(env);
-        }
-        if times.is_empty() {
-            return Err(format!(
-                "EMG channel {name}: no segment long enough to filter"
-            ));
-        }
-        let max_gap_s = config.max_interpolated_gap_s;
-        let mut sampled = Vec::with_capacity(n);
-        let mut j = 0;
-        for (k, &t) in time_s.iter().enumerate() {
-            while j + 1 < times.len() && times[j + 1] <= t {
-                j += 1;
+            let mut times = Vec::with_capacity(env.time_s.len());
+            let mut values = Vec::with_capacity(env.time_s.len());
+            for (a, b) in contiguous_runs(&env.sample_index) {
+                times.extend_from_slice(&env.time_s[a..b]);
+                values.extend(env.values[c][a..b].iter().map(|v| {
+                    if config.clamp_envelope_at_zero {
+                        v.max(0.0)
+                    } else {
+                        *v
+                    }
+                }));
             }
-            let (v, filled) = if t <= times[0] {
-                if times[0] - t > max_gap_s {
-                    return Err(format!(
-                        "EMG channel {name} starts {:.3} s after the encoders",
-                        times[0] - t
-                    ));
-                }
-                (values[0], times[0] - t > 1.0 / raw.emg.rate_hz)
-            } else if j + 1 >= times.len() {
-                if t - times[j] > max_gap_s {
-                    return Err(format!(
-                        "EMG channel {name} ends {:.3} s before the encoders",
-                        t - times[j]
-                    ));
-                }
-                (values[j], t - times[j] > 1.0 / raw.emg.rate_hz)
-            } else {
-                let span = times[j + 1] - times[j];
-                if span > max_gap_s {
-                    return Err(format!(
-                        "EMG channel {name}: gap of {span:.3} s at t = {:.3} s exceeds the {max_gap_s:.3} s interpolation limit",
-                        times[j]
-                    ));
-                }
-                // The envelope is band-limited far below either rate (e.g. 6 Hz), so linear
-                // interpolation onto the encoder clock needs no further anti-aliasing.
-                let w = (t - times[j]) / span;
-                (
-                    values[j] + w * (values[j + 1] - values[j]),
-                    span > 1.5 / raw.emg.rate_hz,
-                )
-            };
-            sampled.push(v);
-            interpolated[k] |= filled;
+            if env.rate_hz > 2.0 * rate {
+                return Err(format!(
+                    "envelope channel {name}: {} Hz onto a {rate} Hz clock would alias; resampling down is not supported",
+                    env.rate_hz
+                ));
+            }
+            let sampled = grid.resample(name, &times, &values, env.rate_hz, &mut interpolated)?;
+            envelope_v[muscle.index()] = Some(sampled);
+            envelope_channel[muscle.index()] = Some(name.clone());
+            declared_normalization[muscle.index()] = Some(env.normalization.clone());
         }
-        envelope_v[muscle.index()] = Some(sampled);
-        envelope_channel[muscle.index()] = Some(name.clone());
+    }
+    // A channel standing in for muscles without an electrode of their own (manifest `also_drives`).
+    for channel in channels {
+        let Some(source) = channel.muscle.as_deref().and_then(Muscle::from_name) else {
+            continue;
+        };
+        for target in &channel.also_drives {
+            let target = Muscle::from_name(target).ok_or_else(|| {
+                format!(
+                    "channel {}: also_drives names unknown muscle {target:?}",
+                    channel.name
+                )
+            })?;
+            if envelope_v[target.index()].is_none() {
+                envelope_v[target.index()] = envelope_v[source.index()].clone();
+                envelope_channel[target.index()] = envelope_channel[source.index()].clone();
+                declared_normalization[target.index()] =
+                    declared_normalization[source.index()].clone();
+            }
+        }
     }
 
     Ok(ConditionedTrial {
@@ -286,7 +325,76 @@ pub fn condition_trial(
         human_torque_nm,
         envelope_v,
         envelope_channel,
+        declared_normalization,
     })
+}
+
+/// The encoder clock that envelopes are resampled onto.
+struct Grid<'a> {
+    time_s: &'a [f64],
+    max_gap_s: f64,
+}
+
+impl Grid<'_> {
+    /// Linear interpolation of one envelope (`times`, `values`, gaps already cut out) onto the
+    /// grid; a gap longer than the limit, or an envelope that starts or ends too far from the
+    /// encoders, is an error naming the channel and time. The envelope is band-limited far below
+    /// either rate (e.g. 6 Hz), so interpolation onto the encoder clock needs no anti-aliasing of
+    /// its own; an envelope more than twice as fast as the grid is refused by the caller.
+    fn resample(
+        &self,
+        name: &str,
+        times: &[f64],
+        values: &[f64],
+        source_rate_hz: f64,
+        interpolated: &mut [bool],
+    ) -> Result<Vec<f64>, String> {
+        if times.is_empty() {
+            return Err(format!("channel {name}: no segment long enough to filter"));
+        }
+        let max_gap_s = self.max_gap_s;
+        let period = 1.0 / source_rate_hz;
+        let mut sampled = Vec::with_capacity(self.time_s.len());
+        let mut j = 0;
+        for (k, &t) in self.time_s.iter().enumerate() {
+            while j + 1 < times.len() && times[j + 1] <= t {
+                j += 1;
+            }
+            let (v, filled) = if t <= times[0] {
+                if times[0] - t > max_gap_s {
+                    return Err(format!(
+                        "channel {name} starts {:.3} s after the encoders",
+                        times[0] - t
+                    ));
+                }
+                (values[0], times[0] - t > period)
+            } else if j + 1 >= times.len() {
+                if t - times[j] > max_gap_s {
+                    return Err(format!(
+                        "channel {name} ends {:.3} s before the encoders",
+                        t - times[j]
+                    ));
+                }
+                (values[j], t - times[j] > period)
+            } else {
+                let span = times[j + 1] - times[j];
+                if span > max_gap_s {
+                    return Err(format!(
+                        "channel {name}: gap of {span:.3} s at t = {:.3} s exceeds the {max_gap_s:.3} s interpolation limit",
+                        times[j]
+                    ));
+                }
+                let w = (t - times[j]) / span;
+                (
+                    values[j] + w * (values[j + 1] - values[j]),
+                    span > 1.5 * period,
+                )
+            };
+            sampled.push(v);
+            interpolated[k] |= filled;
+        }
+        Ok(sampled)
+    }
 }
 
 #[cfg(test)]

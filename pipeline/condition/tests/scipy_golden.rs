@@ -1,7 +1,9 @@
 //! The filter module against vectors produced by scipy (`tests/golden/make_golden.py`, whose
 //! docstring gives the command; the scipy version is in the JSON). Agreement: 1e-9 relative.
 
-use emgpipe_condition::filter::{butter, iirnotch, sosfilt_zi, sosfiltfilt, Band, FilterError};
+use emgpipe_condition::filter::{
+    butter, iirnotch, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType,
+};
 use serde_json::Value;
 
 const TOLERANCE: f64 = 1e-9;
@@ -103,9 +105,16 @@ fn sosfiltfilt_equals_scipy_including_edge_cases() {
     let cases = golden();
     let cases = cases["sosfiltfilt"].as_array().unwrap();
     assert!(cases.len() >= 10);
+    assert!(cases.iter().any(|c| c["padtype"] == "even"));
     for case in cases {
         let padlen = case["padlen"].as_u64().map(|p| p as usize);
-        let y = sosfiltfilt(&design(case), &floats(&case["x"]), padlen).unwrap();
+        let padtype = match case["padtype"].as_str().unwrap() {
+            "odd" => PadType::Odd,
+            "even" => PadType::Even,
+            "constant" => PadType::Constant,
+            other => panic!("unknown padtype {other}"),
+        };
+        let y = sosfiltfilt_padded(&design(case), &floats(&case["x"]), padlen, padtype).unwrap();
         assert_close(&y, &floats(&case["y"]), case["name"].as_str().unwrap());
     }
 }

@@ -5,8 +5,11 @@
 //! trial of a manifest in parallel, writes one Parquet file per trial and table, and lists every
 //! trial it rejected with the reason instead of stopping at the first bad file.
 //!
-//! Today it reads the MCAP layout of the project's exoskeleton logger (JSON and ROS 2 CDR);
-//! OpenSim storage and delimited text, and the full validation suite, are issue 3's.
+//! Readers, chosen by the manifest's `format`: [`mcap_reader`] (the exoskeleton logger's MCAP,
+//! JSON or ROS 2 CDR), [`opensim_reader`] (OpenSim `.sto`/`.mot`: processed envelopes, inverse
+//! kinematics and dynamics) and [`delimited_reader`] (CSV/TSV). Each validates as it reads
+//! ([`checks`]): a problem that makes the data untrustworthy rejects the trial with the file,
+//! channel and line or time; one that does not is a warning in `ingest_report.parquet`.
 //! ```no_run
 //! use emgpipe_io::Manifest;
 //! let manifest = Manifest::from_path("datasets/sample/manifest.toml".as_ref())?;
@@ -16,17 +19,21 @@
 //! # Ok::<(), emgpipe_ingest::IngestError>(())
 //! ```
 
+pub mod checks;
+pub mod delimited_reader;
 pub mod mcap_reader;
+pub mod opensim_reader;
+pub mod text;
 pub mod trial;
 
 use std::path::{Path, PathBuf};
 
 use arrow::record_batch::RecordBatch;
-use emgpipe_io::manifest::Manifest;
+use emgpipe_io::manifest::{Manifest, Trial};
 use emgpipe_io::{sha256_hex, write_parquet, IoError, Provenance, TableBuilder};
 use rayon::prelude::*;
 
-pub use trial::{RawEmg, RawEncoder, RawTrial};
+pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawTrial};
 
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
@@ -65,6 +72,9 @@ impl Rejected {
 pub struct IngestSummary {
     pub accepted: usize,
     pub rejected: Vec<Rejected>,
+    /// Findings that did not stop a trial (listed per trial in `ingest_report.parquet`).
+    pub warnings: usize,
+    /// Samples over all EMG (or envelope) channels.
     pub emg_samples: usize,
     pub encoder_samples: usize,
     pub out_dir: PathBuf,
@@ -75,9 +85,6 @@ pub enum IngestProgress {
     TrialDone,
 }
 
-/// A trial's source digest (when the file could be read) and its sample counts or the reason it failed.
-type TrialOutcome = (Option<String>, Result<(usize, usize), String>);
-
 /// Hive-style location of a per-trial table: `<out>/<table>/subject=<id>/trial=<id>.parquet`.
 pub fn trial_table_path(out_dir: &Path, table: &str, subject_id: &str, trial_id: &str) -> PathBuf {
     out_dir
@@ -86,17 +93,86 @@ pub fn trial_table_path(out_dir: &Path, table: &str, subject_id: &str, trial_id:
         .join(format!("trial={trial_id}.parquet"))
 }
 
-/// Ingests every trial of `manifest` (files relative to `data_root`) into `out_dir`.
+/// One trial's inputs (path relative to the data root, SHA-256) and what reading them gave.
+type Loaded = (Vec<(String, String)>, Result<RawTrial, String>);
+
+/// A file as UTF-8 text; a binary or mis-encoded file is named with the line it breaks on.
+fn utf8_text(bytes: Vec<u8>, file: &str) -> Result<String, String> {
+    String::from_utf8(bytes).map_err(|e| {
+        let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = good.iter().filter(|b| **b == b'\n').count() + 1;
+        format!(
+            "{file}: line {line}: not UTF-8 text (byte {}): binary or mis-encoded file",
+            good.len()
+        )
+    })
+}
+
+/// Reads and decodes one trial with the manifest's reader (the I/O edge of each pure reader).
+fn load_trial(manifest: &Manifest, data_root: &Path, trial: &Trial) -> Loaded {
+    let mut inputs = Vec::new();
+    let mut read = |relative: &str| -> Result<Vec<u8>, String> {
+        let path = data_root.join(relative);
+        let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        inputs.push((relative.to_string(), sha256_hex(&bytes)));
+        Ok(bytes)
+    };
+    let result = (|| -> Result<RawTrial, String> {
+        match manifest.dataset.format.as_str() {
+            "mcap" => {
+                let bytes = read(&trial.path)?;
+                mcap_reader::read_mcap_trial(&bytes, manifest, trial).map_err(|e| e.to_string())
+            }
+            "opensim" => {
+                let layout = manifest
+                    .opensim
+                    .as_ref()
+                    .ok_or("format is opensim but the manifest has no [opensim] section")?;
+                let files = opensim_reader::trial_files(layout, trial);
+                let mut texts = Vec::with_capacity(files.len());
+                for file in &files {
+                    texts.push(utf8_text(read(file)?, file)?);
+                }
+                let pair = |i: usize| (files[i].as_str(), texts[i].as_str());
+                let sources = opensim_reader::OpenSimTexts {
+                    envelope: pair(0),
+                    kinematics: pair(1),
+                    dynamics: (files.len() > 2).then(|| pair(2)),
+                };
+                opensim_reader::read_opensim_trial(&sources, manifest, trial)
+                    .map_err(|e| e.to_string())
+            }
+            "delimited" => {
+                let text = utf8_text(read(&trial.path)?, &trial.path)?;
+                delimited_reader::read_delimited_trial(&text, manifest, trial)
+                    .map_err(|e| e.to_string())
+            }
+            other => Err(format!(
+                "dataset format {other:?} is not one of mcap, opensim, delimited"
+            )),
+        }
+    })();
+    (inputs, result)
+}
+
+/// What became of one trial, for the summary and the ingest report.
+struct Outcome {
+    inputs: Vec<(String, String)>,
+    result: Result<(usize, usize, usize, Findings), String>,
+}
+
+/// Ingests every trial of `manifest` (files relative to `data_root`) into `out_dir`: per-trial
+/// tables, `trial_manifest.parquet` and `ingest_report.parquet`.
 pub fn ingest_dataset(
     manifest: &Manifest,
     data_root: &Path,
     out_dir: &Path,
     progress: &(dyn Fn(IngestProgress) + Sync),
 ) -> Result<IngestSummary, IngestError> {
-    if manifest.dataset.format != "mcap" {
+    if !["mcap", "opensim", "delimited"].contains(&manifest.dataset.format.as_str()) {
         return Err(IngestError::Manifest {
             message: format!(
-                "format {:?} is not supported yet (only mcap)",
+                "format {:?} is not one of mcap, opensim, delimited",
                 manifest.dataset.format
             ),
         });
@@ -104,73 +180,172 @@ pub fn ingest_dataset(
     progress(IngestProgress::Planned {
         trials: manifest.trials.len(),
     });
-    let config = serde_json::json!({ "dataset": manifest.dataset.name, "time_source": manifest.mcap.as_ref().map(|m| m.time_source) });
-    let results: Vec<TrialOutcome> = manifest
+    let config = serde_json::json!({
+        "dataset": manifest.dataset.name,
+        "format": manifest.dataset.format,
+        "mcap": manifest.mcap,
+        "opensim": manifest.opensim,
+        "delimited": manifest.delimited,
+    });
+    let outcomes: Vec<Outcome> = manifest
         .trials
         .par_iter()
         .map(|trial| {
-            let path = manifest.trial_path(data_root, trial);
-            let outcome = (|| -> Result<(String, usize, usize), String> {
-                let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-                let digest = sha256_hex(&bytes);
-                let raw = mcap_reader::read_mcap_trial(&bytes, manifest, trial)
-                    .map_err(|e| e.to_string())?;
-                let provenance = Provenance::new("ingest", config.clone())
-                    .with_input(trial.path.clone(), digest.clone());
-                let write = |table: &str, batch: RecordBatch| {
+            let (inputs, raw) = load_trial(manifest, data_root, trial);
+            let result = raw.and_then(|raw| {
+                let mut provenance = Provenance::new("ingest", config.clone());
+                for (path, digest) in &inputs {
+                    provenance = provenance.with_input(path.clone(), digest.clone());
+                }
+                let write = |table: &str, batch: Result<RecordBatch, IoError>| {
                     write_parquet(
                         &trial_table_path(out_dir, table, &trial.subject, &trial.id),
-                        &[batch],
+                        &[batch.map_err(|e| e.to_string())?],
                         &provenance,
                     )
                     .map_err(|e| e.to_string())
                 };
-                write("raw_emg", raw.emg_table().map_err(|e| e.to_string())?)?;
-                write(
-                    "raw_encoder",
-                    raw.encoder_table().map_err(|e| e.to_string())?,
-                )?;
-                Ok((digest, raw.emg.time_s.len(), raw.encoder.time_s.len()))
-            })();
+                if !raw.emg.channels.is_empty() {
+                    write("raw_emg", raw.emg_table())?;
+                }
+                if let Some(table) = raw.envelope_table() {
+                    write("raw_envelope", table)?;
+                }
+                write("raw_encoder", raw.encoder_table())?;
+                let (channels, samples) = match &raw.envelope {
+                    Some(env) if raw.emg.channels.is_empty() => {
+                        (env.channels.len(), env.time_s.len())
+                    }
+                    _ => (raw.emg.channels.len(), raw.emg.time_s.len()),
+                };
+                Ok((channels, samples, raw.encoder.time_s.len(), raw.findings))
+            });
             progress(IngestProgress::TrialDone);
-            match outcome {
-                Ok((digest, emg, enc)) => (Some(digest), Ok((emg, enc))),
-                Err(reason) => (None, Err(reason)),
-            }
+            Outcome { inputs, result }
         })
         .collect();
 
     let mut summary = IngestSummary {
         accepted: 0,
         rejected: Vec::new(),
+        warnings: 0,
         emg_samples: 0,
         encoder_samples: 0,
         out_dir: out_dir.to_path_buf(),
     };
-    let mut digests = Vec::with_capacity(results.len());
-    for (trial, (digest, result)) in manifest.trials.iter().zip(results) {
-        match result {
-            Ok((emg, enc)) => {
-                summary.accepted += 1;
-                summary.emg_samples += emg;
-                summary.encoder_samples += enc;
-            }
-            Err(reason) => summary.rejected.push(Rejected::trial(trial, reason)),
-        }
-        digests.push(digest);
-    }
     let mut provenance = Provenance::new("ingest", config);
-    for (trial, digest) in manifest.trials.iter().zip(&digests) {
-        if let Some(d) = digest {
-            provenance = provenance.with_input(trial.path.clone(), d.clone());
+    for (trial, outcome) in manifest.trials.iter().zip(&outcomes) {
+        match &outcome.result {
+            Ok((channels, samples, encoder, findings)) => {
+                summary.accepted += 1;
+                summary.emg_samples += channels * samples;
+                summary.encoder_samples += encoder;
+                summary.warnings += findings.warnings.len();
+            }
+            Err(reason) => summary
+                .rejected
+                .push(Rejected::trial(trial, reason.clone())),
+        }
+        for (path, digest) in &outcome.inputs {
+            provenance = provenance.with_input(path.clone(), digest.clone());
         }
     }
+    // A trial's first input stands for it in the trial manifest (MCAP and delimited trials have one).
+    let digests: Vec<Option<String>> = outcomes
+        .iter()
+        .map(|o| o.inputs.first().map(|(_, d)| d.clone()))
+        .collect();
     write_parquet(
         &out_dir.join("trial_manifest.parquet"),
         &[trial_manifest_table(manifest, &digests)?],
         &provenance,
     )?;
+    write_parquet(
+        &out_dir.join("ingest_report.parquet"),
+        &[ingest_report_table(manifest, &outcomes)?],
+        &provenance,
+    )?;
     Ok(summary)
+}
+
+/// The `ingest_report` table: one row per manifest trial, accepted or not.
+fn ingest_report_table(manifest: &Manifest, outcomes: &[Outcome]) -> Result<RecordBatch, IoError> {
+    let t = &manifest.trials;
+    let ok = |o: &Outcome| o.result.as_ref().ok().cloned();
+    let results: Vec<_> = outcomes.iter().map(ok).collect();
+    let findings = |f: fn(&Findings) -> Option<f64>| -> Vec<Option<f64>> {
+        results
+            .iter()
+            .map(|r| r.as_ref().and_then(|r| f(&r.3)))
+            .collect()
+    };
+    TableBuilder::new("ingest_report")
+        .utf8("subject_id", t.iter().map(|x| x.subject.as_str()))
+        .utf8("trial_id", t.iter().map(|x| x.id.as_str()))
+        .utf8("source_path", t.iter().map(|x| x.path.as_str()))
+        .utf8(
+            "source_format",
+            t.iter().map(|_| manifest.dataset.format.as_str()),
+        )
+        .utf8(
+            "status",
+            results
+                .iter()
+                .map(|r| if r.is_some() { "accepted" } else { "rejected" }),
+        )
+        .opt_utf8(
+            "reason",
+            outcomes
+                .iter()
+                .map(|o| o.result.as_ref().err().map(String::as_str)),
+        )
+        .i64(
+            "emg_channels",
+            results
+                .iter()
+                .map(|r| r.as_ref().map_or(0, |r| r.0 as i64))
+                .collect(),
+        )
+        .i64(
+            "emg_samples",
+            results
+                .iter()
+                .map(|r| r.as_ref().map_or(0, |r| r.1 as i64))
+                .collect(),
+        )
+        .opt_f64("emg_rate_hz", findings(|f| f.emg_rate_hz))
+        .i64(
+            "kinematics_samples",
+            results
+                .iter()
+                .map(|r| r.as_ref().map_or(0, |r| r.2 as i64))
+                .collect(),
+        )
+        .opt_f64("kinematics_rate_hz", findings(|f| f.kinematics_rate_hz))
+        .opt_f64("duration_s", findings(|f| f.duration_s))
+        .i64(
+            "gaps",
+            results
+                .iter()
+                .map(|r| r.as_ref().map_or(0, |r| r.3.gaps as i64))
+                .collect(),
+        )
+        .f64(
+            "gap_duration_s",
+            results
+                .iter()
+                .map(|r| r.as_ref().map_or(0.0, |r| r.3.gap_duration_s))
+                .collect(),
+        )
+        .utf8(
+            "warnings",
+            results.iter().map(|r| {
+                r.as_ref()
+                    .map(|r| r.3.warnings.join("; "))
+                    .unwrap_or_default()
+            }),
+        )
+        .finish()
 }
 
 /// The `trial_manifest` table: one row per trial of the manifest.

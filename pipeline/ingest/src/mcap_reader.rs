@@ -3,14 +3,147 @@
 use std::collections::BTreeMap;
 
 use emgpipe_io::manifest::{Manifest, McapLayout, TimeSource, Trial};
-use emgpipe_io::msgs::{decode, EmgBatch, JointState, MessageEncoding};
+use emgpipe_io::msgs::{
+    decode, EmgBatch, Float32MultiArray, Float64MultiArray, JointState, MessageEncoding,
+    MultiArrayLayout,
+};
 
-use crate::trial::{RawEmg, RawEncoder, RawTrial};
+use crate::checks::{clipping_warning, gaps_in_index, require_finite};
+use crate::trial::{Findings, RawEmg, RawEncoder, RawTrial};
 use crate::IngestError;
 
+/// One block of EMG samples, whatever message carried it.
 struct StampedBatch {
     time_ns: i128,
-    batch: EmgBatch,
+    channel_names: Vec<String>,
+    sample_rate_hz: f64,
+    /// Sample-major volts: all channels of sample 0, then sample 1, …
+    volts: Vec<f64>,
+}
+
+/// The EMG messages ingest understands, by schema name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum EmgMessage {
+    /// `emgpipe_msgs/msg/EmgBatch`: ADC counts with their scale and a header stamp.
+    Batch,
+    /// `std_msgs/msg/Float32MultiArray` / `Float64MultiArray`: volts, samples × channels (the
+    /// manifest's channel order), no header, so timed by the log time of the first sample.
+    Float32Array,
+    Float64Array,
+}
+
+impl EmgMessage {
+    fn from_schema(name: &str) -> Option<Self> {
+        match name {
+            "emgpipe_msgs/msg/EmgBatch" => Some(Self::Batch),
+            "std_msgs/msg/Float32MultiArray" => Some(Self::Float32Array),
+            "std_msgs/msg/Float64MultiArray" => Some(Self::Float64Array),
+            _ => None,
+        }
+    }
+}
+
+/// A multi-array's data as a block of samples × channels, checked against its layout.
+fn array_block(
+    layout: &MultiArrayLayout,
+    data: Vec<f64>,
+    channels: &[String],
+) -> Result<Vec<f64>, String> {
+    let width = match layout.dim.as_slice() {
+        [] => channels.len(),
+        [_samples, c] => c.size as usize,
+        dims => {
+            return Err(format!(
+                "a multi-array of {} dimensions; EMG needs samples × channels",
+                dims.len()
+            ))
+        }
+    };
+    if width != channels.len() {
+        return Err(format!(
+            "{width} channels in the array, the manifest lists {}",
+            channels.len()
+        ));
+    }
+    let offset = layout.data_offset as usize;
+    let data = data
+        .get(offset..)
+        .ok_or_else(|| format!("data_offset {offset} is beyond the {} values", data.len()))?;
+    if width == 0 || data.len() % width != 0 {
+        return Err(format!(
+            "{} values is not a multiple of {width} channels",
+            data.len()
+        ));
+    }
+    Ok(data.to_vec())
+}
+
+/// The messages on `topics`: through the summary's chunk index when the file has one (chunks
+/// without a message on those topics are never decompressed), else by a linear scan, which also
+/// recovers the complete records of a file cut off mid-record or mid-chunk (a logger that lost
+/// power); the chunk in flight is lost, because a chunk is compressed as a whole.
+fn collect_messages<'a>(
+    bytes: &'a [u8],
+    summary: Option<&'a mcap::Summary>,
+    topics: &[&str],
+    file: &str,
+    findings: &mut Findings,
+) -> Result<Vec<mcap::Message<'a>>, String> {
+    if let Some(summary) = summary {
+        if !summary.chunk_indexes.is_empty() {
+            let wanted: Vec<u16> = summary
+                .channels
+                .iter()
+                .filter(|(_, c)| topics.contains(&c.topic.as_str()))
+                .map(|(id, _)| *id)
+                .collect();
+            let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
+            chunks.sort_by_key(|c| c.chunk_start_offset);
+            let indexed = (|| -> Result<Vec<mcap::Message<'a>>, mcap::McapError> {
+                let mut out = Vec::new();
+                for chunk in chunks {
+                    let relevant = chunk.message_index_offsets.is_empty()
+                        || chunk
+                            .message_index_offsets
+                            .keys()
+                            .any(|id| wanted.contains(id));
+                    if !relevant {
+                        continue;
+                    }
+                    for message in summary.stream_chunk(bytes, chunk)? {
+                        let message = message?;
+                        if topics.contains(&message.channel.topic.as_str()) {
+                            out.push(message);
+                        }
+                    }
+                }
+                Ok(out)
+            })();
+            match indexed {
+                Ok(messages) => return Ok(messages),
+                Err(e) => findings.warnings.push(format!(
+                    "{file}: the chunk index is unusable ({e}); read linearly instead"
+                )),
+            }
+        }
+    }
+    let stream =
+        mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file: {e}"))?;
+    let mut out = Vec::new();
+    for (index, message) in stream.enumerate() {
+        match message {
+            Ok(m) if topics.contains(&m.channel.topic.as_str()) => out.push(m),
+            Ok(_) => {}
+            Err(e) if index > 0 => {
+                findings.warnings.push(format!(
+                    "{file}: the file breaks off after message {index} ({e}); the {index} messages before it were kept"
+                ));
+                break;
+            }
+            Err(e) => return Err(format!("no readable MCAP message: {e}")),
+        }
+    }
+    Ok(out)
 }
 
 /// Decodes the EMG and joint-state topics of one MCAP file into a [`RawTrial`].
@@ -31,12 +164,15 @@ pub fn read_mcap_trial(
         trial: trial.id.clone(),
         message,
     };
-    let stream = mcap::MessageStream::new(bytes)
-        .map_err(|e| at(format!("not a readable MCAP file: {e}")))?;
     let mut batches = Vec::new();
     let mut joints: Vec<(i128, JointState)> = Vec::new();
-    for (index, message) in stream.enumerate() {
-        let message = message.map_err(|e| at(format!("MCAP record after message {index}: {e}")))?;
+    let mut findings = Findings::default();
+    let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
+    // A file without a readable summary (no footer: cut off, or written without one) is scanned.
+    let summary = mcap::Summary::read(bytes).ok().flatten();
+    let messages =
+        collect_messages(bytes, summary.as_ref(), &wanted, &file, &mut findings).map_err(&at)?;
+    for message in messages {
         let topic = message.channel.topic.as_str();
         if topic != layout.emg_topic && topic != layout.joint_state_topic {
             continue;
@@ -55,12 +191,63 @@ pub fn read_mcap_trial(
             ))
         };
         if topic == layout.emg_topic {
-            let batch: EmgBatch = decode(&message.data, encoding).map_err(where_)?;
-            let time_ns = match layout.time_source {
-                TimeSource::HeaderStamp => batch.header.stamp.to_nanos(),
-                TimeSource::LogTime => message.log_time as i128,
+            let schema = message.channel.schema.as_ref().map(|s| s.name.as_str());
+            let kind = schema.and_then(EmgMessage::from_schema).ok_or_else(|| {
+                at(format!(
+                    "topic {topic}: unknown schema {:?}; EMG is read from emgpipe_msgs/msg/EmgBatch, std_msgs/msg/Float32MultiArray or Float64MultiArray",
+                    schema.unwrap_or("(none)")
+                ))
+            })?;
+            let block = match kind {
+                EmgMessage::Batch => {
+                    let batch: EmgBatch = decode(&message.data, encoding).map_err(where_)?;
+                    StampedBatch {
+                        time_ns: match layout.time_source {
+                            TimeSource::HeaderStamp => batch.header.stamp.to_nanos(),
+                            TimeSource::LogTime => message.log_time as i128,
+                        },
+                        volts: batch
+                            .counts
+                            .iter()
+                            .map(|c| *c as f64 * batch.volts_per_count)
+                            .collect(),
+                        channel_names: batch.channel_names,
+                        sample_rate_hz: batch.sample_rate_hz,
+                    }
+                }
+                EmgMessage::Float32Array | EmgMessage::Float64Array => {
+                    if layout.time_source == TimeSource::HeaderStamp {
+                        return Err(at(format!(
+                            "topic {topic} carries {} messages, which have no header stamp: set time_source = \"log_time\"",
+                            schema.unwrap_or_default()
+                        )));
+                    }
+                    let (array_layout, data) = if kind == EmgMessage::Float32Array {
+                        let a: Float32MultiArray =
+                            decode(&message.data, encoding).map_err(where_)?;
+                        (a.layout, a.data.iter().map(|v| *v as f64).collect())
+                    } else {
+                        let a: Float64MultiArray =
+                            decode(&message.data, encoding).map_err(where_)?;
+                        (a.layout, a.data)
+                    };
+                    let names: Vec<String> =
+                        manifest.channels.iter().map(|c| c.name.clone()).collect();
+                    let volts = array_block(&array_layout, data, &names).map_err(|e| {
+                        at(format!(
+                            "topic {topic}, message {} (log time {} ns): {e}",
+                            message.sequence, message.log_time
+                        ))
+                    })?;
+                    StampedBatch {
+                        time_ns: message.log_time as i128,
+                        channel_names: names,
+                        sample_rate_hz: manifest.sensors.emg_rate_hz,
+                        volts,
+                    }
+                }
             };
-            batches.push(StampedBatch { time_ns, batch });
+            batches.push(block);
         } else {
             let state: JointState = decode(&message.data, encoding).map_err(where_)?;
             let time_ns = match layout.time_source {
@@ -85,13 +272,33 @@ pub fn read_mcap_trial(
     batches.sort_by_key(|b| b.time_ns);
     joints.sort_by_key(|j| j.0);
     let origin_ns = batches[0].time_ns.min(joints[0].0);
-    let emg = assemble_emg(&batches, manifest, origin_ns).map_err(&at)?;
+    let mut emg = assemble_emg(&batches, manifest, origin_ns).map_err(&at)?;
     let encoder = assemble_encoder(&joints, layout, manifest, origin_ns).map_err(&at)?;
+    let emg_clock = gaps_in_index(&emg.sample_index, &emg.time_s, emg.rate_hz);
+    let encoder_clock = gaps_in_index(&encoder.sample_index, &encoder.time_s, encoder.rate_hz);
+    findings.emg_rate_hz = measured_rate(&emg.sample_index, &emg.time_s);
+    findings.kinematics_rate_hz = measured_rate(&encoder.sample_index, &encoder.time_s);
+    findings.add_clock(&emg_clock, "EMG");
+    findings.add_clock(&encoder_clock, "joint states");
+    for (c, name) in emg.channels.iter().enumerate() {
+        require_finite(&emg.values_v[c], name, &|k| {
+            format!("t = {:.4} s", emg.time_s[k])
+        })
+        .map_err(&at)?;
+        if let Some(rail) = rails_v(manifest) {
+            findings
+                .warnings
+                .extend(clipping_warning(&emg.values_v[c], rail, name, &emg.time_s));
+        }
+    }
+    emg.rate_hz = manifest.sensors.emg_rate_hz;
     Ok(RawTrial {
         subject_id: trial.subject.clone(),
         trial_id: trial.id.clone(),
         emg,
         encoder,
+        envelope: None,
+        findings,
     })
 }
 
@@ -100,8 +307,7 @@ fn assemble_emg(
     manifest: &Manifest,
     origin_ns: i128,
 ) -> Result<RawEmg, String> {
-    let first = &batches[0].batch;
-    let names = first.channel_names.clone();
+    let names = batches[0].channel_names.clone();
     let rate = manifest.sensors.emg_rate_hz;
     let mut emg = RawEmg {
         channels: names.clone(),
@@ -122,32 +328,32 @@ fn assemble_emg(
     };
     let start_ns = batches[0].time_ns;
     for (k, b) in batches.iter().enumerate() {
-        if b.batch.channel_names != names {
+        if b.channel_names != names {
             return Err(format!(
                 "EMG message {k} has channels {:?}, the first had {names:?}",
-                b.batch.channel_names
+                b.channel_names
             ));
         }
-        if (b.batch.sample_rate_hz - rate).abs() > 1e-9 * rate {
+        if (b.sample_rate_hz - rate).abs() > 1e-9 * rate {
             return Err(format!(
                 "EMG message {k} declares {} Hz, the manifest {rate} Hz",
-                b.batch.sample_rate_hz
+                b.sample_rate_hz
             ));
         }
-        if b.batch.counts.len() % names.len() != 0 {
+        if names.is_empty() || b.volts.len() % names.len() != 0 {
             return Err(format!(
-                "EMG message {k}: {} counts is not a multiple of {} channels",
-                b.batch.counts.len(),
+                "EMG message {k}: {} samples is not a multiple of {} channels",
+                b.volts.len(),
                 names.len()
             ));
         }
         let first_index = ((b.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64;
         let t0 = (b.time_ns - origin_ns) as f64 * 1e-9;
-        for (j, sample) in b.batch.counts.chunks(names.len()).enumerate() {
+        for (j, sample) in b.volts.chunks(names.len()).enumerate() {
             emg.sample_index.push(first_index + j as i64);
             emg.time_s.push(t0 + j as f64 / rate);
-            for (c, &count) in sample.iter().enumerate() {
-                emg.values_v[c].push(count as f64 * b.batch.volts_per_count);
+            for (c, &v) in sample.iter().enumerate() {
+                emg.values_v[c].push(v);
             }
         }
     }
@@ -198,5 +404,23 @@ fn assemble_encoder(
     encoder.knee_angle_rad = knee;
     encoder.motor_position_rad = motor;
     encoder.spring_deflection_rad = spring;
+    encoder.knee_moment_nm = vec![None; encoder.time_s.len()];
     Ok(encoder)
+}
+
+/// The ADC rails in volts at the ADC input: −2^(bits−1) and 2^(bits−1)−1 counts.
+pub(crate) fn rails_v(manifest: &Manifest) -> Option<(f64, f64)> {
+    let s = &manifest.sensors;
+    let (per_count, half) = (
+        s.emg_volts_per_count?,
+        2f64.powi(s.emg_adc_bits? as i32 - 1),
+    );
+    Some((-half * per_count, (half - 1.0) * per_count))
+}
+
+/// Rate from the first and last sample (their indices count dropped samples).
+fn measured_rate(sample_index: &[i64], time_s: &[f64]) -> Option<f64> {
+    let (i0, i1) = (*sample_index.first()?, *sample_index.last()?);
+    let span = time_s.last()? - time_s.first()?;
+    (i1 > i0 && span > 0.0).then(|| (i1 - i0) as f64 / span)
 }

@@ -25,6 +25,43 @@ pub struct RawEncoder {
     pub knee_angle_rad: Vec<Option<f64>>,
     pub motor_position_rad: Vec<Option<f64>>,
     pub spring_deflection_rad: Vec<Option<f64>>,
+    /// An external knee moment (inverse dynamics, a torque sensor), flexion positive.
+    pub knee_moment_nm: Vec<Option<f64>>,
+}
+
+/// Envelopes a dataset provides already processed, on their own clock.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RawEnvelope {
+    pub channels: Vec<String>,
+    pub muscles: Vec<Option<String>>,
+    /// What the source declares the envelopes normalized to.
+    pub normalization: String,
+    pub rate_hz: f64,
+    pub sample_index: Vec<i64>,
+    pub time_s: Vec<f64>,
+    /// values[channel][sample], dimensionless.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// What validation found in a trial that did not stop it (for the ingest report).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Findings {
+    pub warnings: Vec<String>,
+    pub emg_rate_hz: Option<f64>,
+    pub kinematics_rate_hz: Option<f64>,
+    pub gaps: usize,
+    pub gap_duration_s: f64,
+    /// The longest clock's span.
+    pub duration_s: Option<f64>,
+}
+
+impl Findings {
+    pub(crate) fn add_clock(&mut self, report: &crate::checks::ClockReport, what: &str) {
+        self.gaps += report.gaps;
+        self.gap_duration_s += report.gap_duration_s;
+        self.duration_s = Some(self.duration_s.unwrap_or(0.0).max(report.duration_s));
+        self.warnings.extend(report.describe_gaps(what));
+    }
 }
 
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -33,6 +70,9 @@ pub struct RawTrial {
     pub trial_id: String,
     pub emg: RawEmg,
     pub encoder: RawEncoder,
+    /// Present when the source holds processed envelopes instead of (or besides) raw EMG.
+    pub envelope: Option<RawEnvelope>,
+    pub findings: Findings,
 }
 
 impl RawTrial {
@@ -79,7 +119,39 @@ impl RawTrial {
                 "spring_deflection_rad",
                 self.encoder.spring_deflection_rad.clone(),
             )
+            .opt_f64("knee_moment_nm", self.encoder.knee_moment_nm.clone())
             .finish()
+    }
+
+    /// The long `raw_envelope` table, channel-major; `None` when the trial has no envelopes.
+    pub fn envelope_table(&self) -> Option<Result<RecordBatch, IoError>> {
+        let env = self.envelope.as_ref()?;
+        let samples = env.time_s.len();
+        let rows = samples * env.channels.len();
+        let mut channel = Vec::with_capacity(rows);
+        let mut muscle = Vec::with_capacity(rows);
+        let mut sample_index = Vec::with_capacity(rows);
+        let mut time_s = Vec::with_capacity(rows);
+        let mut value = Vec::with_capacity(rows);
+        for (c, name) in env.channels.iter().enumerate() {
+            channel.extend(std::iter::repeat_n(name.as_str(), samples));
+            muscle.extend(std::iter::repeat_n(env.muscles[c].as_deref(), samples));
+            sample_index.extend_from_slice(&env.sample_index);
+            time_s.extend_from_slice(&env.time_s);
+            value.extend_from_slice(&env.values[c]);
+        }
+        Some(
+            TableBuilder::new("raw_envelope")
+                .utf8_repeat("subject_id", &self.subject_id, rows)
+                .utf8_repeat("trial_id", &self.trial_id, rows)
+                .utf8("channel", channel)
+                .opt_utf8("muscle", muscle)
+                .i64("sample_index", sample_index)
+                .f64("time_s", time_s)
+                .f64("value", value)
+                .utf8_repeat("normalization", &env.normalization, rows)
+                .finish(),
+        )
     }
 }
 
@@ -96,7 +168,8 @@ impl RawTrial {
     /// Rebuilds a trial from its `raw_emg` and `raw_encoder` tables (as [`Self::emg_table`] and
     /// [`Self::encoder_table`] write them: channel-major EMG).
     pub fn from_tables(
-        emg: &RecordBatch,
+        emg: Option<&RecordBatch>,
+        envelope: Option<&RecordBatch>,
         encoder: &RecordBatch,
         emg_rate_hz: f64,
         encoder_rate_hz: f64,
@@ -124,13 +197,62 @@ impl RawTrial {
             knee_angle_rad: opt("knee_angle_rad")?,
             motor_position_rad: opt("motor_position_rad")?,
             spring_deflection_rad: opt("spring_deflection_rad")?,
+            knee_moment_nm: opt("knee_moment_nm")?,
         };
-        let channel = column::<StringArray>(emg, "channel")?;
-        let muscle = column::<StringArray>(emg, "muscle")?;
-        let index = column::<Int64Array>(emg, "sample_index")?.values();
-        let time = column::<Float64Array>(emg, "time_s")?.values();
-        let value = column::<Float64Array>(emg, "value_v")?.values();
         raw.emg.rate_hz = emg_rate_hz;
+        if let Some(emg) = emg {
+            let long = LongChannels::read(emg, "value_v")?;
+            raw.emg.channels = long.channels;
+            raw.emg.muscles = long.muscles;
+            raw.emg.sample_index = long.sample_index;
+            raw.emg.time_s = long.time_s;
+            raw.emg.values_v = long.values;
+        }
+        if let Some(envelope) = envelope {
+            let long = LongChannels::read(envelope, "value")?;
+            let normalization = column::<StringArray>(envelope, "normalization")?;
+            raw.envelope = Some(RawEnvelope {
+                channels: long.channels,
+                muscles: long.muscles,
+                normalization: if normalization.is_empty() {
+                    String::new()
+                } else {
+                    normalization.value(0).to_string()
+                },
+                rate_hz: emg_rate_hz,
+                sample_index: long.sample_index,
+                time_s: long.time_s,
+                values: long.values,
+            });
+        }
+        Ok(raw)
+    }
+}
+
+/// Channels of a long (channel-major) table, split back into one series each.
+struct LongChannels {
+    channels: Vec<String>,
+    muscles: Vec<Option<String>>,
+    sample_index: Vec<i64>,
+    time_s: Vec<f64>,
+    values: Vec<Vec<f64>>,
+}
+
+impl LongChannels {
+    fn read(batch: &RecordBatch, value_column: &str) -> Result<Self, String> {
+        use arrow::array::{Array, Float64Array, Int64Array, StringArray};
+        let channel = column::<StringArray>(batch, "channel")?;
+        let muscle = column::<StringArray>(batch, "muscle")?;
+        let index = column::<Int64Array>(batch, "sample_index")?.values();
+        let time = column::<Float64Array>(batch, "time_s")?.values();
+        let value = column::<Float64Array>(batch, value_column)?.values();
+        let mut out = LongChannels {
+            channels: Vec::new(),
+            muscles: Vec::new(),
+            sample_index: Vec::new(),
+            time_s: Vec::new(),
+            values: Vec::new(),
+        };
         let mut start = 0;
         while start < channel.len() {
             let name = channel.value(start);
@@ -138,23 +260,22 @@ impl RawTrial {
             while end < channel.len() && channel.value(end) == name {
                 end += 1;
             }
-            if raw.emg.channels.is_empty() {
-                raw.emg.sample_index = index[start..end].to_vec();
-                raw.emg.time_s = time[start..end].to_vec();
-            } else if end - start != raw.emg.time_s.len() {
+            if out.channels.is_empty() {
+                out.sample_index = index[start..end].to_vec();
+                out.time_s = time[start..end].to_vec();
+            } else if end - start != out.time_s.len() {
                 return Err(format!(
                     "channel {name} has {} samples, the first channel {}",
                     end - start,
-                    raw.emg.time_s.len()
+                    out.time_s.len()
                 ));
             }
-            raw.emg.channels.push(name.to_string());
-            raw.emg
-                .muscles
+            out.channels.push(name.to_string());
+            out.muscles
                 .push((!muscle.is_null(start)).then(|| muscle.value(start).to_string()));
-            raw.emg.values_v.push(value[start..end].to_vec());
+            out.values.push(value[start..end].to_vec());
             start = end;
         }
-        Ok(raw)
+        Ok(out)
     }
 }

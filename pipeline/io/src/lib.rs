@@ -13,6 +13,7 @@
 //!     .opt_f64("knee_angle_rad", vec![Some(0.1), Some(0.1)])
 //!     .opt_f64("motor_position_rad", vec![None, None])
 //!     .opt_f64("spring_deflection_rad", vec![None, None])
+//!     .opt_f64("knee_moment_nm", vec![None, None])
 //!     .finish()?;
 //! write_parquet("out.parquet".as_ref(), &[batch], &Provenance::new("ingest", serde_json::json!({})))?;
 //! # Ok::<(), emgpipe_io::IoError>(())

@@ -20,6 +20,10 @@ pub struct Manifest {
     pub sensors: Sensors,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mcap: Option<McapLayout>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub opensim: Option<OpenSimLayout>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delimited: Option<DelimitedLayout>,
     pub channels: Vec<EmgChannel>,
     pub subjects: Vec<Subject>,
     pub trials: Vec<Trial>,
@@ -97,6 +101,166 @@ pub struct McapLayout {
     pub spring_joint: String,
 }
 
+/// Unit of an angle column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AngleUnit {
+    Deg,
+    Rad,
+}
+
+impl AngleUnit {
+    pub fn to_radians(self, value: f64) -> f64 {
+        match self {
+            AngleUnit::Deg => value.to_radians(),
+            AngleUnit::Rad => value,
+        }
+    }
+}
+
+/// Unit of a voltage column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum VoltageUnit {
+    V,
+    #[serde(rename = "mV")]
+    MilliVolt,
+    #[serde(rename = "uV")]
+    MicroVolt,
+}
+
+impl VoltageUnit {
+    pub fn volts_per_unit(self) -> f64 {
+        match self {
+            VoltageUnit::V => 1.0,
+            VoltageUnit::MilliVolt => 1e-3,
+            VoltageUnit::MicroVolt => 1e-6,
+        }
+    }
+
+    pub fn symbol(self) -> &'static str {
+        match self {
+            VoltageUnit::V => "V",
+            VoltageUnit::MilliVolt => "mV",
+            VoltageUnit::MicroVolt => "uV",
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn default_rate_tolerance() -> f64 {
+    0.01
+}
+
+/// A knee angle column and how to read it as flexion-positive radians:
+/// `knee_angle_rad = sign · to_radians(value) + offset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KneeAngleColumn {
+    pub column: String,
+    pub unit: AngleUnit,
+    /// +1 when the column grows with flexion, −1 when flexion is negative (OpenSim's `knee_angle_r`).
+    /// A trial's `knee_angle_sign` overrides it.
+    #[serde(default = "one")]
+    pub sign: f64,
+    #[serde(default)]
+    pub offset_deg: f64,
+}
+
+/// OpenSim storage trials: each trial's `path` is a directory holding these files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpenSimLayout {
+    /// Processed EMG envelopes, one column per channel of `[[channels]]`.
+    pub envelope_file: String,
+    /// What the envelopes were normalized to, as the dataset declares it. Conditioning passes them
+    /// through and records this as the normalization method.
+    pub envelope_normalization: String,
+    /// Inverse-kinematics file holding the knee angle.
+    pub kinematics_file: String,
+    pub knee_angle: KneeAngleColumn,
+    /// Inverse-dynamics file holding the knee moment, if any.
+    #[serde(default)]
+    pub dynamics_file: Option<String>,
+    #[serde(default)]
+    pub knee_moment_column: Option<String>,
+    /// +1 when the moment column is flexion positive (the model's convention), −1 when it is
+    /// extension positive (OpenSim's `knee_angle_r_moment`, since flexion is negative there).
+    #[serde(default = "one")]
+    pub knee_moment_sign: f64,
+    /// Largest relative difference between the files' sample rate and `sensors.emg_rate_hz`.
+    #[serde(default = "default_rate_tolerance")]
+    pub rate_tolerance: f64,
+}
+
+/// What to do with a field that is not a number (e.g. `7.5V` in one UCI file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BadFieldPolicy {
+    /// The file is rejected with the field's line and column.
+    #[default]
+    Reject,
+    /// The field becomes an absent sample and a warning names it.
+    Missing,
+}
+
+/// How a delimited file's header declares channel units, when it does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeaderStyle {
+    /// Nothing to check.
+    None,
+    /// Biometrics DataLOG export: `Channel 1: 'RF', 5681 values, engineering units: mV, …`.
+    Datalog,
+}
+
+/// Delimited-text trials: one file per trial, EMG channels named by `[[channels]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DelimitedLayout {
+    /// `","`, `";"`, `"\t"` or `"whitespace"`.
+    pub delimiter: String,
+    /// Lines before the label row (or the data, when `columns` is given).
+    #[serde(default)]
+    pub header_lines: usize,
+    /// Column names in file order when the file has no label row.
+    #[serde(default)]
+    pub columns: Option<Vec<String>>,
+    /// A time column in seconds; without one, rows are at `sensors.emg_rate_hz`.
+    #[serde(default)]
+    pub time_column: Option<String>,
+    pub emg_unit: VoltageUnit,
+    #[serde(default)]
+    pub knee_angle: Option<KneeAngleColumn>,
+    #[serde(default = "default_header_style")]
+    pub header_style: HeaderStyle,
+    /// `reject` (default) or `missing`: what a non-numeric field does.
+    #[serde(default)]
+    pub bad_fields: BadFieldPolicy,
+    #[serde(default = "default_rate_tolerance")]
+    pub rate_tolerance: f64,
+}
+
+fn default_header_style() -> HeaderStyle {
+    HeaderStyle::None
+}
+
+impl DelimitedLayout {
+    /// The delimiter as a character; `None` for whitespace.
+    pub fn delimiter_char(&self) -> Result<Option<char>, String> {
+        match self.delimiter.as_str() {
+            "whitespace" => Ok(None),
+            "\\t" | "tab" => Ok(Some('\t')),
+            d if d.chars().count() == 1 => Ok(d.chars().next()),
+            d => Err(format!(
+                "delimiter {d:?} is not one character, \"\\t\" or \"whitespace\""
+            )),
+        }
+    }
+}
+
 /// An EMG channel and the model muscle it records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -104,6 +268,10 @@ pub struct EmgChannel {
     pub name: String,
     #[serde(default)]
     pub muscle: Option<String>,
+    /// Further model muscles this channel's envelope stands in for, when they have no electrode of
+    /// their own (e.g. semitendinosus driven by the semimembranosus channel, as CEINMS does).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub also_drives: Vec<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -145,6 +313,10 @@ pub struct Trial {
     pub path: String,
     #[serde(default)]
     pub encoding: Option<MessageEncoding>,
+    /// Overrides the layout's knee-angle sign for this trial (the UCI goniometer was mounted
+    /// either way round).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub knee_angle_sign: Option<f64>,
 }
 
 fn default_posture() -> String {

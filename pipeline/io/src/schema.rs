@@ -43,6 +43,8 @@ schema_files!(
     "trial_manifest",
     "raw_emg",
     "raw_encoder",
+    "raw_envelope",
+    "ingest_report",
     "ground_truth_parameters",
     "ground_truth_subjects",
     "ground_truth_signals",

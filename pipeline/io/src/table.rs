@@ -138,6 +138,7 @@ mod tests {
     fn a_complete_table_matches_its_schema() {
         let batch = encoder("time_s")
             .opt_f64("spring_deflection_rad", vec![None])
+            .opt_f64("knee_moment_nm", vec![None])
             .finish()
             .unwrap();
         assert_eq!(batch.schema(), arrow_schema("raw_encoder"));
@@ -152,6 +153,7 @@ mod tests {
         );
         let renamed = encoder("t")
             .opt_f64("spring_deflection_rad", vec![None])
+            .opt_f64("knee_moment_nm", vec![None])
             .finish()
             .unwrap_err()
             .to_string();
@@ -161,6 +163,7 @@ mod tests {
         );
         let retyped = encoder("time_s")
             .i64("spring_deflection_rad", vec![1])
+            .opt_f64("knee_moment_nm", vec![None])
             .finish()
             .unwrap_err()
             .to_string();
@@ -176,6 +179,7 @@ mod tests {
             .opt_f64("knee_angle_rad", vec![None])
             .opt_f64("motor_position_rad", vec![None])
             .opt_f64("spring_deflection_rad", vec![None])
+            .opt_f64("knee_moment_nm", vec![None])
             .finish()
             .unwrap_err()
             .to_string();

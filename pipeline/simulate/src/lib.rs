@@ -383,6 +383,7 @@ fn simulate_and_write(
         exo_stiffness_nm_per_rad: Some(spec.exo_stiffness_nm_per_rad),
         path: relative,
         encoding: Some(encoding),
+        knee_angle_sign: None,
     };
     let truth_bytes = std::fs::metadata(&truth_path).map(|m| m.len()).unwrap_or(0);
     Ok(TrialOutput {
@@ -452,10 +453,16 @@ fn cohort_manifest(
             motor_joint: logger::MOTOR_JOINT.into(),
             spring_joint: logger::SPRING_JOINT.into(),
         }),
+        opensim: None,
+        delimited: None,
         channels: channel_names()
             .into_iter()
             .zip(Muscle::ALL)
-            .map(|(name, m)| EmgChannel { name, muscle: Some(m.name().to_string()) })
+            .map(|(name, m)| EmgChannel {
+                name,
+                muscle: Some(m.name().to_string()),
+                also_drives: Vec::new(),
+            })
             .collect(),
         subjects: subjects
             .iter()

@@ -51,11 +51,37 @@ pub fn sosfiltfilt_padlen(sos: &Sos) -> usize {
     3 * (ntaps - b2_zero.min(a2_zero))
 }
 
+/// How `sosfiltfilt` extends the signal beyond its ends (scipy's `padtype`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PadType {
+    /// Point reflection about the end sample: 2·x₀ − x₁…ₙ (scipy's default). Keeps the end value
+    /// and slope, which suits zero-mean signals such as band-passed EMG.
+    #[default]
+    Odd,
+    /// Mirror reflection: x₁…ₙ. Keeps the local level; the right choice for a rectified signal,
+    /// whose single end sample is noise (odd reflection about a near-zero sample drags the
+    /// envelope down to zero at every segment edge).
+    Even,
+    /// The end value repeated.
+    Constant,
+}
+
 /// Zero-phase filtering as `scipy.signal.sosfiltfilt(sos, x, padtype='odd', padlen=padlen)`:
 /// odd extension by `padlen` samples at both ends (scipy's default when `None`), a forward pass
 /// from the steady state of the first sample, a backward pass from the steady state of the last
 /// output, and the extension cut off again.
 pub fn sosfiltfilt(sos: &Sos, x: &[f64], padlen: Option<usize>) -> Result<Vec<f64>, FilterError> {
+    sosfiltfilt_padded(sos, x, padlen, PadType::Odd)
+}
+
+/// [`sosfiltfilt`] with scipy's `padtype` chosen.
+pub fn sosfiltfilt_padded(
+    sos: &Sos,
+    x: &[f64],
+    padlen: Option<usize>,
+    padtype: PadType,
+) -> Result<Vec<f64>, FilterError> {
     let edge = padlen.unwrap_or_else(|| sosfiltfilt_padlen(sos));
     let n = x.len();
     if n <= edge {
@@ -67,9 +93,23 @@ pub fn sosfiltfilt(sos: &Sos, x: &[f64], padlen: Option<usize>) -> Result<Vec<f6
     let mut ext = Vec::with_capacity(n + 2 * edge);
     if edge > 0 {
         let (first, last) = (x[0], x[n - 1]);
-        ext.extend((1..=edge).rev().map(|i| 2.0 * first - x[i]));
-        ext.extend_from_slice(x);
-        ext.extend((1..=edge).map(|i| 2.0 * last - x[n - 1 - i]));
+        match padtype {
+            PadType::Odd => {
+                ext.extend((1..=edge).rev().map(|i| 2.0 * first - x[i]));
+                ext.extend_from_slice(x);
+                ext.extend((1..=edge).map(|i| 2.0 * last - x[n - 1 - i]));
+            }
+            PadType::Even => {
+                ext.extend((1..=edge).rev().map(|i| x[i]));
+                ext.extend_from_slice(x);
+                ext.extend((1..=edge).map(|i| x[n - 1 - i]));
+            }
+            PadType::Constant => {
+                ext.extend(std::iter::repeat_n(first, edge));
+                ext.extend_from_slice(x);
+                ext.extend(std::iter::repeat_n(last, edge));
+            }
+        }
     } else {
         ext.extend_from_slice(x);
     }

@@ -10,7 +10,9 @@
 mod apply;
 mod design;
 
-pub use apply::{sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_padlen};
+pub use apply::{
+    sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, sosfiltfilt_padlen, PadType,
+};
 pub use design::{butter, iirnotch, Band};
 
 /// Second-order sections `[b0, b1, b2, a0, a1, a2]` with `a0 = 1`, applied in order.

@@ -43,12 +43,12 @@ for f0, q, fs in [(50.0, 30.0, 2000.0), (60.0, 35.0, 1000.0), (50.0, 5.0, 1000.0
     b, a = signal.iirnotch(f0, q, fs=fs)
     out["iirnotch"].append({"f0": f0, "q": q, "fs": fs, "b": b.tolist(), "a": a.tolist()})
 
-def filtfilt_case(name, sos_spec, x, padlen=None):
+def filtfilt_case(name, sos_spec, x, padlen=None, padtype="odd"):
     order, btype, wn, fs = sos_spec
     sos = signal.butter(order, wn, btype=btype, output="sos", fs=fs)
-    y = signal.sosfiltfilt(sos, x, padlen=padlen)
+    y = signal.sosfiltfilt(sos, x, padlen=padlen, padtype=padtype)
     out["sosfiltfilt"].append({"name": name, "order": order, "btype": btype, "wn": wn, "fs": fs,
-                               "padlen": padlen, "x": list(map(float, x)), "y": y.tolist()})
+                               "padlen": padlen, "padtype": padtype, "x": list(map(float, x)), "y": y.tolist()})
 
 noise = rng.standard_normal(1500)
 filtfilt_case("bandpass 20-450 Hz, order 4, noise", (4, "bandpass", [20.0, 450.0], 2000.0), noise)
@@ -65,6 +65,10 @@ step = np.concatenate((np.zeros(300), np.ones(300)))
 filtfilt_case("lowpass order 4, step", (4, "lowpass", 10.0, 1000.0), step)
 impulse = np.zeros(400); impulse[200] = 1.0
 filtfilt_case("bandpass order 2, impulse", (2, "bandpass", [10.0, 100.0], 1000.0), impulse)
+# Even (mirror) extension, which the envelope low-pass uses at segment edges.
+filtfilt_case("lowpass 6 Hz, order 4, rectified noise, even padding", (4, "lowpass", 6.0, 2000.0), np.abs(noise), padtype="even")
+filtfilt_case("lowpass 6 Hz, order 4, step, even padding, padlen 50", (4, "lowpass", 10.0, 1000.0), step, padlen=50, padtype="even")
+filtfilt_case("lowpass order 2, rectified noise, constant padding", (2, "lowpass", 50.0, 1000.0), np.abs(noise[:300]), padtype="constant")
 
 for spec in [(4, "bandpass", [20.0, 450.0], 2000.0), (3, "lowpass", 6.0, 1000.0)]:
     order, btype, wn, fs = spec

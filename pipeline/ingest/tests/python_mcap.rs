@@ -1,0 +1,288 @@
+//! MCAP files written by an independent writer (the official Python `mcap` and
+//! `mcap-ros2-support` packages; `tests/fixtures/mcap/make_fixtures.py` made them) ingest to
+//! exactly the values of the same signals written by the project's own encoders.
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+use emgpipe_ingest::mcap_reader::read_mcap_trial;
+use emgpipe_ingest::RawTrial;
+use emgpipe_io::manifest::Manifest;
+use emgpipe_io::msgs::{
+    encode, EmgBatch, Float32MultiArray, Header, JointState, MessageEncoding, MultiArrayDimension,
+    MultiArrayLayout, Time, EMG_BATCH, JOINT_STATE,
+};
+
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/mcap");
+
+// The signals of make_fixtures.py.
+const T0_NS: u64 = 1_700_000_000 * 1_000_000_000;
+const LATENCY_NS: u64 = 2_000_000;
+const BLOCK: usize = 25;
+const BLOCKS: usize = 40;
+const DROPPED: usize = 17;
+const VOLTS_PER_COUNT: f64 = 0.0001;
+const CHANNELS: [&str; 2] = ["emg_rf", "emg_bf"];
+const FREQS: [f64; 2] = [7.0, 12.0];
+
+fn manifest(time_source: &str) -> Manifest {
+    let text = format!(
+        r#"
+manifest_version = 1
+[dataset]
+name = "python"
+format = "mcap"
+[sensors]
+emg_rate_hz = 1000.0
+encoder_rate_hz = 100.0
+[mcap]
+emg_topic = "/emg/raw"
+joint_state_topic = "/joint_states"
+time_source = "{time_source}"
+knee_joint = "knee"
+motor_joint = "exo_motor"
+spring_joint = "exo_spring"
+[[channels]]
+name = "emg_rf"
+muscle = "rectus_femoris"
+[[channels]]
+name = "emg_bf"
+muscle = "biceps_femoris"
+[[subjects]]
+id = "S"
+[[trials]]
+subject = "S"
+id = "T"
+task = "flexion"
+role = "calibration"
+path = "T.mcap"
+"#
+    );
+    Manifest::from_toml(&text, "python.toml".as_ref()).unwrap()
+}
+
+fn stamp(ns: u64) -> Header {
+    Header {
+        stamp: Time::from_nanos(ns),
+        frame_id: String::new(),
+    }
+}
+
+fn blocks() -> Vec<(u64, Vec<i16>)> {
+    (0..BLOCKS)
+        .filter(|b| *b != DROPPED)
+        .map(|b| {
+            let counts = (0..BLOCK)
+                .flat_map(|j| {
+                    let k = (b * BLOCK + j) as f64;
+                    FREQS.map(|f| {
+                        (3000.0 * (2.0 * std::f64::consts::PI * f * k / 1000.0).sin()).round()
+                            as i16
+                    })
+                })
+                .collect();
+            (T0_NS + (b * BLOCK) as u64 * 1_000_000, counts)
+        })
+        .collect()
+}
+
+fn joint_states() -> Vec<(u64, JointState)> {
+    (0..100)
+        .map(|k| {
+            let t = k as f64 / 100.0;
+            let knee = 0.6 * (2.0 * std::f64::consts::PI * 0.8 * t).sin();
+            let spring = 0.02 * (2.0 * std::f64::consts::PI * 0.8 * t).cos();
+            let ns = T0_NS + k * 10_000_000;
+            (
+                ns,
+                JointState {
+                    header: stamp(ns),
+                    name: vec!["knee".into(), "exo_motor".into(), "exo_spring".into()],
+                    position: vec![knee, 100.0 * (knee - spring), spring],
+                    velocity: vec![],
+                    effort: vec![],
+                },
+            )
+        })
+        .collect()
+}
+
+/// The same signals through the project's encoders and the Rust `mcap` writer.
+fn project_file(encoding: MessageEncoding, float32_emg: bool) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .create(&mut out)
+            .unwrap();
+        let schema = |w: &mut mcap::Writer<_>, name: &str, data: &str| {
+            w.add_schema(name, encoding.schema_encoding(), data.as_bytes())
+                .unwrap()
+        };
+        let emg_schema = if float32_emg {
+            schema(&mut w, "std_msgs/msg/Float32MultiArray", "")
+        } else {
+            schema(&mut w, EMG_BATCH.name, EMG_BATCH.data(encoding))
+        };
+        let js_schema = schema(&mut w, JOINT_STATE.name, JOINT_STATE.data(encoding));
+        let enc = encoding.message_encoding();
+        let emg = w
+            .add_channel(emg_schema, "/emg/raw", enc, &BTreeMap::new())
+            .unwrap();
+        let js = w
+            .add_channel(js_schema, "/joint_states", enc, &BTreeMap::new())
+            .unwrap();
+        let mut events: Vec<(u64, &str, Vec<u8>)> = Vec::new();
+        for (ns, counts) in blocks() {
+            let payload = if float32_emg {
+                encode(
+                    &Float32MultiArray {
+                        layout: MultiArrayLayout {
+                            dim: vec![
+                                MultiArrayDimension {
+                                    label: "samples".into(),
+                                    size: BLOCK as u32,
+                                    stride: 2 * BLOCK as u32,
+                                },
+                                MultiArrayDimension {
+                                    label: "channels".into(),
+                                    size: 2,
+                                    stride: 2,
+                                },
+                            ],
+                            data_offset: 0,
+                        },
+                        data: counts
+                            .iter()
+                            .map(|c| (*c as f64 * VOLTS_PER_COUNT) as f32)
+                            .collect(),
+                    },
+                    encoding,
+                )
+            } else {
+                encode(
+                    &EmgBatch {
+                        header: stamp(ns),
+                        sample_rate_hz: 1000.0,
+                        channel_names: CHANNELS.map(String::from).to_vec(),
+                        volts_per_count: VOLTS_PER_COUNT,
+                        counts,
+                    },
+                    encoding,
+                )
+            };
+            events.push((ns + LATENCY_NS, "/emg/raw", payload.unwrap()));
+        }
+        for (ns, state) in joint_states() {
+            events.push((
+                ns + LATENCY_NS,
+                "/joint_states",
+                encode(&state, encoding).unwrap(),
+            ));
+        }
+        events.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        for (seq, (log_time, topic, payload)) in events.iter().enumerate() {
+            let channel_id = if *topic == "/emg/raw" { emg } else { js };
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: seq as u32,
+                    log_time: *log_time,
+                    publish_time: *log_time,
+                },
+                payload,
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    out.into_inner()
+}
+
+fn ingest(bytes: &[u8], time_source: &str) -> RawTrial {
+    let m = manifest(time_source);
+    read_mcap_trial(bytes, &m, &m.trials[0]).unwrap()
+}
+
+fn fixture(name: &str) -> Vec<u8> {
+    std::fs::read(format!("{FIXTURES}/{name}")).unwrap()
+}
+
+fn compressions(bytes: &[u8]) -> Vec<String> {
+    mcap::Summary::read(bytes)
+        .unwrap()
+        .map(|s| {
+            s.chunk_indexes
+                .iter()
+                .map(|c| c.compression.clone())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn assert_same_trial(python: &RawTrial, project: &RawTrial) {
+    assert_eq!(python.emg, project.emg);
+    assert_eq!(python.encoder, project.encoder);
+    assert_eq!(python.findings, project.findings);
+}
+
+fn assert_signals(raw: &RawTrial) {
+    assert_eq!(raw.emg.channels, CHANNELS);
+    assert_eq!(raw.emg.time_s.len(), (BLOCKS - 1) * BLOCK);
+    // The dropped block is a jump in the sample index, and a gap in the findings.
+    assert_eq!(
+        raw.emg.sample_index[DROPPED * BLOCK],
+        ((DROPPED + 1) * BLOCK) as i64
+    );
+    assert_eq!(raw.findings.gaps, 1);
+    let k = 3 * BLOCK + 4;
+    let expected = (3000.0 * (2.0 * std::f64::consts::PI * 12.0 * k as f64 / 1000.0).sin()).round();
+    assert!((raw.emg.values_v[1][k] - expected * VOLTS_PER_COUNT).abs() < 1e-7);
+    assert_eq!(raw.encoder.time_s.len(), 100);
+    let knee = 0.6 * (2.0 * std::f64::consts::PI * 0.8 * 0.37).sin();
+    assert_eq!(raw.encoder.knee_angle_rad[37], Some(knee));
+}
+
+#[test]
+fn python_json_with_lz4_chunks_equals_the_project_writer() {
+    let python = fixture("python_json_lz4.mcap");
+    assert!(compressions(&python).iter().all(|c| c == "lz4"));
+    let a = ingest(&python, "header_stamp");
+    let b = ingest(&project_file(MessageEncoding::Json, false), "header_stamp");
+    assert_signals(&a);
+    assert_same_trial(&a, &b);
+}
+
+#[test]
+fn python_ros2_cdr_with_zstd_chunks_equals_the_project_writer() {
+    let python = fixture("python_cdr_zstd.mcap");
+    assert!(compressions(&python).iter().all(|c| c == "zstd"));
+    let a = ingest(&python, "header_stamp");
+    let b = ingest(&project_file(MessageEncoding::Cdr, false), "header_stamp");
+    assert_signals(&a);
+    assert_same_trial(&a, &b);
+    // Log time instead of the header stamp: every time moves by the same 2 ms latency, so the
+    // trial's relative times are unchanged here, but the choice is honoured.
+    let c = ingest(&python, "log_time");
+    assert_eq!(c.emg.sample_index, a.emg.sample_index);
+}
+
+#[test]
+fn python_float32_arrays_without_chunks_or_index_equal_the_project_writer() {
+    let python = fixture("python_cdr_float32_unindexed.mcap");
+    assert!(mcap::Summary::read(&python)
+        .unwrap()
+        .is_none_or(|s| s.chunk_indexes.is_empty()));
+    let a = ingest(&python, "log_time");
+    let b = ingest(&project_file(MessageEncoding::Cdr, true), "log_time");
+    assert_signals(&a);
+    assert_same_trial(&a, &b);
+    let m = manifest("header_stamp");
+    let e = read_mcap_trial(&python, &m, &m.trials[0])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("which have no header stamp: set time_source = \"log_time\""),
+        "{e}"
+    );
+}

@@ -1,0 +1,282 @@
+//! The real datasets: the committed excerpts (`tests/fixtures/`) always, the full data sets in
+//! `../shared/datasets` when present (skipped with a message otherwise).
+
+mod common;
+use common::*;
+
+use std::path::{Path, PathBuf};
+
+fn shared(dataset: &str) -> Option<PathBuf> {
+    let path = repo_root().join("../shared/datasets").join(dataset);
+    if path.is_dir() {
+        Some(path)
+    } else {
+        eprintln!(
+            "SKIPPED: {} is absent; the real-data check of {dataset} did not run",
+            path.display()
+        );
+        None
+    }
+}
+
+/// The numeric column `label` of an OpenSim storage file, parsed independently of the project's
+/// reader (split on tabs after `endheader`).
+fn storage_column(path: &Path, label: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines().skip_while(|l| l.trim() != "endheader").skip(1);
+    let labels: Vec<&str> = lines.next().unwrap().split('\t').map(str::trim).collect();
+    let c = labels.iter().position(|l| *l == label).unwrap();
+    lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.split('\t').nth(c).unwrap().trim().parse().unwrap())
+        .collect()
+}
+
+fn trial_table(root: &Path, stage: &str, table: &str, subject: &str, trial: &str) -> PathBuf {
+    emgpipe_ingest::trial_table_path(&root.join(stage), table, subject, trial)
+}
+
+#[test]
+fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
+    let out = tempfile::tempdir().unwrap();
+    let root = out.path();
+    run_ok(&[
+        "run",
+        "--dataset",
+        "tests/fixtures/ceinmsrt-excerpt.toml",
+        "--out",
+        root.to_str().unwrap(),
+    ]);
+    let data = repo_root().join("tests/fixtures/ceinmsrt-excerpt/data/walk36");
+    let knee_deg = storage_column(&data.join("ik.sto"), "knee_angle_r");
+    let moment = storage_column(&data.join("id.sto"), "knee_angle_r_moment");
+    let semimem = storage_column(&data.join("emgFilt.sto"), "semimem_r");
+    let rect_fem = storage_column(&data.join("emgFilt.sto"), "rect_fem_r");
+
+    let c = read_one(&trial_table(
+        root,
+        "condition",
+        "conditioned",
+        "S06",
+        "walk36",
+    ));
+    let q = f64_column(&c, "knee_angle_rad");
+    let tau = f64_column(&c, "human_torque_nm");
+    assert_eq!(q.len(), knee_deg.len());
+    for k in 0..q.len() {
+        // OpenSim flexion is negative and its moment extension-positive: both flip.
+        assert!((q[k] + knee_deg[k].to_radians()).abs() < 1e-15, "row {k}");
+        assert_eq!(tau[k], -moment[k], "row {k}");
+    }
+    // Envelopes pass through unfiltered (negative source values clamped at 0), semitendinosus
+    // driven by the semimembranosus channel.
+    let sm = f64_column(&c, "emg_semimembranosus");
+    let st = f64_column(&c, "emg_semitendinosus");
+    let rf = f64_column(&c, "emg_rectus_femoris");
+    for k in 0..sm.len() {
+        assert_eq!(sm[k], semimem[k].max(0.0));
+        assert_eq!(st[k], sm[k]);
+        assert_eq!(rf[k], rect_fem[k].max(0.0));
+    }
+    let norm = read_one(&root.join("condition/normalization.parquet"));
+    let methods = str_column(&norm, "method");
+    assert_eq!(methods.len(), 6);
+    assert!(methods.iter().all(|m| m == "declared"), "{methods:?}");
+    assert_eq!(f64_column(&norm, "divisor_v"), vec![1.0; 6]);
+    // Calibrated on walk36, validated on walk45.
+    let metrics = read_one(&root.join("validate/validation_metrics.parquet"));
+    assert_eq!(str_column(&metrics, "trial_id"), ["walk45"]);
+    let nrmse = f64_column(&metrics, "nrmse")[0];
+    assert!(nrmse.is_finite() && nrmse > 0.0, "{nrmse}");
+}
+
+#[test]
+fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
+    let out = tempfile::tempdir().unwrap();
+    let root = out.path();
+    let stdout = run_ok_allowing(
+        &[
+            "run",
+            "--dataset",
+            "tests/fixtures/uci-excerpt.toml",
+            "--out",
+            root.to_str().unwrap(),
+        ],
+        2,
+    );
+    assert!(
+        stdout.contains("validate and report were skipped"),
+        "{stdout}"
+    );
+    let report = read_one(&root.join("ingest/ingest_report.parquet"));
+    let warnings = str_column(&report, "warnings");
+    assert!(
+        warnings[0].contains(
+            "channel RF: the header declares 5681 values, the file holds 3000 (truncated?)"
+        ),
+        "{warnings:?}"
+    );
+    for (subject, trial) in [("N01", "mar"), ("N03", "pie")] {
+        let c = read_one(&trial_table(
+            root,
+            "condition",
+            "conditioned",
+            subject,
+            trial,
+        ));
+        for m in [
+            "rectus_femoris",
+            "biceps_femoris",
+            "vastus_medialis",
+            "semitendinosus",
+        ] {
+            let u = f64_column(&c, &format!("emg_{m}"));
+            assert!(
+                u.iter().all(|v| (0.0..=1.0).contains(v)),
+                "{subject}/{trial} {m}"
+            );
+        }
+        for m in ["vastus_lateralis", "semimembranosus"] {
+            assert!(f64_column(&c, &format!("emg_{m}"))
+                .iter()
+                .all(|v| v.is_nan()));
+        }
+    }
+    // 3Npie: the goniometer reads flexion negative; the manifest's per-trial sign fixes it.
+    let q = f64_column(
+        &read_one(&trial_table(root, "condition", "conditioned", "N03", "pie")),
+        "knee_angle_rad",
+    );
+    let max_flexion = q.iter().cloned().fold(f64::MIN, f64::max).to_degrees();
+    assert!(max_flexion > 20.0, "{max_flexion}");
+}
+
+/// Runs the binary, accepting exactly the exit code `code` (2 = some trial or subject rejected).
+fn run_ok_allowing(args: &[&str], code: i32) -> String {
+    let output = emgpipe()
+        .args(args)
+        .current_dir(repo_root())
+        .output()
+        .expect("emgpipe runs");
+    assert_eq!(
+        output.status.code(),
+        Some(code),
+        "emgpipe {args:?}:\n{}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+#[test]
+fn ceinms_full_data_calibrates_on_one_walk_and_validates_on_the_other() {
+    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+        return;
+    };
+    let out = tempfile::tempdir().unwrap();
+    let root = out.path();
+    let stdout = run_ok(&[
+        "run",
+        "--dataset",
+        "datasets/ceinmsrt-lowerlimb.toml",
+        "--data-root",
+        data.to_str().unwrap(),
+        "--out",
+        root.to_str().unwrap(),
+    ]);
+    println!("{stdout}");
+    let report = read_one(&root.join("ingest/ingest_report.parquet"));
+    assert_eq!(str_column(&report, "status"), ["accepted", "accepted"]);
+    assert_eq!(i64_column(&report, "emg_samples"), [6097, 5904]);
+    let summary = read_one(&root.join("calibrate/calibration_summary.parquet"));
+    let rmse = f64_column(&summary, "rmse_nm")
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+    let metrics = read_one(&root.join("validate/validation_metrics.parquet"));
+    let nrmse = f64_column(&metrics, "nrmse")[0];
+    let nominal = f64_column(&metrics, "nominal_nrmse")[0];
+    println!("CEINMS-RT: calibration RMSE {rmse:.2} N·m on walk36; walk45 NRMSE {:.1} % (nominal {:.1} %)", 100.0 * nrmse, 100.0 * nominal);
+    // The calibration must improve on the nominal model on the held-out walk.
+    assert!(nrmse < nominal, "calibrated {nrmse} vs nominal {nominal}");
+    assert!(root.join("report/S06.html").exists());
+}
+
+#[test]
+fn uci_full_data_ingests_and_conditions_every_trial() {
+    let Some(data) = shared("uci-lowerlimb-semg") else {
+        return;
+    };
+    let out = tempfile::tempdir().unwrap();
+    let root = out.path();
+    let data = data.to_str().unwrap();
+    let root_s = root.to_str().unwrap();
+    for stage in ["ingest", "condition"] {
+        run_ok(&[
+            stage,
+            "--dataset",
+            "datasets/uci-lowerlimb.toml",
+            "--data-root",
+            data,
+            "--out",
+            if stage == "ingest" {
+                root.join("ingest").to_str().unwrap().to_owned()
+            } else {
+                root_s.to_owned()
+            }
+            .as_str(),
+        ]);
+    }
+    let report = read_one(&root.join("ingest/ingest_report.parquet"));
+    assert!(str_column(&report, "status")
+        .iter()
+        .all(|s| s == "accepted"));
+    let warnings = str_column(&report, "warnings");
+    assert!(
+        warnings[0].contains("line 5690, column FX: \"7.5V\" is not a number, read as missing"),
+        "{}",
+        warnings[0]
+    );
+    let conditioned = files_with_extension(&root.join("condition/conditioned"), "parquet");
+    assert_eq!(conditioned.len(), 33);
+    for path in &conditioned {
+        let c = read_one(path);
+        for m in [
+            "rectus_femoris",
+            "biceps_femoris",
+            "vastus_medialis",
+            "semitendinosus",
+        ] {
+            let u = f64_column(&c, &format!("emg_{m}"));
+            assert!(
+                u.iter().all(|v| (0.0..=1.0).contains(v)),
+                "{} {m}",
+                path.display()
+            );
+        }
+    }
+
+    // With the default policy the one corrupt field rejects its trial, located, and only it.
+    let strict = tempfile::tempdir().unwrap();
+    let manifest = std::fs::read_to_string(repo_root().join("datasets/uci-lowerlimb.toml"))
+        .unwrap()
+        .replace("bad_fields = \"missing\"", "bad_fields = \"reject\"");
+    let manifest_path = strict.path().join("uci.toml");
+    std::fs::write(&manifest_path, manifest).unwrap();
+    let stdout = run_ok_allowing(
+        &[
+            "ingest",
+            "--dataset",
+            manifest_path.to_str().unwrap(),
+            "--data-root",
+            data,
+            "--out",
+            strict.path().join("ingest").to_str().unwrap(),
+        ],
+        2,
+    );
+    assert!(stdout.contains("ingest: 32 of 33 trials"), "{stdout}");
+    assert!(
+        stdout.contains("N01/mar: SEMG_DB1/N_TXT/1Nmar.txt (trial mar): line 5690, column FX: \"7.5V\" is not a number"),
+        "{stdout}"
+    );
+}
