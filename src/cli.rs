@@ -78,11 +78,22 @@ enum Command {
         #[arg(long)]
         no_truth_signals: bool,
     },
-    /// Read a dataset's raw logs into canonical tables: raw_emg, raw_encoder, trial_manifest.
+    /// Read a dataset's raw logs into canonical, validated tables.
     ///
-    /// Output: <out>/trial_manifest.parquet and <out>/{raw_emg,raw_encoder}/subject=<id>/trial=<id>.parquet.
-    /// A trial that cannot be read is listed with the reason; the others still go through, and
-    /// the exit code is 2.
+    /// The manifest's format picks the reader: mcap (the exoskeleton logger: JSON or ROS 2 CDR,
+    /// zstd/lz4 chunks, indexed or scanned, EmgBatch or Float32/64MultiArray EMG), opensim
+    /// (.sto/.mot: processed envelopes, inverse kinematics and dynamics) or delimited (CSV/TSV).
+    /// Examples:
+    ///   emgpipe ingest --dataset datasets/sample
+    ///   emgpipe ingest --dataset datasets/ceinmsrt-lowerlimb.toml --data-root ../shared/datasets/ceinmsrt-lowerlimb
+    ///   emgpipe ingest --dataset datasets/uci-lowerlimb.toml --data-root ../shared/datasets/uci-lowerlimb-semg
+    /// Output: <out>/{raw_emg,raw_envelope,raw_encoder}/subject=<id>/trial=<id>.parquet,
+    /// <out>/trial_manifest.parquet and <out>/ingest_report.parquet (per trial: rows, rates,
+    /// gaps, warnings, accepted or rejected with the reason). Validation rejects a trial for
+    /// non-monotonic or duplicate time, a rate off the manifest, NaN/Inf, missing topics,
+    /// columns or channels, unit mismatch, undecodable fields or messages; it warns for gaps,
+    /// clipping at the ADC rails, truncated files (what was readable is kept). A rejected trial
+    /// does not stop the others; the exit code is then 2.
     #[command(verbatim_doc_comment)]
     Ingest {
         #[command(flatten)]
@@ -98,7 +109,10 @@ enum Command {
     /// Reads <root>/ingest, writes <root>/condition/conditioned/subject=<id>/trial=<id>.parquet and
     /// <root>/condition/normalization.parquet. Chain: DC removal, 20-450 Hz 4th-order band-pass,
     /// 50 Hz (manifest mains) notch and 3rd harmonic, full-wave rectification, 6 Hz 4th-order
-    /// low-pass, all zero-phase; normalization by the highest 0.5 s mean in each group's MVC trial.
+    /// low-pass, all zero-phase; normalization by the highest 0.5 s mean in each group's MVC trial
+    /// (or the highest sample over all trials without one). Envelopes a dataset provides already
+    /// processed (CEINMS-RT) pass through with their declared normalization. An external knee
+    /// moment (inverse dynamics) is the measured torque. --condition-config changes any of it.
     #[command(verbatim_doc_comment)]
     Condition {
         #[command(flatten)]

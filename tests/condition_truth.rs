@@ -61,6 +61,7 @@ fn conditioned_envelopes_track_true_excitations() {
         // outside that spread and still fail a chain that loses phase, scale or normalization (the
         // single-sample MVC peak gave slopes of 0.73-0.88 on seed 5, and no notch or a causal
         // envelope drops the correlation).
+        println!("{m:?}: correlation {correlation:.4}, slope {slope:.3}, RMSE {rmse:.4}");
         assert!(correlation > 0.95, "{m:?}: correlation {correlation}");
         assert!((0.80..1.15).contains(&slope), "{m:?}: slope {slope}");
         assert!(rmse < 0.05, "{m:?}: RMSE {rmse}");

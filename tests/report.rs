@@ -53,7 +53,7 @@ fn run_on_the_sample_writes_a_complete_report() {
             // named in its legend.
             assert!(figure.contains("<svg"), "{}", trial.id);
             for label in [
-                "measured τ (Eq. 13)",
+                "measured τ",
                 "calibrated model τ (Eq. 9)",
                 "knee angle",
             ] {

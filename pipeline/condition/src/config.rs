@@ -38,6 +38,20 @@ pub enum Envelope {
     MovingRms { window_samples: usize },
 }
 
+/// Knee velocity and acceleration from the sampled angle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum Differentiation {
+    /// Zero-phase 2nd-order Butterworth low-pass at `kinematics_cutoff_hz`, then central
+    /// differences (as `numpy.gradient`) for velocity and again for acceleration.
+    LowPassCentral,
+    /// Savitzky–Golay (`scipy.signal.savgol_filter`, `interp` edges): velocity and acceleration
+    /// as the first and second derivative of one local polynomial of `polyorder` (≥ 2) over
+    /// `window_s` (rounded to an odd number of samples). E.g. 0.051 s and order 3 at 1 kHz
+    /// passes knee motion up to about 10 Hz.
+    SavitzkyGolay { window_s: f64, polyorder: usize },
+}
+
 /// What each muscle's envelope is divided by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -70,8 +84,10 @@ pub struct ConditionConfig {
     pub normalization_window_s: f64,
     /// Gaps in the encoder stream up to this long are interpolated; longer ones reject the trial.
     pub max_interpolated_gap_s: f64,
-    /// Zero-phase low-pass applied to the knee angle before differentiation.
+    /// Zero-phase low-pass applied to the knee angle before differentiation (`low_pass_central`).
     pub kinematics_cutoff_hz: f64,
+    /// How knee velocity and acceleration are estimated.
+    pub kinematics_derivative: Differentiation,
     /// J and D of Eq. 12; when both are `None` the torque is Eq. 13 (quasi-static).
     pub inertia_kg_m2: Option<f64>,
     pub damping_nm_s_per_rad: Option<f64>,
@@ -100,6 +116,7 @@ impl Default for ConditionConfig {
             normalization_window_s: 0.5,
             max_interpolated_gap_s: 0.05,
             kinematics_cutoff_hz: 10.0,
+            kinematics_derivative: Differentiation::LowPassCentral,
             inertia_kg_m2: None,
             damping_nm_s_per_rad: None,
         }

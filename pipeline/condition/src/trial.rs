@@ -5,9 +5,9 @@ use emgpipe_ingest::RawTrial;
 use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
 use emgpipe_model::Muscle;
 
-use crate::config::ConditionConfig;
+use crate::config::{ConditionConfig, Differentiation};
 use crate::emg::{contiguous_runs, EmgChain};
-use crate::filter::{butter, sosfiltfilt, Band, FilterError};
+use crate::filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
 
 const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -101,6 +101,42 @@ fn gradient(x: &[f64], dt: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Knee velocity and acceleration by the configured method.
+pub fn knee_derivatives(
+    knee: &[f64],
+    rate: f64,
+    config: &ConditionConfig,
+) -> Result<(Vec<f64>, Vec<f64>), String> {
+    match config.kinematics_derivative {
+        Differentiation::LowPassCentral => {
+            let smoother = butter(2, Band::Lowpass(config.kinematics_cutoff_hz), rate)
+                .map_err(|e| e.to_string())?;
+            let smoothed =
+                sosfiltfilt(&smoother, knee, None).map_err(|e| format!("knee angle: {e}"))?;
+            let velocity = gradient(&smoothed, 1.0 / rate);
+            let acceleration = gradient(&velocity, 1.0 / rate);
+            Ok((velocity, acceleration))
+        }
+        Differentiation::SavitzkyGolay {
+            window_s,
+            polyorder,
+        } => {
+            if polyorder < 2 {
+                return Err(format!(
+                    "Savitzky–Golay polyorder {polyorder}: acceleration needs at least 2"
+                ));
+            }
+            let window = ((window_s * rate / 2.0).round() as usize) * 2 + 1;
+            let derivative = |d: usize| -> Result<Vec<f64>, String> {
+                SavitzkyGolay::new(window, polyorder, d, 1.0 / rate)
+                    .and_then(|f| f.apply(knee))
+                    .map_err(|e| format!("knee angle: {e}"))
+            };
+            Ok((derivative(1)?, derivative(2)?))
+        }
+    }
+}
+
 /// Conditions one raw trial. Errors name what is wrong and where.
 pub fn condition_trial(
     raw: &RawTrial,
@@ -129,11 +165,7 @@ pub fn condition_trial(
     let t0 = enc.time_s[0];
     let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
 
-    let smoother =
-        butter(2, Band::Lowpass(config.kinematics_cutoff_hz), rate).map_err(|e| e.to_string())?;
-    let smoothed = sosfiltfilt(&smoother, &knee, None).map_err(|e| format!("knee angle: {e}"))?;
-    let velocity = gradient(&smoothed, 1.0 / rate);
-    let acceleration = gradient(&velocity, 1.0 / rate);
+    let (velocity, acceleration) = knee_derivatives(&knee, rate, config)?;
 
     let exo_torque_nm = match (
         sensors.series_stiffness_nm_per_rad,
@@ -413,6 +445,52 @@ mod tests {
             err.contains("gap of 2 samples") && err.contains("after sample 2"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn both_derivative_methods_track_a_knee_swing() {
+        // 1 Hz, 0.6 rad swing at 1 kHz, quantized like a 2^17-count encoder.
+        let rate = 1000.0;
+        let w = 2.0 * std::f64::consts::PI;
+        let step = 2.0 * std::f64::consts::PI / 131072.0;
+        let knee: Vec<f64> = (0..3000)
+            .map(|k| ((0.6 * (w * k as f64 / rate).sin()) / step).round() * step)
+            .collect();
+        for method in [
+            Differentiation::LowPassCentral,
+            Differentiation::SavitzkyGolay {
+                window_s: 0.051,
+                polyorder: 3,
+            },
+        ] {
+            let config = ConditionConfig {
+                kinematics_derivative: method,
+                ..ConditionConfig::default()
+            };
+            let (v, a) = knee_derivatives(&knee, rate, &config).unwrap();
+            // Away from the ends (the low-pass start-up transient), against the exact derivatives.
+            let (mut ev, mut ea) = (0.0f64, 0.0f64);
+            for k in 200..2800 {
+                let t = k as f64 / rate;
+                ev = ev.max((v[k] - 0.6 * w * (w * t).cos()).abs());
+                ea = ea.max((a[k] + 0.6 * w * w * (w * t).sin()).abs());
+            }
+            assert!(ev < 0.01 * 0.6 * w, "{method:?}: velocity error {ev}");
+            assert!(
+                ea < 0.05 * 0.6 * w * w,
+                "{method:?}: acceleration error {ea}"
+            );
+        }
+        let bad = ConditionConfig {
+            kinematics_derivative: Differentiation::SavitzkyGolay {
+                window_s: 0.051,
+                polyorder: 1,
+            },
+            ..ConditionConfig::default()
+        };
+        assert!(knee_derivatives(&knee, rate, &bad)
+            .unwrap_err()
+            .contains("at least 2"));
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 use emgpipe_condition::filter::{
     butter, iirnotch, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType,
+    SavitzkyGolay,
 };
 use serde_json::Value;
 
@@ -116,6 +117,29 @@ fn sosfiltfilt_equals_scipy_including_edge_cases() {
         };
         let y = sosfiltfilt_padded(&design(case), &floats(&case["x"]), padlen, padtype).unwrap();
         assert_close(&y, &floats(&case["y"]), case["name"].as_str().unwrap());
+    }
+}
+
+#[test]
+fn savitzky_golay_equals_scipy_savgol_filter_with_interp_edges() {
+    let cases = golden();
+    let cases = cases["savgol"].as_array().unwrap();
+    assert!(cases.len() >= 5);
+    for case in cases {
+        let u = |k: &str| case[k].as_u64().unwrap() as usize;
+        let filter = SavitzkyGolay::new(
+            u("window"),
+            u("polyorder"),
+            u("deriv"),
+            case["delta"].as_f64().unwrap(),
+        )
+        .unwrap();
+        let y = filter.apply(&floats(&case["x"])).unwrap();
+        let what = format!(
+            "savgol window {} order {} deriv {}",
+            case["window"], case["polyorder"], case["deriv"]
+        );
+        assert_close(&y, &floats(&case["y"]), &what);
     }
 }
 

@@ -115,7 +115,7 @@ pub fn write_parquet(
         let file = File::create(&temporary).map_err(|e| IoError::io(&temporary, e))?;
         let mut properties = WriterProperties::builder()
             .set_compression(Compression::ZSTD(
-                ZstdLevel::try_new(9).expect("valid zstd level"),
+                ZstdLevel::try_new(3).expect("valid zstd level"),
             ))
             .set_created_by(TOOL_VERSION.to_string())
             .set_key_value_metadata(Some(provenance.key_values(&table)));

@@ -73,6 +73,16 @@ impl Table {
     }
 }
 
+/// The torque series of a validation figure: legend label and `validation_series` column.
+const TORQUE_SERIES: [(&str, &str); 3] = [
+    ("measured τ", "measured_torque_nm"),
+    ("calibrated model τ (Eq. 9)", "model_torque_nm"),
+    ("nominal model τ", "nominal_model_torque_nm"),
+];
+/// Trials longer than this also get a zoomed figure of `ZOOM_S` from their middle.
+const LONG_TRIAL_S: f64 = 15.0;
+const ZOOM_S: f64 = 10.0;
+
 const TORQUE_COLORS: [RGBColor; 3] = [
     RGBColor(0, 0, 0),
     RGBColor(214, 39, 40),
@@ -189,44 +199,19 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
                 &metric_trials[i],
             ))?;
             let time = series.float("time_s")?;
-            let span = (
-                time.first().copied().unwrap_or(0.0),
-                time.last().copied().unwrap_or(1.0),
-            );
-            let torque_lines: Vec<Line> = [
-                ("measured τ (Eq. 13)", "measured_torque_nm"),
-                ("calibrated model τ (Eq. 9)", "model_torque_nm"),
-                ("nominal model τ", "nominal_model_torque_nm"),
-            ]
-            .iter()
-            .enumerate()
-            .map(|(k, (label, column))| {
-                Ok(Line {
-                    label,
-                    points: decimate(&time, &series.float(column)?),
-                    color: TORQUE_COLORS[k],
-                })
-            })
-            .collect::<Result<_, String>>()?;
+            let columns: Vec<Vec<f64>> = TORQUE_SERIES
+                .iter()
+                .map(|(_, column)| series.float(column))
+                .collect::<Result<_, String>>()?;
             let angle_deg: Vec<f64> = series
                 .float("knee_angle_rad")?
                 .iter()
                 .map(|a| a.to_degrees())
                 .collect();
-            let angle = Line {
-                label: "knee angle",
-                points: decimate(&time, &angle_deg),
-                color: ANGLE_COLOR,
-            };
-            let emg: Vec<Line> = contributing(&metric_tasks[i])
-                .into_iter()
-                .map(|m| {
-                    Ok(Line {
-                        label: m.name(),
-                        points: decimate(&time, &series.float(&format!("emg_{}", m.name()))?),
-                        color: MUSCLE_COLORS[m.index()],
-                    })
-                })
+            let muscles = contributing(&metric_tasks[i]);
+            let emg_columns: Vec<Vec<f64>> = muscles
+                .iter()
+                .map(|m| series.float(&format!("emg_{}", m.name())))
                 .collect::<Result<_, String>>()?;
             let title = format!(
                 "{subject} {} ({}): NRMSE {}",
@@ -234,9 +219,57 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
                 metric_tasks[i],
                 percent(nrmse[i])
             );
-            let svg = plots::validation_figure(&title, span, &torque_lines, &angle, &emg)?;
+            // The whole trial, and for a long one (a minute of gait is ~50 strides) a 10 s
+            // window from its middle, where the strides can be read.
+            let n = time.len();
+            let mut windows = vec![(0, n, title.clone())];
+            if let (Some(&t0), Some(&t1)) = (time.first(), time.last()) {
+                if t1 - t0 > LONG_TRIAL_S {
+                    let centre = 0.5 * (t0 + t1);
+                    let from = time.partition_point(|t| *t < centre - 0.5 * ZOOM_S);
+                    let to = time.partition_point(|t| *t < centre + 0.5 * ZOOM_S);
+                    windows.push((
+                        from,
+                        to,
+                        format!("{title}, {:.0}–{:.0} s", time[from], time[to - 1]),
+                    ));
+                }
+            }
+            let mut svgs = String::new();
+            for (from, to, caption) in &windows {
+                let t = &time[*from..*to];
+                let span = (
+                    t.first().copied().unwrap_or(0.0),
+                    t.last().copied().unwrap_or(1.0),
+                );
+                let torque_lines: Vec<Line> = TORQUE_SERIES
+                    .iter()
+                    .zip(&columns)
+                    .enumerate()
+                    .map(|(k, ((label, _), values))| Line {
+                        label,
+                        points: decimate(t, &values[*from..*to]),
+                        color: TORQUE_COLORS[k],
+                    })
+                    .collect();
+                let angle = Line {
+                    label: "knee angle",
+                    points: decimate(t, &angle_deg[*from..*to]),
+                    color: ANGLE_COLOR,
+                };
+                let emg: Vec<Line> = muscles
+                    .iter()
+                    .zip(&emg_columns)
+                    .map(|(m, values)| Line {
+                        label: m.name(),
+                        points: decimate(t, &values[*from..*to]),
+                        color: MUSCLE_COLORS[m.index()],
+                    })
+                    .collect();
+                svgs += &plots::validation_figure(caption, span, &torque_lines, &angle, &emg)?;
+            }
             body += &format!(
-                "<figure id=\"trial-{t}\" data-trial=\"{t}\">{svg}<figcaption>{}</figcaption></figure>",
+                "<figure id=\"trial-{t}\" data-trial=\"{t}\">{svgs}<figcaption>{}</figcaption></figure>",
                 escape(&title),
                 t = escape(&metric_trials[i])
             );

@@ -5,15 +5,17 @@
 //! scipy to 1e-9 (the tests compare against vectors scipy produced), which needs scipy's exact
 //! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
 //! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
-//! conditions of `sosfilt_zi`.
+//! conditions of `sosfilt_zi`. [`savgol`] is `savgol_filter` with scipy's `interp` edges.
 
 mod apply;
 mod design;
+pub mod savgol;
 
 pub use apply::{
     sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, sosfiltfilt_padlen, PadType,
 };
 pub use design::{butter, iirnotch, Band};
+pub use savgol::SavitzkyGolay;
 
 /// Second-order sections `[b0, b1, b2, a0, a1, a2]` with `a0 = 1`, applied in order.
 pub type Sos = Vec<[f64; 6]>;
@@ -28,4 +30,8 @@ pub enum FilterError {
     Quality(f64),
     #[error("a signal of {len} samples is too short for zero-phase filtering with padlen {padlen} (it needs more than padlen samples)")]
     TooShort { len: usize, padlen: usize },
+    #[error("a signal of {len} samples is shorter than the {window}-sample Savitzky–Golay window")]
+    ShorterThanWindow { len: usize, window: usize },
+    #[error("{0}")]
+    Design(String),
 }

@@ -33,7 +33,7 @@ butter_cases = [
 ]
 
 out = {"versions": {"python": sys.version.split()[0], "numpy": np.__version__, "scipy": scipy.__version__},
-       "butter": [], "iirnotch": [], "sosfiltfilt": [], "sosfilt_zi": []}
+       "butter": [], "iirnotch": [], "sosfiltfilt": [], "sosfilt_zi": [], "savgol": []}
 
 for order, btype, wn, fs in butter_cases:
     sos = signal.butter(order, wn, btype=btype, output="sos", fs=fs)
@@ -74,6 +74,16 @@ for spec in [(4, "bandpass", [20.0, 450.0], 2000.0), (3, "lowpass", 6.0, 1000.0)
     order, btype, wn, fs = spec
     sos = signal.butter(order, wn, btype=btype, output="sos", fs=fs)
     out["sosfilt_zi"].append({"order": order, "btype": btype, "wn": wn, "fs": fs, "zi": signal.sosfilt_zi(sos).tolist()})
+
+# Savitzky-Golay smoothing and derivatives, scipy's default mode='interp' edges.
+angle = 0.8 * np.sin(2 * np.pi * 0.7 * np.arange(400) / 1000.0) + 0.002 * noise[:400]
+for window, polyorder, deriv, delta, x in [
+    (51, 3, 0, 0.001, angle), (51, 3, 1, 0.001, angle), (51, 3, 2, 0.001, angle),
+    (21, 2, 1, 0.01, noise[:120]), (7, 4, 3, 0.5, noise[:40]), (101, 5, 1, 0.001, angle),
+]:
+    y = signal.savgol_filter(x, window, polyorder, deriv=deriv, delta=delta, mode="interp")
+    out["savgol"].append({"window": window, "polyorder": polyorder, "deriv": deriv, "delta": delta,
+                          "x": list(map(float, x)), "y": y.tolist()})
 
 json.dump(out, sys.stdout, indent=None)
 print()

@@ -1,0 +1,58 @@
+//! OpenSim storage parsing and the OpenSim trial reader on arbitrary text.
+#![no_main]
+
+use std::sync::OnceLock;
+
+use emgpipe_ingest::opensim_reader::{read_opensim_trial, OpenSimTexts};
+use emgpipe_io::Manifest;
+use libfuzzer_sys::fuzz_target;
+
+const MANIFEST: &str = r#"
+manifest_version = 1
+[dataset]
+name = "fuzz"
+format = "opensim"
+[sensors]
+emg_rate_hz = 100.0
+[opensim]
+envelope_file = "emg.sto"
+envelope_normalization = "fuzz"
+kinematics_file = "ik.sto"
+knee_angle = { column = "knee_angle_r", unit = "deg", sign = -1.0 }
+dynamics_file = "id.sto"
+knee_moment_column = "knee_angle_r_moment"
+[[channels]]
+name = "a"
+muscle = "rectus_femoris"
+[[subjects]]
+id = "S"
+[[trials]]
+subject = "S"
+id = "T"
+task = "gait"
+role = "calibration"
+path = "T"
+"#;
+
+fn manifest() -> &'static Manifest {
+    static M: OnceLock<Manifest> = OnceLock::new();
+    M.get_or_init(|| Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap())
+}
+
+fuzz_target!(|data: &[u8]| {
+    let text = String::from_utf8_lossy(data);
+    let _ = emgpipe_ingest::text::storage::parse_storage(&text);
+    // The same text as all three files of a trial, and split in three at form feeds.
+    let parts: Vec<&str> = text.splitn(3, '\u{c}').collect();
+    let pick = |i: usize| parts.get(i).copied().unwrap_or(&text);
+    let m = manifest();
+    let _ = read_opensim_trial(
+        &OpenSimTexts {
+            envelope: ("T/emg.sto", pick(0)),
+            kinematics: ("T/ik.sto", pick(1)),
+            dynamics: Some(("T/id.sto", pick(2))),
+        },
+        m,
+        &m.trials[0],
+    );
+});

@@ -1,0 +1,163 @@
+//! Conditioning throughput against scipy on the same data, in one run: the EMG chain (mean
+//! removal, 20–450 Hz 4th-order band-pass, rectification, 6 Hz 4th-order envelope, all
+//! zero-phase) over 6 channels × 2 kHz × 10 min of synthetic EMG (7.2 M samples).
+//!
+//! emgpipe runs it on one thread and on all threads (channels in parallel, rayon); scipy
+//! (`benches/condition_scipy.py`, one core) runs the same chain. Both outputs are compared
+//! (they must agree to 1e-9 of the envelope's scale) before the ratio is printed.
+//!
+//! ```sh
+//! cargo bench -p emgpipe-condition --bench condition_vs_scipy
+//! ```
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
+use emgpipe_condition::emg::EmgChain;
+use rayon::prelude::*;
+
+const RATE: f64 = 2000.0;
+const CHANNELS: usize = 6;
+
+fn synthetic_emg(samples: usize) -> Vec<Vec<f64>> {
+    (0..CHANNELS)
+        .map(|c| {
+            let mut seed = 0x5eed + c as u64;
+            (0..samples)
+                .map(|k| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let noise = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                    let t = k as f64 / RATE;
+                    // Bursts at 0.5 Hz, 50 Hz hum, a slow offset drift.
+                    let burst = 0.2 + (std::f64::consts::PI * 0.5 * t).sin().powi(2);
+                    1e-3 * (burst * noise + 0.05 * (100.0 * std::f64::consts::PI * t).sin())
+                        + 1e-4 * (0.1 * t).sin()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn main() {
+    let seconds: usize = std::env::var("EMGPIPE_BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(600);
+    let samples = seconds * RATE as usize;
+    let x = synthetic_emg(samples);
+    let config = ConditionConfig {
+        band_pass: BandPass {
+            low_hz: 20.0,
+            high_hz: 450.0,
+            order: 4,
+        },
+        notch: None,
+        envelope: Envelope::LowPass {
+            cutoff_hz: 6.0,
+            order: 4,
+        },
+        clamp_envelope_at_zero: false,
+        ..ConditionConfig::default()
+    };
+    let chain = EmgChain::design(&config, RATE, None).unwrap();
+    let total = (CHANNELS * samples) as f64;
+    println!(
+        "{CHANNELS} channels × {samples} samples ({seconds} s at {RATE} Hz) = {:.1} M samples",
+        total / 1e6
+    );
+
+    let run = |threads: usize| -> (f64, Vec<Vec<f64>>) {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        // Best of three: the first pass also faults in the output pages.
+        let mut best = f64::INFINITY;
+        let mut out = Vec::new();
+        for _ in 0..3 {
+            let t = Instant::now();
+            out = pool.install(|| {
+                x.par_iter()
+                    .map(|c| chain.envelope(c).unwrap())
+                    .collect::<Vec<_>>()
+            });
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        (best, out)
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (one, envelopes) = run(1);
+    let (all, _) = run(threads);
+    println!(
+        "emgpipe, 1 thread : {one:7.3} s  {:6.1} M samples/s",
+        total / one / 1e6
+    );
+    println!(
+        "emgpipe, {threads} threads: {all:7.3} s  {:6.1} M samples/s  (scaling {:.2}×)",
+        total / all / 1e6,
+        one / all
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("emg.f64");
+    let output = dir.path().join("env.f64");
+    let bytes: Vec<u8> = x.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(&input, bytes).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/condition_scipy.py");
+    let result = Command::new("python3")
+        .arg(&script)
+        .arg(&input)
+        .arg(CHANNELS.to_string())
+        .arg(samples.to_string())
+        .arg(RATE.to_string())
+        .arg(&output)
+        .output();
+    let o = match result {
+        Ok(o) if o.status.success() => o,
+        Ok(o) => {
+            println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
+            return;
+        }
+        Err(e) => {
+            println!("scipy peer skipped: {e}");
+            return;
+        }
+    };
+    let text = String::from_utf8_lossy(&o.stdout);
+    print!("{text}");
+    let scipy: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("scipy_seconds "))
+        .and_then(|s| s.trim().parse().ok())
+        .expect("scipy_seconds");
+    let theirs: Vec<f64> = std::fs::read(&output)
+        .unwrap()
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    let ours: Vec<f64> = envelopes.into_iter().flatten().collect();
+    let scale = theirs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = ours
+        .iter()
+        .zip(&theirs)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    println!(
+        "agreement: max |emgpipe − scipy| = {:.2e} of the envelope's peak",
+        worst / scale
+    );
+    assert!(worst <= 1e-9 * scale, "outputs differ: {worst}");
+    println!(
+        "scipy, 1 core     : {scipy:7.3} s  {:6.1} M samples/s",
+        total / scipy / 1e6
+    );
+    println!(
+        "ratio: {:.1}× scipy per core (1 thread), {:.1}× with {threads} threads",
+        scipy / one,
+        scipy / all
+    );
+}

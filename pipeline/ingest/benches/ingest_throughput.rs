@@ -1,0 +1,250 @@
+//! Ingest throughput on a large generated MCAP: 6 EMG channels at 2 kHz for an hour (43.2 M
+//! samples, in 40-sample ROS 2 CDR blocks) and joint states at 1 kHz, zstd chunks.
+//!
+//! Measured in one run, on the same file:
+//! - `raw scan`: the `mcap` crate's linear `MessageStream` over every message, touching each
+//!   payload's length and nothing else (the floor: decompression and record parsing);
+//! - `decode`: [`read_mcap_trial`] (indexed read, CDR decoding, validation, the typed trial);
+//! - `ingest`: [`ingest_dataset`] on a one-trial manifest (the above plus the long Parquet tables,
+//!   zstd, atomic rename);
+//! - `python`: the official Python `mcap` + `mcap-ros2-support` reader decoding every message
+//!   (`benches/ingest_python.py`), when python3 has those packages.
+//!
+//! ```sh
+//! cargo bench -p emgpipe-ingest --bench ingest_throughput          # one hour
+//! EMGPIPE_BENCH_SECONDS=600 cargo bench -p emgpipe-ingest --bench ingest_throughput
+//! ```
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use emgpipe_ingest::ingest_dataset;
+use emgpipe_ingest::mcap_reader::read_mcap_trial;
+use emgpipe_io::msgs::{
+    encode, EmgBatch, Header, JointState, MessageEncoding, Time, EMG_BATCH, JOINT_STATE,
+};
+use emgpipe_io::Manifest;
+
+const EMG_RATE: u64 = 2000;
+const ENCODER_RATE: u64 = 1000;
+const BLOCK: u64 = 40;
+const CHANNELS: [&str; 6] = ["emg_rf", "emg_vm", "emg_vl", "emg_bf", "emg_sm", "emg_st"];
+
+fn manifest() -> Manifest {
+    let mut text = String::from(
+        r#"
+manifest_version = 1
+[dataset]
+name = "bench"
+format = "mcap"
+[sensors]
+emg_rate_hz = 2000.0
+encoder_rate_hz = 1000.0
+emg_adc_bits = 16
+emg_volts_per_count = 0.000152587890625
+[mcap]
+emg_topic = "/emg/raw"
+joint_state_topic = "/joint_states"
+time_source = "header_stamp"
+knee_joint = "knee"
+motor_joint = "exo_motor"
+spring_joint = "exo_spring"
+[[subjects]]
+id = "S01"
+[[trials]]
+subject = "S01"
+id = "T01"
+task = "flexion"
+role = "calibration"
+path = "bench.mcap"
+"#,
+    );
+    for (name, muscle) in CHANNELS.iter().zip([
+        "rectus_femoris",
+        "vastus_medialis",
+        "vastus_lateralis",
+        "biceps_femoris",
+        "semimembranosus",
+        "semitendinosus",
+    ]) {
+        text.push_str(&format!(
+            "[[channels]]\nname = \"{name}\"\nmuscle = \"{muscle}\"\n"
+        ));
+    }
+    Manifest::from_toml(&text, "bench.toml".as_ref()).unwrap()
+}
+
+fn header(ns: u64) -> Header {
+    Header {
+        stamp: Time::from_nanos(ns),
+        frame_id: String::new(),
+    }
+}
+
+/// Writes the file and returns (EMG samples over all channels, joint-state messages).
+fn generate(path: &Path, seconds: u64) -> (u64, u64) {
+    let file = BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("ros2")
+        .create(file)
+        .unwrap();
+    let enc = MessageEncoding::Cdr;
+    let emg_schema = w
+        .add_schema(EMG_BATCH.name, "ros2msg", EMG_BATCH.ros2msg.as_bytes())
+        .unwrap();
+    let js_schema = w
+        .add_schema(JOINT_STATE.name, "ros2msg", JOINT_STATE.ros2msg.as_bytes())
+        .unwrap();
+    let emg = w
+        .add_channel(emg_schema, "/emg/raw", "cdr", &BTreeMap::new())
+        .unwrap();
+    let js = w
+        .add_channel(js_schema, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    let mut seed = 0x2015u64;
+    let mut noise = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 33) as i64 % 2000 - 1000) as i16
+    };
+    let (blocks, states) = (seconds * EMG_RATE / BLOCK, seconds * ENCODER_RATE);
+    let (mut b, mut s, mut seq) = (0u64, 0u64, 0u32);
+    let names: Vec<String> = CHANNELS.map(String::from).to_vec();
+    while b < blocks || s < states {
+        let block_ns = b * BLOCK * 1_000_000_000 / EMG_RATE;
+        let state_ns = s * 1_000_000_000 / ENCODER_RATE;
+        let (channel_id, ns, payload) = if b < blocks && (s >= states || block_ns <= state_ns) {
+            b += 1;
+            let batch = EmgBatch {
+                header: header(block_ns),
+                sample_rate_hz: EMG_RATE as f64,
+                channel_names: names.clone(),
+                volts_per_count: 0.000152587890625,
+                counts: (0..BLOCK as usize * CHANNELS.len())
+                    .map(|_| noise())
+                    .collect(),
+            };
+            (emg, block_ns, encode(&batch, enc).unwrap())
+        } else {
+            s += 1;
+            let t = state_ns as f64 * 1e-9;
+            let knee = 0.6 * (t * 1.3).sin();
+            let state = JointState {
+                header: header(state_ns),
+                name: vec!["knee".into(), "exo_motor".into(), "exo_spring".into()],
+                position: vec![knee, 100.0 * (knee - 0.01), 0.01],
+                velocity: vec![],
+                effort: vec![],
+            };
+            (js, state_ns, encode(&state, enc).unwrap())
+        };
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence: seq,
+                log_time: ns,
+                publish_time: ns,
+            },
+            &payload,
+        )
+        .unwrap();
+        seq += 1;
+    }
+    w.finish().unwrap();
+    (blocks * BLOCK * CHANNELS.len() as u64, states)
+}
+
+fn main() {
+    let seconds: u64 = std::env::var("EMGPIPE_BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3600);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bench.mcap");
+    let started = Instant::now();
+    let (emg_samples, states) = generate(&path, seconds);
+    let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
+    println!(
+        "generated {seconds} s: {emg_samples} EMG samples (6 ch × 2 kHz), {states} joint states (1 kHz), {mb:.1} MB zstd MCAP in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "machine: {} threads available (rayon); file in the page cache after generation",
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    let samples = (emg_samples + states) as f64;
+    let report = |what: &str, seconds: f64| {
+        println!(
+            "{what:<10} {seconds:8.2} s  {:8.1} MB/s  {:6.1} M samples/s",
+            mb / seconds,
+            samples / seconds / 1e6
+        );
+        seconds
+    };
+
+    let bytes = std::fs::read(&path).unwrap();
+    let t = Instant::now();
+    let mut payload = 0usize;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        payload += m.unwrap().data.len();
+    }
+    let raw = report("raw scan", t.elapsed().as_secs_f64());
+    assert!(payload > 0);
+
+    let m = manifest();
+    let t = Instant::now();
+    let trial = read_mcap_trial(&bytes, &m, &m.trials[0]).unwrap();
+    let decode = report("decode", t.elapsed().as_secs_f64());
+    assert_eq!(
+        (trial.emg.time_s.len() * CHANNELS.len()) as u64,
+        emg_samples
+    );
+    drop(trial);
+    drop(bytes);
+
+    let out = dir.path().join("out");
+    let t = Instant::now();
+    let summary = ingest_dataset(&m, dir.path(), &out, &|_| {}).unwrap();
+    let ingest = report("ingest", t.elapsed().as_secs_f64());
+    assert_eq!(summary.accepted, 1);
+    println!(
+        "decode / raw scan = {:.2} (cost of decoding and validating over reading the records)",
+        decode / raw
+    );
+    println!(
+        "ingest / decode = {:.2} (cost of the Parquet tables)",
+        ingest / decode
+    );
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/ingest_python.py");
+    match Command::new("python3").arg(&script).arg(&path).output() {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            print!("{text}");
+            if let Some(seconds) = text
+                .lines()
+                .find_map(|l| l.strip_prefix("python_decode_seconds "))
+                .and_then(|s| s.trim().parse::<f64>().ok())
+            {
+                report("python", seconds);
+                println!(
+                    "ratio: emgpipe decode is {:.1}× faster than the official Python mcap-ros2 reader on the same file",
+                    seconds / decode
+                );
+            }
+        }
+        Ok(o) => println!(
+            "python peer skipped: {}",
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ),
+        Err(e) => println!("python peer skipped: {e}"),
+    }
+}
