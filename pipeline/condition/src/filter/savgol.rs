@@ -33,7 +33,7 @@ impl SavitzkyGolay {
         deriv: usize,
         delta: f64,
     ) -> Result<Self, FilterError> {
-        if window % 2 == 0 || window <= polyorder {
+        if window.is_multiple_of(2) || window <= polyorder {
             return Err(FilterError::Design(format!(
                 "Savitzky–Golay window {window} must be odd and longer than the polynomial order {polyorder}"
             )));
