@@ -52,11 +52,7 @@ fn run_on_the_sample_writes_a_complete_report() {
             // The figure is an SVG with the torque, angle and EMG series drawn as lines and
             // named in its legend.
             assert!(figure.contains("<svg"), "{}", trial.id);
-            for label in [
-                "measured τ",
-                "calibrated model τ (Eq. 9)",
-                "knee angle",
-            ] {
+            for label in ["measured τ", "calibrated model τ (Eq. 9)", "knee angle"] {
                 assert!(figure.contains(label), "{} lacks {label}", trial.id);
             }
             let muscles = if trial.task == "flexion" {

@@ -99,7 +99,7 @@ fn collect_messages<'a>(
                 .collect();
             let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
             chunks.sort_by_key(|c| c.chunk_start_offset);
-            let indexed = (|| -> Result<Vec<mcap::Message<'a>>, mcap::McapError> {
+            let indexed = contain_panic(|| -> Result<Vec<mcap::Message<'a>>, mcap::McapError> {
                 let mut out = Vec::new();
                 for chunk in chunks {
                     let relevant = chunk.message_index_offsets.is_empty()
@@ -118,11 +118,14 @@ fn collect_messages<'a>(
                     }
                 }
                 Ok(out)
-            })();
+            });
             match indexed {
-                Ok(messages) => return Ok(messages),
-                Err(e) => findings.warnings.push(format!(
+                Ok(Ok(messages)) => return Ok(messages),
+                Ok(Err(e)) => findings.warnings.push(format!(
                     "{file}: the chunk index is unusable ({e}); read linearly instead"
+                )),
+                Err(panic) => findings.warnings.push(format!(
+                    "{file}: a chunk is corrupt ({panic}); read linearly instead"
                 )),
             }
         }
@@ -130,20 +133,46 @@ fn collect_messages<'a>(
     let stream =
         mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file: {e}"))?;
     let mut out = Vec::new();
-    for (index, message) in stream.enumerate() {
-        match message {
-            Ok(m) if topics.contains(&m.channel.topic.as_str()) => out.push(m),
-            Ok(_) => {}
-            Err(e) if index > 0 => {
-                findings.warnings.push(format!(
-                    "{file}: the file breaks off after message {index} ({e}); the {index} messages before it were kept"
-                ));
-                break;
+    let mut read = 0usize;
+    let scan = contain_panic(|| {
+        for message in stream {
+            match message {
+                Ok(m) if topics.contains(&m.channel.topic.as_str()) => out.push(m),
+                Ok(_) => {}
+                Err(e) => return Some(e.to_string()),
             }
-            Err(e) => return Err(format!("no readable MCAP message: {e}")),
+            read += 1;
         }
+        None
+    });
+    let broken = match scan {
+        Ok(error) => error,
+        Err(panic) => Some(panic),
+    };
+    match broken {
+        Some(e) if read > 0 => findings.warnings.push(format!(
+            "{file}: the file breaks off after message {read} ({e}); the {read} messages before it were kept"
+        )),
+        Some(e) => return Err(format!("no readable MCAP message: {e}")),
+        None => {}
     }
     Ok(out)
+}
+
+/// Runs `f`, turning a panic inside the `mcap` crate into an error message. mcap 0.26 (the newest)
+/// panics on some corrupt record lengths inside a chunk (an unchecked `OPCODE_LEN_SIZE + len` in
+/// its chunk reader, `sans_io/linear_reader.rs:543`; found by `fuzz/fuzz_targets/mcap_trial.rs`).
+/// Ingest must not crash on a damaged file, so the panic is contained here; the default hook
+/// still prints it to stderr.
+fn contain_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
+        let detail = payload
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        format!("corrupt record: the MCAP reader failed on it: {detail}")
+    })
 }
 
 /// Decodes the EMG and joint-state topics of one MCAP file into a [`RawTrial`].

@@ -733,3 +733,26 @@ fn bad_trials_are_quarantined_and_the_rest_go_on() {
     assert!(emgpipe_ingest::trial_table_path(&out, "raw_emg", "N01", "mar").exists());
     assert!(!emgpipe_ingest::trial_table_path(&out, "raw_emg", "N01", "sen").exists());
 }
+
+// ---------------------------------------------------------------- inputs the fuzzer found
+
+/// Every input the fuzz targets crashed on (`fuzz/README.md`), kept as regression tests: each
+/// must now give an error or a trial, never a panic.
+#[test]
+fn fuzzer_findings_no_longer_panic() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/fuzz");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let bytes = std::fs::read(&path).unwrap();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let outcome = std::panic::catch_unwind(|| {
+            if name.starts_with("mcap_") {
+                let _ = read_mcap(&bytes);
+            }
+        });
+        assert!(outcome.is_ok(), "{name} panics");
+        seen += 1;
+    }
+    assert!(seen >= 1);
+}

@@ -1,0 +1,60 @@
+//! Synthetic inputs: a sit-to-stand performed by a human who tracks a minimum-jerk knee
+//! trajectory and feels the exoskeleton's torque.
+
+use crate::plant::{SeaKnee, State};
+use crate::replay::{Human, HumanOutput};
+
+/// Minimum-jerk motion from `from_rad` to `to_rad` over `duration_s` starting at `start_s`
+/// (Flash & Hogan 1985): position, velocity, acceleration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinimumJerk {
+    pub from_rad: f64,
+    pub to_rad: f64,
+    pub start_s: f64,
+    pub duration_s: f64,
+}
+
+impl MinimumJerk {
+    pub fn at(&self, t: f64) -> (f64, f64, f64) {
+        let s = ((t - self.start_s) / self.duration_s).clamp(0.0, 1.0);
+        let d = self.to_rad - self.from_rad;
+        let inside = (0.0..1.0).contains(&s) && t >= self.start_s;
+        let p = self.from_rad + d * (10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5));
+        if !inside {
+            return (p, 0.0, 0.0);
+        }
+        let v = d * (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / self.duration_s;
+        let a = d * (60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3)) / self.duration_s.powi(2);
+        (p, v, a)
+    }
+}
+
+/// A human who tracks `trajectory`: computed torque of the plant's human link (inertia, damping,
+/// gravity) minus the exoskeleton torque it feels, plus PD feedback on the tracking error (a
+/// simple stand-in for the CNS). The EMG-driven estimate τ̂_h is taken equal to τ_h, and the STI
+/// grows with |τ_h| over `sti_torque_scale_nm` (co-contraction rising with effort).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingHuman {
+    pub plant: SeaKnee,
+    pub trajectory: MinimumJerk,
+    pub stiffness_nm_per_rad: f64,
+    pub damping_nm_s_per_rad: f64,
+    pub sti_torque_scale_nm: f64,
+}
+
+impl Human for TrackingHuman {
+    fn output(&mut self, time_s: f64, x: &State, spring_torque_nm: f64) -> HumanOutput {
+        let (q, v, a) = self.trajectory.at(time_s);
+        let p = &self.plant;
+        let torque = p.human_inertia_kg_m2() * a + p.parameters.human_damping_nm_s_per_rad * v
+            - p.gravity_torque_nm(x[0])
+            - spring_torque_nm
+            + self.stiffness_nm_per_rad * (q - x[0])
+            + self.damping_nm_s_per_rad * (v - x[1]);
+        HumanOutput {
+            torque_nm: torque,
+            torque_estimate_nm: torque,
+            stiffness_trend_index: (torque.abs() / self.sti_torque_scale_nm).min(1.0),
+        }
+    }
+}

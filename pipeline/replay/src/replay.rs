@@ -1,0 +1,159 @@
+//! The replay loop: a human (recorded or synthetic), a controller at its rate, the plant of
+//! Eq. 18 integrated by RK4 between controller steps, and the series and summary of one run.
+
+use crate::controller::{Command, Controller, Observation};
+use crate::integrate::rk4_step;
+use crate::plant::{SeaKnee, State};
+
+/// The human side of a replay at one controller step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HumanOutput {
+    /// τ_h applied to the plant (held over the step).
+    pub torque_nm: f64,
+    /// τ̂_h the controller sees (the EMG-driven model's estimate).
+    pub torque_estimate_nm: f64,
+    pub stiffness_trend_index: f64,
+}
+
+pub trait Human {
+    /// At time `t` with the plant in `state` and the exoskeleton applying `spring_torque_nm`.
+    fn output(&mut self, time_s: f64, state: &State, spring_torque_nm: f64) -> HumanOutput;
+}
+
+/// Recorded input, as paper 000 §6.2 replays its experiment: τ̂_h and STI from the calibrated
+/// model on a trial's EMG, τ̂_h also taken as the torque the human applied. Sample-and-hold at
+/// the recording's rate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedHuman {
+    pub rate_hz: f64,
+    pub torque_nm: Vec<f64>,
+    pub stiffness_trend_index: Vec<f64>,
+}
+
+impl Human for RecordedHuman {
+    fn output(&mut self, time_s: f64, _state: &State, _spring: f64) -> HumanOutput {
+        let n = self.torque_nm.len();
+        let k = ((time_s * self.rate_hz).floor().max(0.0) as usize).min(n.saturating_sub(1));
+        HumanOutput {
+            torque_nm: self.torque_nm[k],
+            torque_estimate_nm: self.torque_nm[k],
+            stiffness_trend_index: self.stiffness_trend_index[k],
+        }
+    }
+}
+
+/// One replay's time series, one row per controller step.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ReplaySeries {
+    pub time_s: Vec<f64>,
+    pub knee_angle_rad: Vec<f64>,
+    pub knee_velocity_rad_per_s: Vec<f64>,
+    pub exo_angle_rad: Vec<f64>,
+    pub position_reference_rad: Vec<f64>,
+    pub stiffness_reference_nm_per_rad: Vec<f64>,
+    pub torque_reference_nm: Vec<f64>,
+    /// τ_e at the link side.
+    pub motor_torque_nm: Vec<f64>,
+    /// τ_s = K_s·θ_s, the torque the exoskeleton applies to the knee.
+    pub exo_torque_nm: Vec<f64>,
+    pub human_torque_nm: Vec<f64>,
+    pub spring_deflection_rad: Vec<f64>,
+}
+
+/// Runs `duration_s` at `controller_rate_hz`, integrating the plant with `substeps` RK4 steps per
+/// controller period.
+pub fn replay(
+    plant: &SeaKnee,
+    controller: &mut dyn Controller,
+    human: &mut dyn Human,
+    initial: State,
+    duration_s: f64,
+    controller_rate_hz: f64,
+    substeps: usize,
+) -> ReplaySeries {
+    let dt = 1.0 / controller_rate_hz;
+    let h = dt / substeps.max(1) as f64;
+    let steps = (duration_s * controller_rate_hz).round() as usize;
+    let mut out = ReplaySeries::default();
+    let mut x = initial;
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let spring = plant.spring_torque_nm(&x);
+        let person = human.output(t, &x, spring);
+        let command: Command = controller.command(
+            plant,
+            &Observation {
+                time_s: t,
+                state: x,
+                human_torque_estimate_nm: person.torque_estimate_nm,
+                stiffness_trend_index: person.stiffness_trend_index,
+            },
+            dt,
+        );
+        out.time_s.push(t);
+        out.knee_angle_rad.push(x[0]);
+        out.knee_velocity_rad_per_s.push(x[1]);
+        out.exo_angle_rad.push(x[2]);
+        out.position_reference_rad
+            .push(command.position_reference_rad);
+        out.stiffness_reference_nm_per_rad
+            .push(command.stiffness_reference_nm_per_rad);
+        out.torque_reference_nm.push(command.torque_reference_nm);
+        out.motor_torque_nm.push(command.motor_torque_nm);
+        out.exo_torque_nm.push(spring);
+        out.human_torque_nm.push(person.torque_nm);
+        out.spring_deflection_rad.push(x[2] - x[0]);
+        if k == steps {
+            break;
+        }
+        for _ in 0..substeps.max(1) {
+            x = rk4_step(&x, h, |s| {
+                plant.derivative(s, person.torque_nm, command.motor_torque_nm)
+            });
+        }
+    }
+    out
+}
+
+/// Per-run figures of merit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplaySummary {
+    pub peak_human_torque_nm: f64,
+    pub rms_human_torque_nm: f64,
+    pub peak_exo_torque_nm: f64,
+    pub rms_exo_torque_nm: f64,
+    /// ∫|τ_s| dt / (∫|τ_s| dt + ∫|τ_h| dt): the share of the torque impulse the exoskeleton carries.
+    pub exo_impulse_share: f64,
+    /// RMS of the knee's angular jerk [rad/s³] (finite differences of the velocity): lower is smoother.
+    pub rms_jerk_rad_per_s3: f64,
+}
+
+impl ReplaySeries {
+    pub fn summary(&self) -> ReplaySummary {
+        let peak = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+        let impulse = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>();
+        let (human, exo) = (impulse(&self.human_torque_nm), impulse(&self.exo_torque_nm));
+        let dt = if self.time_s.len() > 1 {
+            self.time_s[1] - self.time_s[0]
+        } else {
+            1.0
+        };
+        let v = &self.knee_velocity_rad_per_s;
+        let jerk: Vec<f64> = (1..v.len().saturating_sub(1))
+            .map(|k| (v[k + 1] - 2.0 * v[k] + v[k - 1]) / (dt * dt))
+            .collect();
+        ReplaySummary {
+            peak_human_torque_nm: peak(&self.human_torque_nm),
+            rms_human_torque_nm: rms(&self.human_torque_nm),
+            peak_exo_torque_nm: peak(&self.exo_torque_nm),
+            rms_exo_torque_nm: rms(&self.exo_torque_nm),
+            exo_impulse_share: if human + exo > 0.0 {
+                exo / (human + exo)
+            } else {
+                0.0
+            },
+            rms_jerk_rad_per_s3: rms(&jerk),
+        }
+    }
+}

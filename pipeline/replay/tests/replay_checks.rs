@@ -1,0 +1,193 @@
+//! The replay's physical and numerical checks (issue 7): rest stays rest, the motor off is the
+//! passive plant, the unforced damped plant never gains energy, halving the step changes little,
+//! and the sit-to-stand assistance of the tele-impedance controller.
+
+use emgpipe_replay::controller::{
+    Controller, Off, TeleImpedance, TeleImpedanceSettings, TorqueAmplification, TorqueLoop,
+    ZeroTorque,
+};
+use emgpipe_replay::integrate::rk4_step;
+use emgpipe_replay::plant::{Gravity, SeaKnee, SeaKneeParameters};
+use emgpipe_replay::profiles::{MinimumJerk, TrackingHuman};
+use emgpipe_replay::replay::{replay, RecordedHuman};
+
+fn plant() -> SeaKnee {
+    SeaKnee::new(SeaKneeParameters::default())
+}
+
+fn controllers() -> Vec<Box<dyn Controller>> {
+    vec![
+        Box::new(TeleImpedance::new(TeleImpedanceSettings::default()).unwrap()),
+        Box::new(ZeroTorque::default()),
+        Box::new(TorqueAmplification {
+            gain: 0.5,
+            torque_loop: TorqueLoop::default(),
+        }),
+        Box::new(Off),
+    ]
+}
+
+fn silent(seconds: f64) -> RecordedHuman {
+    let n = (seconds * 1000.0) as usize + 1;
+    RecordedHuman {
+        rate_hz: 1000.0,
+        torque_nm: vec![0.0; n],
+        stiffness_trend_index: vec![0.0; n],
+    }
+}
+
+#[test]
+fn zero_input_leaves_the_plant_at_rest() {
+    // Standing straight (q = 0: no gravity torque), and seated on a level (gravity-free) leg.
+    let mut level = plant();
+    level.gravity = Gravity::Off;
+    let seated = 90f64.to_radians();
+    for (p, x0) in [(plant(), [0.0; 4]), (level, [seated, 0.0, seated, 0.0])] {
+        for mut c in controllers() {
+            let s = replay(&p, c.as_mut(), &mut silent(2.0), x0, 2.0, 1000.0, 1);
+            let moved = s
+                .knee_angle_rad
+                .iter()
+                .chain(&s.exo_angle_rad)
+                .map(|q| (q - x0[0]).abs())
+                .fold(0.0, f64::max);
+            assert_eq!(moved, 0.0, "{}: the plant moved by {moved}", c.name());
+            assert!(s.motor_torque_nm.iter().all(|t| *t == 0.0), "{}", c.name());
+        }
+    }
+}
+
+#[test]
+fn with_the_motor_off_the_replay_is_the_passive_plant() {
+    let p = plant();
+    let x0 = [1.2, 0.0, 1.2, 0.0];
+    let torque: Vec<f64> = (0..=3000)
+        .map(|k| -150.0 * (k as f64 * 0.002).sin())
+        .collect();
+    let mut human = RecordedHuman {
+        rate_hz: 1000.0,
+        torque_nm: torque.clone(),
+        stiffness_trend_index: vec![0.5; torque.len()],
+    };
+    let s = replay(&p, &mut Off, &mut human, x0, 3.0, 1000.0, 1);
+    // The same plant integrated directly with τ_e = 0.
+    let mut x = x0;
+    for (k, tau) in torque.iter().enumerate().take(3000) {
+        assert_eq!(s.knee_angle_rad[k], x[0]);
+        assert_eq!(s.exo_angle_rad[k], x[2]);
+        x = rk4_step(&x, 1e-3, |y| p.derivative(y, *tau, 0.0));
+    }
+    assert_eq!(s.knee_angle_rad[3000], x[0]);
+}
+
+#[test]
+fn the_unforced_damped_plant_never_gains_energy() {
+    let mut seed = 11u64;
+    let mut uniform = move |lo: f64, hi: f64| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
+    };
+    for gravity in [Gravity::Flexion, Gravity::AsPrinted, Gravity::Off] {
+        let mut p = plant();
+        p.gravity = gravity;
+        for _ in 0..20 {
+            let q = uniform(0.0, 2.0);
+            let mut x = [
+                q,
+                uniform(-3.0, 3.0),
+                q + uniform(-0.2, 0.2),
+                uniform(-3.0, 3.0),
+            ];
+            let e0 = p.energy_j(&x);
+            let mut e = e0;
+            for _ in 0..5000 {
+                x = rk4_step(&x, 1e-3, |y| p.derivative(y, 0.0, 0.0));
+                let next = p.energy_j(&x);
+                assert!(
+                    next <= e + 1e-9 * e0.abs().max(1.0),
+                    "{gravity:?}: energy rose from {e} to {next}"
+                );
+                e = next;
+            }
+            assert!(e < e0, "{gravity:?}: no dissipation ({e0} → {e})");
+        }
+    }
+}
+
+fn sit_to_stand(
+    controller: &mut dyn Controller,
+    substeps: usize,
+) -> emgpipe_replay::replay::ReplaySeries {
+    let p = plant();
+    let seated = 90f64.to_radians();
+    let mut human = TrackingHuman {
+        plant: p,
+        trajectory: MinimumJerk {
+            from_rad: seated,
+            to_rad: 5f64.to_radians(),
+            start_s: 0.5,
+            duration_s: 2.0,
+        },
+        stiffness_nm_per_rad: 300.0,
+        damping_nm_s_per_rad: 30.0,
+        sti_torque_scale_nm: 200.0,
+    };
+    replay(
+        &p,
+        controller,
+        &mut human,
+        [seated, 0.0, seated, 0.0],
+        3.5,
+        1000.0,
+        substeps,
+    )
+}
+
+#[test]
+fn halving_the_step_changes_the_sit_to_stand_by_less_than_a_microradian() {
+    let settings = TeleImpedanceSettings::default();
+    let a = sit_to_stand(&mut TeleImpedance::new(settings).unwrap(), 1);
+    let b = sit_to_stand(&mut TeleImpedance::new(settings).unwrap(), 2);
+    let dq = a
+        .knee_angle_rad
+        .iter()
+        .zip(&b.knee_angle_rad)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let dtau = a
+        .exo_torque_nm
+        .iter()
+        .zip(&b.exo_torque_nm)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    println!("step halving: max |Δq| = {dq:.3e} rad, max |Δτ_s| = {dtau:.3e} N·m");
+    assert!(dq < 1e-6, "{dq}");
+    assert!(dtau < 1e-3, "{dtau}");
+}
+
+#[test]
+fn tele_impedance_carries_part_of_the_sit_to_stand_torque() {
+    let unassisted = sit_to_stand(&mut Off, 1).summary();
+    let transparent = sit_to_stand(&mut ZeroTorque::default(), 1).summary();
+    let assisted = sit_to_stand(
+        &mut TeleImpedance::new(TeleImpedanceSettings::default()).unwrap(),
+        1,
+    );
+    let s = assisted.summary();
+    println!("off:            {unassisted:?}");
+    println!("zero torque:    {transparent:?}");
+    println!("tele-impedance: {s:?}");
+    // The motion is completed in every case (the human tracks the trajectory).
+    assert!(assisted.knee_angle_rad.last().unwrap().to_degrees() < 10.0);
+    // Assistance lowers the human's peak and RMS torque against the passive exoskeleton.
+    assert!(s.peak_human_torque_nm < unassisted.peak_human_torque_nm);
+    assert!(s.rms_human_torque_nm < unassisted.rms_human_torque_nm);
+    assert!(s.exo_impulse_share > 0.1, "{}", s.exo_impulse_share);
+    assert!(
+        transparent.exo_impulse_share < 0.02,
+        "{}",
+        transparent.exo_impulse_share
+    );
+}
