@@ -17,14 +17,21 @@ pub fn repo_root() -> PathBuf {
 
 /// Runs the binary and returns stdout, failing the test with stderr on a non-zero exit.
 pub fn run_ok(args: &[&str]) -> String {
+    run_expecting(args, 0)
+}
+
+/// Runs the binary and returns stdout, failing the test unless it exits with `code`
+/// (2 = some trial or subject was rejected).
+pub fn run_expecting(args: &[&str], code: i32) -> String {
     let output = emgpipe()
         .args(args)
         .current_dir(repo_root())
         .output()
         .expect("emgpipe runs");
-    assert!(
-        output.status.success(),
-        "emgpipe {args:?} failed ({}):\n{}\n{}",
+    assert_eq!(
+        output.status.code(),
+        Some(code),
+        "emgpipe {args:?} ({}):\n{}\n{}",
         output.status,
         String::from_utf8_lossy(&output.stdout),
         String::from_utf8_lossy(&output.stderr)

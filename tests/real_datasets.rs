@@ -94,7 +94,7 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
 fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
-    let stdout = run_ok_allowing(
+    let stdout = run_expecting(
         &[
             "run",
             "--dataset",
@@ -149,23 +149,6 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
     );
     let max_flexion = q.iter().cloned().fold(f64::MIN, f64::max).to_degrees();
     assert!(max_flexion > 20.0, "{max_flexion}");
-}
-
-/// Runs the binary, accepting exactly the exit code `code` (2 = some trial or subject rejected).
-fn run_ok_allowing(args: &[&str], code: i32) -> String {
-    let output = emgpipe()
-        .args(args)
-        .current_dir(repo_root())
-        .output()
-        .expect("emgpipe runs");
-    assert_eq!(
-        output.status.code(),
-        Some(code),
-        "emgpipe {args:?}:\n{}\n{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
 }
 
 #[test]
@@ -262,7 +245,7 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
         .replace("bad_fields = \"missing\"", "bad_fields = \"reject\"");
     let manifest_path = strict.path().join("uci.toml");
     std::fs::write(&manifest_path, manifest).unwrap();
-    let stdout = run_ok_allowing(
+    let stdout = run_expecting(
         &[
             "ingest",
             "--dataset",

@@ -159,6 +159,105 @@ fn collect_messages<'a>(
     Ok(out)
 }
 
+/// The largest decompressed chunk ingest accepts. Loggers write chunks of a few MB (the mcap
+/// writers default to 1–4 MiB); 1 GiB leaves ample room and keeps a corrupt length field from
+/// becoming an allocation of terabytes.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The first chunk the `mcap` crate could not read safely, as (byte offset, why).
+///
+/// mcap 0.26 trusts two length fields that a damaged file can make absurd, and then *allocates*
+/// them, which aborts the process (an allocation failure is not a catchable panic): the chunk's
+/// declared uncompressed size, and the length of a record inside the decompressed chunk (fuzz
+/// findings, `sans_io/linear_reader.rs:922`). So before handing a file over, walk its top-level
+/// records (MCAP spec: magic, then opcode u8, length u64 LE, body) and, for each Chunk (0x06:
+/// start and end time u64, uncompressed size u64, CRC u32, compression string, records u64 +
+/// bytes), decompress it with the same zstd / lz4 libraries the crate uses and check that every
+/// inner record fits. Costs one extra decompression per chunk; stops quietly at anything it cannot
+/// walk at the top level (judging that is the reader's job).
+fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+    const MAGIC: usize = 8;
+    const CHUNK: u8 = 0x06;
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            bytes.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let u32_at = |at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(
+            bytes.get(at..at.checked_add(4)?)?.try_into().ok()?,
+        ))
+    };
+    let mut offset = MAGIC;
+    while offset.checked_add(9)? <= bytes.len() {
+        let opcode = bytes[offset];
+        let length = usize::try_from(u64_at(offset + 1)?).ok()?;
+        let end = offset.checked_add(9)?.checked_add(length)?;
+        if opcode == CHUNK && end <= bytes.len() {
+            let declared = u64_at(offset + 25)?;
+            if declared > MAX_CHUNK_BYTES {
+                return Some((
+                    offset,
+                    format!("it declares {declared} bytes uncompressed, more than the {MAX_CHUNK_BYTES}-byte limit"),
+                ));
+            }
+            let name_len = u32_at(offset + 37)? as usize;
+            let name_at = offset + 41;
+            let compression = bytes.get(name_at..name_at.checked_add(name_len)?)?;
+            let records_at = name_at + name_len;
+            let records_len = usize::try_from(u64_at(records_at)?).ok()?;
+            let data = bytes.get(records_at + 8..(records_at + 8).checked_add(records_len)?)?;
+            let content = match compression {
+                b"" => Ok(data.to_vec()),
+                b"zstd" => {
+                    zstd::bulk::decompress(data, declared as usize).map_err(|e| e.to_string())
+                }
+                b"lz4" => {
+                    use std::io::Read;
+                    let mut out = Vec::new();
+                    lz4::Decoder::new(data)
+                        .and_then(|d| d.take(declared + 1).read_to_end(&mut out))
+                        .map(|_| out)
+                        .map_err(|e| e.to_string())
+                }
+                // Unknown compressions are the reader's to report.
+                _ => return None,
+            };
+            let content = match content {
+                Ok(c) => c,
+                Err(e) => return Some((offset, format!("it does not decompress ({e})"))),
+            };
+            if content.len() as u64 != declared {
+                return Some((
+                    offset,
+                    format!(
+                        "it decompresses to {} bytes, its header says {declared}",
+                        content.len()
+                    ),
+                ));
+            }
+            let mut inner = 0usize;
+            while inner < content.len() {
+                let record_end = content
+                    .get(inner + 1..inner + 9)
+                    .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
+                    .and_then(|len| inner.checked_add(9)?.checked_add(len));
+                match record_end {
+                    Some(e) if e <= content.len() => inner = e,
+                    _ => {
+                        return Some((
+                            offset,
+                            format!("a record at byte {inner} of its content runs past the content's {} bytes", content.len()),
+                        ))
+                    }
+                }
+            }
+        }
+        offset = end;
+    }
+    None
+}
+
 /// Runs `f`, turning a panic inside the `mcap` crate into an error message. mcap 0.26 (the newest)
 /// panics on some corrupt record lengths inside a chunk (an unchecked `OPCODE_LEN_SIZE + len` in
 /// its chunk reader, `sans_io/linear_reader.rs:543`; found by `fuzz/fuzz_targets/mcap_trial.rs`).
@@ -197,8 +296,18 @@ pub fn read_mcap_trial(
     let mut joints: Vec<(i128, JointState)> = Vec::new();
     let mut findings = Findings::default();
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
-    // A file without a readable summary (no footer: cut off, or written without one) is scanned.
-    let summary = mcap::Summary::read(bytes).ok().flatten();
+    // A corrupt chunk could make the mcap crate allocate absurd sizes (an abort, not a catchable
+    // panic): read only what comes before it, as for a cut-off file.
+    let (bytes, summary) = match first_corrupt_chunk(bytes) {
+        Some((offset, why)) => {
+            findings.warnings.push(format!(
+                "{file}: the chunk at byte {offset} is corrupt ({why}); only the records before it were read"
+            ));
+            (&bytes[..offset], None)
+        }
+        // A file without a readable summary (no footer: cut off, or written without one) is scanned.
+        None => (bytes, mcap::Summary::read(bytes).ok().flatten()),
+    };
     let messages =
         collect_messages(bytes, summary.as_ref(), &wanted, &file, &mut findings).map_err(&at)?;
     for message in messages {

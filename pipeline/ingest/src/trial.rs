@@ -78,29 +78,54 @@ pub struct RawTrial {
 impl RawTrial {
     /// The long `raw_emg` table: channel-major, then by sample.
     pub fn emg_table(&self) -> Result<RecordBatch, IoError> {
-        let samples = self.emg.time_s.len();
-        let rows = samples * self.emg.channels.len();
+        let e = &self.emg;
+        self.long_table(
+            TableBuilder::new("raw_emg"),
+            &e.channels,
+            &e.muscles,
+            &e.sample_index,
+            &e.time_s,
+            &e.values_v,
+            "value_v",
+        )
+        .finish()
+    }
+
+    /// Subject, trial, channel, muscle, sample index, time and value columns of a long
+    /// (channel-major) table.
+    #[allow(clippy::too_many_arguments)]
+    fn long_table(
+        &self,
+        builder: TableBuilder,
+        channels: &[String],
+        muscles: &[Option<String>],
+        sample_index: &[i64],
+        time_s: &[f64],
+        values: &[Vec<f64>],
+        value_column: &str,
+    ) -> TableBuilder {
+        let samples = time_s.len();
+        let rows = samples * channels.len();
         let mut channel = Vec::with_capacity(rows);
         let mut muscle = Vec::with_capacity(rows);
-        let mut sample_index = Vec::with_capacity(rows);
-        let mut time_s = Vec::with_capacity(rows);
+        let mut index = Vec::with_capacity(rows);
+        let mut time = Vec::with_capacity(rows);
         let mut value = Vec::with_capacity(rows);
-        for (c, name) in self.emg.channels.iter().enumerate() {
+        for (c, name) in channels.iter().enumerate() {
             channel.extend(std::iter::repeat_n(name.as_str(), samples));
-            muscle.extend(std::iter::repeat_n(self.emg.muscles[c].as_deref(), samples));
-            sample_index.extend_from_slice(&self.emg.sample_index);
-            time_s.extend_from_slice(&self.emg.time_s);
-            value.extend_from_slice(&self.emg.values_v[c]);
+            muscle.extend(std::iter::repeat_n(muscles[c].as_deref(), samples));
+            index.extend_from_slice(sample_index);
+            time.extend_from_slice(time_s);
+            value.extend_from_slice(&values[c]);
         }
-        TableBuilder::new("raw_emg")
+        builder
             .utf8_repeat("subject_id", &self.subject_id, rows)
             .utf8_repeat("trial_id", &self.trial_id, rows)
             .utf8("channel", channel)
             .opt_utf8("muscle", muscle)
-            .i64("sample_index", sample_index)
-            .f64("time_s", time_s)
-            .f64("value_v", value)
-            .finish()
+            .i64("sample_index", index)
+            .f64("time_s", time)
+            .f64(value_column, value)
     }
 
     pub fn encoder_table(&self) -> Result<RecordBatch, IoError> {
@@ -126,31 +151,19 @@ impl RawTrial {
     /// The long `raw_envelope` table, channel-major; `None` when the trial has no envelopes.
     pub fn envelope_table(&self) -> Option<Result<RecordBatch, IoError>> {
         let env = self.envelope.as_ref()?;
-        let samples = env.time_s.len();
-        let rows = samples * env.channels.len();
-        let mut channel = Vec::with_capacity(rows);
-        let mut muscle = Vec::with_capacity(rows);
-        let mut sample_index = Vec::with_capacity(rows);
-        let mut time_s = Vec::with_capacity(rows);
-        let mut value = Vec::with_capacity(rows);
-        for (c, name) in env.channels.iter().enumerate() {
-            channel.extend(std::iter::repeat_n(name.as_str(), samples));
-            muscle.extend(std::iter::repeat_n(env.muscles[c].as_deref(), samples));
-            sample_index.extend_from_slice(&env.sample_index);
-            time_s.extend_from_slice(&env.time_s);
-            value.extend_from_slice(&env.values[c]);
-        }
+        let rows = env.time_s.len() * env.channels.len();
         Some(
-            TableBuilder::new("raw_envelope")
-                .utf8_repeat("subject_id", &self.subject_id, rows)
-                .utf8_repeat("trial_id", &self.trial_id, rows)
-                .utf8("channel", channel)
-                .opt_utf8("muscle", muscle)
-                .i64("sample_index", sample_index)
-                .f64("time_s", time_s)
-                .f64("value", value)
-                .utf8_repeat("normalization", &env.normalization, rows)
-                .finish(),
+            self.long_table(
+                TableBuilder::new("raw_envelope"),
+                &env.channels,
+                &env.muscles,
+                &env.sample_index,
+                &env.time_s,
+                &env.values,
+                "value",
+            )
+            .utf8_repeat("normalization", &env.normalization, rows)
+            .finish(),
         )
     }
 }
