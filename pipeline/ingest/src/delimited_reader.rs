@@ -186,7 +186,7 @@ pub fn read_delimited_trial(
                 .collect(),
         );
     }
-    let clock_of = |selected: &[usize], what: &str| -> Result<_, IngestError> {
+    let clock_of = |selected: &[usize], rate: f64, what: &str| -> Result<_, IngestError> {
         let times: Vec<f64> = selected
             .iter()
             .map(|&k| time_s[k].unwrap_or(f64::NAN))
@@ -197,7 +197,7 @@ pub fn read_delimited_trial(
         Ok((times, index, report))
     };
     if !emg_rows.is_empty() {
-        let (times, index, report) = clock_of(&emg_rows, "EMG clock")?;
+        let (times, index, report) = clock_of(&emg_rows, rate, "EMG clock")?;
         for (c, channel) in manifest.channels.iter().enumerate() {
             let locate = |i: usize| {
                 format!(
@@ -227,13 +227,27 @@ pub fn read_delimited_trial(
         rate_hz: rate,
         ..RawEncoder::default()
     };
+    // A knee angle at its own, lower rate (sensors.encoder_rate_hz), held on the row clock: one
+    // sample every `row rate / its rate` rows. Without encoder_rate_hz it is on the row clock.
+    let knee_rate = manifest.sensors.encoder_rate_hz.unwrap_or(rate);
+    let every = (rate / knee_rate).round() as usize;
+    if every == 0 || ((rate / knee_rate) - every as f64).abs() > 1e-9 {
+        return Err(IngestError::Manifest {
+            message: format!(
+                "encoder_rate_hz {knee_rate} must divide the {rate} Hz row clock of a delimited file"
+            ),
+        });
+    }
+    encoder.rate_hz = knee_rate;
     if let Some(knee) = &layout.knee_angle {
         let values = column(&knee.column)?;
-        let knee_rows: Vec<usize> = (0..rows).filter(|&k| values[k].is_some()).collect();
+        let knee_rows: Vec<usize> = (0..rows)
+            .filter(|&k| values[k].is_some() && k % every == 0)
+            .collect();
         if knee_rows.is_empty() {
             return Err(at(format!("column {}: no knee-angle samples", knee.column)));
         }
-        let (times, index, report) = clock_of(&knee_rows, "knee-angle clock")?;
+        let (times, index, report) = clock_of(&knee_rows, knee_rate, "knee-angle clock")?;
         let angle: Vec<f64> = knee_rows.iter().map(|&k| values[k].unwrap()).collect();
         let locate = |i: usize| format!("line {}", table.row_lines[knee_rows[i]]);
         require_finite(&angle, &knee.column, &locate).map_err(&at)?;

@@ -176,6 +176,7 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// inner record fits. Costs one extra decompression per chunk; stops quietly at anything it cannot
 /// walk at the top level (judging that is the reader's job).
 fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+    use std::io::Read;
     const MAGIC: usize = 8;
     const CHUNK: u8 = 0x06;
     let u64_at = |at: usize| -> Option<u64> {
@@ -191,9 +192,10 @@ fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
     let mut offset = MAGIC;
     while offset.checked_add(9)? <= bytes.len() {
         let opcode = bytes[offset];
-        let length = usize::try_from(u64_at(offset + 1)?).ok()?;
-        let end = offset.checked_add(9)?.checked_add(length)?;
-        if opcode == CHUNK && end <= bytes.len() {
+        let length = u64_at(offset + 1)?;
+        // mcap streams a chunk rather than loading it, so a chunk is checked even when its record
+        // length runs past the end of the file (a cut-off file, or a corrupt length).
+        if opcode == CHUNK {
             let declared = u64_at(offset + 25)?;
             if declared > MAX_CHUNK_BYTES {
                 return Some((
@@ -205,53 +207,51 @@ fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
             let name_at = offset + 41;
             let compression = bytes.get(name_at..name_at.checked_add(name_len)?)?;
             let records_at = name_at + name_len;
-            let records_len = usize::try_from(u64_at(records_at)?).ok()?;
-            let data = bytes.get(records_at + 8..(records_at + 8).checked_add(records_len)?)?;
-            let content = match compression {
-                b"" => Ok(data.to_vec()),
-                b"zstd" => {
-                    zstd::bulk::decompress(data, declared as usize).map_err(|e| e.to_string())
+            let records_len = usize::try_from(u64_at(records_at)?).unwrap_or(usize::MAX);
+            let start = records_at + 8;
+            let data = bytes.get(start..start.saturating_add(records_len).min(bytes.len()))?;
+            // What mcap will see of the content: a truncated or damaged stream yields its prefix.
+            let mut content = Vec::new();
+            let limit = declared + 1;
+            let _ = match compression {
+                b"" => {
+                    content.extend_from_slice(&data[..data.len().min(limit as usize)]);
+                    Ok(0)
                 }
+                b"zstd" => zstd::stream::read::Decoder::new(data)
+                    .and_then(|d| d.take(limit).read_to_end(&mut content)),
                 b"lz4" => {
-                    use std::io::Read;
-                    let mut out = Vec::new();
-                    lz4::Decoder::new(data)
-                        .and_then(|d| d.take(declared + 1).read_to_end(&mut out))
-                        .map(|_| out)
-                        .map_err(|e| e.to_string())
+                    lz4::Decoder::new(data).and_then(|d| d.take(limit).read_to_end(&mut content))
                 }
                 // Unknown compressions are the reader's to report.
                 _ => return None,
             };
-            let content = match content {
-                Ok(c) => c,
-                Err(e) => return Some((offset, format!("it does not decompress ({e})"))),
-            };
-            if content.len() as u64 != declared {
+            if content.len() as u64 > declared {
                 return Some((
                     offset,
                     format!(
-                        "it decompresses to {} bytes, its header says {declared}",
-                        content.len()
+                        "it decompresses to more than the {declared} bytes its header declares"
                     ),
                 ));
             }
             let mut inner = 0usize;
-            while inner < content.len() {
-                let record_end = content
-                    .get(inner + 1..inner + 9)
-                    .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
-                    .and_then(|len| inner.checked_add(9)?.checked_add(len));
-                match record_end {
-                    Some(e) if e <= content.len() => inner = e,
-                    _ => {
-                        return Some((
-                            offset,
-                            format!("a record at byte {inner} of its content runs past the content's {} bytes", content.len()),
-                        ))
-                    }
+            while let Some(header) = content.get(inner + 1..inner + 9) {
+                let record = u64::from_le_bytes(header.try_into().ok()?);
+                let end = (inner as u64 + 9).saturating_add(record);
+                if end > declared {
+                    return Some((
+                        offset,
+                        format!("a record at byte {inner} of its content claims {record} bytes, past the {declared} bytes the chunk declares"),
+                    ));
                 }
+                inner = end as usize;
             }
+        }
+        let end = offset
+            .checked_add(9)?
+            .checked_add(usize::try_from(length).ok()?)?;
+        if end > bytes.len() {
+            break;
         }
         offset = end;
     }
@@ -411,7 +411,14 @@ pub fn read_mcap_trial(
     joints.sort_by_key(|j| j.0);
     let origin_ns = batches[0].time_ns.min(joints[0].0);
     let mut emg = assemble_emg(&batches, manifest, origin_ns).map_err(&at)?;
-    let encoder = assemble_encoder(&joints, layout, manifest, origin_ns).map_err(&at)?;
+    let mut encoder = assemble_encoder(&joints, layout, manifest, origin_ns).map_err(&at)?;
+    let sign = trial.knee_angle_sign.unwrap_or(layout.knee_angle_sign);
+    let offset = layout.knee_angle_offset_deg.to_radians();
+    if sign != 1.0 || offset != 0.0 {
+        for q in encoder.knee_angle_rad.iter_mut().flatten() {
+            *q = sign * *q + offset;
+        }
+    }
     let emg_clock = gaps_in_index(&emg.sample_index, &emg.time_s, emg.rate_hz);
     let encoder_clock = gaps_in_index(&encoder.sample_index, &encoder.time_s, encoder.rate_hz);
     findings.emg_rate_hz = measured_rate(&emg.sample_index, &emg.time_s);

@@ -381,6 +381,26 @@ fn the_well_formed_text_trial_reads_with_its_units() {
 }
 
 #[test]
+fn a_slower_knee_column_is_read_at_its_own_rate() {
+    let m = DELIMITED_MANIFEST.replace(
+        "emg_rate_hz = 1000.0",
+        "emg_rate_hz = 1000.0\nencoder_rate_hz = 100.0",
+    );
+    let raw = read_text(&good_text(), &m).unwrap();
+    assert_eq!(raw.encoder.rate_hz, 100.0);
+    assert_eq!(raw.encoder.time_s.len(), 11);
+    assert_eq!(raw.encoder.sample_index[3], 3);
+    assert!((raw.encoder.knee_angle_rad[1].unwrap() - 5f64.to_radians()).abs() < 1e-15);
+    assert_eq!(raw.emg.time_s.len(), 100);
+    let bad = DELIMITED_MANIFEST.replace(
+        "emg_rate_hz = 1000.0",
+        "emg_rate_hz = 1000.0\nencoder_rate_hz = 300.0",
+    );
+    let e = read_text(&good_text(), &bad).unwrap_err();
+    assert!(e.contains("must divide the 1000 Hz row clock"), "{e}");
+}
+
+#[test]
 fn corpus_13_bad_field_rejected_by_default() {
     let text = with_line(&good_text(), TEXT_FIRST_ROW + 7, "0.1\t0.2\t7.5V\r");
     let e = read_text(&text, DELIMITED_MANIFEST).unwrap_err();

@@ -26,6 +26,10 @@ const CHANNELS: [&str; 2] = ["emg_rf", "emg_bf"];
 const FREQS: [f64; 2] = [7.0, 12.0];
 
 fn manifest(time_source: &str) -> Manifest {
+    manifest_with(time_source, "")
+}
+
+fn manifest_with(time_source: &str, knee_convention: &str) -> Manifest {
     let text = format!(
         r#"
 manifest_version = 1
@@ -42,6 +46,7 @@ time_source = "{time_source}"
 knee_joint = "knee"
 motor_joint = "exo_motor"
 spring_joint = "exo_spring"
+{knee_convention}
 [[channels]]
 name = "emg_rf"
 muscle = "rectus_femoris"
@@ -265,6 +270,18 @@ fn python_ros2_cdr_with_zstd_chunks_equals_the_project_writer() {
     // trial's relative times are unchanged here, but the choice is honoured.
     let c = ingest(&python, "log_time");
     assert_eq!(c.emg.sample_index, a.emg.sample_index);
+    // The knee encoder's sign and offset per manifest.
+    let m = manifest_with(
+        "header_stamp",
+        "knee_angle_sign = -1.0\nknee_angle_offset_deg = 10.0",
+    );
+    let d = read_mcap_trial(&python, &m, &m.trials[0]).unwrap();
+    let knee = a.encoder.knee_angle_rad[37].unwrap();
+    assert_eq!(
+        d.encoder.knee_angle_rad[37],
+        Some(-knee + 10f64.to_radians())
+    );
+    assert_eq!(d.encoder.motor_position_rad, a.encoder.motor_position_rad);
 }
 
 #[test]

@@ -99,6 +99,21 @@ pub struct McapLayout {
     pub knee_joint: String,
     pub motor_joint: String,
     pub spring_joint: String,
+    /// The knee encoder as flexion-positive radians: `knee = sign · position + offset`
+    /// (defaults 1 and 0: the project's logger already writes that; a trial's
+    /// `knee_angle_sign` overrides the sign).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub knee_angle_sign: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub knee_angle_offset_deg: f64,
+}
+
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Unit of an angle column.

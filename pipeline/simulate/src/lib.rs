@@ -452,6 +452,8 @@ fn cohort_manifest(
             knee_joint: logger::KNEE_JOINT.into(),
             motor_joint: logger::MOTOR_JOINT.into(),
             spring_joint: logger::SPRING_JOINT.into(),
+            knee_angle_sign: 1.0,
+            knee_angle_offset_deg: 0.0,
         }),
         opensim: None,
         delimited: None,
