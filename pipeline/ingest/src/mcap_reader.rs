@@ -166,15 +166,18 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
 /// The first chunk the `mcap` crate could not read safely, as (byte offset, why).
 ///
-/// mcap 0.26 trusts two length fields that a damaged file can make absurd, and then *allocates*
+/// mcap 0.26 trusts length fields that a damaged file can make absurd, and then *allocates*
 /// them, which aborts the process (an allocation failure is not a catchable panic): the chunk's
 /// declared uncompressed size, and the length of a record inside the decompressed chunk (fuzz
 /// findings, `sans_io/linear_reader.rs:922`). So before handing a file over, walk its top-level
-/// records (MCAP spec: magic, then opcode u8, length u64 LE, body) and, for each Chunk (0x06:
-/// start and end time u64, uncompressed size u64, CRC u32, compression string, records u64 +
-/// bytes), decompress it with the same zstd / lz4 libraries the crate uses and check that every
-/// inner record fits. Costs one extra decompression per chunk; stops quietly at anything it cannot
-/// walk at the top level (judging that is the reader's job).
+/// records (MCAP spec: magic, then opcode u8, length u64 LE, body) and accept a Chunk (0x06:
+/// start and end time u64, uncompressed size u64, uncompressed CRC-32 u32, compression string,
+/// records u64 + bytes) only if it lies wholly inside the file, decompresses (same zstd / lz4
+/// libraries as the crate) to exactly its declared size, matches its CRC when it has one, and
+/// holds records that tile its content. A chunk that fails is where reading stops: a cut-off or
+/// damaged chunk is lost whole, as a compressed chunk must be. Costs one extra decompression per
+/// chunk (measured in the ingest bench). Stops quietly at a top-level record it cannot walk:
+/// judging that is the reader's job.
 fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
     use std::io::Read;
     const MAGIC: usize = 8;
@@ -193,67 +196,88 @@ fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
     while offset.checked_add(9)? <= bytes.len() {
         let opcode = bytes[offset];
         let length = u64_at(offset + 1)?;
-        // mcap streams a chunk rather than loading it, so a chunk is checked even when its record
-        // length runs past the end of the file (a cut-off file, or a corrupt length).
+        let end = usize::try_from(length)
+            .ok()
+            .and_then(|l| offset.checked_add(9)?.checked_add(l));
         if opcode == CHUNK {
+            let Some(end) = end.filter(|e| *e <= bytes.len()) else {
+                return Some((offset, "it runs past the end of the file".into()));
+            };
+            let corrupt = |why: String| Some((offset, why));
             let declared = u64_at(offset + 25)?;
             if declared > MAX_CHUNK_BYTES {
-                return Some((
-                    offset,
-                    format!("it declares {declared} bytes uncompressed, more than the {MAX_CHUNK_BYTES}-byte limit"),
+                return corrupt(format!(
+                    "it declares {declared} bytes uncompressed, more than the {MAX_CHUNK_BYTES}-byte limit"
                 ));
             }
+            let crc = u32_at(offset + 33)?;
             let name_len = u32_at(offset + 37)? as usize;
             let name_at = offset + 41;
-            let compression = bytes.get(name_at..name_at.checked_add(name_len)?)?;
-            let records_at = name_at + name_len;
-            let records_len = usize::try_from(u64_at(records_at)?).unwrap_or(usize::MAX);
-            let start = records_at + 8;
-            let data = bytes.get(start..start.saturating_add(records_len).min(bytes.len()))?;
-            // What mcap will see of the content: a truncated or damaged stream yields its prefix.
+            let Some(compression) = name_at
+                .checked_add(name_len)
+                .and_then(|e| bytes.get(name_at..e.min(end)))
+            else {
+                return corrupt("its compression name runs past the record".into());
+            };
+            let records_at = name_at + compression.len();
+            let data = u64_at(records_at)
+                .and_then(|l| usize::try_from(l).ok())
+                .and_then(|l| (records_at + 8).checked_add(l))
+                .filter(|e| *e <= end)
+                .map(|e| &bytes[records_at + 8..e]);
+            let Some(data) = data else {
+                return corrupt("its records run past the record".into());
+            };
             let mut content = Vec::new();
             let limit = declared + 1;
-            let _ = match compression {
+            let decoded = match compression {
                 b"" => {
-                    content.extend_from_slice(&data[..data.len().min(limit as usize)]);
-                    Ok(0)
+                    content.extend_from_slice(data);
+                    Ok(())
                 }
                 b"zstd" => zstd::stream::read::Decoder::new(data)
-                    .and_then(|d| d.take(limit).read_to_end(&mut content)),
-                b"lz4" => {
-                    lz4::Decoder::new(data).and_then(|d| d.take(limit).read_to_end(&mut content))
-                }
+                    .and_then(|d| d.take(limit).read_to_end(&mut content))
+                    .map(|_| ()),
+                b"lz4" => lz4::Decoder::new(data)
+                    .and_then(|d| d.take(limit).read_to_end(&mut content))
+                    .map(|_| ()),
                 // Unknown compressions are the reader's to report.
                 _ => return None,
             };
-            if content.len() as u64 > declared {
-                return Some((
-                    offset,
-                    format!(
-                        "it decompresses to more than the {declared} bytes its header declares"
-                    ),
+            if let Err(e) = decoded {
+                return corrupt(format!("it does not decompress ({e})"));
+            }
+            if content.len() as u64 != declared {
+                return corrupt(format!(
+                    "it decompresses to {} bytes, its header declares {declared}",
+                    content.len()
                 ));
             }
+            if crc != 0 && crc32fast::hash(&content) != crc {
+                return corrupt("its content fails its CRC-32".into());
+            }
             let mut inner = 0usize;
-            while let Some(header) = content.get(inner + 1..inner + 9) {
-                let record = u64::from_le_bytes(header.try_into().ok()?);
-                let end = (inner as u64 + 9).saturating_add(record);
-                if end > declared {
-                    return Some((
-                        offset,
-                        format!("a record at byte {inner} of its content claims {record} bytes, past the {declared} bytes the chunk declares"),
-                    ));
+            while inner < content.len() {
+                let record_end = content
+                    .get(inner + 1..inner + 9)
+                    .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
+                    .and_then(|len| inner.checked_add(9)?.checked_add(len))
+                    .filter(|e| *e <= content.len());
+                match record_end {
+                    Some(e) => inner = e,
+                    None => {
+                        return corrupt(format!(
+                            "the record at byte {inner} of its content runs past its {} bytes",
+                            content.len()
+                        ))
+                    }
                 }
-                inner = end as usize;
             }
         }
-        let end = offset
-            .checked_add(9)?
-            .checked_add(usize::try_from(length).ok()?)?;
-        if end > bytes.len() {
-            break;
+        match end {
+            Some(e) if e <= bytes.len() => offset = e,
+            _ => break,
         }
-        offset = end;
     }
     None
 }
