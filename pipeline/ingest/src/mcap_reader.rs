@@ -85,6 +85,7 @@ fn array_block(
 fn collect_messages<'a>(
     bytes: &'a [u8],
     summary: Option<&'a mcap::Summary>,
+    verified_chunks: &std::collections::HashSet<(u64, u64)>,
     topics: &[&str],
     file: &str,
     findings: &mut Findings,
@@ -99,9 +100,16 @@ fn collect_messages<'a>(
                 .collect();
             let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
             chunks.sort_by_key(|c| c.chunk_start_offset);
-            let indexed = contain_panic(|| -> Result<Vec<mcap::Message<'a>>, mcap::McapError> {
+            let indexed = contain_panic(|| -> Result<Vec<mcap::Message<'a>>, String> {
                 let mut out = Vec::new();
                 for chunk in chunks {
+                    // The index may point anywhere; only chunks the pre-check walked are read.
+                    if !verified_chunks.contains(&(chunk.chunk_start_offset, chunk.chunk_length)) {
+                        return Err(format!(
+                            "it points at byte {} where no checked chunk of {} bytes starts",
+                            chunk.chunk_start_offset, chunk.chunk_length
+                        ));
+                    }
                     let relevant = chunk.message_index_offsets.is_empty()
                         || chunk
                             .message_index_offsets
@@ -110,8 +118,11 @@ fn collect_messages<'a>(
                     if !relevant {
                         continue;
                     }
-                    for message in summary.stream_chunk(bytes, chunk)? {
-                        let message = message?;
+                    for message in summary
+                        .stream_chunk(bytes, chunk)
+                        .map_err(|e| e.to_string())?
+                    {
+                        let message = message.map_err(|e| e.to_string())?;
                         if topics.contains(&message.channel.topic.as_str()) {
                             out.push(message);
                         }
@@ -178,7 +189,26 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// damaged chunk is lost whole, as a compressed chunk must be. Costs one extra decompression per
 /// chunk (measured in the ingest bench). Stops quietly at a top-level record it cannot walk:
 /// judging that is the reader's job.
-fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+/// What the pre-check of an MCAP file's chunks found.
+#[derive(Debug, Default)]
+struct ChunkCheck {
+    /// (offset, record length including opcode and length prefix) of every chunk that passed,
+    /// as a chunk index spells them.
+    verified: std::collections::HashSet<(u64, u64)>,
+    /// The first chunk that failed: byte offset and why.
+    corrupt: Option<(usize, String)>,
+}
+
+fn check_chunks(bytes: &[u8]) -> ChunkCheck {
+    let mut check = ChunkCheck::default();
+    check.corrupt = first_corrupt_chunk(bytes, &mut check.verified);
+    check
+}
+
+fn first_corrupt_chunk(
+    bytes: &[u8],
+    verified: &mut std::collections::HashSet<(u64, u64)>,
+) -> Option<(usize, String)> {
     use std::io::Read;
     const MAGIC: usize = 8;
     const CHUNK: u8 = 0x06;
@@ -257,6 +287,7 @@ fn first_corrupt_chunk(bytes: &[u8]) -> Option<(usize, String)> {
                 return corrupt("its content fails its CRC-32".into());
             }
             let mut inner = 0usize;
+            verified.insert((offset as u64, (end - offset) as u64));
             while inner < content.len() {
                 let record_end = content
                     .get(inner + 1..inner + 9)
@@ -322,7 +353,8 @@ pub fn read_mcap_trial(
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
     // A corrupt chunk could make the mcap crate allocate absurd sizes (an abort, not a catchable
     // panic): read only what comes before it, as for a cut-off file.
-    let (bytes, summary) = match first_corrupt_chunk(bytes) {
+    let chunks = check_chunks(bytes);
+    let (bytes, summary) = match chunks.corrupt.clone() {
         Some((offset, why)) => {
             findings.warnings.push(format!(
                 "{file}: the chunk at byte {offset} is corrupt ({why}); only the records before it were read"
@@ -332,8 +364,15 @@ pub fn read_mcap_trial(
         // A file without a readable summary (no footer: cut off, or written without one) is scanned.
         None => (bytes, mcap::Summary::read(bytes).ok().flatten()),
     };
-    let messages =
-        collect_messages(bytes, summary.as_ref(), &wanted, &file, &mut findings).map_err(&at)?;
+    let messages = collect_messages(
+        bytes,
+        summary.as_ref(),
+        &chunks.verified,
+        &wanted,
+        &file,
+        &mut findings,
+    )
+    .map_err(&at)?;
     for message in messages {
         let topic = message.channel.topic.as_str();
         if topic != layout.emg_topic && topic != layout.joint_state_topic {
