@@ -3,9 +3,7 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::{
-    butter, iirnotch, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType, Sos,
-};
+use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]
@@ -67,13 +65,14 @@ impl EmgChain {
             let mean = x.iter().sum::<f64>() / x.len() as f64;
             x.iter_mut().for_each(|v| *v -= mean);
         }
-        x = sosfiltfilt(&self.band_pass, &x, None)?;
+        let mut work = Vec::new();
+        sosfiltfilt_in_place(&self.band_pass, &mut x, None, PadType::Odd, &mut work)?;
         for section in &self.notch {
-            x = sosfiltfilt(&vec![*section], &x, None)?;
+            sosfiltfilt_in_place(&vec![*section], &mut x, None, PadType::Odd, &mut work)?;
         }
         x.iter_mut().for_each(|v| *v = v.abs());
         if let Some(sos) = &self.envelope {
-            x = sosfiltfilt_padded(sos, &x, None, self.envelope_padding)?;
+            sosfiltfilt_in_place(sos, &mut x, None, self.envelope_padding, &mut work)?;
         }
         if let Some(window) = self.moving_rms {
             x = moving_rms(&x, window);

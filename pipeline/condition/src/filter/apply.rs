@@ -5,9 +5,68 @@ use super::{FilterError, Sos};
 /// Filters `x` through the cascade in place (direct form II transposed, as scipy's `sosfilt`),
 /// starting from and updating the per-section state `zi`.
 pub fn sosfilt(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
+    sosfilt_directed(sos, x, zi, false);
+}
+
+/// [`sosfilt`], running from the last sample to the first when `backward` (the second pass of
+/// `sosfiltfilt` without reversing the signal twice).
+fn sosfilt_directed(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: bool) {
     assert_eq!(sos.len(), zi.len(), "one state pair per section");
-    // Section-major: each section streams over the whole signal, which keeps its five
-    // coefficients and two states in registers.
+    macro_rules! run {
+        ($s:literal) => {
+            if backward {
+                sosfilt_sample_major::<$s>(sos, x.iter_mut().rev(), zi)
+            } else {
+                sosfilt_sample_major::<$s>(sos, x.iter_mut(), zi)
+            }
+        };
+    }
+    match sos.len() {
+        1 => run!(1),
+        2 => run!(2),
+        3 => run!(3),
+        4 => run!(4),
+        5 => run!(5),
+        6 => run!(6),
+        7 => run!(7),
+        8 => run!(8),
+        _ if backward => {
+            x.reverse();
+            sosfilt_section_major(sos, x, zi);
+            x.reverse();
+        }
+        _ => sosfilt_section_major(sos, x, zi),
+    }
+}
+
+/// All sections per sample, with coefficients and states in registers. Each section's recursion
+/// is a serial chain (its next state needs its last output), but section s+1 at sample k and
+/// section s at sample k+1 are independent, so the CPU overlaps the S chains; streaming one
+/// section over the whole signal instead leaves it waiting on one chain (measured 2–3× slower
+/// for 4 sections). Same operations in the same order per section: identical results.
+fn sosfilt_sample_major<'a, const S: usize>(
+    sos: &Sos,
+    x: impl Iterator<Item = &'a mut f64>,
+    zi: &mut [[f64; 2]],
+) {
+    let c: [[f64; 6]; S] = std::array::from_fn(|s| sos[s]);
+    let mut z: [[f64; 2]; S] = std::array::from_fn(|s| zi[s]);
+    for v in x {
+        let mut input = *v;
+        for s in 0..S {
+            let [b0, b1, b2, _, a1, a2] = c[s];
+            let y = b0 * input + z[s][0];
+            z[s][0] = b1 * input - a1 * y + z[s][1];
+            z[s][1] = b2 * input - a2 * y;
+            input = y;
+        }
+        *v = input;
+    }
+    zi.copy_from_slice(&z);
+}
+
+/// Long cascades: one section at a time over the whole signal.
+fn sosfilt_section_major(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
     for (s, state) in sos.iter().zip(zi.iter_mut()) {
         let [b0, b1, b2, _, a1, a2] = *s;
         let [mut z0, mut z1] = *state;
@@ -82,6 +141,21 @@ pub fn sosfiltfilt_padded(
     padlen: Option<usize>,
     padtype: PadType,
 ) -> Result<Vec<f64>, FilterError> {
+    let mut out = x.to_vec();
+    sosfiltfilt_in_place(sos, &mut out, padlen, padtype, &mut Vec::new())?;
+    Ok(out)
+}
+
+/// [`sosfiltfilt_padded`] overwriting `x`, with `work` as the scratch buffer for the extended
+/// signal (reused across calls, so a chain of filters over long signals allocates nothing:
+/// fresh multi-megabyte buffers cost more in page faults than the filtering itself).
+pub fn sosfiltfilt_in_place(
+    sos: &Sos,
+    x: &mut [f64],
+    padlen: Option<usize>,
+    padtype: PadType,
+    work: &mut Vec<f64>,
+) -> Result<(), FilterError> {
     let edge = padlen.unwrap_or_else(|| sosfiltfilt_padlen(sos));
     let n = x.len();
     if n <= edge {
@@ -90,7 +164,9 @@ pub fn sosfiltfilt_padded(
             padlen: edge,
         });
     }
-    let mut ext = Vec::with_capacity(n + 2 * edge);
+    let ext = work;
+    ext.clear();
+    ext.reserve(n + 2 * edge);
     if edge > 0 {
         let (first, last) = (x[0], x[n - 1]);
         match padtype {
@@ -115,11 +191,10 @@ pub fn sosfiltfilt_padded(
     }
     let zi = sosfilt_zi(sos);
     let mut state: Vec<[f64; 2]> = zi.iter().map(|z| [z[0] * ext[0], z[1] * ext[0]]).collect();
-    sosfilt(sos, &mut ext, &mut state);
-    ext.reverse();
-    let start = ext[0];
+    sosfilt_directed(sos, ext, &mut state, false);
+    let start = ext[ext.len() - 1];
     let mut state: Vec<[f64; 2]> = zi.iter().map(|z| [z[0] * start, z[1] * start]).collect();
-    sosfilt(sos, &mut ext, &mut state);
-    ext.reverse();
-    Ok(ext[edge..edge + n].to_vec())
+    sosfilt_directed(sos, ext, &mut state, true);
+    x.copy_from_slice(&ext[edge..edge + n]);
+    Ok(())
 }

@@ -12,7 +12,8 @@ mod design;
 pub mod savgol;
 
 pub use apply::{
-    sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, sosfiltfilt_padlen, PadType,
+    sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_in_place, sosfiltfilt_padded, sosfiltfilt_padlen,
+    PadType,
 };
 pub use design::{butter, iirnotch, Band};
 pub use savgol::SavitzkyGolay;
