@@ -9,8 +9,8 @@ use emgpipe_ingest::mcap_reader::read_mcap_trial;
 use emgpipe_ingest::RawTrial;
 use emgpipe_io::manifest::Manifest;
 use emgpipe_io::msgs::{
-    encode, EmgBatch, Float32MultiArray, Header, JointState, MessageEncoding, MultiArrayDimension,
-    MultiArrayLayout, Time, EMG_BATCH, JOINT_STATE,
+    encode, EmgBatch, Float32MultiArray, Float64MultiArray, Header, JointState, MessageEncoding,
+    MultiArrayDimension, MultiArrayLayout, Time, EMG_BATCH, FLOAT64_MULTI_ARRAY, JOINT_STATE,
 };
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/mcap");
@@ -113,7 +113,33 @@ fn joint_states() -> Vec<(u64, JointState)> {
 }
 
 /// The same signals through the project's encoders and the Rust `mcap` writer.
-fn project_file(encoding: MessageEncoding, float32_emg: bool) -> Vec<u8> {
+/// How the EMG blocks are carried.
+#[derive(Clone, Copy, PartialEq)]
+enum EmgCarrier {
+    Batch,
+    Float32Array,
+    Float64Array,
+}
+
+fn array_layout() -> MultiArrayLayout {
+    MultiArrayLayout {
+        dim: vec![
+            MultiArrayDimension {
+                label: "samples".into(),
+                size: BLOCK as u32,
+                stride: 2 * BLOCK as u32,
+            },
+            MultiArrayDimension {
+                label: "channels".into(),
+                size: 2,
+                stride: 2,
+            },
+        ],
+        data_offset: 0,
+    }
+}
+
+fn project_file(encoding: MessageEncoding, carrier: EmgCarrier) -> Vec<u8> {
     let mut out = Cursor::new(Vec::new());
     {
         let mut w = mcap::WriteOptions::new()
@@ -124,10 +150,14 @@ fn project_file(encoding: MessageEncoding, float32_emg: bool) -> Vec<u8> {
             w.add_schema(name, encoding.schema_encoding(), data.as_bytes())
                 .unwrap()
         };
-        let emg_schema = if float32_emg {
-            schema(&mut w, "std_msgs/msg/Float32MultiArray", "")
-        } else {
-            schema(&mut w, EMG_BATCH.name, EMG_BATCH.data(encoding))
+        let emg_schema = match carrier {
+            EmgCarrier::Float32Array => schema(&mut w, "std_msgs/msg/Float32MultiArray", ""),
+            EmgCarrier::Float64Array => schema(
+                &mut w,
+                FLOAT64_MULTI_ARRAY.name,
+                FLOAT64_MULTI_ARRAY.data(encoding),
+            ),
+            EmgCarrier::Batch => schema(&mut w, EMG_BATCH.name, EMG_BATCH.data(encoding)),
         };
         let js_schema = schema(&mut w, JOINT_STATE.name, JOINT_STATE.data(encoding));
         let enc = encoding.message_encoding();
@@ -139,33 +169,23 @@ fn project_file(encoding: MessageEncoding, float32_emg: bool) -> Vec<u8> {
             .unwrap();
         let mut events: Vec<(u64, &str, Vec<u8>)> = Vec::new();
         for (ns, counts) in blocks() {
-            let payload = if float32_emg {
-                encode(
+            let volts = counts.iter().map(|c| *c as f64 * VOLTS_PER_COUNT);
+            let payload = match carrier {
+                EmgCarrier::Float32Array => encode(
                     &Float32MultiArray {
-                        layout: MultiArrayLayout {
-                            dim: vec![
-                                MultiArrayDimension {
-                                    label: "samples".into(),
-                                    size: BLOCK as u32,
-                                    stride: 2 * BLOCK as u32,
-                                },
-                                MultiArrayDimension {
-                                    label: "channels".into(),
-                                    size: 2,
-                                    stride: 2,
-                                },
-                            ],
-                            data_offset: 0,
-                        },
-                        data: counts
-                            .iter()
-                            .map(|c| (*c as f64 * VOLTS_PER_COUNT) as f32)
-                            .collect(),
+                        layout: array_layout(),
+                        data: volts.map(|v| v as f32).collect(),
                     },
                     encoding,
-                )
-            } else {
-                encode(
+                ),
+                EmgCarrier::Float64Array => encode(
+                    &Float64MultiArray {
+                        layout: array_layout(),
+                        data: volts.collect(),
+                    },
+                    encoding,
+                ),
+                EmgCarrier::Batch => encode(
                     &EmgBatch {
                         header: stamp(ns),
                         sample_rate_hz: 1000.0,
@@ -174,7 +194,7 @@ fn project_file(encoding: MessageEncoding, float32_emg: bool) -> Vec<u8> {
                         counts,
                     },
                     encoding,
-                )
+                ),
             };
             events.push((ns + LATENCY_NS, "/emg/raw", payload.unwrap()));
         }
@@ -253,7 +273,10 @@ fn python_json_with_lz4_chunks_equals_the_project_writer() {
     let python = fixture("python_json_lz4.mcap");
     assert!(compressions(&python).iter().all(|c| c == "lz4"));
     let a = ingest(&python, "header_stamp");
-    let b = ingest(&project_file(MessageEncoding::Json, false), "header_stamp");
+    let b = ingest(
+        &project_file(MessageEncoding::Json, EmgCarrier::Batch),
+        "header_stamp",
+    );
     assert_signals(&a);
     assert_same_trial(&a, &b);
 }
@@ -263,7 +286,10 @@ fn python_ros2_cdr_with_zstd_chunks_equals_the_project_writer() {
     let python = fixture("python_cdr_zstd.mcap");
     assert!(compressions(&python).iter().all(|c| c == "zstd"));
     let a = ingest(&python, "header_stamp");
-    let b = ingest(&project_file(MessageEncoding::Cdr, false), "header_stamp");
+    let b = ingest(
+        &project_file(MessageEncoding::Cdr, EmgCarrier::Batch),
+        "header_stamp",
+    );
     assert_signals(&a);
     assert_same_trial(&a, &b);
     // Log time instead of the header stamp: every time moves by the same 2 ms latency, so the
@@ -291,7 +317,10 @@ fn python_float32_arrays_without_chunks_or_index_equal_the_project_writer() {
         .unwrap()
         .is_none_or(|s| s.chunk_indexes.is_empty()));
     let a = ingest(&python, "log_time");
-    let b = ingest(&project_file(MessageEncoding::Cdr, true), "log_time");
+    let b = ingest(
+        &project_file(MessageEncoding::Cdr, EmgCarrier::Float32Array),
+        "log_time",
+    );
     assert_signals(&a);
     assert_same_trial(&a, &b);
     let m = manifest("header_stamp");
@@ -302,4 +331,27 @@ fn python_float32_arrays_without_chunks_or_index_equal_the_project_writer() {
         e.contains("which have no header stamp: set time_source = \"log_time\""),
         "{e}"
     );
+}
+
+#[test]
+fn float64_arrays_carry_the_same_emg_in_both_encodings() {
+    // No independent writer for this one: the project's encoders, CDR and JSON, against the
+    // EmgBatch reading of the same signals (the arrays hold volts, so values agree to rounding).
+    let reference = ingest(
+        &project_file(MessageEncoding::Cdr, EmgCarrier::Batch),
+        "log_time",
+    );
+    for encoding in [MessageEncoding::Cdr, MessageEncoding::Json] {
+        let raw = ingest(
+            &project_file(encoding, EmgCarrier::Float64Array),
+            "log_time",
+        );
+        assert_signals(&raw);
+        assert_eq!(raw.emg.sample_index, reference.emg.sample_index);
+        let same = raw.emg.values_v == reference.emg.values_v;
+        assert!(
+            same,
+            "{encoding:?}: Float64MultiArray volts differ from the EmgBatch reading"
+        );
+    }
 }
