@@ -196,6 +196,11 @@ fn main() {
     let raw = report("raw scan", t.elapsed().as_secs_f64());
     assert!(payload > 0);
 
+    let t = Instant::now();
+    let chunks = emgpipe_ingest::mcap_reader::verify_chunks(&bytes).unwrap();
+    report("chunk check", t.elapsed().as_secs_f64());
+    println!("({chunks} chunks checked: decompressed once more, CRC-32, records walked)");
+
     let m = manifest();
     let t = Instant::now();
     let trial = read_mcap_trial(&bytes, &m, &m.trials[0]).unwrap();
@@ -221,6 +226,10 @@ fn main() {
         ingest / decode
     );
 
+    if std::env::var_os("EMGPIPE_BENCH_NO_PYTHON").is_some() {
+        println!("python peer skipped (EMGPIPE_BENCH_NO_PYTHON)");
+        return;
+    }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/ingest_python.py");
     match Command::new("python3").arg(&script).arg(&path).output() {
         Ok(o) if o.status.success() => {

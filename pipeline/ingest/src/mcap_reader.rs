@@ -78,20 +78,34 @@ fn array_block(
     Ok(data.to_vec())
 }
 
-/// The messages on `topics`: through the summary's chunk index when the file has one (chunks
-/// without a message on those topics are never decompressed), else by a linear scan, which also
-/// recovers the complete records of a file cut off mid-record or mid-chunk (a logger that lost
-/// power); the chunk in flight is lost, because a chunk is compressed as a whole.
-fn collect_messages<'a>(
+/// Hands each message on `topics` to `visit`, in file order, as it is read (so a long file is
+/// never held decoded twice): through the summary's chunk index when the file has one and every
+/// index entry points at a checked chunk (chunks without a message on those topics are never
+/// decompressed), else by a linear scan, which also recovers the complete records of a file cut
+/// off mid-record or mid-chunk (a logger that lost power); the chunk in flight is lost, because a
+/// chunk is compressed as a whole. `Err(text)` is a file-level failure; `visit`'s own errors come
+/// back inside `Ok`.
+fn visit_messages<'a, E>(
     bytes: &'a [u8],
     summary: Option<&'a mcap::Summary>,
     verified_chunks: &std::collections::HashSet<(u64, u64)>,
     topics: &[&str],
     file: &str,
     findings: &mut Findings,
-) -> Result<Vec<mcap::Message<'a>>, String> {
+    visit: &mut dyn FnMut(mcap::Message<'a>) -> Result<(), E>,
+) -> Result<Result<(), E>, String> {
     if let Some(summary) = summary {
-        if !summary.chunk_indexes.is_empty() {
+        // The index may point anywhere; it is used only if every entry is a checked chunk.
+        let unchecked = summary
+            .chunk_indexes
+            .iter()
+            .find(|c| !verified_chunks.contains(&(c.chunk_start_offset, c.chunk_length)));
+        if let Some(c) = unchecked {
+            findings.warnings.push(format!(
+                "{file}: the chunk index is unusable (it points at byte {} where no checked chunk of {} bytes starts); read linearly instead",
+                c.chunk_start_offset, c.chunk_length
+            ));
+        } else if !summary.chunk_indexes.is_empty() {
             let wanted: Vec<u16> = summary
                 .channels
                 .iter()
@@ -100,16 +114,10 @@ fn collect_messages<'a>(
                 .collect();
             let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
             chunks.sort_by_key(|c| c.chunk_start_offset);
-            let indexed = contain_panic(|| -> Result<Vec<mcap::Message<'a>>, String> {
-                let mut out = Vec::new();
+            // Every chunk was checked, so a failure here is not expected; it fails the trial
+            // rather than mixing an indexed prefix with a linear re-read.
+            let indexed = contain_panic(|| -> Result<Result<(), E>, String> {
                 for chunk in chunks {
-                    // The index may point anywhere; only chunks the pre-check walked are read.
-                    if !verified_chunks.contains(&(chunk.chunk_start_offset, chunk.chunk_length)) {
-                        return Err(format!(
-                            "it points at byte {} where no checked chunk of {} bytes starts",
-                            chunk.chunk_start_offset, chunk.chunk_length
-                        ));
-                    }
                     let relevant = chunk.message_index_offsets.is_empty()
                         || chunk
                             .message_index_offsets
@@ -124,31 +132,34 @@ fn collect_messages<'a>(
                     {
                         let message = message.map_err(|e| e.to_string())?;
                         if topics.contains(&message.channel.topic.as_str()) {
-                            out.push(message);
+                            if let Err(e) = visit(message) {
+                                return Ok(Err(e));
+                            }
                         }
                     }
                 }
-                Ok(out)
+                Ok(Ok(()))
             });
-            match indexed {
-                Ok(Ok(messages)) => return Ok(messages),
-                Ok(Err(e)) => findings.warnings.push(format!(
-                    "{file}: the chunk index is unusable ({e}); read linearly instead"
-                )),
-                Err(panic) => findings.warnings.push(format!(
-                    "{file}: a chunk is corrupt ({panic}); read linearly instead"
-                )),
-            }
+            return match indexed {
+                Ok(Ok(result)) => Ok(result),
+                Ok(Err(e)) => Err(format!("a checked chunk failed to read ({e})")),
+                Err(panic) => Err(format!("a checked chunk failed to read ({panic})")),
+            };
         }
     }
     let stream =
         mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file: {e}"))?;
-    let mut out = Vec::new();
     let mut read = 0usize;
+    let mut visited: Result<(), E> = Ok(());
     let scan = contain_panic(|| {
         for message in stream {
             match message {
-                Ok(m) if topics.contains(&m.channel.topic.as_str()) => out.push(m),
+                Ok(m) if topics.contains(&m.channel.topic.as_str()) => {
+                    if let Err(e) = visit(m) {
+                        visited = Err(e);
+                        return None;
+                    }
+                }
                 Ok(_) => {}
                 Err(e) => return Some(e.to_string()),
             }
@@ -167,7 +178,7 @@ fn collect_messages<'a>(
         Some(e) => return Err(format!("no readable MCAP message: {e}")),
         None => {}
     }
-    Ok(out)
+    Ok(visited)
 }
 
 /// The largest decompressed chunk ingest accepts. Loggers write chunks of a few MB (the mcap
@@ -197,6 +208,16 @@ struct ChunkCheck {
     verified: std::collections::HashSet<(u64, u64)>,
     /// The first chunk that failed: byte offset and why.
     corrupt: Option<(usize, String)>,
+}
+
+/// The chunk pre-check on its own (for the throughput bench): the number of chunks that passed,
+/// or the first that failed as (byte offset, why).
+pub fn verify_chunks(bytes: &[u8]) -> Result<usize, (usize, String)> {
+    let check = check_chunks(bytes);
+    match check.corrupt {
+        Some(bad) => Err(bad),
+        None => Ok(check.verified.len()),
+    }
 }
 
 fn check_chunks(bytes: &[u8]) -> ChunkCheck {
@@ -364,19 +385,10 @@ pub fn read_mcap_trial(
         // A file without a readable summary (no footer: cut off, or written without one) is scanned.
         None => (bytes, mcap::Summary::read(bytes).ok().flatten()),
     };
-    let messages = collect_messages(
-        bytes,
-        summary.as_ref(),
-        &chunks.verified,
-        &wanted,
-        &file,
-        &mut findings,
-    )
-    .map_err(&at)?;
-    for message in messages {
+    let mut handle = |message: mcap::Message<'_>| -> Result<(), IngestError> {
         let topic = message.channel.topic.as_str();
         if topic != layout.emg_topic && topic != layout.joint_state_topic {
-            continue;
+            return Ok(());
         }
         let encoding =
             MessageEncoding::parse(&message.channel.message_encoding).ok_or_else(|| {
@@ -457,7 +469,18 @@ pub fn read_mcap_trial(
             };
             joints.push((time_ns, state));
         }
-    }
+        Ok(())
+    };
+    visit_messages(
+        bytes,
+        summary.as_ref(),
+        &chunks.verified,
+        &wanted,
+        &file,
+        &mut findings,
+        &mut handle,
+    )
+    .map_err(&at)??;
     if batches.is_empty() {
         return Err(at(format!(
             "no messages on the EMG topic {}",
