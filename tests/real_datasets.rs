@@ -32,6 +32,19 @@ fn storage_column(path: &Path, label: &str) -> Vec<f64> {
         .collect()
 }
 
+/// The four UCI muscles' normalized envelopes are all in [0, 1] (peak-over-trials normalization).
+fn assert_uci_envelopes_in_unit_range(conditioned: &arrow::record_batch::RecordBatch, what: &str) {
+    for m in [
+        "rectus_femoris",
+        "biceps_femoris",
+        "vastus_medialis",
+        "semitendinosus",
+    ] {
+        let u = f64_column(conditioned, &format!("emg_{m}"));
+        assert!(u.iter().all(|v| (0.0..=1.0).contains(v)), "{what} {m}");
+    }
+}
+
 fn trial_table(root: &Path, stage: &str, table: &str, subject: &str, trial: &str) -> PathBuf {
     emgpipe_ingest::trial_table_path(&root.join(stage), table, subject, trial)
 }
@@ -124,18 +137,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
             subject,
             trial,
         ));
-        for m in [
-            "rectus_femoris",
-            "biceps_femoris",
-            "vastus_medialis",
-            "semitendinosus",
-        ] {
-            let u = f64_column(&c, &format!("emg_{m}"));
-            assert!(
-                u.iter().all(|v| (0.0..=1.0).contains(v)),
-                "{subject}/{trial} {m}"
-            );
-        }
+        assert_uci_envelopes_in_unit_range(&c, &format!("{subject}/{trial}"));
         for m in ["vastus_lateralis", "semimembranosus"] {
             assert!(f64_column(&c, &format!("emg_{m}"))
                 .iter()
@@ -222,20 +224,7 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
     let conditioned = files_with_extension(&root.join("condition/conditioned"), "parquet");
     assert_eq!(conditioned.len(), 33);
     for path in &conditioned {
-        let c = read_one(path);
-        for m in [
-            "rectus_femoris",
-            "biceps_femoris",
-            "vastus_medialis",
-            "semitendinosus",
-        ] {
-            let u = f64_column(&c, &format!("emg_{m}"));
-            assert!(
-                u.iter().all(|v| (0.0..=1.0).contains(v)),
-                "{} {m}",
-                path.display()
-            );
-        }
+        assert_uci_envelopes_in_unit_range(&read_one(path), &path.display().to_string());
     }
 
     // With the default policy the one corrupt field rejects its trial, located, and only it.
