@@ -80,8 +80,9 @@ fn array_block(
 
 /// Hands each message on `topics` to `visit`, in file order, as it is read (so a long file is
 /// never held decoded twice): through the summary's chunk index when the file has one and every
-/// index entry points at a checked chunk (chunks without a message on those topics are never
-/// decompressed), else by a linear scan, which also recovers the complete records of a file cut
+/// index entry points at a checked chunk (chunks without a message on those topics are not read
+/// again here; the safety check of [`check_chunks`] has already decompressed every chunk once),
+/// else by a linear scan, which also recovers the complete records of a file cut
 /// off mid-record or mid-chunk (a logger that lost power); the chunk in flight is lost, because a
 /// chunk is compressed as a whole. `Err(text)` is a file-level failure; `visit`'s own errors come
 /// back inside `Ok`.
