@@ -22,7 +22,7 @@ use emgpipe_simulate::{EncodingChoice, Progress, SimulateConfig};
 /// The stages follow Karavas et al. 2015 (paper 000) and run as batch jobs, each writing
 /// Parquet tables whose schemas live in `schemas/`:
 ///
-///   ingest → condition → calibrate → validate → report (→ replay, not built yet)
+///   ingest → condition → calibrate → validate → replay → report
 ///
 /// Start with the bundled synthetic cohort (it ends by printing where the HTML report is):
 ///
@@ -177,10 +177,37 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// The main job: ingest → condition → calibrate → validate → report on one dataset.
+    /// Replay the controllers against plant models: "replayed controller studies".
     ///
-    /// Replay joins when it lands. Outputs go to <out>/<stage>/; the report's path is printed
-    /// at the end.
+    /// Three studies (each can be switched off or swept in the config):
+    ///   sit_to_stand  paper 000 §6.2: a synthetic sit-to-stand on the human + series-elastic
+    ///                 exoskeleton of Eq. 17-18, tele-impedance (Eq. 11/15/16) against torque
+    ///                 amplification, zero torque and the motor off; K_max 30/60/120 N·m/rad.
+    ///   vswing        paper 001 §7: the 20°, 5 rad/s VSwing harmonic on the linear (Eq. 26) and
+    ///                 nonlinear two-link models, unassisted and with OFAC (Eq. 1, α 1.078,
+    ///                 β 0.024, velocity from the high-gain observer of Eq. 47).
+    ///   recorded      each validated trial's model torque τ̂_h and STI (validate/series) drive
+    ///                 the tele-impedance controller and the baselines.
+    /// Every run is integrated by RK4 at the 1 kHz controller rate; runs go in parallel.
+    /// Output: <root>/replay/replay_summary.parquet (per run: peak/RMS torques, exoskeleton
+    /// share of the torque impulse, smoothness, reduction against the unassisted baseline) and
+    /// <root>/replay/series/run=<id>.parquet (q, θ_e, θ_ref, K_ref, τ_ref, τ_e, τ_h, ...).
+    /// Example, with a sweep:
+    ///   printf '[sit_to_stand.sweep]\nsensitivity = [0.02, 0.034, 0.05]\n' > sweep.toml
+    ///   emgpipe replay --dataset datasets/sample --replay-config sweep.toml
+    #[command(verbatim_doc_comment)]
+    Replay {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root holding validate/ (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// The main job: ingest → condition → calibrate → validate → replay → report on one dataset.
+    ///
+    /// Outputs go to <out>/<stage>/; the report's path is printed at the end.
     #[command(verbatim_doc_comment)]
     Run {
         #[command(flatten)]
@@ -192,7 +219,33 @@ enum Command {
         conditioning: ConditionArgs,
         #[command(flatten)]
         calibration: CalibrationArgs,
+        #[command(flatten)]
+        replay: ReplayArgs,
     },
+}
+
+/// How to replay: a configuration file.
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// Replay settings (TOML, fields of ReplayConfig: controller_rate_hz, substeps, max_series,
+    /// [sit_to_stand] (plant, tele_impedance, sweep, ...), [vswing] (parameters, trajectory,
+    /// models, alpha, beta_s, velocity, sweep), [recorded] (plant, applied, tele_impedance,
+    /// sweep)); defaults otherwise.
+    #[arg(long)]
+    replay_config: Option<PathBuf>,
+}
+
+impl ReplayArgs {
+    fn load(&self) -> Result<emgpipe_replay::ReplayConfig> {
+        Ok(match &self.replay_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+            }
+            None => emgpipe_replay::ReplayConfig::default(),
+        })
+    }
 }
 
 /// How to condition: a configuration file.
@@ -313,12 +366,18 @@ pub fn main() -> ExitCode {
             nominal,
         } => validate_command(&dataset, out, nominal.as_deref()),
         Command::Report { dataset, out } => report_command(&dataset, out),
+        Command::Replay {
+            dataset,
+            out,
+            replay,
+        } => replay_command(&dataset, out, &replay),
         Command::Run {
             dataset,
             out,
             conditioning,
             calibration,
-        } => run(&dataset, out, &conditioning, &calibration),
+            replay,
+        } => run(&dataset, out, &conditioning, &calibration, &replay),
     };
     match result {
         Ok(code) => code,
@@ -433,6 +492,7 @@ fn run(
     out: Option<PathBuf>,
     conditioning: &ConditionArgs,
     calibration: &CalibrationArgs,
+    replay: &ReplayArgs,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
@@ -449,7 +509,7 @@ fn run(
     if fitted == 0 {
         // Nothing to score: a dataset without measured torque (e.g. UCI) ends at conditioning.
         say!(
-            "done: no subject was calibrated (no calibration trial with a measured torque), so validate and report were skipped; outputs in {}",
+            "done: no subject was calibrated (no calibration trial with a measured torque), so validate, replay and report were skipped; outputs in {}",
             root.display()
         );
         return Ok([ingest, condition, calibrate]
@@ -458,12 +518,10 @@ fn run(
             .unwrap_or(ExitCode::SUCCESS));
     }
     let validate = validate_command(dataset, Some(root.clone()), calibration.nominal.as_deref())?;
+    let replayed = replay_command(dataset, Some(root.clone()), replay)?;
     let report = report_command(dataset, Some(root.clone()))?;
-    say!(
-        "done: outputs in {}; not built yet: replay (see the issues)",
-        root.display()
-    );
-    Ok([ingest, condition, calibrate, validate, report]
+    say!("done: outputs in {}", root.display());
+    Ok([ingest, condition, calibrate, validate, replayed, report]
         .into_iter()
         .find(|c| *c != ExitCode::SUCCESS)
         .unwrap_or(ExitCode::SUCCESS))
@@ -615,6 +673,69 @@ fn validate_command(
         summary.out_dir.display()
     );
     Ok(report_rejected(&summary.rejected))
+}
+
+fn replay_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    replay: &ReplayArgs,
+) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let config = replay.load()?;
+    let started = Instant::now();
+    let progress = bar(0, "replay");
+    let summary = emgpipe_replay::replay_dataset(&root, &config, &|done, total| {
+        progress.set_length(total as u64);
+        progress.set_position(done as u64);
+    })
+    .with_context(|| format!("replaying {}", root.display()))?;
+    progress.finish_and_clear();
+    say!(
+        "replay: {} runs in {:.1} s ({} series written)",
+        summary.runs.len(),
+        started.elapsed().as_secs_f64(),
+        summary.series_written
+    );
+    for r in summary.runs.iter().filter(|r| {
+        (r.study == "sit_to_stand" && r.controller == "tele_impedance")
+            || (r.study == "vswing" && r.controller == "ofac")
+    }) {
+        let setting = match (r.parameters.max_stiffness_nm_per_rad, r.parameters.alpha) {
+            (Some(k), _) => format!("K_max {k:>5} N·m/rad"),
+            (_, Some(a)) => format!("α {a}, β {}", r.parameters.beta_s.unwrap_or(0.0)),
+            _ => String::new(),
+        };
+        say!(
+            "  {:<12} {:<16} {:<16} {:<22} exoskeleton share {:5.1} %, human RMS torque {:+6.1} %",
+            r.study,
+            r.plant,
+            r.controller,
+            setting,
+            100.0 * r.summary.exo_impulse_share,
+            -100.0 * r.summary.human_rms_reduction.unwrap_or(0.0)
+        );
+    }
+    let recorded = summary
+        .runs
+        .iter()
+        .filter(|r| r.study == "recorded" && r.controller == "tele_impedance")
+        .count();
+    if recorded > 0 {
+        say!("  recorded: {recorded} validated trials replayed with tele-impedance and baselines");
+    }
+    say!(
+        "  (paper 000 §8: about 30 % of the user's torque)\n  tables: {}",
+        summary.out_dir.display()
+    );
+    if summary.rejected.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    say!("  rejected {} recorded trials:", summary.rejected.len());
+    for r in &summary.rejected {
+        say!("    {}: {}", r.path, r.reason);
+    }
+    Ok(ExitCode::from(2))
 }
 
 fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {

@@ -118,7 +118,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
         2,
     );
     assert!(
-        stdout.contains("validate and report were skipped"),
+        stdout.contains("validate, replay and report were skipped"),
         "{stdout}"
     );
     let report = read_one(&root.join("ingest/ingest_report.parquet"));

@@ -7,9 +7,10 @@ script on it:
     python3 pipeline/calibrate/benches/calibrate_scipy.py <export dir>
 
 The model is written here independently of the Rust code, from the equations (paper 000
-Eq. 1-9, Thelen 2003 curves, rigid tendon), with forward-mode derivatives carried by a small
-dual-number class over numpy arrays, so `jac` is exact (an analytic Jacobian, as the Rust side
-has). Prints one JSON line: cost, nfev, njev, time, status, and the Jacobian check against the
+Eq. 1-9, Thelen 2003 curves, rigid tendon), with forward-mode derivatives so `jac` is exact (an analytic
+Jacobian, as the Rust side has): by default the lean sparse class S (only each intermediate's
+non-zero derivative columns, as 1-D arrays), or with a second argument "dense" the class D,
+which carries (m, 7) arrays through every operation (several times slower). Prints one JSON line: cost, nfev, njev, time, status, and the Jacobian check against the
 Rust Jacobian exported at the start.
 """
 
@@ -81,9 +82,95 @@ class D:
         return D(np.where(mask, a.v, b.v), np.where(mask[:, None], a.d, b.d))
 
 
+class S:
+    """A value array with sparse derivatives: {parameter index: array}. Most intermediates of
+    the model depend on one to three of a muscle's seven parameters (the activation only on A,
+    the geometry only on C0-C2, the pennation width on lo_m and psi_o), so carrying only the
+    non-zero derivative columns as 1-D arrays is the lean numpy Jacobian; the dense class D
+    carries (m, 7) arrays through every operation."""
+
+    def __init__(self, v, d):
+        self.v, self.d = v, d
+
+    @staticmethod
+    def lift(x, like):
+        return x if isinstance(x, S) else S(np.broadcast_to(np.asarray(x, dtype=float), like.v.shape), {})
+
+    def _combine(self, o, fa, fb):
+        d = {}
+        for k, g in self.d.items():
+            d[k] = fa(g)
+        for k, g in o.d.items():
+            d[k] = d[k] + fb(g) if k in d else fb(g)
+        return d
+
+    def __add__(self, o):
+        if not isinstance(o, S):
+            return S(self.v + o, self.d)
+        return S(self.v + o.v, self._combine(o, lambda g: g, lambda g: g))
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        if not isinstance(o, S):
+            return S(self.v - o, self.d)
+        return S(self.v - o.v, self._combine(o, lambda g: g, lambda g: -g))
+
+    def __rsub__(self, o):
+        return S(o - self.v, {k: -g for k, g in self.d.items()})
+
+    def __neg__(self):
+        return S(-self.v, {k: -g for k, g in self.d.items()})
+
+    def __mul__(self, o):
+        if not isinstance(o, S):
+            return S(self.v * o, {k: g * o for k, g in self.d.items()})
+        return S(self.v * o.v, self._combine(o, lambda g: g * o.v, lambda g: g * self.v))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o):
+        if not isinstance(o, S):
+            return S(self.v / o, {k: g / o for k, g in self.d.items()})
+        inv = 1.0 / o.v
+        q = self.v * inv
+        return S(q, self._combine(o, lambda g: g * inv, lambda g: -g * q * inv))
+
+    def __rtruediv__(self, o):
+        inv = 1.0 / self.v
+        q = o * inv
+        return S(q, {k: -g * q * inv for k, g in self.d.items()})
+
+    def _chain(self, v, dv):
+        return S(v, {k: g * dv for k, g in self.d.items()})
+
+    def exp(self):
+        e = np.exp(self.v)
+        return self._chain(e, e)
+
+    def expm1(self):
+        return self._chain(np.expm1(self.v), np.exp(self.v))
+
+    def sqrt(self):
+        r = np.sqrt(self.v)
+        return self._chain(r, 0.5 / r)
+
+    def sin(self):
+        return self._chain(np.sin(self.v), np.cos(self.v))
+
+    def where(mask, a, b):
+        d = {}
+        for k in set(a.d) | set(b.d):
+            ga = a.d.get(k, 0.0)
+            gb = b.d.get(k, 0.0)
+            d[k] = np.where(mask, ga, gb)
+        return S(np.where(mask, a.v, b.v), d)
+
+
 def muscle_torque(p, slack, c, u, q, qd):
     """-F*r of one muscle for parameters p (list of 7 D) over all samples."""
     fmax, psi, lo, shape, c0, c1, c2 = p
+    Dual = type(fmax)
     # Eq. 1
     act = (shape * u).expm1() / shape.expm1()
     # Eq. 6-8
@@ -102,22 +189,22 @@ def muscle_torque(p, slack, c, u, q, qd):
     fl = (-(dl * dl) / c["width"]).exp()
     k = c["kpe"]
     fp_raw = (dl * k / c["e0"]).expm1() / np.expm1(k)
-    zero = D.lift(0.0, lt)
-    fp = D.where(lt.v > 1.0, fp_raw, zero)
-    a_clamped = D.where(act.v < 0, zero, D.where(act.v > 1, D.lift(1.0, act), act))
+    zero = Dual.lift(0.0, lt)
+    fp = Dual.where(lt.v > 1.0, fp_raw, zero)
+    a_clamped = Dual.where(act.v < 0, zero, Dual.where(act.v > 1, Dual.lift(1.0, act), act))
     cc = a_clamped * 0.75 + 0.25
     af, flen = c["af"], c["flen"]
     short = (cc + vt) / (cc - vt / af)
     kk = vt * (2.0 + 2.0 / af) / (flen - 1.0)
     lengthen = (cc + kk * flen) / (cc + kk)
-    fv = D.where(vt.v <= 0, D.where(vt.v <= -cc.v, zero, short), lengthen)
+    fv = Dual.where(vt.v <= 0, Dual.where(vt.v <= -cc.v, zero, short), lengthen)
     force = fmax * (fl * fv * act + fp) * cos
     tau = -(force * r)
     slack_mask = along.v <= 0
-    return D.where(slack_mask, zero, tau)
+    return Dual.where(slack_mask, zero, tau)
 
 
-def main(folder):
+def main(folder, jacobian="lean"):
     meta = json.load(open(f"{folder}/problem.json"))
     m = meta["samples"]
     arrays = np.fromfile(f"{folder}/samples.f64", dtype="<f8").reshape(10, m)
@@ -133,7 +220,7 @@ def main(folder):
     n = len(free)
     column = {j: i for i, j in enumerate(free)}
 
-    def evaluate(x, want_jac):
+    def evaluate(x, want_jac, mode=jacobian):
         full = nominal.copy()
         for i, j in enumerate(free):
             full[j] = nominal[j] * x[i]
@@ -144,12 +231,21 @@ def main(folder):
             params = []
             for k in range(7):
                 j = 7 * mu + k
-                d = np.zeros((m, 7))
-                d[:, k] = 1.0
-                params.append(D(np.full(m, full[j]), d))
+                if mode == "dense":
+                    d = np.zeros((m, 7))
+                    d[:, k] = 1.0
+                    params.append(D(np.full(m, full[j]), d))
+                else:
+                    params.append(S(np.full(m, full[j]), {k: np.ones(m)}))
             t = muscle_torque(params, slack[mu], c, u[mu], q, qd)
             (ext if groups[mu] else flex)[:] += t.v
-            grads.append(t.d)
+            if mode == "dense":
+                grads.append(t.d)
+            else:
+                g = np.zeros((m, 7))
+                for k, column_k in t.d.items():
+                    g[:, k] = column_k
+                grads.append(g)
         tau = np.abs(flex) - np.abs(ext)
         r = root_w * (tau - tau_measured)
         if not want_jac:
@@ -180,6 +276,12 @@ def main(folder):
     t = time.perf_counter()
     np.linalg.svd(jac0, full_matrices=False)
     svd_s = time.perf_counter() - t
+    # The other Jacobian code, once, for comparison (and as a second check of the first).
+    other = "dense" if jacobian == "lean" else "lean"
+    t = time.perf_counter()
+    _, jac_other = evaluate(x0, True, other)
+    other_eval_s = time.perf_counter() - t
+    other_difference = float(np.abs(jac_other - jac0).max() / np.abs(jac0).max())
 
     settings = meta["solver"]
     started = time.perf_counter()
@@ -208,6 +310,10 @@ def main(folder):
                 "jacobian_max_relative_difference": jac_error,
                 "jacobian_eval_s": jacobian_eval_s,
                 "svd_s": svd_s,
+                "jacobian": jacobian,
+                "other_jacobian": other,
+                "other_jacobian_eval_s": other_eval_s,
+                "other_jacobian_max_relative_difference": other_difference,
                 "scipy": __import__("scipy").__version__,
                 "numpy": np.__version__,
             }
@@ -216,4 +322,5 @@ def main(folder):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    # The Jacobian code: "lean" (sparse forward mode, the default) or "dense" (the D class).
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "lean")

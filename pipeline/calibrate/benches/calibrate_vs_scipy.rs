@@ -211,14 +211,22 @@ fn main() {
         peer["message"].as_str().unwrap_or("")
     );
     println!(
-        "Jacobian at the start, numpy dual numbers vs emgpipe: max relative difference {:.2e}",
+        "Jacobian at the start, numpy ({}) vs emgpipe: max relative difference {:.2e}; the {} numpy code agrees to {:.2e}",
+        peer["jacobian"].as_str().unwrap_or("?"),
         peer["jacobian_max_relative_difference"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        peer["other_jacobian"].as_str().unwrap_or("?"),
+        peer["other_jacobian_max_relative_difference"]
             .as_f64()
             .unwrap_or(f64::NAN)
     );
     println!(
-        "scipy per iteration: one numpy residual + Jacobian evaluation {:.2} s, one thin SVD of J {:.2} s",
+        "scipy per iteration: one numpy residual + Jacobian evaluation {:.2} s ({} code; the {} code takes {:.2} s), one thin SVD of J {:.2} s",
         peer["jacobian_eval_s"].as_f64().unwrap_or(f64::NAN),
+        peer["jacobian"].as_str().unwrap_or("?"),
+        peer["other_jacobian"].as_str().unwrap_or("?"),
+        peer["other_jacobian_eval_s"].as_f64().unwrap_or(f64::NAN),
         peer["svd_s"].as_f64().unwrap_or(f64::NAN)
     );
     let relative = (cost_all - cost_scipy) / cost_scipy;

@@ -2,9 +2,11 @@
 //! removal, 20–450 Hz 4th-order band-pass, rectification, 6 Hz 4th-order envelope, all
 //! zero-phase) over 6 channels × 2 kHz × 10 min of synthetic EMG (7.2 M samples).
 //!
-//! emgpipe runs it on one thread and on all threads (channels in parallel, rayon); scipy
-//! (`benches/condition_scipy.py`, one core) runs the same chain. Both outputs are compared
-//! (they must agree to 1e-9 of the envelope's scale) before the ratio is printed.
+//! emgpipe runs it one channel at a time on one thread (the scalar path), then with the
+//! channels in SIMD lanes (`EmgChain::envelopes`: up to eight channels per instruction) on one
+//! thread, and two such trials on one thread and on all threads (trials in parallel, rayon, as
+//! the pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain. The lane and scalar outputs must be bit-identical and scipy's must agree
+//! to 1e-9 of the envelope's scale before the ratios are printed.
 //!
 //! ```sh
 //! cargo bench -p emgpipe-condition --bench condition_vs_scipy
@@ -70,36 +72,82 @@ fn main() {
         total / 1e6
     );
 
-    let run = |threads: usize| -> (f64, Vec<Vec<f64>>) {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        // Best of three: the first pass also faults in the output pages.
+    let views: Vec<&[f64]> = x.iter().map(|c| c.as_slice()).collect();
+    // Best of three: the first pass also faults in the output pages.
+    let best = |f: &dyn Fn() -> Vec<Vec<f64>>| -> (f64, Vec<Vec<f64>>) {
         let mut best = f64::INFINITY;
         let mut out = Vec::new();
         for _ in 0..3 {
             let t = Instant::now();
-            out = pool.install(|| {
-                x.par_iter()
-                    .map(|c| chain.envelope(c).unwrap())
-                    .collect::<Vec<_>>()
-            });
+            out = f();
             best = best.min(t.elapsed().as_secs_f64());
         }
         (best, out)
     };
+    let pool = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+    };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let (one, envelopes) = run(1);
-    let (all, _) = run(threads);
+    let (scalar, scalar_out) = best(&|| views.iter().map(|c| chain.envelope(c).unwrap()).collect());
+    let (one, envelopes) = {
+        let p = pool(1);
+        best(&|| {
+            p.install(|| {
+                chain
+                    .envelopes(&views)
+                    .into_iter()
+                    .map(|r| r.unwrap())
+                    .collect()
+            })
+        })
+    };
+    assert!(
+        envelopes == scalar_out,
+        "lane-parallel and scalar envelopes differ"
+    );
+    // Cores: the pipeline runs trials in parallel (a trial's channels already share one core's
+    // lanes), so scaling is measured on two trials of these six channels.
+    let trials = |threads: usize| {
+        let p = pool(threads);
+        best(&|| {
+            p.install(|| {
+                [&views, &views]
+                    .par_iter()
+                    .flat_map_iter(|trial| {
+                        chain
+                            .envelopes(trial)
+                            .into_iter()
+                            .map(|r| r.unwrap())
+                            .collect::<Vec<_>>()
+                    })
+                    .collect()
+            })
+        })
+    };
+    let (two_trials_one, _) = trials(1);
+    let (two_trials_all, all_out) = trials(threads);
+    assert!(
+        all_out[..CHANNELS] == scalar_out[..],
+        "parallel envelopes differ"
+    );
+    let all = two_trials_all / 2.0;
     println!(
-        "emgpipe, 1 thread : {one:7.3} s  {:6.1} M samples/s",
-        total / one / 1e6
+        "emgpipe, scalar, 1 thread: {scalar:7.3} s  {:6.1} M samples/s",
+        total / scalar / 1e6
     );
     println!(
-        "emgpipe, {threads} threads: {all:7.3} s  {:6.1} M samples/s  (scaling {:.2}×)",
-        total / all / 1e6,
-        one / all
+        "emgpipe, lanes ({:?}), 1 thread: {one:7.3} s  {:6.1} M samples/s  ({:.2}× the scalar path)",
+        emgpipe_condition::filter::lanes::Kernel::detect(),
+        total / one / 1e6,
+        scalar / one
+    );
+    println!(
+        "emgpipe, lanes, 2 trials on {threads} threads: {two_trials_all:7.3} s  {:6.1} M samples/s  (scaling {:.2}× over 1 thread)",
+        2.0 * total / two_trials_all / 1e6,
+        two_trials_one / two_trials_all
     );
 
     let dir = tempfile::tempdir().unwrap();
@@ -156,8 +204,9 @@ fn main() {
         total / scipy / 1e6
     );
     println!(
-        "ratio: {:.1}× scipy per core (1 thread), {:.1}× with {threads} threads",
+        "ratio: {:.1}× scipy per core (lanes, 1 thread; scalar {:.1}×), {:.1}× with {threads} threads",
         scipy / one,
+        scipy / scalar,
         scipy / all
     );
 }

@@ -3,6 +3,7 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
+use crate::filter::lanes::{sosfiltfilt_lanes_within, Lane, LANES};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 
 /// The designed filters of a chain at one sample rate.
@@ -84,6 +85,138 @@ impl EmgChain {
     }
 }
 
+impl EmgChain {
+    /// [`EmgChain::envelope`] of several segments; segments of equal length (the channels of
+    /// one contiguous run share their clock) go up to eight at a time through the lane-parallel filters
+    /// of [`crate::filter::lanes`], with results bit-identical to one at a time.
+    pub fn envelopes(&self, segments: &[&[f64]]) -> Vec<Result<Vec<f64>, FilterError>> {
+        let mut out: Vec<Option<Result<Vec<f64>, FilterError>>> =
+            (0..segments.len()).map(|_| None).collect();
+        let mut pending: Vec<usize> = (0..segments.len()).collect();
+        while let Some(&first) = pending.first() {
+            let len = segments[first].len();
+            let group: Vec<usize> = pending
+                .iter()
+                .copied()
+                .filter(|&i| segments[i].len() == len)
+                .take(LANES)
+                .collect();
+            pending.retain(|i| !group.contains(i));
+            if group.len() == 1 {
+                out[first] = Some(self.envelope(segments[first]));
+                continue;
+            }
+            let lanes: Vec<&[f64]> = group.iter().map(|&i| segments[i]).collect();
+            match self.envelope_lanes(&lanes) {
+                Ok(results) => {
+                    for (&i, r) in group.iter().zip(results) {
+                        out[i] = Some(Ok(r));
+                    }
+                }
+                Err(e) => {
+                    for &i in &group {
+                        out[i] = Some(Err(e.clone()));
+                    }
+                }
+            }
+        }
+        out.into_iter()
+            .map(|r| r.expect("every segment is in a group"))
+            .collect()
+    }
+
+    /// Two to eight segments of one length through the chain in lanes; spare lanes repeat the
+    /// first segment and are dropped.
+    fn envelope_lanes(&self, segments: &[&[f64]]) -> Result<Vec<Vec<f64>>, FilterError> {
+        thread_local! {
+            // The interleaved signal with its margins, kept per thread: fresh buffers of tens
+            // of megabytes cost more in page faults than the filtering.
+            static SCRATCH: std::cell::RefCell<Vec<Lane>> = const { std::cell::RefCell::new(Vec::new()) };
+        }
+        SCRATCH.with(|cell| self.envelope_lanes_in(segments, &mut cell.borrow_mut()))
+    }
+
+    fn envelope_lanes_in(
+        &self,
+        segments: &[&[f64]],
+        x: &mut Vec<Lane>,
+    ) -> Result<Vec<Vec<f64>>, FilterError> {
+        let n = segments[0].len();
+        let lanes: [&[f64]; LANES] =
+            std::array::from_fn(|l| &segments[l.min(segments.len() - 1)][..n]);
+        // Each lane's mean summed in sample order, as the scalar path sums.
+        let mean: Lane = std::array::from_fn(|l| {
+            if self.remove_dc && n > 0 {
+                lanes[l].iter().sum::<f64>() / n as f64
+            } else {
+                0.0
+            }
+        });
+        // One buffer with margins for the longest padding: every filter pads, filters and
+        // leaves its output in place, so the chain sweeps the data six times (interleave, two
+        // filters × two passes, de-interleave) with the rectification fused into a backward pass.
+        let notch_sections: Vec<Sos> = self.notch.iter().map(|s| vec![*s]).collect();
+        let margin = std::iter::once(&self.band_pass)
+            .chain(&notch_sections)
+            .chain(&self.envelope)
+            .map(crate::filter::sosfiltfilt_padlen)
+            .max()
+            .unwrap_or(0);
+        x.clear();
+        x.resize(margin, [0.0; LANES]);
+        x.extend((0..n).map(|k| -> Lane {
+            std::array::from_fn(|l| {
+                if self.remove_dc {
+                    lanes[l][k] - mean[l]
+                } else {
+                    lanes[l][k]
+                }
+            })
+        }));
+        x.resize(n + 2 * margin, [0.0; LANES]);
+        let last_notch = notch_sections.len();
+        sosfiltfilt_lanes_within(
+            &self.band_pass,
+            x,
+            margin,
+            n,
+            None,
+            PadType::Odd,
+            last_notch == 0,
+        )?;
+        for (k, section) in notch_sections.iter().enumerate() {
+            sosfiltfilt_lanes_within(
+                section,
+                x,
+                margin,
+                n,
+                None,
+                PadType::Odd,
+                k + 1 == last_notch,
+            )?;
+        }
+        if let Some(sos) = &self.envelope {
+            sosfiltfilt_lanes_within(sos, x, margin, n, None, self.envelope_padding, false)?;
+        }
+        let x = &x[margin..margin + n];
+        let mut out: Vec<Vec<f64>> = (0..segments.len()).map(|_| Vec::with_capacity(n)).collect();
+        for v in x.iter() {
+            for (l, o) in out.iter_mut().enumerate() {
+                o.push(v[l]);
+            }
+        }
+        for y in out.iter_mut() {
+            if let Some(window) = self.moving_rms {
+                *y = moving_rms(y, window);
+            }
+            if self.clamp_at_zero {
+                y.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// Paper 001 Eq. 45: E(n) = sqrt(mean of the squares of the last N samples), with the window
 /// shortened at the start of the segment.
 pub fn moving_rms(x: &[f64], window: usize) -> Vec<f64> {
@@ -153,5 +286,46 @@ mod tests {
         let mean = |r: std::ops::Range<usize>| env[r.clone()].iter().sum::<f64>() / r.len() as f64;
         let ratio = mean(5000..7500) / mean(500..3500);
         assert!((ratio - 5.0).abs() < 0.5, "envelope ratio {ratio}");
+    }
+
+    #[test]
+    fn lane_parallel_envelopes_equal_one_at_a_time_bit_for_bit() {
+        let mut seed = 11u64;
+        let mut channel = |n: usize, dc: f64| -> Vec<f64> {
+            (0..n)
+                .map(|_| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e-3 + dc
+                })
+                .collect()
+        };
+        // Six of one length (a group of four and one of two), one shorter, one too short.
+        let mut segments: Vec<Vec<f64>> = (0..6).map(|c| channel(4000, c as f64 * 1e-4)).collect();
+        segments.push(channel(2500, 0.0));
+        segments.push(channel(30, 0.0));
+        let views: Vec<&[f64]> = segments.iter().map(|s| s.as_slice()).collect();
+        let rms = ConditionConfig {
+            envelope: crate::config::Envelope::MovingRms {
+                window_samples: 100,
+            },
+            ..ConditionConfig::default()
+        };
+        for config in [ConditionConfig::default(), rms] {
+            let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
+            let together = chain.envelopes(&views);
+            for (segment, lanes) in views.iter().zip(&together) {
+                match (chain.envelope(segment), lanes) {
+                    (Ok(a), Ok(b)) => assert!(
+                        a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "segment of {} samples differs",
+                        segment.len()
+                    ),
+                    (Err(a), Err(b)) => assert_eq!(&a, b),
+                    (a, b) => panic!("{a:?} vs {b:?}"),
+                }
+            }
+        }
     }
 }

@@ -249,37 +249,63 @@ pub fn condition_trial(
         let chain = EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz)
             .map_err(|e| e.to_string())?;
         let runs = contiguous_runs(&raw.emg.sample_index);
-        for (c, name) in raw.emg.channels.iter().enumerate() {
-            let Some(muscle) = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name) else {
-                continue;
-            };
-            let mut times = Vec::with_capacity(raw.emg.time_s.len());
-            let mut values = Vec::with_capacity(raw.emg.time_s.len());
+        let mapped: Vec<(usize, &String, Muscle)> = raw
+            .emg
+            .channels
+            .iter()
+            .enumerate()
+            .filter_map(|(c, name)| {
+                let muscle = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name)?;
+                Some((c, name, muscle))
+            })
+            .collect();
+        for &(c, name, _) in &mapped {
             for &(a, b) in &runs {
-                let segment = &raw.emg.values_v[c][a..b];
-                if let Some(bad) = segment.iter().position(|v| !v.is_finite()) {
+                if let Some(bad) = raw.emg.values_v[c][a..b]
+                    .iter()
+                    .position(|v| !v.is_finite())
+                {
                     return Err(format!(
                         "EMG channel {name}: non-finite value at t = {:.4} s",
                         raw.emg.time_s[a + bad]
                     ));
                 }
-                let env = match chain.envelope(segment) {
+            }
+        }
+        let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(raw.emg.time_s.len()); mapped.len()];
+        let mut values: Vec<Vec<f64>> =
+            vec![Vec::with_capacity(raw.emg.time_s.len()); mapped.len()];
+        for &(a, b) in &runs {
+            // The channels of one run share their clock: filtered together, in SIMD lanes.
+            let segments: Vec<&[f64]> = mapped
+                .iter()
+                .map(|&(c, _, _)| &raw.emg.values_v[c][a..b])
+                .collect();
+            for (k, env) in chain.envelopes(&segments).into_iter().enumerate() {
+                let env = match env {
                     Ok(env) => env,
                     // A fragment between two dropped blocks is too short to filter; it joins the
                     // gap, which the interpolation limit then judges.
                     Err(FilterError::TooShort { .. }) => continue,
                     Err(e) => {
                         return Err(format!(
-                            "EMG channel {name}, segment at t = {:.3} s: {e}",
-                            raw.emg.time_s[a]
+                            "EMG channel {}, segment at t = {:.3} s: {e}",
+                            mapped[k].1, raw.emg.time_s[a]
                         ))
                     }
                 };
-                times.extend_from_slice(&raw.emg.time_s[a..b]);
-                values.extend(env);
+                times[k].extend_from_slice(&raw.emg.time_s[a..b]);
+                values[k].extend(env);
             }
-            let sampled =
-                grid.resample(name, &times, &values, raw.emg.rate_hz, &mut interpolated)?;
+        }
+        for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
+            let sampled = grid.resample(
+                name,
+                &times[k],
+                &values[k],
+                raw.emg.rate_hz,
+                &mut interpolated,
+            )?;
             envelope_v[muscle.index()] = Some(sampled);
             envelope_channel[muscle.index()] = Some(name.clone());
         }

@@ -57,6 +57,8 @@ schema_files!(
     "validation_metrics",
     "validation_series",
     "validation_summary",
+    "replay_series",
+    "replay_summary",
 );
 
 fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {

@@ -33,6 +33,11 @@ impl MinimumJerk {
 /// gravity) minus the exoskeleton torque it feels, plus PD feedback on the tracking error (a
 /// simple stand-in for the CNS). The EMG-driven estimate τ̂_h is taken equal to τ_h, and the STI
 /// grows with |τ_h| over `sti_torque_scale_nm` (co-contraction rising with effort).
+///
+/// With `weight_transfer_s > 0` a chair carries the body's weight until the motion starts: all
+/// of the gravity torque until `weight_transfer_s` before the trajectory's start, then a share
+/// falling linearly to none at the start (seat-off). The seated user is then relaxed (τ_h ≈ 0,
+/// STI ≈ 0, so K_ref ≈ K_min, as paper 000 Fig. 15 shows at the free seated posture).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingHuman {
     pub plant: SeaKnee,
@@ -40,14 +45,27 @@ pub struct TrackingHuman {
     pub stiffness_nm_per_rad: f64,
     pub damping_nm_s_per_rad: f64,
     pub sti_torque_scale_nm: f64,
+    pub weight_transfer_s: f64,
+}
+
+impl TrackingHuman {
+    /// The share of the gravity torque the chair carries at `t`.
+    pub fn chair_share(&self, t: f64) -> f64 {
+        if self.weight_transfer_s <= 0.0 {
+            return 0.0;
+        }
+        ((self.trajectory.start_s - t) / self.weight_transfer_s).clamp(0.0, 1.0)
+    }
 }
 
 impl Human for TrackingHuman {
     fn output(&mut self, time_s: f64, x: &State, spring_torque_nm: f64) -> HumanOutput {
         let (q, v, a) = self.trajectory.at(time_s);
         let p = &self.plant;
+        let chair = -self.chair_share(time_s) * p.gravity_torque_nm(x[0]);
         let torque = p.human_inertia_kg_m2() * a + p.parameters.human_damping_nm_s_per_rad * v
             - p.gravity_torque_nm(x[0])
+            - chair
             - spring_torque_nm
             + self.stiffness_nm_per_rad * (q - x[0])
             + self.damping_nm_s_per_rad * (v - x[1]);
@@ -55,6 +73,7 @@ impl Human for TrackingHuman {
             torque_nm: torque,
             torque_estimate_nm: torque,
             stiffness_trend_index: (torque.abs() / self.sti_torque_scale_nm).min(1.0),
+            environment_torque_nm: chair,
         }
     }
 }

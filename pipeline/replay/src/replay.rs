@@ -13,6 +13,9 @@ pub struct HumanOutput {
     /// τ̂_h the controller sees (the EMG-driven model's estimate).
     pub torque_estimate_nm: f64,
     pub stiffness_trend_index: f64,
+    /// Torque of the environment on the human link, not counted as the human's (the chair
+    /// before seat-off); applied to the plant with `torque_nm`.
+    pub environment_torque_nm: f64,
 }
 
 pub trait Human {
@@ -38,6 +41,7 @@ impl Human for RecordedHuman {
             torque_nm: self.torque_nm[k],
             torque_estimate_nm: self.torque_nm[k],
             stiffness_trend_index: self.stiffness_trend_index[k],
+            environment_torque_nm: 0.0,
         }
     }
 }
@@ -57,6 +61,9 @@ pub struct ReplaySeries {
     /// τ_s = K_s·θ_s, the torque the exoskeleton applies to the knee.
     pub exo_torque_nm: Vec<f64>,
     pub human_torque_nm: Vec<f64>,
+    /// τ̂_h and STI as the controller saw them.
+    pub human_torque_estimate_nm: Vec<f64>,
+    pub stiffness_trend_index: Vec<f64>,
     pub spring_deflection_rad: Vec<f64>,
 }
 
@@ -102,13 +109,19 @@ pub fn replay(
         out.motor_torque_nm.push(command.motor_torque_nm);
         out.exo_torque_nm.push(spring);
         out.human_torque_nm.push(person.torque_nm);
+        out.human_torque_estimate_nm.push(person.torque_estimate_nm);
+        out.stiffness_trend_index.push(person.stiffness_trend_index);
         out.spring_deflection_rad.push(x[2] - x[0]);
         if k == steps {
             break;
         }
         for _ in 0..substeps.max(1) {
             x = rk4_step(&x, h, |s| {
-                plant.derivative(s, person.torque_nm, command.motor_torque_nm)
+                plant.derivative(
+                    s,
+                    person.torque_nm + person.environment_torque_nm,
+                    command.motor_torque_nm,
+                )
             });
         }
     }

@@ -133,6 +133,7 @@ fn sit_to_stand(
         stiffness_nm_per_rad: 300.0,
         damping_nm_s_per_rad: 30.0,
         sti_torque_scale_nm: 200.0,
+        weight_transfer_s: 0.0,
     };
     replay(
         &p,
@@ -190,4 +191,61 @@ fn tele_impedance_carries_part_of_the_sit_to_stand_torque() {
         "{}",
         transparent.exo_impulse_share
     );
+}
+
+#[test]
+fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_of_share() {
+    use emgpipe_replay::study::{plan_and_run, ReplayConfig};
+    let config = ReplayConfig::default();
+    let runs = plan_and_run(&config, &[], &|_| {}).unwrap();
+    assert_eq!(runs.len(), emgpipe_replay::run_count(&config, 0));
+    let again = plan_and_run(&config, &[], &|_| {}).unwrap();
+    assert_eq!(runs, again, "same configuration, same runs");
+    let find = |controller: &str, kmax: f64| {
+        runs.iter()
+            .find(|r| {
+                r.study == "sit_to_stand"
+                    && r.controller == controller
+                    && r.parameters.max_stiffness_nm_per_rad == Some(kmax)
+            })
+            .unwrap()
+            .summary
+    };
+    // Paper 000 §8: "about 30 % of the user's torque". Per-knee load (30 kg: the exoskeleton is
+    // on one of the two legs that stand up), K_max 60 N·m/rad, k_f 0.034, a = 1 N·m.
+    for kmax in [30.0, 60.0, 120.0] {
+        let s = find("tele_impedance", kmax);
+        println!(
+            "K_max {kmax}: impulse share {:.1} %, peak ratio {:.1} %, human RMS reduction {:.1} %",
+            100.0 * s.exo_impulse_share,
+            100.0 * s.exo_to_human_peak_ratio,
+            100.0 * s.human_rms_reduction.unwrap()
+        );
+    }
+    let s = find("tele_impedance", 60.0);
+    assert!((0.2..0.4).contains(&s.exo_impulse_share), "{s:?}");
+    assert!(s.human_rms_reduction.unwrap() > 0.1);
+    // More stiffness range, more assistance (§8: "increasing the desired stiffness range").
+    assert!(find("tele_impedance", 120.0).exo_impulse_share > s.exo_impulse_share);
+    assert!(find("tele_impedance", 30.0).exo_impulse_share < s.exo_impulse_share);
+    // Paper 000 §7 finds tele-impedance smoother than amplification. With a noise-free synthetic
+    // τ̂_h that does not follow (amplification is then as smooth as τ_h itself): printed for
+    // the notes, not asserted.
+    let amplification = runs
+        .iter()
+        .find(|r| r.study == "sit_to_stand" && r.controller.starts_with("torque_amplification"))
+        .unwrap()
+        .summary;
+    println!(
+        "amplification: share {:.1} %, torque rate RMS {:.0} N·m/s; tele-impedance {:.0} N·m/s",
+        100.0 * amplification.exo_impulse_share,
+        amplification.rms_exo_torque_rate_nm_per_s,
+        s.rms_exo_torque_rate_nm_per_s
+    );
+    // VSwing runs carry their reduction against the detached actuator.
+    let ofac: Vec<_> = runs.iter().filter(|r| r.controller == "ofac").collect();
+    assert_eq!(ofac.len(), 2);
+    assert!(ofac
+        .iter()
+        .all(|r| r.summary.human_rms_reduction.unwrap() > 0.05));
 }

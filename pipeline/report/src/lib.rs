@@ -15,6 +15,7 @@
 
 pub mod html;
 pub mod plots;
+mod replay_page;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -97,6 +98,10 @@ const MUSCLE_COLORS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
 ];
+
+fn write_page(path: &Path, title: &str, body: &str) -> Result<(), String> {
+    write_bytes_atomic(path, page(title, body).as_bytes()).map_err(|e| e.to_string())
+}
 
 fn percent(v: f64) -> String {
     if v.is_finite() {
@@ -329,6 +334,11 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
         body += &format!("<li><a href=\"{0}.html\">{0}</a></li>", escape(subject));
     }
     body += "</ul>";
+    let replay_figures = replay_page::write_replay_page(root, &out)?;
+    if let Some(n) = replay_figures {
+        figures += n;
+        body += "<h2>Replay</h2><p><a href=\"replay.html\">Replayed controller studies</a>: tele-impedance sit-to-stand (paper 000 Fig. 15), OFAC on the VSwing models (paper 001 Fig. 19), recorded trials.</p>";
+    }
     let index = out.join("index.html");
     write_bytes_atomic(
         &index,

@@ -309,6 +309,45 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
     Ok(svg)
 }
 
+/// One panel of a [`stacked_figure`].
+pub struct Panel<'a> {
+    pub y_desc: &'a str,
+    pub lines: Vec<Line<'a>>,
+}
+
+/// Panels stacked over a shared time axis (the replay figures, in the manner of paper 000
+/// Fig. 10/15/16 and paper 001 Fig. 19).
+pub fn stacked_figure(title: &str, time_span: (f64, f64), panels: &[Panel]) -> PlotResult {
+    let mut svg = String::new();
+    {
+        let height = 60 + 220 * panels.len() as u32;
+        let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let root = root.titled(title, ("sans-serif", 18)).map_err(err)?;
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        for (area, panel) in areas.iter().zip(panels) {
+            let (lo, hi) = range_of(panel.lines.iter().map(|l| l.points.as_slice()));
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(60)
+                .build_cartesian_2d(time_span.0..time_span.1, lo..hi)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .y_desc(panel.y_desc)
+                .x_desc("time [s]")
+                .light_line_style(WHITE.mix(0.0))
+                .draw()
+                .map_err(err)?;
+            draw_lines(&mut chart, &panel.lines, 2)?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

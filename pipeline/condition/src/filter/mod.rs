@@ -9,6 +9,7 @@
 
 mod apply;
 mod design;
+pub mod lanes;
 pub mod savgol;
 
 pub use apply::{
