@@ -163,6 +163,46 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
             closer_than_nominal += usize::from(error < (n - t).abs() / t.abs());
         }
     }
+    // Is the end point a genuine local minimum or a stall? The cost along the straight path from
+    // the fit to the truth (cost 0): a stall would fall monotonically, a local minimum rises first.
+    let x_of = |values: &dyn Fn(Muscle, usize) -> f64| {
+        DVector::from_iterator(
+            clean_layout.free.len(),
+            clean_layout
+                .free
+                .iter()
+                .map(|&j| values(Muscle::ALL[j / 7], j % 7) / clean_layout.nominal[j]),
+        )
+    };
+    let fitted_of: HashMap<(Muscle, usize), f64> = fit
+        .parameters
+        .iter()
+        .map(|p| ((p.muscle, p.index), p.fitted))
+        .collect();
+    let x_fit = x_of(&|m, k| fitted_of[&(m, k)]);
+    let x_true = x_of(&|m, k| truth[&key(m, k)]);
+    let cost_at = |x: &DVector<f64>| {
+        0.5 * clean_problem
+            .residuals(x)
+            .iter()
+            .map(|r| r * r)
+            .sum::<f64>()
+    };
+    let profile: Vec<f64> = (0..=20)
+        .map(|i| cost_at(&(&x_fit + (&x_true - &x_fit) * (i as f64 / 20.0))))
+        .collect();
+    let shown: Vec<String> = profile.iter().map(|c| format!("{c:.3e}")).collect();
+    println!(
+        "cost from the fit (0) to the truth (20): {}",
+        shown.join(" ")
+    );
+    // Measured (seed 5): 0.040 rising to 0.071 half-way, then falling to 0: a barrier, so the
+    // end point is a separate basin, not a stall of the solver at its bounds.
+    let peak = profile.iter().copied().fold(0.0f64, f64::max);
+    assert!(
+        fit.rmse_nm < 1e-6 || peak > 1.2 * profile[0],
+        "no barrier between the fit and the truth: the solver stalled ({shown:?})"
+    );
     errors.sort_by(f64::total_cmp);
     let (median, worst) = (errors[errors.len() / 2], errors[errors.len() - 1]);
     println!(
@@ -183,6 +223,10 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
 /// (semimembranosus ψo). The worst case is not solver slack: tightening every tolerance to
 /// 1e-14 ends at the same point, a local minimum (cost 0.04 N²·m², RMSE 0.0024 N·m against
 /// 2.9 N·m at nominal) where the weakly determined rectus femoris and vastus lateralis
-/// pennations sit on their upper bounds and the neighbours absorb the difference. An earlier
-/// bound of 0.8 %, written before measuring, failed there; 3 % is a third of the spread.
+/// pennations sit on their upper bounds and the neighbours absorb the difference; the cost on
+/// the straight path to the truth rises to 0.071 before falling to 0 (asserted above). An
+/// earlier bound of 0.8 %, written before measuring, failed there; 3 % is a third of the spread
+/// and is NOT a principled bound: with 8 starts instead of 3 a neighbouring minimum (cost
+/// 0.0397) puts the worst identifiable error at 3.3 % (session 4). The noise-free problem has
+/// several basins (0.04 and 2.6 N²·m² among 8 starts, none reached the truth's 0).
 const WORST_TOLERANCE: f64 = 0.03;
