@@ -702,12 +702,15 @@ fn replay_command(
             || (r.study == "vswing" && r.controller == "ofac")
     }) {
         let setting = match (r.parameters.max_stiffness_nm_per_rad, r.parameters.alpha) {
-            (Some(k), _) => format!("K_max {k:>5} N·m/rad"),
+            (Some(k), _) => format!(
+                "K_max {k} N·m/rad, k_f {}",
+                r.parameters.sensitivity.unwrap_or(f64::NAN)
+            ),
             (_, Some(a)) => format!("α {a}, β {}", r.parameters.beta_s.unwrap_or(0.0)),
             _ => String::new(),
         };
         say!(
-            "  {:<12} {:<16} {:<16} {:<22} exoskeleton share {:5.1} %, human RMS torque {:+6.1} %",
+            "  {:<12} {:<16} {:<16} {:<28} exoskeleton share {:5.1} %, human RMS torque {:+6.1} %",
             r.study,
             r.plant,
             r.controller,

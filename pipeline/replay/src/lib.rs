@@ -163,6 +163,18 @@ pub fn replay_dataset(
     let total = run_count(config, recorded.len());
     let runs = plan_and_run(config, &recorded, &|done| progress(done, total))
         .map_err(ReplayError::Config)?;
+    // The series folder holds this run's series only: a previous sweep's files would otherwise
+    // sit beside them with no summary row.
+    let series_dir = out_dir.join("series");
+    if let Ok(entries) = std::fs::read_dir(&series_dir) {
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with("run=") && name.ends_with(".parquet") {
+                std::fs::remove_file(entry.path()).map_err(|e| IoError::io(&entry.path(), e))?;
+            }
+        }
+    }
     let written: Vec<&Run> = runs.iter().take(config.max_series).collect();
     written.par_iter().try_for_each(|run| {
         write_parquet(

@@ -60,10 +60,15 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
     let mut broken: Vec<Option<f64>> = vec![Some(-5.0); 1500];
     broken[700] = None;
     write_series(root, "S01", "T03", broken);
+    // A previous sweep's series must not survive beside this one's.
+    let stale = root.join("replay/series/run=old_sweep.parquet");
+    std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
+    std::fs::write(&stale, b"old").unwrap();
     let mut config = ReplayConfig::default();
     config.sit_to_stand.enabled = false;
     config.vswing.enabled = false;
     let summary = replay_dataset(root, &config, &|_, _| {}).unwrap();
+    assert!(!stale.exists(), "a stale series file survived");
     assert_eq!(summary.rejected.len(), 1);
     let reason = &summary.rejected[0].reason;
     assert!(
