@@ -16,8 +16,8 @@
 //! so the result does not depend on the thread count.
 
 use emgpipe_model::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, ModelOptions, Muscle,
-    MuscleGroup,
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient_with, GradientConstants,
+    ModelOptions, Muscle, MuscleGroup,
 };
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -181,12 +181,16 @@ impl<'a> KneeCalibrationProblem<'a> {
         let n = self.layout.free.len();
         let mut jacobian = DMatrix::zeros(end - start, n);
         let mut residual = DVector::zeros(end - start);
+        let parameters: [[f64; 7]; 6] = std::array::from_fn(|m| muscle_parameters(&p, m));
+        let constants: [GradientConstants; 6] =
+            std::array::from_fn(|m| GradientConstants::new(&parameters[m], &self.options));
         for (row, i) in (start..end).enumerate() {
             let mut sums = [0.0; 2];
             let mut gradients = [[0.0; 7]; 6];
             for m in Muscle::ALL {
-                let (tau, gradient) = rigid_tendon_flexion_torque_gradient(
-                    &muscle_parameters(&p, m.index()),
+                let (tau, gradient) = rigid_tendon_flexion_torque_gradient_with(
+                    &parameters[m.index()],
+                    &constants[m.index()],
                     self.layout.tendon_slack_lengths_m[m.index()],
                     &self.options,
                     s.excitations[i][m.index()],

@@ -42,7 +42,8 @@ pub use curves::CurveShapes;
 pub use geometry::LengthPolynomial;
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, ModelOptions, Muscle,
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient,
+    rigid_tendon_flexion_torque_gradient_with, GradientConstants, ModelOptions, Muscle,
     MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, TendonModel, PARAMETER_NAMES,
     PARAMETER_SYMBOLS,
 };

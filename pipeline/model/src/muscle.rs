@@ -407,6 +407,53 @@ pub fn rigid_tendon_flexion_torque_gradient(
     knee_angle_rad: f64,
     knee_velocity_rad_per_s: f64,
 ) -> (f64, [f64; 7]) {
+    rigid_tendon_flexion_torque_gradient_with(
+        parameters,
+        &GradientConstants::new(parameters, options),
+        tendon_slack_length_m,
+        options,
+        excitation,
+        knee_angle_rad,
+        knee_velocity_rad_per_s,
+    )
+}
+
+/// The parts of [`rigid_tendon_flexion_torque_gradient`] that depend on the parameters alone
+/// (exp(A), exp(A) − 1, sin/cos ψo, the passive curve's e^k − 1): a calibration evaluates the
+/// gradient at every sample with the same parameters, so these transcendental calls — half of
+/// those per sample — are made once per muscle and evaluation instead. Same values, same results.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GradientConstants {
+    exp_m1_shape: f64,
+    exp_shape: f64,
+    sin_pennation: f64,
+    cos_pennation: f64,
+    exp_m1_passive_shape: f64,
+}
+
+impl GradientConstants {
+    pub fn new(parameters: &[f64; 7], options: &ModelOptions) -> Self {
+        let (sin_pennation, cos_pennation) = parameters[1].sin_cos();
+        Self {
+            exp_m1_shape: parameters[3].exp_m1(),
+            exp_shape: parameters[3].exp(),
+            sin_pennation,
+            cos_pennation,
+            exp_m1_passive_shape: options.curves.passive_shape_factor.exp_m1(),
+        }
+    }
+}
+
+/// [`rigid_tendon_flexion_torque_gradient`] with its parameter-only parts precomputed.
+pub fn rigid_tendon_flexion_torque_gradient_with(
+    parameters: &[f64; 7],
+    constants: &GradientConstants,
+    tendon_slack_length_m: f64,
+    options: &ModelOptions,
+    excitation: f64,
+    knee_angle_rad: f64,
+    knee_velocity_rad_per_s: f64,
+) -> (f64, [f64; 7]) {
     const FMAX: usize = 0;
     const PSI: usize = 1;
     const LO: usize = 2;
@@ -414,17 +461,17 @@ pub fn rigid_tendon_flexion_torque_gradient(
     const C0: usize = 4;
     const C1: usize = 5;
     const C2: usize = 6;
-    let [max_force, pennation_at_optimal, optimal_length, shape, c0, c1, c2] = *parameters;
+    let [max_force, _, optimal_length, shape, c0, c1, c2] = *parameters;
     let q = knee_angle_rad;
     let u = excitation;
     // Eq. 1 and ∂a/∂A.
     let (activation, d_activation) = if shape.abs() < 1e-9 {
         (u, 0.0)
     } else {
-        let denominator = shape.exp_m1();
+        let denominator = constants.exp_m1_shape;
         let numerator = (shape * u).exp_m1();
         let a = numerator / denominator;
-        let da = (u * (shape * u).exp() * denominator - numerator * shape.exp())
+        let da = (u * (shape * u).exp() * denominator - numerator * constants.exp_shape)
             / (denominator * denominator);
         (a, da)
     };
@@ -442,7 +489,7 @@ pub fn rigid_tendon_flexion_torque_gradient(
     let mut d_moment_arm = [0.0; 7];
     d_moment_arm[C1] = 1.0;
     d_moment_arm[C2] = 2.0 * q;
-    let (sin_psi, cos_psi) = pennation_at_optimal.sin_cos();
+    let (sin_psi, cos_psi) = (constants.sin_pennation, constants.cos_pennation);
     let width = optimal_length * sin_psi;
     let mut d_width = [0.0; 7];
     d_width[LO] = sin_psi;
@@ -486,7 +533,10 @@ pub fn rigid_tendon_flexion_torque_gradient(
         let k = c.passive_shape_factor;
         let e = c.passive_strain_at_max_force;
         let x = (normalized_length - 1.0) * k / e;
-        (x.exp_m1() / k.exp_m1(), x.exp() * k / e / k.exp_m1())
+        (
+            x.exp_m1() / constants.exp_m1_passive_shape,
+            x.exp() * k / e / constants.exp_m1_passive_shape,
+        )
     };
     let (bounded, d_bounded) = if activation < 0.0 {
         (0.0, 0.0)
