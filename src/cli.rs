@@ -237,15 +237,20 @@ struct ReplayArgs {
 
 impl ReplayArgs {
     fn load(&self) -> Result<emgpipe_replay::ReplayConfig> {
-        Ok(match &self.replay_config {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
-            }
-            None => emgpipe_replay::ReplayConfig::default(),
-        })
+        toml_or_default(self.replay_config.as_deref())
     }
+}
+
+/// A stage configuration from a TOML file, or its defaults without one.
+fn toml_or_default<T: Default + serde::de::DeserializeOwned>(
+    path: Option<&std::path::Path>,
+) -> Result<T> {
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
 /// How to condition: a configuration file.
@@ -261,14 +266,7 @@ struct ConditionArgs {
 
 impl ConditionArgs {
     fn load(&self) -> Result<emgpipe_condition::ConditionConfig> {
-        Ok(match &self.condition_config {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
-            }
-            None => emgpipe_condition::ConditionConfig::default(),
-        })
+        toml_or_default(self.condition_config.as_deref())
     }
 }
 
@@ -292,14 +290,7 @@ impl CalibrationArgs {
         emgpipe_calibrate::CalibrateConfig,
         emgpipe_model::ParameterSet,
     )> {
-        let config = match &self.calibration_config {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
-            }
-            None => emgpipe_calibrate::CalibrateConfig::default(),
-        };
+        let config = toml_or_default(self.calibration_config.as_deref())?;
         let nominal = match &self.nominal {
             Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
             None => emgpipe_model::ParameterSet::gait2392(),

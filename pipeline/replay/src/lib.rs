@@ -33,7 +33,7 @@
 //! };
 //! let mut controller = TeleImpedance::new(TeleImpedanceSettings::default()).unwrap();
 //! let series = replay(&plant, &mut controller, &mut human, [seated, 0.0, seated, 0.0], 3.0, 1000.0, 1);
-//! println!("{:?}", series.summary());
+//! println!("{:?}", emgpipe_replay::study::RunSeries::from(series).summary());
 //! ```
 
 pub mod controller;
@@ -55,7 +55,7 @@ use emgpipe_io::{sha256_file, write_parquet, IoError, Provenance};
 use rayon::prelude::*;
 
 pub use recorded::RecordedTrial;
-pub use study::{plan_and_run, run_count, ReplayConfig, Run};
+pub use study::{plan_and_run, ReplayConfig, Run};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -160,9 +160,7 @@ pub fn replay_dataset(
             }),
         }
     }
-    let total = run_count(config, recorded.len());
-    let runs = plan_and_run(config, &recorded, &|done| progress(done, total))
-        .map_err(ReplayError::Config)?;
+    let runs = plan_and_run(config, &recorded, progress).map_err(ReplayError::Config)?;
     // The series folder holds this run's series only: a previous sweep's files would otherwise
     // sit beside them with no summary row.
     let series_dir = out_dir.join("series");

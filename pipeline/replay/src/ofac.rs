@@ -178,10 +178,7 @@ pub fn replay_vswing(
             let l = linear.lever_m_per_rad;
             ([l * knee[0], l * knee[1], l * knee[2]], l)
         }
-        VSwingModel::Nonlinear => (
-            plant.actuator_stroke(knee),
-            plant.actuator_length(knee[0]).1,
-        ),
+        VSwingModel::Nonlinear => plant.actuator_stroke(knee),
     };
     let mut observer = match controller.map(|c| c.velocity) {
         Some(VelocitySource::Observer(o)) => {

@@ -1,5 +1,6 @@
 //! The replay loop: a human (recorded or synthetic), a controller at its rate, the plant of
-//! Eq. 18 integrated by RK4 between controller steps, and the series and summary of one run.
+//! Eq. 18 integrated by RK4 between controller steps, and the series of one run (its figures of
+//! merit: [`crate::study::RunSeries::summary`]).
 
 use crate::controller::{Command, Controller, Observation};
 use crate::integrate::rk4_step;
@@ -126,47 +127,4 @@ pub fn replay(
         }
     }
     out
-}
-
-/// Per-run figures of merit.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReplaySummary {
-    pub peak_human_torque_nm: f64,
-    pub rms_human_torque_nm: f64,
-    pub peak_exo_torque_nm: f64,
-    pub rms_exo_torque_nm: f64,
-    /// ∫|τ_s| dt / (∫|τ_s| dt + ∫|τ_h| dt): the share of the torque impulse the exoskeleton carries.
-    pub exo_impulse_share: f64,
-    /// RMS of the knee's angular jerk [rad/s³] (finite differences of the velocity): lower is smoother.
-    pub rms_jerk_rad_per_s3: f64,
-}
-
-impl ReplaySeries {
-    pub fn summary(&self) -> ReplaySummary {
-        let peak = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
-        let impulse = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>();
-        let (human, exo) = (impulse(&self.human_torque_nm), impulse(&self.exo_torque_nm));
-        let dt = if self.time_s.len() > 1 {
-            self.time_s[1] - self.time_s[0]
-        } else {
-            1.0
-        };
-        let v = &self.knee_velocity_rad_per_s;
-        let jerk: Vec<f64> = (1..v.len().saturating_sub(1))
-            .map(|k| (v[k + 1] - 2.0 * v[k] + v[k - 1]) / (dt * dt))
-            .collect();
-        ReplaySummary {
-            peak_human_torque_nm: peak(&self.human_torque_nm),
-            rms_human_torque_nm: rms(&self.human_torque_nm),
-            peak_exo_torque_nm: peak(&self.exo_torque_nm),
-            rms_exo_torque_nm: rms(&self.exo_torque_nm),
-            exo_impulse_share: if human + exo > 0.0 {
-                exo / (human + exo)
-            } else {
-                0.0
-            },
-            rms_jerk_rad_per_s3: rms(&jerk),
-        }
-    }
 }

@@ -243,8 +243,8 @@ pub struct RunSeries {
     pub spring_deflection_m: Option<Vec<f64>>,
 }
 
-impl RunSeries {
-    fn from_sea(s: ReplaySeries) -> Self {
+impl From<ReplaySeries> for RunSeries {
+    fn from(s: ReplaySeries) -> Self {
         Self {
             time_s: s.time_s,
             knee_angle_rad: s.knee_angle_rad,
@@ -262,7 +262,9 @@ impl RunSeries {
             ..Self::default()
         }
     }
+}
 
+impl RunSeries {
     fn from_vswing(s: VSwingSeries, assisted: bool) -> Self {
         Self {
             time_s: s.time_s,
@@ -303,6 +305,13 @@ pub struct RunSummary {
     /// Where the unassisted torque is known (VSwing): the share of the human's torque impulse
     /// spent against the unassisted torque's direction — over-assistance the user must resist.
     pub human_reversal_share: Option<f64>,
+}
+
+impl RunSeries {
+    /// The run's figures of merit (the baseline comparisons are filled in by [`plan_and_run`]).
+    pub fn summary(&self) -> RunSummary {
+        summarize(self)
+    }
 }
 
 fn summarize(s: &RunSeries) -> RunSummary {
@@ -516,7 +525,7 @@ fn sea_jobs(
                         is_baseline: index == 3,
                         make: Box::new(move || {
                             let (mut person, initial, duration) = human(plant);
-                            RunSeries::from_sea(replay(
+                            RunSeries::from(replay(
                                 &plant,
                                 controller.as_mut(),
                                 person.as_mut(),
@@ -534,11 +543,11 @@ fn sea_jobs(
     Ok(())
 }
 
-/// Everything a study run needs besides the configuration: the recorded trials.
+/// Plans the configured runs and makes them in parallel; `progress(done, total)` after each.
 pub fn plan_and_run(
     config: &ReplayConfig,
     recorded: &[RecordedTrial],
-    progress: &(dyn Fn(usize) + Sync),
+    progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<Run>, String> {
     if !(config.controller_rate_hz.is_finite() && config.controller_rate_hz > 0.0) {
         return Err(format!(
@@ -724,12 +733,16 @@ pub fn plan_and_run(
         }
     }
     let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = jobs.len();
     let mut runs: Vec<(Run, String, bool)> = jobs
         .into_par_iter()
         .map(|job| {
             let series = (job.make)();
             let summary = summarize(&series);
-            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+            progress(
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                total,
+            );
             let run_id = format!(
                 "{}__{}__{}__{}__{}",
                 job.study,
@@ -777,27 +790,4 @@ pub fn plan_and_run(
     let mut runs: Vec<Run> = runs.into_iter().map(|(r, _, _)| r).collect();
     runs.sort_by(|a, b| a.run_id.cmp(&b.run_id));
     Ok(runs)
-}
-
-/// How many runs a configuration makes (for progress bars), without running them.
-pub fn run_count(config: &ReplayConfig, recorded_trials: usize) -> usize {
-    let sea = |s: &SeaSweep| {
-        4 * s.max_stiffness_nm_per_rad.len().max(1)
-            * s.sensitivity.len().max(1)
-            * s.series_stiffness_nm_per_rad.len().max(1)
-    };
-    let mut n = 0;
-    if config.sit_to_stand.enabled {
-        n += sea(&config.sit_to_stand.sweep);
-    }
-    if config.recorded.enabled {
-        n += recorded_trials * sea(&config.recorded.sweep);
-    }
-    let v = &config.vswing;
-    if v.enabled {
-        n += v.models.len()
-            * v.sweep.spring_stiffness_n_per_m.len().max(1)
-            * (1 + v.sweep.alpha.len().max(1) * v.sweep.beta_s.len().max(1));
-    }
-    n
 }

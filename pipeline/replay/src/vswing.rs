@@ -300,14 +300,17 @@ impl VSwing {
         self.actuator_length(0.0).0
     }
 
-    /// x_h = L_a − L_e0 and ẋ_h, ẍ_h for a knee motion.
-    pub fn actuator_stroke(&self, knee: [f64; 3]) -> [f64; 3] {
+    /// x_h = L_a − L_e0, ẋ_h, ẍ_h for a knee motion, and the lever dL_a/dθ_h.
+    pub fn actuator_stroke(&self, knee: [f64; 3]) -> ([f64; 3], f64) {
         let (length, first, second) = self.actuator_length(knee[0]);
-        [
-            length - self.rest_length_m(),
-            first * knee[1],
-            second * knee[1] * knee[1] + first * knee[2],
-        ]
+        (
+            [
+                length - self.rest_length_m(),
+                first * knee[1],
+                second * knee[1] * knee[1] + first * knee[2],
+            ],
+            first,
+        )
     }
 
     /// Eq. 27 and Eq. 30's K_s′, B_s′.

@@ -10,6 +10,7 @@ use emgpipe_replay::integrate::rk4_step;
 use emgpipe_replay::plant::{Gravity, SeaKnee, SeaKneeParameters};
 use emgpipe_replay::profiles::{MinimumJerk, TrackingHuman};
 use emgpipe_replay::replay::{replay, RecordedHuman};
+use emgpipe_replay::study::RunSeries;
 
 fn plant() -> SeaKnee {
     SeaKnee::new(SeaKneeParameters::default())
@@ -170,13 +171,13 @@ fn halving_the_step_changes_the_sit_to_stand_by_less_than_a_microradian() {
 
 #[test]
 fn tele_impedance_carries_part_of_the_sit_to_stand_torque() {
-    let unassisted = sit_to_stand(&mut Off, 1).summary();
-    let transparent = sit_to_stand(&mut ZeroTorque::default(), 1).summary();
+    let unassisted = RunSeries::from(sit_to_stand(&mut Off, 1)).summary();
+    let transparent = RunSeries::from(sit_to_stand(&mut ZeroTorque::default(), 1)).summary();
     let assisted = sit_to_stand(
         &mut TeleImpedance::new(TeleImpedanceSettings::default()).unwrap(),
         1,
     );
-    let s = assisted.summary();
+    let s = RunSeries::from(assisted.clone()).summary();
     println!("off:            {unassisted:?}");
     println!("zero torque:    {transparent:?}");
     println!("tele-impedance: {s:?}");
@@ -197,9 +198,15 @@ fn tele_impedance_carries_part_of_the_sit_to_stand_torque() {
 fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_of_share() {
     use emgpipe_replay::study::{plan_and_run, ReplayConfig};
     let config = ReplayConfig::default();
-    let runs = plan_and_run(&config, &[], &|_| {}).unwrap();
-    assert_eq!(runs.len(), emgpipe_replay::run_count(&config, 0));
-    let again = plan_and_run(&config, &[], &|_| {}).unwrap();
+    let total = std::sync::atomic::AtomicUsize::new(0);
+    let runs = plan_and_run(&config, &[], &|_, n| {
+        total.store(n, std::sync::atomic::Ordering::Relaxed)
+    })
+    .unwrap();
+    assert_eq!(runs.len(), total.into_inner(), "progress counts every run");
+    // 3 K_max × 4 controllers + 2 VSwing models × (unassisted + OFAC).
+    assert_eq!(runs.len(), 16);
+    let again = plan_and_run(&config, &[], &|_, _| {}).unwrap();
     assert_eq!(runs, again, "same configuration, same runs");
     let find = |controller: &str, kmax: f64| {
         runs.iter()

@@ -7,15 +7,6 @@ use emgpipe_io::columns::{f64_values, read_table, str_values};
 use emgpipe_io::{write_parquet, Provenance, TableBuilder};
 use emgpipe_replay::{replay_dataset, ReplayConfig};
 
-const MUSCLES: [&str; 6] = [
-    "rectus_femoris",
-    "vastus_medialis",
-    "vastus_lateralis",
-    "biceps_femoris",
-    "semimembranosus",
-    "semitendinosus",
-];
-
 fn write_series(root: &Path, subject: &str, trial: &str, torque: Vec<Option<f64>>) {
     let n = torque.len();
     let time: Vec<f64> = (0..n).map(|k| k as f64 * 1e-3).collect();
@@ -30,8 +21,8 @@ fn write_series(root: &Path, subject: &str, trial: &str, torque: Vec<Option<f64>
         .opt_f64("model_torque_nm", torque)
         .opt_f64("nominal_model_torque_nm", vec![None; n])
         .opt_f64("stiffness_trend_index_nm", sti);
-    for m in MUSCLES {
-        b = b.opt_f64(&format!("emg_{m}"), vec![Some(0.1); n]);
+    for m in emgpipe_model::Muscle::ALL {
+        b = b.opt_f64(&format!("emg_{}", m.name()), vec![Some(0.1); n]);
     }
     let path = root
         .join("validate/series")

@@ -14,7 +14,6 @@
 //! 0.04256323472850678 8.93651105260181 0.42030432564978515
 //! ```
 
-use emgpipe_replay::observer::HighGainObserver;
 use emgpipe_replay::ofac::{replay_vswing, Harmonic, Ofac, VSwingModel, VelocitySource};
 use emgpipe_replay::vswing::{is_stable, VSwing, VSwingParameters};
 
@@ -215,6 +214,9 @@ fn ofac_lowers_the_required_knee_torque_on_the_vswing_harmonic() {
 }
 
 #[test]
-fn the_observer_gains_are_validated_through_the_study_config() {
-    assert!(HighGainObserver::default().with_epsilon(-1.0).is_err());
+fn bad_observer_gains_in_the_study_config_are_refused() {
+    let mut config = emgpipe_replay::ReplayConfig::default();
+    config.vswing.observer_epsilon = -1.0;
+    let error = emgpipe_replay::plan_and_run(&config, &[], &|_, _| {}).unwrap_err();
+    assert!(error.contains("ε must be positive"), "{error}");
 }

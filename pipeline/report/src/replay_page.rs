@@ -87,19 +87,18 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
     let sts = find("sit_to_stand", "tele_impedance", &|i| kmax[i] == 60.0)
         .or_else(|| find("sit_to_stand", "tele_impedance", &|_| true));
     if let Some(i) = sts {
-        let key = |c: &str| {
-            find("sit_to_stand", c, &|j| {
-                kmax[j] == kmax[i]
-                    && run_id[j].ends_with(&run_id[i][run_id[i].rfind("__").unwrap_or(0)..])
+        // The baselines of the same parameter set: run ids end in the same parameter tag.
+        let tag = &run_id[i][run_id[i].rfind("__").unwrap_or(0)..];
+        let baseline = |controller_prefix: &str| {
+            (0..run_id.len()).find(|&j| {
+                study[j] == "sit_to_stand"
+                    && controller[j].starts_with(controller_prefix)
+                    && run_id[j].ends_with(tag)
             })
         };
-        if let (Some(ti), Some(off)) = (Series::read(&replay, &run_id[i]), key("off")) {
+        if let (Some(ti), Some(off)) = (Series::read(&replay, &run_id[i]), baseline("off")) {
             let off_series = Series::read(&replay, &run_id[off]);
-            let amp = (0..run_id.len()).find(|&j| {
-                study[j] == "sit_to_stand"
-                    && controller[j].starts_with("torque_amplification")
-                    && kmax[j] == kmax[i]
-            });
+            let amp = baseline("torque_amplification");
             let amp_series = amp.and_then(|j| Series::read(&replay, &run_id[j]));
             let mut torque = vec![
                 ti.line(
