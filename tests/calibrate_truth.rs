@@ -1,5 +1,7 @@
-//! Calibration on a synthetic subject: from nominal it recovers the parameters that the data
-//! determine, and on conditioned data it fits down to the noise floor.
+//! Calibration on a synthetic subject: on conditioned data it fits down to the noise floor; on
+//! the generator's noise-free torque it gets within 1 % (median) of the truth from nominal;
+//! with white noise of known σ added, every parameter it reports as identifiable lies within
+//! four of its reported standard errors of the truth, and jointly within the χ² 99.9 % bound.
 
 mod common;
 use common::*;
@@ -214,19 +216,142 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
         "only {} parameters identifiable",
         errors.len()
     );
+    // Truth is drawn within ±8 % of nominal. Measured on seed 5: median 0.6 %, worst 2.5 %
+    // (semimembranosus ψo), not solver slack: tightening every tolerance to 1e-14 ends at the
+    // same point, a local minimum (cost 0.04 N²·m², RMSE 0.0024 N·m against 2.9 N·m at
+    // nominal) where the weakly determined rectus femoris and vastus lateralis pennations sit
+    // on their upper bounds and the neighbours absorb the difference (the barrier on the path
+    // to the truth is asserted above; 8 starts find basins at 0.04 and 2.6 N²·m², none the
+    // truth's 0). So noise-free data give no principled per-parameter tolerance: the worst
+    // error is whatever the neighbouring basin's offset is. What is asserted here is the
+    // median and that nine in ten identifiable parameters end closer to the truth than the
+    // start; the principled check of the estimates is part 3.
     assert!(median < 0.01, "median identifiable error {median}");
-    assert!(worst < WORST_TOLERANCE, "worst identifiable error {worst}");
     assert!(closer_than_nominal * 10 >= errors.len() * 9);
+
+    // 3. The principled recovery check: the same model torque plus white noise of known σ.
+    // Nonlinear least squares is then asymptotically unbiased with covariance σ²·(JᵀJ)⁻¹
+    // (Seber & Wild 2003, §2.1), which is what the fit reports as standard errors: a fit in
+    // the truth's basin has every identifiable parameter within a few standard errors of the
+    // truth, and their joint Mahalanobis distance follows χ² with as many degrees of freedom
+    // as there are parameters. A fit in another basin (like the noise-free end point above)
+    // fails this unless that basin's offset is inside the noise's own uncertainty.
+    // 0.1 N·m, 0.5 % of the torque's RMS: a good dynamometer. At 1 N·m only two parameters
+    // remain identifiable (measured): the finding of part 2 that the data pin down few of
+    // the 42 gets sharper with noise.
+    let sigma_nm = 0.1;
+    let mut noisy = clean.clone();
+    let mut state = 0x2015_u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    for tau in noisy.measured_torque_nm.iter_mut() {
+        // Box–Muller.
+        let (a, b) = (uniform(), uniform());
+        *tau += sigma_nm * (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos();
+    }
+    let fit = calibrate_subject("S01", vec![], &noisy, &clean_layout, &config).unwrap();
+    println!(
+        "noisy data (σ = {sigma_nm} N·m, {} samples): RMSE {:.4} N·m, lag-1 autocorrelation {:.3}",
+        noisy.measured_torque_nm.len(),
+        fit.rmse_nm,
+        fit.uncertainty.lag1_autocorrelation
+    );
+    // Positions among the free parameters (the order of the fit's covariance).
+    let identifiable: Vec<usize> = fit
+        .parameters
+        .iter()
+        .filter(|p| p.free)
+        .enumerate()
+        .filter(|(_, p)| p.identifiable)
+        .map(|(c, _)| c)
+        .collect();
+    let fitted_values: HashMap<(Muscle, usize), f64> = fit
+        .parameters
+        .iter()
+        .map(|p| ((p.muscle, p.index), p.fitted))
+        .collect();
+    let (worst_z, mahalanobis, chi2_999) =
+        consistency(&fit, &identifiable, &truth, &fitted_values, true);
+    let k = identifiable.len();
+    println!(
+        "{k} identifiable: worst |error| {worst_z:.2} standard errors; Mahalanobis² {mahalanobis:.1} (χ²({k}) 99.9 % = {chi2_999:.1})"
+    );
+    assert!(
+        k >= 10,
+        "only {k} parameters identifiable at σ = {sigma_nm} (measured 13)"
+    );
+    // 4 standard errors: a false alarm for one of ~13 normal errors has probability ~0.1 %.
+    assert!(
+        worst_z < 4.0,
+        "an identifiable parameter is {worst_z:.2} standard errors off"
+    );
+    assert!(
+        mahalanobis < chi2_999,
+        "jointly {mahalanobis:.1} > χ² 99.9 % {chi2_999:.1}: the fit is not in the truth's basin"
+    );
+    // The check has teeth: the nominal values (the start, 0–8 % off) fail it.
+    let nominal_values: HashMap<(Muscle, usize), f64> = fit
+        .parameters
+        .iter()
+        .map(|p| ((p.muscle, p.index), p.nominal))
+        .collect();
+    let (nominal_z, nominal_mahalanobis, _) =
+        consistency(&fit, &identifiable, &truth, &nominal_values, false);
+    println!("nominal values: worst {nominal_z:.1} standard errors, Mahalanobis² {nominal_mahalanobis:.0}");
+    assert!(nominal_z > 4.0 && nominal_mahalanobis > chi2_999);
+    // The noise floor: the fit explains the data down to the added noise.
+    assert!(fit.rmse_nm < sigma_nm * 1.01, "{}", fit.rmse_nm);
 }
 
-/// Truth is drawn within ±8 % of nominal. Measured on seed 5: median 0.6 %, worst 2.5 %
-/// (semimembranosus ψo). The worst case is not solver slack: tightening every tolerance to
-/// 1e-14 ends at the same point, a local minimum (cost 0.04 N²·m², RMSE 0.0024 N·m against
-/// 2.9 N·m at nominal) where the weakly determined rectus femoris and vastus lateralis
-/// pennations sit on their upper bounds and the neighbours absorb the difference; the cost on
-/// the straight path to the truth rises to 0.071 before falling to 0 (asserted above). An
-/// earlier bound of 0.8 %, written before measuring, failed there; 3 % is a third of the spread
-/// and is NOT a principled bound: with 8 starts instead of 3 a neighbouring minimum (cost
-/// 0.0397) puts the worst identifiable error at 3.3 % (session 4). The noise-free problem has
-/// several basins (0.04 and 2.6 N²·m² among 8 starts, none reached the truth's 0).
-const WORST_TOLERANCE: f64 = 0.03;
+/// How far `values` are from the truth in the fit's own uncertainty, over the identifiable
+/// free parameters: the largest |error| / standard error, the Mahalanobis distance² of the
+/// normalized errors under the fit's covariance (correlation × standard errors), and the χ²
+/// 99.9 % quantile for that many degrees of freedom (Wilson–Hilferty, z = 3.090).
+fn consistency(
+    fit: &emgpipe_calibrate::fit::SubjectCalibration,
+    identifiable: &[usize],
+    truth: &Values,
+    values: &HashMap<(Muscle, usize), f64>,
+    print: bool,
+) -> (f64, f64, f64) {
+    let free: Vec<&emgpipe_calibrate::fit::ParameterEstimate> =
+        fit.parameters.iter().filter(|p| p.free).collect();
+    let mut worst: f64 = 0.0;
+    let mut normalized_error = Vec::new();
+    let mut se = Vec::new();
+    for &c in identifiable {
+        let p = free[c];
+        let t = truth[&key(p.muscle, p.index)];
+        let v = values[&(p.muscle, p.index)];
+        let z = (v - t) / p.standard_error.expect("free parameters have one");
+        if print {
+            println!(
+                "  {:>16} {:>26}: error {:+.3} %, {z:+.2} standard errors",
+                p.muscle.name(),
+                PARAMETER_NAMES[p.index],
+                100.0 * (v / t - 1.0)
+            );
+        }
+        worst = worst.max(z.abs());
+        normalized_error.push((v - t) / p.nominal);
+        se.push(fit.uncertainty.normalized_standard_error[c]);
+    }
+    let k = identifiable.len();
+    let covariance = nalgebra::DMatrix::from_fn(k, k, |i, j| {
+        fit.uncertainty.correlation[(identifiable[i], identifiable[j])] * se[i] * se[j]
+    });
+    let e = DVector::from_column_slice(&normalized_error);
+    let inverse = covariance.try_inverse().expect("positive definite");
+    let mahalanobis = (e.transpose() * inverse * &e)[0];
+    let dof = k as f64;
+    let h = 2.0 / (9.0 * dof);
+    (
+        worst,
+        mahalanobis,
+        dof * (1.0 - h + 3.090 * h.sqrt()).powi(3),
+    )
+}

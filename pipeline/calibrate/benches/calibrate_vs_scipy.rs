@@ -164,7 +164,10 @@ fn main() {
             (
                 result.state.get_best_cost(),
                 result.state.get_iter(),
-                result.solver.cost_evaluations(),
+                (
+                    result.solver.cost_evaluations(),
+                    result.solver.jacobian_evaluations(),
+                ),
                 elapsed,
                 reason,
             )
@@ -176,11 +179,16 @@ fn main() {
     );
     let (cost_all, iterations, evaluations, time_all, reason) = run(cores);
     println!(
-        "emgpipe trf ({cores} threads): cost {cost_all:.10e}, {iterations} iterations, {evaluations} cost evaluations, {time_all:.3} s ({reason:?})"
+        "emgpipe trf ({cores} threads): cost {cost_all:.10e}, {iterations} iterations, {} cost evaluations, {} Jacobians (at every trial point), {time_all:.3} s ({reason:?})",
+        evaluations.0, evaluations.1
     );
     let (cost_one, _, _, time_one, _) = run(1);
     println!("emgpipe trf (1 thread):  cost {cost_one:.10e}, {time_one:.3} s");
 
+    if std::env::var("EMGPIPE_BENCH_PEER").as_deref() == Ok("0") {
+        println!("scipy peer not run (EMGPIPE_BENCH_PEER=0)");
+        return;
+    }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/calibrate_scipy.py");
     let output = Command::new("python3")
         .arg(&script)

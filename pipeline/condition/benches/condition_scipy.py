@@ -5,7 +5,7 @@
 Reads channels x samples little-endian doubles, runs per channel: mean removal, 4th-order
 20-450 Hz Butterworth band-pass (sosfiltfilt, odd padding), full-wave rectification, 4th-order
 6 Hz low-pass (sosfiltfilt, even padding); writes the envelopes and prints
-`scipy_seconds <s>` (chain only, not I/O) and the versions.
+`scipy_seconds <s>` (chain only, not I/O; best of three runs) and the versions.
 """
 import sys
 import time
@@ -18,12 +18,16 @@ path, channels, samples, fs, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3
 x = np.fromfile(path, dtype="<f8").reshape(channels, samples)
 band = signal.butter(4, [20.0, 450.0], btype="bandpass", output="sos", fs=fs)
 low = signal.butter(4, 6.0, btype="lowpass", output="sos", fs=fs)
-start = time.perf_counter()
-env = np.empty_like(x)
-for c in range(channels):
-    y = signal.sosfiltfilt(band, x[c] - x[c].mean())
-    env[c] = signal.sosfiltfilt(low, np.abs(y), padtype="even")
-elapsed = time.perf_counter() - start
+best = float("inf")
+# Best of three, as the Rust side times itself.
+for _ in range(3):
+    start = time.perf_counter()
+    env = np.empty_like(x)
+    for c in range(channels):
+        y = signal.sosfiltfilt(band, x[c] - x[c].mean())
+        env[c] = signal.sosfiltfilt(low, np.abs(y), padtype="even")
+    best = min(best, time.perf_counter() - start)
+elapsed = best
 env.astype("<f8").tofile(out)
 print(f"scipy {scipy.__version__}, numpy {np.__version__}")
 print(f"scipy_seconds {elapsed:.4f}")

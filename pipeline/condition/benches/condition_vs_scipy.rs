@@ -5,8 +5,9 @@
 //! emgpipe runs it one channel at a time on one thread (the scalar path), then with the
 //! channels in SIMD lanes (`EmgChain::envelopes`: up to eight channels per instruction) on one
 //! thread, and two such trials on one thread and on all threads (trials in parallel, rayon, as
-//! the pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain. The lane and scalar outputs must be bit-identical and scipy's must agree
-//! to 1e-9 of the envelope's scale before the ratios are printed.
+//! the pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain. The lane and scalar outputs must agree to 1e-12 of the envelope's peak (they differ by rounding
+//! only: the lane path runs long segments in cache-sized blocks, `filter::stream`) and scipy's to
+//! 1e-9 before the ratios are printed.
 //!
 //! ```sh
 //! cargo bench -p emgpipe-condition --bench condition_vs_scipy
@@ -42,6 +43,17 @@ fn synthetic_emg(samples: usize) -> Vec<Vec<f64>> {
                 .collect()
         })
         .collect()
+}
+
+/// max |a − b| over all channels, relative to the largest |b|.
+fn max_difference(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    let scale = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = a
+        .iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    worst / scale
 }
 
 fn main() {
@@ -104,9 +116,12 @@ fn main() {
             })
         })
     };
+    // Segments longer than a block run blocked (filter::stream): equal to the scalar path to
+    // rounding (the 6 Hz filter's rounding noise, ~1e-13 of the peak), not bit for bit.
+    let lane_vs_scalar = max_difference(&envelopes, &scalar_out);
     assert!(
-        envelopes == scalar_out,
-        "lane-parallel and scalar envelopes differ"
+        lane_vs_scalar <= 1e-12,
+        "lane-parallel and scalar envelopes differ by {lane_vs_scalar:e} of the peak"
     );
     // Cores: the pipeline runs trials in parallel (a trial's channels already share one core's
     // lanes), so scaling is measured on two trials of these six channels.
@@ -130,10 +145,11 @@ fn main() {
     let (two_trials_one, _) = trials(1);
     let (two_trials_all, all_out) = trials(threads);
     assert!(
-        all_out[..CHANNELS] == scalar_out[..],
-        "parallel envelopes differ"
+        all_out[..CHANNELS] == envelopes[..],
+        "parallel envelopes differ from one thread's"
     );
     let all = two_trials_all / 2.0;
+    println!("lanes vs scalar: max difference {lane_vs_scalar:.2e} of the envelope's peak");
     println!(
         "emgpipe, scalar, 1 thread: {scalar:7.3} s  {:6.1} M samples/s",
         total / scalar / 1e6

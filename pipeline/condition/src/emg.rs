@@ -3,7 +3,8 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::lanes::{sosfiltfilt_lanes_within, Lane, LANES};
+use crate::filter::lanes::{Lane, LANES};
+use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 
 /// The designed filters of a chain at one sample rate.
@@ -16,6 +17,8 @@ pub struct EmgChain {
     remove_dc: bool,
     envelope_padding: PadType,
     clamp_at_zero: bool,
+    /// [`warm_up_samples`] of the band-pass, each notch and the envelope filter.
+    warm_ups: Vec<usize>,
 }
 
 impl EmgChain {
@@ -48,7 +51,13 @@ impl EmgChain {
             ),
             Envelope::MovingRms { window_samples } => (None, Some(window_samples.max(1))),
         };
+        let warm_ups = std::iter::once(&band_pass)
+            .chain(&notch.iter().map(|s| vec![*s]).collect::<Vec<_>>())
+            .chain(&envelope)
+            .map(warm_up_samples)
+            .collect();
         Ok(Self {
+            warm_ups,
             band_pass,
             notch,
             envelope,
@@ -63,7 +72,8 @@ impl EmgChain {
     pub fn envelope(&self, raw: &[f64]) -> Result<Vec<f64>, FilterError> {
         let mut x = raw.to_vec();
         if self.remove_dc && !x.is_empty() {
-            let mean = x.iter().sum::<f64>() / x.len() as f64;
+            // Summed in sample order from +0 (the lane path sums the same way).
+            let mean = x.iter().fold(0.0, |acc, v| acc + v) / x.len() as f64;
             x.iter_mut().for_each(|v| *v -= mean);
         }
         let mut work = Vec::new();
@@ -125,86 +135,78 @@ impl EmgChain {
             .collect()
     }
 
-    /// Two to eight segments of one length through the chain in lanes; spare lanes repeat the
-    /// first segment and are dropped.
+    /// Two to eight segments of one length through the chain in lanes; spare lanes carry zeros
+    /// and are dropped.
     fn envelope_lanes(&self, segments: &[&[f64]]) -> Result<Vec<Vec<f64>>, FilterError> {
-        thread_local! {
-            // The interleaved signal with its margins, kept per thread: fresh buffers of tens
-            // of megabytes cost more in page faults than the filtering.
-            static SCRATCH: std::cell::RefCell<Vec<Lane>> = const { std::cell::RefCell::new(Vec::new()) };
-        }
-        SCRATCH.with(|cell| self.envelope_lanes_in(segments, &mut cell.borrow_mut()))
-    }
-
-    fn envelope_lanes_in(
-        &self,
-        segments: &[&[f64]],
-        x: &mut Vec<Lane>,
-    ) -> Result<Vec<Vec<f64>>, FilterError> {
         let n = segments[0].len();
-        let lanes: [&[f64]; LANES] =
-            std::array::from_fn(|l| &segments[l.min(segments.len() - 1)][..n]);
-        // Each lane's mean summed in sample order, as the scalar path sums.
-        let mean: Lane = std::array::from_fn(|l| {
-            if self.remove_dc && n > 0 {
-                lanes[l].iter().sum::<f64>() / n as f64
-            } else {
-                0.0
-            }
-        });
-        // One buffer with margins for the longest padding: every filter pads, filters and
-        // leaves its output in place, so the chain sweeps the data six times (interleave, two
-        // filters × two passes, de-interleave) with the rectification fused into a backward pass.
-        let notch_sections: Vec<Sos> = self.notch.iter().map(|s| vec![*s]).collect();
-        let margin = std::iter::once(&self.band_pass)
-            .chain(&notch_sections)
-            .chain(&self.envelope)
-            .map(crate::filter::sosfiltfilt_padlen)
-            .max()
-            .unwrap_or(0);
-        x.clear();
-        x.resize(margin, [0.0; LANES]);
-        x.extend((0..n).map(|k| -> Lane {
-            std::array::from_fn(|l| {
-                if self.remove_dc {
-                    lanes[l][k] - mean[l]
-                } else {
-                    lanes[l][k]
+        let real = segments.len();
+        let lanes: Vec<&[f64]> = segments.iter().map(|s| &s[..n]).collect();
+        // Each lane's mean summed in sample order, as the scalar path sums, the lanes side by
+        // side (eight independent chains instead of one after another).
+        let mut sum: Lane = [0.0; LANES];
+        if self.remove_dc {
+            let padded: [&[f64]; LANES] = std::array::from_fn(|l| lanes[l.min(real - 1)]);
+            for b in (0..n).step_by(4096) {
+                let e = (b + 4096).min(n);
+                let block: [&[f64]; LANES] = std::array::from_fn(|l| &padded[l][b..e]);
+                for k in 0..e - b {
+                    for (acc, column) in sum.iter_mut().zip(&block) {
+                        *acc += column[k];
+                    }
                 }
-            })
-        }));
-        x.resize(n + 2 * margin, [0.0; LANES]);
-        let last_notch = notch_sections.len();
-        sosfiltfilt_lanes_within(
-            &self.band_pass,
-            x,
-            margin,
-            n,
-            None,
-            PadType::Odd,
-            last_notch == 0,
-        )?;
-        for (k, section) in notch_sections.iter().enumerate() {
-            sosfiltfilt_lanes_within(
-                section,
-                x,
-                margin,
-                n,
-                None,
-                PadType::Odd,
-                k + 1 == last_notch,
-            )?;
-        }
-        if let Some(sos) = &self.envelope {
-            sosfiltfilt_lanes_within(sos, x, margin, n, None, self.envelope_padding, false)?;
-        }
-        let x = &x[margin..margin + n];
-        let mut out: Vec<Vec<f64>> = (0..segments.len()).map(|_| Vec::with_capacity(n)).collect();
-        for v in x.iter() {
-            for (l, o) in out.iter_mut().enumerate() {
-                o.push(v[l]);
             }
         }
+        let mean: Lane = std::array::from_fn(|l| if l < real { sum[l] / n as f64 } else { 0.0 });
+        // The filters in order, in cache-sized blocks (filter::stream): interleaving with the
+        // mean removal feeds the first forward pass, the rectification follows the last
+        // pre-envelope filter and de-interleaving takes the last filter's output, so the signal
+        // passes through memory once.
+        let notches: Vec<Sos> = self.notch.iter().map(|s| vec![*s]).collect();
+        let mut stages: Vec<ZeroPhaseStage> = std::iter::once(&self.band_pass)
+            .chain(&notches)
+            .map(|sos| ZeroPhaseStage {
+                sos,
+                padtype: PadType::Odd,
+                rectify: false,
+                warm_up: 0,
+            })
+            .collect();
+        let rectified = stages.len() - 1;
+        stages[rectified].rectify = true;
+        if let Some(sos) = &self.envelope {
+            stages.push(ZeroPhaseStage {
+                sos,
+                padtype: self.envelope_padding,
+                rectify: false,
+                warm_up: 0,
+            });
+        }
+        for (stage, warm_up) in stages.iter_mut().zip(&self.warm_ups) {
+            stage.warm_up = *warm_up;
+        }
+        // Spare lanes read zeros (which filter to exact zeros) and are dropped; without DC
+        // removal the mean is +0, and x − 0 is x.
+        let zeros = vec![0.0; crate::filter::stream::BLOCK.min(n)];
+        let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
+            let len = range.len();
+            let columns: [&[f64]; LANES] = std::array::from_fn(|l| match lanes.get(l) {
+                Some(lane) => &lane[range.clone()],
+                None => &zeros[..len],
+            });
+            buffer.extend(
+                (0..len).map(|k| -> Lane { std::array::from_fn(|l| columns[l][k] - mean[l]) }),
+            );
+        };
+        let mut out: Vec<Vec<f64>> = (0..real).map(|_| Vec::with_capacity(n)).collect();
+        let mut drain = |_: usize, block: &[Lane]| {
+            // In L1-sized pieces, each read once per channel while it is still there.
+            for piece in block.chunks(256) {
+                for (l, o) in out.iter_mut().enumerate() {
+                    o.extend(piece.iter().map(|v| v[l]));
+                }
+            }
+        };
+        ZeroPhaseChain::new(&stages).run(n, &mut fill, &mut drain)?;
         for y in out.iter_mut() {
             if let Some(window) = self.moving_rms {
                 *y = moving_rms(y, window);

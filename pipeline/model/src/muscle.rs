@@ -445,6 +445,9 @@ impl GradientConstants {
 }
 
 /// [`rigid_tendon_flexion_torque_gradient`] with its parameter-only parts precomputed.
+/// Always inlined, so a caller compiled for wider vectors (the calibration's Jacobian loop)
+/// gets this body compiled for them too.
+#[inline(always)]
 pub fn rigid_tendon_flexion_torque_gradient_with(
     parameters: &[f64; 7],
     constants: &GradientConstants,
@@ -471,7 +474,8 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
         let denominator = constants.exp_m1_shape;
         let numerator = (shape * u).exp_m1();
         let a = numerator / denominator;
-        let da = (u * (shape * u).exp() * denominator - numerator * constants.exp_shape)
+        // e^(A·u) as expm1 + 1: one transcendental fewer per sample, for a derivative only.
+        let da = (u * (numerator + 1.0) * denominator - numerator * constants.exp_shape)
             / (denominator * denominator);
         (a, da)
     };
@@ -495,11 +499,15 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
     d_width[LO] = sin_psi;
     d_width[PSI] = optimal_length * cos_psi;
     let fiber = (along * along + width * width).sqrt();
+    // The derivative lanes multiply by reciprocals: a division costs several multiplies, and
+    // most lanes are structural zeros the compiler cannot drop (0/x is not always 0).
+    let inverse_fiber = 1.0 / fiber;
     let d_fiber: [f64; 7] =
-        std::array::from_fn(|k| (along * d_along[k] + width * d_width[k]) / fiber);
+        std::array::from_fn(|k| (along * d_along[k] + width * d_width[k]) * inverse_fiber);
     let cos_pennation = along / fiber;
+    let inverse_fiber_squared = inverse_fiber * inverse_fiber;
     let d_cos: [f64; 7] =
-        std::array::from_fn(|k| (d_along[k] * fiber - along * d_fiber[k]) / (fiber * fiber));
+        std::array::from_fn(|k| (d_along[k] * fiber - along * d_fiber[k]) * inverse_fiber_squared);
     let gamma = options.optimal_length_activation_gain;
     let stretch = (-activation + 1.0) * gamma + 1.0;
     let optimal_now = optimal_length * stretch;
@@ -507,8 +515,9 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
     d_optimal_now[LO] = stretch;
     d_optimal_now[SHAPE] = -optimal_length * gamma * d_activation;
     let normalized_length = fiber / optimal_now;
+    let inverse_optimal_squared = 1.0 / (optimal_now * optimal_now);
     let d_length: [f64; 7] = std::array::from_fn(|k| {
-        (d_fiber[k] * optimal_now - fiber * d_optimal_now[k]) / (optimal_now * optimal_now)
+        (d_fiber[k] * optimal_now - fiber * d_optimal_now[k]) * inverse_optimal_squared
     });
     let c = &options.curves;
     let (normalized_velocity, d_velocity) = if options.use_force_velocity {
@@ -533,9 +542,10 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
         let k = c.passive_shape_factor;
         let e = c.passive_strain_at_max_force;
         let x = (normalized_length - 1.0) * k / e;
+        let grown = x.exp_m1();
         (
-            x.exp_m1() / constants.exp_m1_passive_shape,
-            x.exp() * k / e / constants.exp_m1_passive_shape,
+            grown / constants.exp_m1_passive_shape,
+            (grown + 1.0) * k / e / constants.exp_m1_passive_shape,
         )
     };
     let (bounded, d_bounded) = if activation < 0.0 {
@@ -554,12 +564,13 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
             (0.0, [0.0; 7])
         } else {
             let (num, den) = (cc + v, cc - v / af);
+            let (inverse_den_squared, inverse_af) = (1.0 / (den * den), 1.0 / af);
             (
                 num / den,
                 std::array::from_fn(|k| {
                     let dn = d_cc[k] + d_velocity[k];
-                    let dd = d_cc[k] - d_velocity[k] / af;
-                    (dn * den - num * dd) / (den * den)
+                    let dd = d_cc[k] - d_velocity[k] * inverse_af;
+                    (dn * den - num * dd) * inverse_den_squared
                 }),
             )
         }
@@ -568,13 +579,14 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
         let slope = (2.0 + 2.0 / af) / (f_len - 1.0);
         let kk = v * slope;
         let (num, den) = (cc + kk * f_len, cc + kk);
+        let inverse_den_squared = 1.0 / (den * den);
         (
             num / den,
             std::array::from_fn(|k| {
                 let dk = d_velocity[k] * slope;
                 let dn = d_cc[k] + dk * f_len;
                 let dd = d_cc[k] + dk;
-                (dn * den - num * dd) / (den * den)
+                (dn * den - num * dd) * inverse_den_squared
             }),
         )
     };

@@ -86,6 +86,8 @@ pub struct TrustRegionReflective {
     step_tolerance: f64,
     gradient_tolerance: f64,
     jacobian_scaling: bool,
+    jacobian_at_trial_points: bool,
+    jacobian_evaluations: u64,
     initial_radius: Option<f64>,
     max_evaluations: u64,
     radius: f64,
@@ -128,6 +130,8 @@ impl TrustRegionReflective {
             step_tolerance: 1e-8,
             gradient_tolerance: 1e-8,
             jacobian_scaling: true,
+            jacobian_at_trial_points: true,
+            jacobian_evaluations: 0,
             initial_radius: None,
             max_evaluations: 100 * (n as u64 + 1),
             radius: 0.0,
@@ -175,6 +179,17 @@ impl TrustRegionReflective {
         self
     }
 
+    /// Evaluate the Jacobian (with the cost) at every trial point instead of the cost alone
+    /// and the Jacobian only at accepted ones (scipy's order). Default on: most steps are
+    /// accepted (35 of 38 on the calibration benchmark) and the model evaluation the two
+    /// share is most of a Jacobian's work, so a separate cost pass is nearly all waste; a
+    /// rejected step costs a Jacobian instead. Same iterates either way, up to the rounding of
+    /// the cost's sum (the Jacobian pass sums (√w·r)², the cost pass w·r²).
+    pub fn with_jacobian_at_trial_points(mut self, on: bool) -> Self {
+        self.jacobian_at_trial_points = on;
+        self
+    }
+
     /// The first trust-region radius in scaled variables (default: scipy's `‖x₀ ∘ s⁻¹ / √v‖`).
     pub fn with_initial_radius(mut self, radius: f64) -> Result<Self, Error> {
         if !(radius.is_finite() && radius > 0.0) {
@@ -203,6 +218,11 @@ impl TrustRegionReflective {
     /// The normal equations at the last accepted point (for standard errors).
     pub fn final_equations(&self) -> Option<&NormalEquations> {
         self.equations.as_ref()
+    }
+
+    /// Jacobian (normal-equation) evaluations so far.
+    pub fn jacobian_evaluations(&self) -> u64 {
+        self.jacobian_evaluations
     }
 
     pub fn cost_evaluations(&self) -> u64 {
@@ -385,6 +405,7 @@ impl<O: BoundedLeastSquares> Solver<O, TrfState> for TrustRegionReflective {
         let x = strictly_feasible(&x0, &self.lower, &self.upper);
         let equations = problem.problem("normal_equations", |p| p.normal_equations(&x))?;
         self.evaluations = 1;
+        self.jacobian_evaluations = 1;
         if !equations.cost.is_finite() {
             return Err(invalid(format!(
                 "the cost at the starting point is {}",
@@ -469,7 +490,7 @@ impl<O: BoundedLeastSquares> Solver<O, TrfState> for TrustRegionReflective {
         let decomposed = Decomposed::new(&b);
         let theta = (1.0 - gradient_norm).max(0.995);
 
-        let mut accepted: Option<DVector<f64>> = None;
+        let mut accepted: Option<(DVector<f64>, Option<NormalEquations>)> = None;
         let mut last_step_norm = 0.0;
         loop {
             if self.evaluations >= self.max_evaluations {
@@ -496,7 +517,14 @@ impl<O: BoundedLeastSquares> Solver<O, TrfState> for TrustRegionReflective {
             };
             let (step, step_hat, predicted) = model.select(p_hat);
             let x_new = strictly_feasible(&(&x + &step), &self.lower, &self.upper);
-            let cost_new = problem.problem("cost", |p| p.cost(&x_new))?;
+            let (cost_new, equations_new) = if self.jacobian_at_trial_points {
+                let equations =
+                    problem.problem("normal_equations", |p| p.normal_equations(&x_new))?;
+                self.jacobian_evaluations += 1;
+                (equations.cost, Some(equations))
+            } else {
+                (problem.problem("cost", |p| p.cost(&x_new))?, None)
+            };
             self.evaluations += 1;
             let step_hat_norm = step_hat.norm();
             if !cost_new.is_finite() {
@@ -531,21 +559,26 @@ impl<O: BoundedLeastSquares> Solver<O, TrfState> for TrustRegionReflective {
                     .into(),
                 );
                 if actual > 0.0 {
-                    accepted = Some(x_new);
+                    accepted = Some((x_new, equations_new));
                 }
                 break;
             }
             self.radius = radius_new;
             if actual > 0.0 {
-                accepted = Some(x_new);
+                accepted = Some((x_new, equations_new));
                 break;
             }
         }
 
         let x = match accepted {
-            Some(x_new) => {
-                let equations =
-                    problem.problem("normal_equations", |p| p.normal_equations(&x_new))?;
+            Some((x_new, known)) => {
+                let equations = match known {
+                    Some(equations) => equations,
+                    None => {
+                        self.jacobian_evaluations += 1;
+                        problem.problem("normal_equations", |p| p.normal_equations(&x_new))?
+                    }
+                };
                 self.update_scale(&equations.gram);
                 self.equations = Some(equations);
                 x_new

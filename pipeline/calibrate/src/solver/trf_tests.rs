@@ -221,3 +221,36 @@ fn evaluation_budget_is_a_termination_reason() {
     );
     assert!(solver.cost_evaluations() <= 3);
 }
+
+#[test]
+fn jacobians_at_trial_points_leave_the_iterates_unchanged() {
+    // r(x) = atan x from x = 2: the Gauss–Newton step −atan(x)·(1 + x²) overshoots to
+    // x ≈ −3.5, so with a wide first trust region the first trial is rejected. The Dense
+    // problem's cost and normal equations round identically, so both orders of evaluation
+    // must walk the same path; the speculative one spends a Jacobian per rejected step and
+    // saves the separate cost pass of every accepted one.
+    let inf = f64::INFINITY;
+    let atan = || -> Dense {
+        DenseProblem {
+            residuals: |x| v(&[x[0].atan()]),
+            jacobian: |x| DMatrix::from_element(1, 1, 1.0 / (1.0 + x[0] * x[0])),
+        }
+    };
+    let make = |speculative: bool| {
+        TrustRegionReflective::new(v(&[-inf]), v(&[inf]))
+            .unwrap()
+            .with_initial_radius(1e3)
+            .unwrap()
+            .with_jacobian_at_trial_points(speculative)
+    };
+    let (x_scipy_order, cost_a, _, a) = solve(atan(), make(false), &[2.0]);
+    let (x_speculative, cost_b, _, b) = solve(atan(), make(true), &[2.0]);
+    assert!(x_speculative[0].abs() < 1e-6, "{x_speculative}");
+    assert_eq!(x_scipy_order, x_speculative);
+    assert_eq!(cost_a, cost_b);
+    assert_eq!(a.trace(), b.trace());
+    assert_eq!(a.cost_evaluations(), b.cost_evaluations());
+    let rejected = a.cost_evaluations() - a.jacobian_evaluations();
+    assert!(rejected > 0, "the path should include a rejected step");
+    assert_eq!(b.jacobian_evaluations(), b.cost_evaluations());
+}

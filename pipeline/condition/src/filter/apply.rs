@@ -56,7 +56,7 @@ fn sosfilt_sample_major<'a, const S: usize>(
         for s in 0..S {
             let [b0, b1, b2, _, a1, a2] = c[s];
             let y = b0 * input + z[s][0];
-            z[s][0] = b1 * input - a1 * y + z[s][1];
+            z[s][0] = (b1 * input + z[s][1]) - a1 * y;
             z[s][1] = b2 * input - a2 * y;
             input = y;
         }
@@ -73,7 +73,7 @@ fn sosfilt_section_major(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
         for v in x.iter_mut() {
             let input = *v;
             let y = b0 * input + z0;
-            z0 = b1 * input - a1 * y + z1;
+            z0 = (b1 * input + z1) - a1 * y;
             z1 = b2 * input - a2 * y;
             *v = y;
         }

@@ -51,7 +51,7 @@ fn cascade<const S: usize>(
         for s in 0..S {
             let [b0, b1, b2, a1, a2] = c[s];
             let y = add(mul(b0, input), state[s][0]);
-            state[s][0] = add(sub(mul(b1, input), mul(a1, y)), state[s][1]);
+            state[s][0] = sub(add(mul(b1, input), state[s][1]), mul(a1, y));
             state[s][1] = sub(mul(b2, input), mul(a2, y));
             input = y;
         }
@@ -97,9 +97,9 @@ fn cascade_avx<const S: usize>(
             let mut input = load(v, h);
             for (z, [b0, b1, b2, a1, a2]) in half.iter_mut().zip(c) {
                 let y = _mm256_add_pd(_mm256_mul_pd(b0, input), z[0]);
-                z[0] = _mm256_add_pd(
-                    _mm256_sub_pd(_mm256_mul_pd(b1, input), _mm256_mul_pd(a1, y)),
-                    z[1],
+                z[0] = _mm256_sub_pd(
+                    _mm256_add_pd(_mm256_mul_pd(b1, input), z[1]),
+                    _mm256_mul_pd(a1, y),
                 );
                 z[1] = _mm256_sub_pd(_mm256_mul_pd(b2, input), _mm256_mul_pd(a2, y));
                 input = y;
@@ -151,9 +151,9 @@ fn cascade_avx512<const S: usize>(
         for s in 0..S {
             let [b0, b1, b2, a1, a2] = c[s];
             let y = _mm512_add_pd(_mm512_mul_pd(b0, input), state[s][0]);
-            state[s][0] = _mm512_add_pd(
-                _mm512_sub_pd(_mm512_mul_pd(b1, input), _mm512_mul_pd(a1, y)),
-                state[s][1],
+            state[s][0] = _mm512_sub_pd(
+                _mm512_add_pd(_mm512_mul_pd(b1, input), state[s][1]),
+                _mm512_mul_pd(a1, y),
             );
             state[s][1] = _mm512_sub_pd(_mm512_mul_pd(b2, input), _mm512_mul_pd(a2, y));
             input = y;
@@ -246,7 +246,13 @@ fn cascade_long(sos: &Sos, x: &mut [Lane], z: &mut [[Lane; 2]], backward: bool, 
     }
 }
 
-fn sosfilt_lanes(sos: &Sos, x: &mut [Lane], z: &mut [[Lane; 2]], backward: bool, rectify: bool) {
+pub(crate) fn sosfilt_lanes(
+    sos: &Sos,
+    x: &mut [Lane],
+    z: &mut [[Lane; 2]],
+    backward: bool,
+    rectify: bool,
+) {
     match sos.len() {
         1 => dispatch::<1>(sos, x, z, backward, rectify),
         2 => dispatch::<2>(sos, x, z, backward, rectify),
@@ -280,10 +286,10 @@ pub fn sosfiltfilt_lanes(
 
 /// Zero-phase filtering in place, without copies: the signal is `buf[start..start + n]` and
 /// the padding is written into the margins on either side (which must be at least padlen long;
-/// they hold garbage afterwards). With `rectify`, the backward pass stores |y| — the chain's
-/// full-wave rectification fused into the last sweep over the data. Same operations as
-/// [`super::sosfiltfilt_in_place`] per lane: the padding is built from the signal exactly as
-/// there (the extended signal's index j is `buf[start − edge + j]`).
+/// they hold garbage afterwards). With `rectify`, the backward pass stores |y|. Same operations as [`super::sosfiltfilt_in_place`] per lane:
+/// the padding is built from the signal exactly as there (the extended signal's index j is
+/// `buf[start − edge + j]`). The backward pass skips the left padding, whose output is
+/// discarded anyway.
 pub fn sosfiltfilt_lanes_within(
     sos: &Sos,
     buf: &mut [Lane],
@@ -328,7 +334,6 @@ pub fn sosfiltfilt_lanes_within(
         .collect();
     buf[start - edge..start].copy_from_slice(&left);
     buf[start + n..start + n + edge].copy_from_slice(&right);
-    let region = &mut buf[start - edge..start + n + edge];
     let zi = sosfilt_zi(sos);
     let scaled = |by: Lane| -> Vec<[Lane; 2]> {
         zi.iter()
@@ -340,10 +345,22 @@ pub fn sosfiltfilt_lanes_within(
             })
             .collect()
     };
-    let mut state = scaled(region[0]);
-    sosfilt_lanes(sos, region, &mut state, false, false);
-    let mut state = scaled(region[region.len() - 1]);
-    sosfilt_lanes(sos, region, &mut state, true, rectify);
+    let mut state = scaled(buf[start - edge]);
+    sosfilt_lanes(
+        sos,
+        &mut buf[start - edge..start + n + edge],
+        &mut state,
+        false,
+        false,
+    );
+    let mut state = scaled(buf[start + n + edge - 1]);
+    sosfilt_lanes(
+        sos,
+        &mut buf[start..start + n + edge],
+        &mut state,
+        true,
+        rectify,
+    );
     Ok(())
 }
 

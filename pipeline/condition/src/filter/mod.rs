@@ -11,6 +11,7 @@ mod apply;
 mod design;
 pub mod lanes;
 pub mod savgol;
+pub mod stream;
 
 pub use apply::{
     sosfilt, sosfilt_zi, sosfiltfilt, sosfiltfilt_in_place, sosfiltfilt_padded, sosfiltfilt_padlen,

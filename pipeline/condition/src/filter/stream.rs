@@ -1,0 +1,469 @@
+//! A chain of zero-phase filters over one long segment in cache-sized blocks, the channels in
+//! lanes: [`ZeroPhaseChain::run`].
+//!
+//! Why: `sosfiltfilt` runs each filter forward over the whole (padded) signal and then
+//! backward, so a chain of two filters streams the data through memory four times; for a trial
+//! of minutes the interleaved signal is tens of megabytes and the sweeps, not the arithmetic,
+//! set the speed. Here every filter's forward pass runs block by block and carries its state
+//! exactly; its backward pass over a block starts a little *after* the block, at the end of
+//! the forward output computed so far, from the steady state of the sample there (as
+//! `sosfiltfilt` starts at a signal's end) instead of from the state the far future would have
+//! left. That start is forgotten geometrically: after [`warm_up_samples`] samples, chosen from
+//! the cascade's own zero-input response, its effect is below 1e-17 of the signal's local
+//! magnitude, under f64 rounding. Only outputs past that warm-up are kept, so all blocks of all
+//! filters stay in L2 and each sample leaves memory once.
+//!
+//! The last block runs from the true end with `sosfiltfilt`'s own padding and initial
+//! conditions, so a segment of at most one block is filtered exactly as
+//! [`super::lanes::sosfiltfilt_lanes`] filters it, bit for bit; longer segments agree with it
+//! to rounding: the two paths' rounding noise, which a 6 Hz envelope filter amplifies to
+//! ~1e-13 of the peak (the whole-signal path differs from scipy by as much; the tests bound
+//! the difference at 1e-12 and check that too short a warm-up fails that bound).
+
+use super::apply::{sosfilt_zi, sosfiltfilt_padlen};
+use super::lanes::{sosfilt_lanes, Lane};
+use super::{FilterError, PadType, Sos};
+
+/// Samples per block: 16 384 samples of eight lanes are 1 MiB, so a filter's window (block,
+/// warm-up and padding) stays within a 2 MiB L2.
+pub const BLOCK: usize = 16_384;
+
+/// How many samples a backward pass started from an approximate state must run before the
+/// start no longer shows: the first index after which the cascade's zero-input response from
+/// unit states (all sections, both states, either sign pattern) stays below 1e-17, with 10 %
+/// added. Measured on the cascade itself rather than bounded from its pole radius, because
+/// close poles of several sections make the decay slower than the slowest pole alone predicts.
+pub fn warm_up_samples(sos: &Sos) -> usize {
+    const LIMIT: usize = 10_000_000;
+    let mut worst = 0;
+    for alternate in [false, true] {
+        let mut z: Vec<[f64; 2]> = (0..sos.len())
+            .map(|s| {
+                let sign = if alternate && s % 2 == 1 { -1.0 } else { 1.0 };
+                [sign, -sign]
+            })
+            .collect();
+        let mut last_large = 0;
+        for k in 0..LIMIT {
+            let mut input = 0.0;
+            let mut largest: f64 = 0.0;
+            for (section, state) in sos.iter().zip(z.iter_mut()) {
+                let [b0, b1, b2, _, a1, a2] = *section;
+                let y = b0 * input + state[0];
+                state[0] = (b1 * input + state[1]) - a1 * y;
+                state[1] = b2 * input - a2 * y;
+                largest = largest.max(y.abs()).max(state[0].abs()).max(state[1].abs());
+                input = y;
+            }
+            if largest > 1e-17 {
+                last_large = k;
+            } else if k > 2 * last_large + 1000 {
+                break;
+            }
+        }
+        worst = worst.max(last_large + 1);
+    }
+    worst + worst / 10
+}
+
+/// One filter of a chain: zero-phase with the given padding, the output optionally rectified
+/// (full-wave) before the next filter.
+pub struct ZeroPhaseStage<'a> {
+    pub sos: &'a Sos,
+    pub padtype: PadType,
+    pub rectify: bool,
+    /// [`warm_up_samples`] of `sos` (computed once per design, not per segment).
+    pub warm_up: usize,
+}
+
+/// The filters of a chain, applied in order to up to eight channels in lanes.
+pub struct ZeroPhaseChain<'a> {
+    stages: Vec<Stage<'a>>,
+}
+
+struct Stage<'a> {
+    sos: &'a Sos,
+    padtype: PadType,
+    rectify: bool,
+    edge: usize,
+    zi: Vec<[f64; 2]>,
+    warm_up: usize,
+    /// The first edge + 1 input samples, for the left padding.
+    head: Vec<Lane>,
+    /// The last edge + 1 input samples seen, for the right padding.
+    tail: Vec<Lane>,
+    /// Forward-pass state, once the left padding has run.
+    forward: Option<Vec<[Lane; 2]>>,
+    /// Input samples consumed by the forward pass.
+    consumed: usize,
+    /// Forward output for signal indices `base..base + fwd.len()` (the right padding's past n).
+    fwd: Vec<Lane>,
+    base: usize,
+    finished: bool,
+    /// Output samples emitted.
+    emitted: usize,
+    /// The forward output past the last emitted sample, kept while the backward pass
+    /// overwrites `fwd`.
+    saved: Vec<Lane>,
+}
+
+thread_local! {
+    // Buffers kept per thread between segments: allocating megabytes afresh for each segment
+    // costs more in page faults than filtering them.
+    static POOL: std::cell::RefCell<Vec<Vec<Lane>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+fn pooled() -> Vec<Lane> {
+    let mut v = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.clear();
+    v
+}
+
+fn give_back(v: Vec<Lane>) {
+    POOL.with(|p| p.borrow_mut().push(v));
+}
+
+fn scaled(zi: &[[f64; 2]], by: &Lane) -> Vec<[Lane; 2]> {
+    zi.iter()
+        .map(|z| {
+            [
+                std::array::from_fn(|l| z[0] * by[l]),
+                std::array::from_fn(|l| z[1] * by[l]),
+            ]
+        })
+        .collect()
+}
+
+impl<'a> ZeroPhaseChain<'a> {
+    pub fn new(stages: &[ZeroPhaseStage<'a>]) -> Self {
+        let stages = stages
+            .iter()
+            .map(|s| Stage {
+                sos: s.sos,
+                padtype: s.padtype,
+                rectify: s.rectify,
+                edge: sosfiltfilt_padlen(s.sos),
+                zi: sosfilt_zi(s.sos),
+                warm_up: s.warm_up,
+                head: pooled(),
+                tail: pooled(),
+                forward: None,
+                consumed: 0,
+                fwd: pooled(),
+                base: 0,
+                finished: false,
+                emitted: 0,
+                saved: pooled(),
+            })
+            .collect();
+        Self { stages }
+    }
+
+    /// Filters a segment of `n` samples: `fill(range, buffer)` appends input samples `range`
+    /// to `buffer` (in order, once each), `drain(i, block)` receives the chain's output
+    /// samples `i..i + block.len()` (in order, once each). The same error as
+    /// `sosfiltfilt` when the segment is not longer than a filter's padlen.
+    pub fn run(
+        mut self,
+        n: usize,
+        fill: &mut dyn FnMut(std::ops::Range<usize>, &mut Vec<Lane>),
+        drain: &mut dyn FnMut(usize, &[Lane]),
+    ) -> Result<(), FilterError> {
+        if let Some(s) = self.stages.iter().find(|s| n <= s.edge) {
+            return Err(FilterError::TooShort {
+                len: n,
+                padlen: s.edge,
+            });
+        }
+        let (first, rest) = self
+            .stages
+            .split_first_mut()
+            .expect("a chain has at least one filter");
+        let mut start = 0;
+        while start < n {
+            let end = (start + BLOCK).min(n);
+            // The first filter's input is written straight into its buffer.
+            fill(start..end, &mut first.fwd);
+            first.forward_pass(n, end - start);
+            first.pass_on(rest, n, drain);
+            start = end;
+        }
+        for stage in self.stages {
+            for v in [stage.head, stage.tail, stage.fwd, stage.saved] {
+                give_back(v);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Hands input samples `start..start + x.len()` to the first stage; whatever it can emit goes
+/// to the next, and the last stage's output to `drain`.
+fn feed(
+    stages: &mut [Stage<'_>],
+    n: usize,
+    start: usize,
+    x: &[Lane],
+    drain: &mut dyn FnMut(usize, &[Lane]),
+) {
+    let Some((stage, rest)) = stages.split_first_mut() else {
+        drain(start, x);
+        return;
+    };
+    debug_assert_eq!(start, stage.consumed);
+    stage.fwd.extend_from_slice(x);
+    stage.forward_pass(n, x.len());
+    stage.pass_on(rest, n, drain);
+}
+
+impl Stage<'_> {
+    /// Whatever the backward pass can finish goes on to the next filters.
+    fn pass_on(&mut self, rest: &mut [Stage<'_>], n: usize, drain: &mut dyn FnMut(usize, &[Lane])) {
+        if let Some((from, emitted)) = self.backward_pass(n) {
+            feed(rest, n, from, &self.fwd[..emitted], drain);
+            self.restore();
+        }
+    }
+
+    /// Runs the forward pass over the last `len` samples of `fwd`, the newest input.
+    fn forward_pass(&mut self, n: usize, len: usize) {
+        let end = self.consumed + len;
+        let x = &self.fwd[self.fwd.len() - len..];
+        if self.head.len() <= self.edge {
+            let wanted = (self.edge + 1 - self.head.len()).min(x.len());
+            self.head.extend_from_slice(&x[..wanted]);
+        }
+        let kept = x.len().min(self.edge + 1);
+        self.tail.extend_from_slice(&x[x.len() - kept..]);
+        if self.tail.len() > self.edge + 1 {
+            self.tail.drain(..self.tail.len() - (self.edge + 1));
+        }
+        let edge = self.edge;
+        // Inputs wait (in fwd) until the left padding can be built from the first edge + 1.
+        if let Some(state) = self.forward.as_mut() {
+            let fresh = self.fwd.len() - len;
+            sosfilt_lanes(self.sos, &mut self.fwd[fresh..], state, false, false);
+        } else {
+            if self.head.len() <= edge {
+                self.consumed = end;
+                return;
+            }
+            let (first, head) = (self.head[0], &self.head);
+            let mut left: Vec<Lane> = (0..edge)
+                .map(|j| {
+                    let i = edge - j;
+                    match self.padtype {
+                        PadType::Odd => std::array::from_fn(|l| 2.0 * first[l] - head[i][l]),
+                        PadType::Even => head[i],
+                        PadType::Constant => first,
+                    }
+                })
+                .collect();
+            let mut state = scaled(&self.zi, &left[0]);
+            sosfilt_lanes(self.sos, &mut left, &mut state, false, false);
+            // Everything received so far (from signal index 0) now runs forward.
+            let pending = &mut self.fwd[..];
+            sosfilt_lanes(self.sos, pending, &mut state, false, false);
+            self.forward = Some(state);
+        }
+        self.consumed = end;
+        if end == n {
+            let (last, tail) = (self.tail[edge], &self.tail);
+            // tail[edge] is sample n − 1, tail[edge − i] is sample n − 1 − i.
+            let mut right: Vec<Lane> = (0..edge)
+                .map(|j| {
+                    let i = j + 1;
+                    match self.padtype {
+                        PadType::Odd => std::array::from_fn(|l| 2.0 * last[l] - tail[edge - i][l]),
+                        PadType::Even => tail[edge - i],
+                        PadType::Constant => last,
+                    }
+                })
+                .collect();
+            let state = self.forward.as_mut().expect("n > edge, so started");
+            sosfilt_lanes(self.sos, &mut right, state, false, false);
+            self.fwd.extend_from_slice(&right);
+            self.finished = true;
+        }
+    }
+
+    /// Runs backward, in place, over the forward output held and returns the signal index
+    /// and count of the outputs at the front of `fwd` that are final: all of them once the
+    /// forward pass has reached the end, else those at least a warm-up before its frontier.
+    /// The forward output behind them is set aside for [`Stage::restore`].
+    fn backward_pass(&mut self, n: usize) -> Option<(usize, usize)> {
+        self.forward.as_ref()?;
+        let from = self.emitted;
+        debug_assert_eq!(from, self.base);
+        let keep_end = if self.finished {
+            n
+        } else {
+            self.consumed.saturating_sub(self.warm_up)
+        };
+        if keep_end <= from {
+            return None;
+        }
+        let start_value = self.fwd[self.fwd.len() - 1];
+        let mut state = scaled(&self.zi, &start_value);
+        self.saved.clear();
+        if !self.finished {
+            self.saved.extend_from_slice(&self.fwd[keep_end - from..]);
+        }
+        sosfilt_lanes(self.sos, &mut self.fwd, &mut state, true, self.rectify);
+        self.emitted = keep_end;
+        self.base = keep_end;
+        Some((from, keep_end - from))
+    }
+
+    /// Puts the forward output set aside by the backward pass back, once its outputs are passed on.
+    fn restore(&mut self) {
+        self.fwd.clear();
+        self.fwd.extend_from_slice(&self.saved);
+    }
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::lanes::{sosfiltfilt_lanes, LANES};
+    use crate::filter::{butter, iirnotch, Band};
+
+    fn noise(seed: u64, n: usize) -> Vec<f64> {
+        let mut s = seed;
+        (0..n)
+            .map(|k| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let burst = 1.0 + (k as f64 * 1e-3).sin().powi(2) * 20.0;
+                burst * ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
+            })
+            .collect()
+    }
+
+    /// The chain through the whole-signal passes of `sosfiltfilt_lanes`.
+    fn exact(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
+        let mut y = x.to_vec();
+        for stage in stages {
+            sosfiltfilt_lanes(stage.sos, &mut y, None, stage.padtype, &mut Vec::new()).unwrap();
+            if stage.rectify {
+                y.iter_mut().for_each(|v| *v = v.map(f64::abs));
+            }
+        }
+        y
+    }
+
+    fn streamed(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
+        let mut out = Vec::new();
+        ZeroPhaseChain::new(stages)
+            .run(
+                x.len(),
+                &mut |range, buffer| buffer.extend_from_slice(&x[range]),
+                &mut |i, block| {
+                    assert_eq!(i, out.len(), "outputs arrive in order");
+                    out.extend_from_slice(block);
+                },
+            )
+            .unwrap();
+        out
+    }
+
+    fn worst_difference(a: &[Lane], b: &[Lane]) -> f64 {
+        let peak = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let worst = a
+            .iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        worst / peak
+    }
+
+    fn emg_chain() -> (Sos, Sos, Sos) {
+        (
+            butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap(),
+            vec![iirnotch(50.0, 30.0, 2000.0).unwrap()],
+            butter(4, Band::Lowpass(6.0), 2000.0).unwrap(),
+        )
+    }
+
+    fn stages<'a>(
+        bp: &'a Sos,
+        notch: &'a Sos,
+        lp: &'a Sos,
+        warm_up: Option<usize>,
+    ) -> Vec<ZeroPhaseStage<'a>> {
+        [
+            (bp, PadType::Odd, false),
+            (notch, PadType::Odd, true),
+            (lp, PadType::Even, false),
+        ]
+        .into_iter()
+        .map(|(sos, padtype, rectify)| ZeroPhaseStage {
+            sos,
+            padtype,
+            rectify,
+            warm_up: warm_up.unwrap_or_else(|| warm_up_samples(sos)),
+        })
+        .collect()
+    }
+
+    fn lanes_of(n: usize) -> Vec<Lane> {
+        let channels: Vec<Vec<f64>> = (0..LANES).map(|c| noise(c as u64 + 11, n)).collect();
+        (0..n)
+            .map(|k| std::array::from_fn(|c| channels[c][k]))
+            .collect()
+    }
+
+    #[test]
+    fn short_segments_are_filtered_bit_for_bit_as_whole_signal_passes() {
+        let (bp, notch, lp) = emg_chain();
+        let chain = stages(&bp, &notch, &lp, None);
+        // Within one block everything runs from the true end.
+        for n in [100, 5_000, BLOCK] {
+            let x = lanes_of(n);
+            let (a, b) = (streamed(&chain, &x), exact(&chain, &x));
+            assert!(a == b, "{n} samples");
+        }
+    }
+
+    #[test]
+    fn long_segments_agree_with_whole_signal_passes_to_rounding() {
+        let (bp, notch, lp) = emg_chain();
+        let x = lanes_of(6 * BLOCK + 1234);
+        let reference = exact(&stages(&bp, &notch, &lp, None), &x);
+        let blocked = streamed(&stages(&bp, &notch, &lp, None), &x);
+        let difference = worst_difference(&blocked, &reference);
+        // The two differ only in rounding: the 6 Hz envelope filter amplifies rounding noise
+        // to ~1e-13 of the peak (the whole-signal path differs from scipy by as much).
+        assert!(difference < 1e-12, "{difference:e}");
+        // Too short a warm-up shows: the check can fail.
+        let hasty = streamed(&stages(&bp, &notch, &lp, Some(200)), &x);
+        let difference = worst_difference(&hasty, &reference);
+        assert!(difference > 1e-6, "{difference:e}");
+    }
+
+    #[test]
+    fn warm_ups_follow_the_slowest_poles() {
+        let (bp, notch, lp) = emg_chain();
+        let (bp, notch, lp) = (
+            warm_up_samples(&bp),
+            warm_up_samples(&notch),
+            warm_up_samples(&lp),
+        );
+        // The 6 Hz pole pair closest to the unit circle decays as exp(−2π·6·sin(22.5°)·t):
+        // 1e-17 after ln(1e17)/(2π·6·0.383/2000) ≈ 5 400 samples; the cascade needs a little more.
+        assert!((5_400..12_000).contains(&lp), "{lp}");
+        assert!(bp < lp, "{bp} {lp}");
+        // The Q = 30 notch's poles decay as exp(−π·(50/30)·t): ≈ 15 000 samples.
+        assert!((14_900..20_000).contains(&notch), "{notch}");
+    }
+
+    #[test]
+    fn too_short_segments_are_refused() {
+        let (bp, notch, lp) = emg_chain();
+        let chain = stages(&bp, &notch, &lp, None);
+        let x = lanes_of(20);
+        let result = ZeroPhaseChain::new(&chain).run(x.len(), &mut |_, _| {}, &mut |_, _| {});
+        assert!(result.is_err());
+        assert!(matches!(result, Err(FilterError::TooShort { len: 20, .. })));
+    }
+}
