@@ -85,14 +85,17 @@ fn main() {
     );
 
     let views: Vec<&[f64]> = x.iter().map(|c| c.as_slice()).collect();
-    // Best of three: the first pass also faults in the output pages.
+    // Best of at least three runs and one second (the first run also faults in the output
+    // pages); the scipy peer times itself the same way.
     let best = |f: &dyn Fn() -> Vec<Vec<f64>>| -> (f64, Vec<Vec<f64>>) {
         let mut best = f64::INFINITY;
         let mut out = Vec::new();
-        for _ in 0..3 {
+        let (mut runs, started) = (0, Instant::now());
+        while runs < 3 || started.elapsed().as_secs_f64() < 1.0 {
             let t = Instant::now();
             out = f();
             best = best.min(t.elapsed().as_secs_f64());
+            runs += 1;
         }
         (best, out)
     };

@@ -98,7 +98,9 @@ impl EmgChain {
 impl EmgChain {
     /// [`EmgChain::envelope`] of several segments; segments of equal length (the channels of
     /// one contiguous run share their clock) go up to eight at a time through the lane-parallel filters
-    /// of [`crate::filter::lanes`], with results bit-identical to one at a time.
+    /// of [`crate::filter::lanes`], in cache-sized blocks ([`crate::filter::stream`]): results
+    /// bit-identical to one at a time for segments up to 16 384 samples, equal to rounding
+    /// (~1e-13 of the envelope's peak) beyond.
     pub fn envelopes(&self, segments: &[&[f64]]) -> Vec<Result<Vec<f64>, FilterError>> {
         let mut out: Vec<Option<Result<Vec<f64>, FilterError>>> =
             (0..segments.len()).map(|_| None).collect();

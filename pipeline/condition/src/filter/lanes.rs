@@ -9,7 +9,8 @@
 //! two independent chains the CPU overlaps), or portable code on whatever vector width the
 //! target has. Every lane performs exactly the operations of the scalar
 //! path in the same order (no fused multiply-add), so the results are bit-identical to it, which
-//! the tests check.
+//! the tests check. The conditioning chain drives these kernels block by block through
+//! [`super::stream`].
 
 use super::apply::{sosfilt_zi, sosfiltfilt_padlen};
 use super::{FilterError, PadType, Sos};

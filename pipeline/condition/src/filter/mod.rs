@@ -6,6 +6,8 @@
 //! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
 //! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
 //! conditions of `sosfilt_zi`. [`savgol`] is `savgol_filter` with scipy's `interp` edges.
+//! [`lanes`] runs up to eight channels per instruction and [`stream`] runs a chain of
+//! zero-phase filters over a long segment in cache-sized blocks.
 
 mod apply;
 mod design;
