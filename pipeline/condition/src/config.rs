@@ -50,6 +50,17 @@ pub enum Differentiation {
     /// `window_s` (rounded to an odd number of samples). E.g. 0.051 s and order 3 at 1 kHz
     /// passes knee motion up to about 10 Hz.
     SavitzkyGolay { window_s: f64, polyorder: usize },
+    /// The high-gain observer of paper 001 Eq. 47 (`emgpipe_model::observer`): velocity x̂₂,
+    /// with `substeps` RK4 steps per sample and the angle interpolated linearly between
+    /// samples; acceleration by central differences of x̂₂. Causal, so it lags (about
+    /// 1/225 + 1/1775 s ≈ 5 ms at the paper's γ = 10, ε = 0.005): the velocity the
+    /// exoskeleton's controller sees, not the best offline estimate (use the zero-phase
+    /// methods for calibration).
+    HighGainObserver {
+        gamma: f64,
+        epsilon: f64,
+        substeps: usize,
+    },
 }
 
 /// What each muscle's envelope is divided by.

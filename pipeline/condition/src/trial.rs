@@ -134,6 +134,19 @@ pub fn knee_derivatives(
             };
             Ok((derivative(1)?, derivative(2)?))
         }
+        Differentiation::HighGainObserver {
+            gamma,
+            epsilon,
+            substeps,
+        } => {
+            let velocity = emgpipe_model::observer::HighGainObserver::default()
+                .with_gamma(gamma)
+                .and_then(|o| o.with_epsilon(epsilon))
+                .and_then(|o| o.differentiate(knee, rate, substeps))
+                .map_err(|e| format!("knee angle: {e}"))?;
+            let acceleration = gradient(&velocity, 1.0 / rate);
+            Ok((velocity, acceleration))
+        }
     }
 }
 
@@ -517,6 +530,61 @@ mod tests {
         assert!(knee_derivatives(&knee, rate, &bad)
             .unwrap_err()
             .contains("at least 2"));
+    }
+
+    #[test]
+    fn the_high_gain_observer_tracks_a_knee_swing_with_its_lag() {
+        // The swing of the test above through Eq. 47 at the paper's gains: against the
+        // observer's own steady-state response b·s/(s² + a·s + b) (and ×s for acceleration),
+        // not the exact derivative, which it lags by ~5 ms (3 % of the velocity amplitude).
+        let rate = 1000.0;
+        let w = 2.0 * std::f64::consts::PI;
+        let step = 2.0 * std::f64::consts::PI / 131072.0;
+        let knee: Vec<f64> = (0..3000)
+            .map(|k| ((0.6 * (w * k as f64 / rate).sin()) / step).round() * step)
+            .collect();
+        let config = ConditionConfig {
+            kinematics_derivative: Differentiation::HighGainObserver {
+                gamma: 10.0,
+                epsilon: 0.005,
+                substeps: 1,
+            },
+            ..ConditionConfig::default()
+        };
+        let (v, a) = knee_derivatives(&knee, rate, &config).unwrap();
+        let (ga, gb) = (10.0 / 0.005, 10.0 / 0.005f64.powi(2));
+        let (dr, di) = (gb - w * w, ga * w);
+        let norm = dr * dr + di * di;
+        let (hr, hi) = (gb * dr / norm, -gb * di / norm);
+        let (mut ev, mut ea, mut lag) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 500..2999 {
+            let (c, s) = ((w * k as f64 / rate).cos(), (w * k as f64 / rate).sin());
+            ev = ev.max((v[k] - 0.6 * w * (hr * c - hi * s)).abs());
+            ea = ea.max((a[k] + 0.6 * w * w * (hr * s + hi * c)).abs());
+            lag = lag.max((v[k] - 0.6 * w * c).abs());
+        }
+        println!("observer: velocity {ev:.2e}, acceleration {ea:.2e}, lag {lag:.2e}");
+        assert!(ev < 0.002 * 0.6 * w, "velocity error {ev}");
+        // Encoder quantization (4.8e-5 rad) reaches x̂₂ with gain ≈ 110 near Nyquist, and the
+        // central difference of x̂₂ can amplify a velocity error by at most 1/dt (plus its own
+        // O((ω·dt)²) error): measured 3.6 rad/s², 15 % of the amplitude, so the observer's
+        // acceleration is noise-dominated with a 17-bit encoder.
+        assert!(
+            ea <= ev * rate + 1e-3 * 0.6 * w * w,
+            "acceleration error {ea} beyond what the velocity error {ev} allows"
+        );
+        assert!(lag > 0.02 * 0.6 * w, "the observer should lag: {lag}");
+        let bad = ConditionConfig {
+            kinematics_derivative: Differentiation::HighGainObserver {
+                gamma: 10.0,
+                epsilon: -1.0,
+                substeps: 1,
+            },
+            ..ConditionConfig::default()
+        };
+        assert!(knee_derivatives(&knee, rate, &bad)
+            .unwrap_err()
+            .contains("ε"));
     }
 
     #[test]

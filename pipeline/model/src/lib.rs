@@ -5,6 +5,10 @@
 //! muscle–tendon length (Eq. 6–8), and finally the net knee torque (Eq. 9), the stiffness trend
 //! index STI (Eq. 10) and the joint stiffness (Eq. 11).
 //!
+//! Also shared by the stages downstream: [`observer::HighGainObserver`] (paper 001 Eq. 47, a
+//! velocity estimator that conditioning offers for the knee angle and replay runs inside OFAC)
+//! and the fixed-step integrator [`integrate::rk4_step`] it and the replay plants use.
+//!
 //! # Conventions (used by the whole project)
 //! - Knee angle θ in **radians**, **flexion positive**, 0 = full extension.
 //! - Torques in N·m, **flexion positive**: extensors produce negative torque.
@@ -26,8 +30,10 @@
 pub mod activation;
 pub mod curves;
 pub mod geometry;
+pub mod integrate;
 pub mod knee;
 pub mod muscle;
+pub mod observer;
 pub mod params;
 
 /// A number type the model's formulas can be evaluated in: `f64`, or a dual number of

@@ -37,8 +37,9 @@
 //! ```
 
 pub mod controller;
-pub mod integrate;
-pub mod observer;
+/// The integrator and the observer live in the model crate (conditioning uses the observer
+/// too); re-exported so the replay's own paths stay.
+pub use emgpipe_model::{integrate, observer};
 pub mod ofac;
 pub mod plant;
 pub mod profiles;
