@@ -180,49 +180,110 @@ impl<'a> KneeCalibrationProblem<'a> {
         (transposed.transpose(), residual)
     }
 
-    /// [`Self::jacobian_rows`] as Jᵀ (one column per sample): each sample's derivatives are
-    /// written contiguously, where the m×n column-major layout scatters them n columns apart.
+    /// [`Self::jacobian_rows`] as Jᵀ (one column per sample).
     fn jacobian_rows_transposed(
         &self,
         normalized_free: &DVector<f64>,
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (detected).
-            return unsafe { self.jacobian_rows_transposed_avx2(normalized_free, start, end) };
-        }
-        self.jacobian_rows_transposed_portable(normalized_free, start, end)
-    }
-
-    /// The same code compiled for AVX2: the seven derivative lanes of each muscle in 256-bit
-    /// registers (measured 1.15× the baseline SSE2 build on the calibration benchmark; an
-    /// AVX-512 build was slower). Without FMA (Rust never contracts a·b + c), so the results
-    /// are bit for bit those of the baseline build.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn jacobian_rows_transposed_avx2(
-        &self,
-        normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
-    ) -> (DMatrix<f64>, DVector<f64>) {
-        self.jacobian_rows_transposed_portable(normalized_free, start, end)
-    }
-
-    #[inline(always)]
-    fn jacobian_rows_transposed_portable(
-        &self,
-        normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
-    ) -> (DMatrix<f64>, DVector<f64>) {
-        let p = self.layout.physical(normalized_free);
-        let s = self.samples;
         let n = self.layout.free.len();
         let mut transposed = DMatrix::zeros(n, end - start);
         let mut residual = DVector::zeros(end - start);
+        self.for_each_row(normalized_free, start, end, |row, jacobian, r| {
+            transposed.column_mut(row).copy_from_slice(jacobian);
+            residual[row] = r;
+        });
+        (transposed, residual)
+    }
+
+    /// `JᵀJ`, `Jᵀr` and `rᵀr` over samples `start..end`, accumulated row by row in sample
+    /// order. Written out rather than handed to a BLAS-style gemm: matrixmultiply picks its
+    /// kernel (FMA or not, block order) by CPU, which would make the calibration's last bits,
+    /// and along flat valleys its iteration path, depend on the machine. Here every machine
+    /// does the same operations in the same order.
+    fn chunk_equations(
+        &self,
+        normalized_free: &DVector<f64>,
+        start: usize,
+        end: usize,
+    ) -> (DMatrix<f64>, DVector<f64>, f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (detected).
+            return unsafe { self.chunk_equations_avx2(normalized_free, start, end) };
+        }
+        self.chunk_equations_portable(normalized_free, start, end)
+    }
+
+    /// The same code compiled for AVX2: the seven derivative lanes of each muscle and the
+    /// rank-one updates in 256-bit registers (the model part measured 1.15× the baseline SSE2
+    /// build on the calibration benchmark; an AVX-512 build was slower). Without FMA (Rust
+    /// never contracts a·b + c), so the results are bit for bit those of the baseline build.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn chunk_equations_avx2(
+        &self,
+        normalized_free: &DVector<f64>,
+        start: usize,
+        end: usize,
+    ) -> (DMatrix<f64>, DVector<f64>, f64) {
+        self.chunk_equations_portable(normalized_free, start, end)
+    }
+
+    #[inline(always)]
+    fn chunk_equations_portable(
+        &self,
+        normalized_free: &DVector<f64>,
+        start: usize,
+        end: usize,
+    ) -> (DMatrix<f64>, DVector<f64>, f64) {
+        let n = self.layout.free.len();
+        // Upper triangle, row-major with rows padded to a multiple of eight: row a holds
+        // (a, a..n), contiguous for the update. Rows of J are added four at a time,
+        // ((j₀ₐ·j₀ + j₁ₐ·j₁) + j₂ₐ·j₂) + j₃ₐ·j₃ per element, so each element of the triangle
+        // is loaded and stored once per four samples.
+        let stride = n.next_multiple_of(8);
+        let mut upper = vec![0.0; stride * stride];
+        let mut gradient = vec![0.0; n];
+        let mut squares = 0.0;
+        let mut block = vec![0.0; 4 * stride];
+        let mut held = 0;
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx512 = false;
+        self.for_each_row(normalized_free, start, end, |_, jacobian, r| {
+            block[held * stride..held * stride + n].copy_from_slice(jacobian);
+            held += 1;
+            if held == 4 {
+                add_rows(&mut upper, &block, (n, stride), 4, avx512);
+                held = 0;
+            }
+            for (g, &j) in gradient.iter_mut().zip(jacobian) {
+                *g += j * r;
+            }
+            squares += r * r;
+        });
+        add_rows(&mut upper, &block, (n, stride), held, avx512);
+        let gram = DMatrix::from_fn(n, n, |i, j| upper[i.min(j) * stride + i.max(j)]);
+        (gram, DVector::from_vec(gradient), squares)
+    }
+
+    /// Calls `f(row, jacobian_row, residual)` for samples `start..end` in order, the Jacobian
+    /// row w.r.t. the normalized free parameters.
+    #[inline(always)]
+    fn for_each_row(
+        &self,
+        normalized_free: &DVector<f64>,
+        start: usize,
+        end: usize,
+        mut f: impl FnMut(usize, &[f64], f64),
+    ) {
+        let p = self.layout.physical(normalized_free);
+        let s = self.samples;
+        let n = self.layout.free.len();
+        let mut jacobian = vec![0.0; n];
         let parameters: [[f64; 7]; 6] = std::array::from_fn(|m| muscle_parameters(&p, m));
         let constants: [GradientConstants; 6] =
             std::array::from_fn(|m| GradientConstants::new(&parameters[m], &self.options));
@@ -245,7 +306,7 @@ impl<'a> KneeCalibrationProblem<'a> {
             let (flexor, extensor) = (sums[0], sums[1]);
             let torque = flexor.abs() - extensor.abs();
             let root_weight = s.weight[i].sqrt();
-            residual[row] = root_weight * (torque - s.measured_torque_nm[i]);
+            let residual = root_weight * (torque - s.measured_torque_nm[i]);
             // ∂|F|/∂F = sign F (sign 0 taken as +), and τ = |F| − |E|.
             let flexor_sign = if flexor >= 0.0 { 1.0 } else { -1.0 };
             let extensor_sign = if extensor > 0.0 { -1.0 } else { 1.0 };
@@ -256,12 +317,12 @@ impl<'a> KneeCalibrationProblem<'a> {
                 };
                 for &(k, column) in &self.columns[m.index()] {
                     let j = 7 * m.index() + k;
-                    transposed[(column, row)] =
+                    jacobian[column] =
                         root_weight * sign * gradients[m.index()][k] * self.layout.nominal[j];
                 }
             }
+            f(row, &jacobian, residual);
         }
-        (transposed, residual)
     }
 
     /// The chunk boundaries over the samples.
@@ -271,6 +332,62 @@ impl<'a> KneeCalibrationProblem<'a> {
             .map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(m)))
             .collect()
     }
+}
+
+/// Adds the first `rows` (≤ 4) rows of `block` (row-major, `stride` columns, zero beyond the
+/// `n` parameters) to the row-major upper triangle of `JᵀJ` (same stride). Each row of the
+/// triangle is updated from the multiple of eight at or below its diagonal to the padded end,
+/// so the vector loop has no scalar remainder; the few elements left of the diagonal are
+/// computed and never read. A function of its own, always inlined: a closure would be
+/// compiled on its own, without the vector width of the loop that calls it.
+#[inline(always)]
+fn add_rows_portable(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
+    for a in 0..n {
+        let from = a & !7;
+        let g = &mut upper[a * stride + from..a * stride + stride];
+        let row = |r: usize| &block[r * stride + from..r * stride + stride];
+        let scale = |r: usize| block[r * stride + a];
+        if rows == 4 {
+            let (c0, c1, c2, c3) = (scale(0), scale(1), scale(2), scale(3));
+            let (j0, j1, j2, j3) = (row(0), row(1), row(2), row(3));
+            let rows = j0.iter().zip(j1).zip(j2).zip(j3);
+            for (gv, (((&b0, &b1), &b2), &b3)) in g.iter_mut().zip(rows) {
+                *gv += ((c0 * b0 + c1 * b1) + c2 * b2) + c3 * b3;
+            }
+        } else {
+            for r in 0..rows {
+                let c = scale(r);
+                for (gv, &jb) in g.iter_mut().zip(row(r)) {
+                    *gv += c * jb;
+                }
+            }
+        }
+    }
+}
+
+/// [`add_rows_portable`] in 512-bit registers where the CPU has them: eight elements of the
+/// triangle per instruction, with the same separate multiplies and adds per element (no FMA),
+/// so the values do not depend on which version ran.
+#[inline(always)]
+fn add_rows(
+    upper: &mut [f64],
+    block: &[f64],
+    (n, stride): (usize, usize),
+    rows: usize,
+    avx512: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512 {
+        #[target_feature(enable = "avx512f")]
+        fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
+            add_rows_portable(upper, block, n, stride, rows);
+        }
+        // SAFETY: the caller detected AVX-512F.
+        unsafe { wide(upper, block, n, stride, rows) };
+        return;
+    }
+    let _ = avx512;
+    add_rows_portable(upper, block, n, stride, rows);
 }
 
 impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
@@ -297,18 +414,7 @@ impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
         let partial: Vec<(DMatrix<f64>, DVector<f64>, f64)> = self
             .chunks()
             .into_par_iter()
-            .map(|(start, end)| {
-                let (jt, r) = self.jacobian_rows_transposed(x, start, end);
-                // JᵀJ through gemm (matrixmultiply's blocked, runtime-dispatched SIMD kernels)
-                // rather than `tr_mul`'s n² dot products; J is Jᵀ's storage read with swapped
-                // strides, so nothing is copied.
-                let (n, rows) = jt.shape();
-                let j =
-                    nalgebra::DMatrixView::from_slice_with_strides(jt.as_slice(), rows, n, n, 1);
-                let mut gram = DMatrix::zeros(n, n);
-                gram.gemm(1.0, &jt, &j, 0.0);
-                (gram, &jt * &r, r.norm_squared())
-            })
+            .map(|(start, end)| self.chunk_equations(x, start, end))
             .collect();
         let mut gram = DMatrix::zeros(n, n);
         let mut gradient = DVector::zeros(n);
@@ -405,15 +511,44 @@ mod tests {
     }
 
     #[test]
-    fn the_avx2_jacobian_is_bit_for_bit_the_portable_one() {
+    fn the_avx512_triangle_update_is_bit_for_bit_the_portable_one() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            let (n, stride) = (35, 40);
+            let block: Vec<f64> = (0..4 * stride)
+                .map(|k| {
+                    if k % stride < n {
+                        ((k * 37 % 101) as f64 - 50.0) / 7.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            for rows in 1..=4 {
+                let (mut a, mut b) = (vec![0.5; stride * stride], vec![0.5; stride * stride]);
+                add_rows(&mut a, &block, (n, stride), rows, true);
+                add_rows(&mut b, &block, (n, stride), rows, false);
+                assert!(
+                    a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{rows} rows"
+                );
+            }
+            return;
+        }
+        println!("no AVX-512F here: only the portable update runs");
+    }
+
+    #[test]
+    fn the_avx2_normal_equations_are_bit_for_bit_the_portable_ones() {
         let (samples, layout) = fixture();
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
         let x = DVector::from_element(layout.free.len(), 0.97);
-        let portable = problem.jacobian_rows_transposed_portable(&x, 0, samples.len());
-        let dispatched = problem.jacobian_rows_transposed(&x, 0, samples.len());
+        let portable = problem.chunk_equations_portable(&x, 0, samples.len());
+        let dispatched = problem.chunk_equations(&x, 0, samples.len());
         let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(portable.0.as_slice()), bits(dispatched.0.as_slice()));
         assert_eq!(bits(portable.1.as_slice()), bits(dispatched.1.as_slice()));
+        assert_eq!(portable.2.to_bits(), dispatched.2.to_bits());
     }
 
     #[test]
