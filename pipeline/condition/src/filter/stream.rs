@@ -315,12 +315,14 @@ impl Stage<'_> {
         Some((from, keep_end - from))
     }
 
-    /// Puts the forward output set aside by the backward pass back, once its outputs are passed on.
+    /// Puts the forward output set aside by the backward pass back, once its outputs are passed
+    /// on: the two buffers trade places (no copy), and the spent one is reused next time.
     fn restore(&mut self) {
-        self.fwd.clear();
-        self.fwd.extend_from_slice(&self.saved);
+        std::mem::swap(&mut self.fwd, &mut self.saved);
+        self.saved.clear();
     }
 }
+
 #[cfg(test)]
 mod tests {
     use super::*;
