@@ -176,25 +176,14 @@ impl<'a> KneeCalibrationProblem<'a> {
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>) {
-        let (transposed, residual) = self.jacobian_rows_transposed(normalized_free, start, end);
-        (transposed.transpose(), residual)
-    }
-
-    /// [`Self::jacobian_rows`] as Jᵀ (one column per sample).
-    fn jacobian_rows_transposed(
-        &self,
-        normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
-    ) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.layout.free.len();
-        let mut transposed = DMatrix::zeros(n, end - start);
+        let mut jacobian = DMatrix::zeros(end - start, n);
         let mut residual = DVector::zeros(end - start);
-        self.for_each_row(normalized_free, start, end, |row, jacobian, r| {
-            transposed.column_mut(row).copy_from_slice(jacobian);
+        self.for_each_row(normalized_free, start, end, |row, derivatives, r| {
+            jacobian.row_mut(row).copy_from_slice(derivatives);
             residual[row] = r;
         });
-        (transposed, residual)
+        (jacobian, residual)
     }
 
     /// `JᵀJ`, `Jᵀr` and `rᵀr` over samples `start..end`, accumulated row by row in sample
@@ -216,9 +205,9 @@ impl<'a> KneeCalibrationProblem<'a> {
         self.chunk_equations_portable(normalized_free, start, end)
     }
 
-    /// The same code compiled for AVX2: the seven derivative lanes of each muscle and the
-    /// rank-one updates in 256-bit registers (the model part measured 1.15× the baseline SSE2
-    /// build on the calibration benchmark; an AVX-512 build was slower). Without FMA (Rust
+    /// The same code compiled for AVX2: the seven derivative lanes of each muscle in 256-bit
+    /// registers (measured 1.15× the baseline SSE2 build on the calibration benchmark; an
+    /// AVX-512 build of the model was slower; the `JᵀJ` update picks AVX-512 on its own). Without FMA (Rust
     /// never contracts a·b + c), so the results are bit for bit those of the baseline build.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]

@@ -11,7 +11,8 @@ use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, P
 #[derive(Debug, Clone)]
 pub struct EmgChain {
     band_pass: Sos,
-    notch: Sos,
+    /// One single-section filter per mains harmonic, each applied zero-phase on its own.
+    notches: Vec<Sos>,
     envelope: Option<Sos>,
     moving_rms: Option<usize>,
     remove_dc: bool,
@@ -35,12 +36,12 @@ impl EmgChain {
         } else {
             butter(bp.order, Band::Highpass(bp.low_hz), rate_hz)?
         };
-        let mut notch = Vec::new();
+        let mut notches = Vec::new();
         if let (Some(n), Some(mains)) = (&config.notch, mains_hz) {
             for h in &n.harmonics {
                 let f = mains * *h as f64;
                 if f < nyquist {
-                    notch.push(iirnotch(f, n.quality, rate_hz)?);
+                    notches.push(vec![iirnotch(f, n.quality, rate_hz)?]);
                 }
             }
         }
@@ -52,14 +53,14 @@ impl EmgChain {
             Envelope::MovingRms { window_samples } => (None, Some(window_samples.max(1))),
         };
         let warm_ups = std::iter::once(&band_pass)
-            .chain(&notch.iter().map(|s| vec![*s]).collect::<Vec<_>>())
+            .chain(&notches)
             .chain(&envelope)
             .map(warm_up_samples)
             .collect();
         Ok(Self {
             warm_ups,
             band_pass,
-            notch,
+            notches,
             envelope,
             moving_rms,
             remove_dc: config.remove_dc,
@@ -78,8 +79,8 @@ impl EmgChain {
         }
         let mut work = Vec::new();
         sosfiltfilt_in_place(&self.band_pass, &mut x, None, PadType::Odd, &mut work)?;
-        for section in &self.notch {
-            sosfiltfilt_in_place(&vec![*section], &mut x, None, PadType::Odd, &mut work)?;
+        for notch in &self.notches {
+            sosfiltfilt_in_place(notch, &mut x, None, PadType::Odd, &mut work)?;
         }
         x.iter_mut().for_each(|v| *v = v.abs());
         if let Some(sos) = &self.envelope {
@@ -163,28 +164,27 @@ impl EmgChain {
         // mean removal feeds the first forward pass, the rectification follows the last
         // pre-envelope filter and de-interleaving takes the last filter's output, so the signal
         // passes through memory once.
-        let notches: Vec<Sos> = self.notch.iter().map(|s| vec![*s]).collect();
-        let mut stages: Vec<ZeroPhaseStage> = std::iter::once(&self.band_pass)
-            .chain(&notches)
-            .map(|sos| ZeroPhaseStage {
+        let filters: Vec<&Sos> = std::iter::once(&self.band_pass)
+            .chain(&self.notches)
+            .collect();
+        let rectified = filters.len() - 1;
+        let mut stages: Vec<ZeroPhaseStage> = filters
+            .into_iter()
+            .enumerate()
+            .map(|(k, sos)| ZeroPhaseStage {
                 sos,
                 padtype: PadType::Odd,
-                rectify: false,
-                warm_up: 0,
+                rectify: k == rectified,
+                warm_up: self.warm_ups[k],
             })
             .collect();
-        let rectified = stages.len() - 1;
-        stages[rectified].rectify = true;
         if let Some(sos) = &self.envelope {
             stages.push(ZeroPhaseStage {
                 sos,
                 padtype: self.envelope_padding,
                 rectify: false,
-                warm_up: 0,
+                warm_up: self.warm_ups[stages.len()],
             });
-        }
-        for (stage, warm_up) in stages.iter_mut().zip(&self.warm_ups) {
-            stage.warm_up = *warm_up;
         }
         // Spare lanes read zeros (which filter to exact zeros) and are dropped; without DC
         // removal the mean is +0, and x − 0 is x.

@@ -486,15 +486,21 @@ mod tests {
         );
     }
 
-    #[test]
-    fn both_derivative_methods_track_a_knee_swing() {
-        // 1 Hz, 0.6 rad swing at 1 kHz, quantized like a 2^17-count encoder.
+    /// A 1 Hz, 0.6 rad swing over 3 s at 1 kHz, quantized like a 2^17-count encoder:
+    /// (rate, ω, angles).
+    fn quantized_knee_swing() -> (f64, f64, Vec<f64>) {
         let rate = 1000.0;
         let w = 2.0 * std::f64::consts::PI;
         let step = 2.0 * std::f64::consts::PI / 131072.0;
-        let knee: Vec<f64> = (0..3000)
+        let knee = (0..3000)
             .map(|k| ((0.6 * (w * k as f64 / rate).sin()) / step).round() * step)
             .collect();
+        (rate, w, knee)
+    }
+
+    #[test]
+    fn both_derivative_methods_track_a_knee_swing() {
+        let (rate, w, knee) = quantized_knee_swing();
         for method in [
             Differentiation::LowPassCentral,
             Differentiation::SavitzkyGolay {
@@ -537,12 +543,7 @@ mod tests {
         // The swing of the test above through Eq. 47 at the paper's gains: against the
         // observer's own steady-state response b·s/(s² + a·s + b) (and ×s for acceleration),
         // not the exact derivative, which it lags by ~5 ms (3 % of the velocity amplitude).
-        let rate = 1000.0;
-        let w = 2.0 * std::f64::consts::PI;
-        let step = 2.0 * std::f64::consts::PI / 131072.0;
-        let knee: Vec<f64> = (0..3000)
-            .map(|k| ((0.6 * (w * k as f64 / rate).sin()) / step).round() * step)
-            .collect();
+        let (rate, w, knee) = quantized_knee_swing();
         let config = ConditionConfig {
             kinematics_derivative: Differentiation::HighGainObserver {
                 gamma: 10.0,
@@ -552,16 +553,14 @@ mod tests {
             ..ConditionConfig::default()
         };
         let (v, a) = knee_derivatives(&knee, rate, &config).unwrap();
-        let (ga, gb) = (10.0 / 0.005, 10.0 / 0.005f64.powi(2));
-        let (dr, di) = (gb - w * w, ga * w);
-        let norm = dr * dr + di * di;
-        let (hr, hi) = (gb * dr / norm, -gb * di / norm);
+        let observer = emgpipe_model::observer::HighGainObserver::default();
         let (mut ev, mut ea, mut lag) = (0.0f64, 0.0f64, 0.0f64);
         for k in 500..2999 {
-            let (c, s) = ((w * k as f64 / rate).cos(), (w * k as f64 / rate).sin());
-            ev = ev.max((v[k] - 0.6 * w * (hr * c - hi * s)).abs());
-            ea = ea.max((a[k] + 0.6 * w * w * (hr * s + hi * c)).abs());
-            lag = lag.max((v[k] - 0.6 * w * c).abs());
+            let t = k as f64 / rate;
+            let (velocity, acceleration) = observer.steady_state_for_sine(w, t);
+            ev = ev.max((v[k] - 0.6 * velocity).abs());
+            ea = ea.max((a[k] - 0.6 * acceleration).abs());
+            lag = lag.max((v[k] - 0.6 * w * (w * t).cos()).abs());
         }
         println!("observer: velocity {ev:.2e}, acceleration {ea:.2e}, lag {lag:.2e}");
         assert!(ev < 0.002 * 0.6 * w, "velocity error {ev}");

@@ -102,6 +102,20 @@ impl HighGainObserver {
             std::array::from_fn(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
     }
 
+    /// The steady state for y = sin(ω·t), in closed form: (x̂₂, dx̂₂/dt) at time t, from the
+    /// derivative response x̂₂ = H(jω)·ẏ with H(s) = (γ/ε²) / (s² + (γ/ε)·s + γ/ε²). For
+    /// checking integrations against, and for reading the observer's lag at a frequency.
+    pub fn steady_state_for_sine(&self, omega_rad_per_s: f64, t_s: f64) -> (f64, f64) {
+        let (a, b) = (self.gamma / self.epsilon, self.gamma / self.epsilon.powi(2));
+        let w = omega_rad_per_s;
+        let (dr, di) = (b - w * w, a * w);
+        let norm = dr * dr + di * di;
+        let (hr, hi) = (b * dr / norm, -b * di / norm);
+        let (c, s) = ((w * t_s).cos(), (w * t_s).sin());
+        // ẏ = ω·cos ωt = Re{ω·e^{jωt}}, so x̂₂ = ω·Re{H·e^{jωt}}, and its rate ω²·Re{jH·e^{jωt}}.
+        (w * (hr * c - hi * s), -w * w * (hr * s + hi * c))
+    }
+
     /// |fastest pole| of Eq. 47 in rad/s: the roots of s² + (γ/ε)·s + γ/ε².
     pub fn fastest_pole_rad_per_s(&self) -> f64 {
         let (a, b) = (self.gamma / self.epsilon, self.gamma / self.epsilon.powi(2));
@@ -167,34 +181,23 @@ mod tests {
     #[test]
     fn recorded_sines_are_differentiated_as_the_transfer_function_predicts() {
         // A 1 Hz sine sampled at 1 kHz: after the start-up transient (the slow pole is
-        // 225 rad/s) x̂₂ is the steady-state response of b·s/(s² + a·s + b) to the sine. One
-        // sub-step per sample already integrates it to 1e-5 of the amplitude (the first-order
-        // hold is exact for the interpolated signal, whose difference from the sine is
-        // second order in ω·T).
+        // 225 rad/s) x̂₂ is the steady-state response of b·s/(s² + a·s + b) to the sine.
+        // Measured: one sub-step per sample (RK4 at |λ|·dt = 1.8 on the fast pole) is within
+        // 1.7e-4 of the amplitude, two within 4e-6; beyond that the first-order hold's own
+        // difference from the sine (second order in ω·T) sets the floor (7e-6 at ten).
         let (w, rate) = (2.0 * std::f64::consts::PI, 1000.0);
         let y: Vec<f64> = (0..2000).map(|k| (w * k as f64 / rate).sin()).collect();
-        let (a, b) = (10.0 / 0.005, 10.0 / 0.005f64.powi(2));
-        // H(jω) = b / (b − ω² + jaω).
-        let (dr, di) = (b - w * w, a * w);
-        let norm = dr * dr + di * di;
-        let (hr, hi) = (b * dr / norm, -b * di / norm);
+        let o = HighGainObserver::default();
         for substeps in [1, 2, 10] {
-            let velocity = HighGainObserver::default()
-                .differentiate(&y, rate, substeps)
-                .unwrap();
+            let velocity = o.differentiate(&y, rate, substeps).unwrap();
             let worst = (500..2000)
-                .map(|k| {
-                    let (c, s) = ((w * k as f64 / rate).cos(), (w * k as f64 / rate).sin());
-                    // Re{H·jω·e^{jωt}·(−j)} for y = sin ωt.
-                    (velocity[k] - w * (hr * c - hi * s)).abs()
-                })
+                .map(|k| (velocity[k] - o.steady_state_for_sine(w, k as f64 / rate).0).abs())
                 .fold(0.0f64, f64::max);
-            assert!(worst < 2e-4 * w, "{substeps} sub-steps: {worst}");
+            let bound = if substeps == 1 { 2e-4 } else { 1e-5 };
+            assert!(worst < bound * w, "{substeps} sub-steps: {:.2e}", worst / w);
         }
         // The lag is real: against the exact derivative the error is ~ω·(1/225 + 1/1775) ≈ 3 %.
-        let velocity = HighGainObserver::default()
-            .differentiate(&y, rate, 1)
-            .unwrap();
+        let velocity = o.differentiate(&y, rate, 1).unwrap();
         let exact_error = (500..2000)
             .map(|k| (velocity[k] - w * (w * k as f64 / rate).cos()).abs())
             .fold(0.0f64, f64::max);
@@ -253,13 +256,6 @@ mod tests {
         let (w, dt) = (5.0, 1e-6);
         let mut o = HighGainObserver::default();
         o.reset(0.0);
-        let (a, b) = (10.0 / 0.005, 10.0 / 0.005f64.powi(2));
-        let (re, im) = {
-            // b·jω / (b − ω² + jaω)
-            let (dr, di) = (b - w * w, a * w);
-            let norm = dr * dr + di * di;
-            ((b * w * di) / norm, (b * w * dr) / norm)
-        };
         let mut worst = 0.0f64;
         let steps = (2.0 / dt) as usize;
         for k in 0..steps {
@@ -267,7 +263,9 @@ mod tests {
             o.step((w * (t + 0.5 * dt)).sin(), dt);
             let t_next = t + dt;
             if t_next > 1.0 {
-                let expected = re * (w * t_next).sin() + im * (w * t_next).cos();
+                let expected = HighGainObserver::default()
+                    .steady_state_for_sine(w, t_next)
+                    .0;
                 worst = worst.max((o.estimate()[1] - expected).abs());
             }
         }

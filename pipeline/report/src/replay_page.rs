@@ -41,6 +41,17 @@ impl Series {
             color,
         }
     }
+    /// The equilibrium θ_ref (labelled `reference`) and the knee angle, in degrees.
+    fn angle_panel(&self, reference: &'static str) -> Panel<'static> {
+        let degrees = 180.0 / std::f64::consts::PI;
+        Panel {
+            y_desc: "angle [deg]",
+            lines: vec![
+                self.line(reference, "position_reference_rad", degrees, BLUE),
+                self.line("knee q", "knee_angle_rad", degrees, BLACK),
+            ],
+        }
+    }
     fn span(&self) -> (f64, f64) {
         let t = self.table.float("time_s").unwrap_or_default();
         (
@@ -130,23 +141,7 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
                     y_desc: "torque [N·m]",
                     lines: torque,
                 },
-                Panel {
-                    y_desc: "angle [deg]",
-                    lines: vec![
-                        ti.line(
-                            "θ_ref (Eq. 16)",
-                            "position_reference_rad",
-                            180.0 / std::f64::consts::PI,
-                            BLUE,
-                        ),
-                        ti.line(
-                            "knee q",
-                            "knee_angle_rad",
-                            180.0 / std::f64::consts::PI,
-                            BLACK,
-                        ),
-                    ],
-                },
+                ti.angle_panel("θ_ref (Eq. 16)"),
                 Panel {
                     y_desc: "exoskeleton torque [N·m]",
                     lines: compare,
@@ -250,23 +245,7 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
                         GREEN,
                     )],
                 },
-                Panel {
-                    y_desc: "angle [deg]",
-                    lines: vec![
-                        series.line(
-                            "θ_ref",
-                            "position_reference_rad",
-                            180.0 / std::f64::consts::PI,
-                            BLUE,
-                        ),
-                        series.line(
-                            "knee q",
-                            "knee_angle_rad",
-                            180.0 / std::f64::consts::PI,
-                            BLACK,
-                        ),
-                    ],
-                },
+                series.angle_panel("θ_ref"),
             ];
             body += &format!(
                 "<h2>A recorded trial: {}</h2><figure>{}<figcaption>The calibrated model's τ̂_h and STI on this held-out trial drive tele-impedance on the Eq. 18 plant while the human follows the recorded knee angle (<code>recorded.applied</code>). A what-if: the recording was made against its own load, and the EMG cannot respond to the assistance.</figcaption></figure>",

@@ -1,6 +1,5 @@
-//! Zero-phase filtering of up to eight channels at once: [`sosfiltfilt_lanes`] runs the
-//! recursion of [`super::sosfiltfilt_in_place`] on interleaved samples `[f64; 8]`, one channel
-//! per lane.
+//! The recursion of [`super::sosfilt`] on up to eight channels at once: [`sosfilt_lanes`] runs
+//! a cascade over interleaved samples `[f64; 8]`, one channel per lane.
 //!
 //! Why: each section's recursion is a serial chain of multiplies and adds, so a single channel
 //! leaves most of the CPU's floating-point width idle; the channels of a segment share their
@@ -9,11 +8,10 @@
 //! two independent chains the CPU overlaps), or portable code on whatever vector width the
 //! target has. Every lane performs exactly the operations of the scalar
 //! path in the same order (no fused multiply-add), so the results are bit-identical to it, which
-//! the tests check. The conditioning chain drives these kernels block by block through
-//! [`super::stream`].
+//! the tests (in [`super::stream`], which drives these kernels block by block with the
+//! padding and initial conditions of `sosfiltfilt`) check.
 
-use super::apply::{sosfilt_zi, sosfiltfilt_padlen};
-use super::{FilterError, PadType, Sos};
+use super::Sos;
 
 pub const LANES: usize = 8;
 /// One sample of eight channels.
@@ -247,6 +245,8 @@ fn cascade_long(sos: &Sos, x: &mut [Lane], z: &mut [[Lane; 2]], backward: bool, 
     }
 }
 
+/// Runs the cascade over `x` in place (last sample first when `backward`), from and updating
+/// the per-section states `z`; with `rectify` it stores |y|.
 pub(crate) fn sosfilt_lanes(
     sos: &Sos,
     x: &mut [Lane],
@@ -264,170 +264,5 @@ pub(crate) fn sosfilt_lanes(
         7 => dispatch::<7>(sos, x, z, backward, rectify),
         8 => dispatch::<8>(sos, x, z, backward, rectify),
         _ => cascade_long(sos, x, z, backward, rectify),
-    }
-}
-
-/// [`super::sosfiltfilt_in_place`] on up to eight interleaved channels of equal length.
-pub fn sosfiltfilt_lanes(
-    sos: &Sos,
-    x: &mut [Lane],
-    padlen: Option<usize>,
-    padtype: PadType,
-    work: &mut Vec<Lane>,
-) -> Result<(), FilterError> {
-    let edge = padlen.unwrap_or_else(|| sosfiltfilt_padlen(sos));
-    let n = x.len();
-    work.clear();
-    work.resize(n + 2 * edge, [0.0; LANES]);
-    work[edge..edge + n].copy_from_slice(x);
-    sosfiltfilt_lanes_within(sos, work, edge, n, Some(edge), padtype, false)?;
-    x.copy_from_slice(&work[edge..edge + n]);
-    Ok(())
-}
-
-/// Zero-phase filtering in place, without copies: the signal is `buf[start..start + n]` and
-/// the padding is written into the margins on either side (which must be at least padlen long;
-/// they hold garbage afterwards). With `rectify`, the backward pass stores |y|. Same operations as [`super::sosfiltfilt_in_place`] per lane:
-/// the padding is built from the signal exactly as there (the extended signal's index j is
-/// `buf[start − edge + j]`). The backward pass skips the left padding, whose output is
-/// discarded anyway.
-pub fn sosfiltfilt_lanes_within(
-    sos: &Sos,
-    buf: &mut [Lane],
-    start: usize,
-    n: usize,
-    padlen: Option<usize>,
-    padtype: PadType,
-    rectify: bool,
-) -> Result<(), FilterError> {
-    let edge = padlen.unwrap_or_else(|| sosfiltfilt_padlen(sos));
-    if n <= edge {
-        return Err(FilterError::TooShort {
-            len: n,
-            padlen: edge,
-        });
-    }
-    assert!(
-        start >= edge && buf.len() >= start + n + edge,
-        "the margins must hold the padding"
-    );
-    let x = |i: usize| buf[start + i];
-    let (first, last) = (x(0), x(n - 1));
-    let left: Vec<Lane> = (0..edge)
-        .map(|j| {
-            let i = edge - j;
-            match padtype {
-                PadType::Odd => std::array::from_fn(|l| 2.0 * first[l] - x(i)[l]),
-                PadType::Even => x(i),
-                PadType::Constant => first,
-            }
-        })
-        .collect();
-    let right: Vec<Lane> = (0..edge)
-        .map(|j| {
-            let i = j + 1;
-            match padtype {
-                PadType::Odd => std::array::from_fn(|l| 2.0 * last[l] - x(n - 1 - i)[l]),
-                PadType::Even => x(n - 1 - i),
-                PadType::Constant => last,
-            }
-        })
-        .collect();
-    buf[start - edge..start].copy_from_slice(&left);
-    buf[start + n..start + n + edge].copy_from_slice(&right);
-    let zi = sosfilt_zi(sos);
-    let scaled = |by: Lane| -> Vec<[Lane; 2]> {
-        zi.iter()
-            .map(|z| {
-                [
-                    std::array::from_fn(|l| z[0] * by[l]),
-                    std::array::from_fn(|l| z[1] * by[l]),
-                ]
-            })
-            .collect()
-    };
-    let mut state = scaled(buf[start - edge]);
-    sosfilt_lanes(
-        sos,
-        &mut buf[start - edge..start + n + edge],
-        &mut state,
-        false,
-        false,
-    );
-    let mut state = scaled(buf[start + n + edge - 1]);
-    sosfilt_lanes(
-        sos,
-        &mut buf[start..start + n + edge],
-        &mut state,
-        true,
-        rectify,
-    );
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::filter::{butter, iirnotch, sosfiltfilt_padded, Band};
-
-    fn noise(seed: u64, n: usize) -> Vec<f64> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect()
-    }
-
-    #[test]
-    fn four_lanes_are_bit_identical_to_the_scalar_path() {
-        let designs: Vec<Sos> = vec![
-            butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap(),
-            butter(4, Band::Lowpass(6.0), 2000.0).unwrap(),
-            butter(3, Band::Highpass(10.0), 1000.0).unwrap(),
-            vec![iirnotch(50.0, 30.0, 2000.0).unwrap()],
-            butter(10, Band::Bandpass(5.0, 300.0), 2000.0).unwrap(),
-        ];
-        for sos in &designs {
-            for padtype in [PadType::Odd, PadType::Even, PadType::Constant] {
-                let channels: Vec<Vec<f64>> =
-                    (0..LANES).map(|c| noise(c as u64 + 3, 3001)).collect();
-                let mut lanes: Vec<Lane> = (0..3001)
-                    .map(|k| std::array::from_fn(|c| channels[c][k]))
-                    .collect();
-                sosfiltfilt_lanes(sos, &mut lanes, None, padtype, &mut Vec::new()).unwrap();
-                for (c, channel) in channels.iter().enumerate() {
-                    let scalar = sosfiltfilt_padded(sos, channel, None, padtype).unwrap();
-                    for (k, v) in scalar.iter().enumerate() {
-                        assert_eq!(
-                            v.to_bits(),
-                            lanes[k][c].to_bits(),
-                            "{} sections, {padtype:?}, lane {c}, sample {k}",
-                            sos.len()
-                        );
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn short_segments_are_refused_as_in_the_scalar_path() {
-        // Two sections: padlen 3·(2·2 + 1) = 15, so 15 samples are too few and 16 enough.
-        let sos = butter(4, Band::Lowpass(6.0), 2000.0).unwrap();
-        let mut x = vec![[0.0; LANES]; 15];
-        assert!(matches!(
-            sosfiltfilt_lanes(&sos, &mut x, None, PadType::Odd, &mut Vec::new()),
-            Err(FilterError::TooShort {
-                len: 15,
-                padlen: 15
-            })
-        ));
-        assert!(sosfiltfilt_padded(&sos, &[0.0; 15], None, PadType::Odd).is_err());
-        let mut x = vec![[0.0; LANES]; 16];
-        assert!(sosfiltfilt_lanes(&sos, &mut x, None, PadType::Odd, &mut Vec::new()).is_ok());
     }
 }

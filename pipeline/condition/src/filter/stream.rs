@@ -15,7 +15,7 @@
 //!
 //! The last block runs from the true end with `sosfiltfilt`'s own padding and initial
 //! conditions, so a segment of at most one block is filtered exactly as
-//! [`super::lanes::sosfiltfilt_lanes`] filters it, bit for bit; longer segments agree with it
+//! [`super::sosfiltfilt_in_place`] filters each channel, bit for bit; longer segments agree with it
 //! to rounding: the two paths' rounding noise, which a 6 Hz envelope filter amplifies to
 //! ~1e-13 of the peak (the whole-signal path differs from scipy by as much; the tests bound
 //! the difference at 1e-12 and check that too short a warm-up fails that bound).
@@ -96,9 +96,9 @@ struct Stage<'a> {
     forward: Option<Vec<[Lane; 2]>>,
     /// Input samples consumed by the forward pass.
     consumed: usize,
-    /// Forward output for signal indices `base..base + fwd.len()` (the right padding's past n).
+    /// Forward output for signal indices `emitted..emitted + fwd.len()` (the right padding's
+    /// past n).
     fwd: Vec<Lane>,
-    base: usize,
     finished: bool,
     /// Output samples emitted.
     emitted: usize,
@@ -121,6 +121,16 @@ fn pooled() -> Vec<Lane> {
 
 fn give_back(v: Vec<Lane>) {
     POOL.with(|p| p.borrow_mut().push(v));
+}
+
+/// `sosfiltfilt`'s extension beyond an end: `end` is the end sample, `inner` the sample as far
+/// inside the signal as the padded one lies outside it.
+fn extension(padtype: PadType, end: &Lane, inner: &Lane) -> Lane {
+    match padtype {
+        PadType::Odd => std::array::from_fn(|l| 2.0 * end[l] - inner[l]),
+        PadType::Even => *inner,
+        PadType::Constant => *end,
+    }
 }
 
 fn scaled(zi: &[[f64; 2]], by: &Lane) -> Vec<[Lane; 2]> {
@@ -150,7 +160,6 @@ impl<'a> ZeroPhaseChain<'a> {
                 forward: None,
                 consumed: 0,
                 fwd: pooled(),
-                base: 0,
                 finished: false,
                 emitted: 0,
                 saved: pooled(),
@@ -248,16 +257,9 @@ impl Stage<'_> {
                 self.consumed = end;
                 return;
             }
-            let (first, head) = (self.head[0], &self.head);
+            let head = &self.head;
             let mut left: Vec<Lane> = (0..edge)
-                .map(|j| {
-                    let i = edge - j;
-                    match self.padtype {
-                        PadType::Odd => std::array::from_fn(|l| 2.0 * first[l] - head[i][l]),
-                        PadType::Even => head[i],
-                        PadType::Constant => first,
-                    }
-                })
+                .map(|j| extension(self.padtype, &head[0], &head[edge - j]))
                 .collect();
             let mut state = scaled(&self.zi, &left[0]);
             sosfilt_lanes(self.sos, &mut left, &mut state, false, false);
@@ -268,17 +270,10 @@ impl Stage<'_> {
         }
         self.consumed = end;
         if end == n {
-            let (last, tail) = (self.tail[edge], &self.tail);
             // tail[edge] is sample n − 1, tail[edge − i] is sample n − 1 − i.
+            let tail = &self.tail;
             let mut right: Vec<Lane> = (0..edge)
-                .map(|j| {
-                    let i = j + 1;
-                    match self.padtype {
-                        PadType::Odd => std::array::from_fn(|l| 2.0 * last[l] - tail[edge - i][l]),
-                        PadType::Even => tail[edge - i],
-                        PadType::Constant => last,
-                    }
-                })
+                .map(|j| extension(self.padtype, &tail[edge], &tail[edge - (j + 1)]))
                 .collect();
             let state = self.forward.as_mut().expect("n > edge, so started");
             sosfilt_lanes(self.sos, &mut right, state, false, false);
@@ -294,7 +289,6 @@ impl Stage<'_> {
     fn backward_pass(&mut self, n: usize) -> Option<(usize, usize)> {
         self.forward.as_ref()?;
         let from = self.emitted;
-        debug_assert_eq!(from, self.base);
         let keep_end = if self.finished {
             n
         } else {
@@ -311,7 +305,6 @@ impl Stage<'_> {
         }
         sosfilt_lanes(self.sos, &mut self.fwd, &mut state, true, self.rectify);
         self.emitted = keep_end;
-        self.base = keep_end;
         Some((from, keep_end - from))
     }
 
@@ -326,8 +319,8 @@ impl Stage<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::filter::lanes::{sosfiltfilt_lanes, LANES};
-    use crate::filter::{butter, iirnotch, Band};
+    use crate::filter::lanes::LANES;
+    use crate::filter::{butter, iirnotch, sosfiltfilt_padded, Band};
 
     fn noise(seed: u64, n: usize) -> Vec<f64> {
         let mut s = seed;
@@ -342,16 +335,23 @@ mod tests {
             .collect()
     }
 
-    /// The chain through the whole-signal passes of `sosfiltfilt_lanes`.
+    /// The chain one channel at a time through the scalar whole-signal `sosfiltfilt`.
     fn exact(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
-        let mut y = x.to_vec();
-        for stage in stages {
-            sosfiltfilt_lanes(stage.sos, &mut y, None, stage.padtype, &mut Vec::new()).unwrap();
-            if stage.rectify {
-                y.iter_mut().for_each(|v| *v = v.map(f64::abs));
-            }
-        }
-        y
+        let channels: Vec<Vec<f64>> = (0..LANES)
+            .map(|l| {
+                let mut y: Vec<f64> = x.iter().map(|v| v[l]).collect();
+                for stage in stages {
+                    y = sosfiltfilt_padded(stage.sos, &y, None, stage.padtype).unwrap();
+                    if stage.rectify {
+                        y.iter_mut().for_each(|v| *v = v.abs());
+                    }
+                }
+                y
+            })
+            .collect();
+        (0..x.len())
+            .map(|k| std::array::from_fn(|l| channels[l][k]))
+            .collect()
     }
 
     fn streamed(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
@@ -416,6 +416,33 @@ mod tests {
     }
 
     #[test]
+    fn every_kernel_and_padding_is_bit_for_bit_the_scalar_path() {
+        // One filter at a time, one block: the lane kernels (AVX-512, AVX or portable, as
+        // detected or forced by EMGPIPE_LANES_KERNEL) against the scalar cascade, including
+        // the section-by-section fallback of a 10-section cascade.
+        let designs: Vec<Sos> = vec![
+            butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap(),
+            butter(4, Band::Lowpass(6.0), 2000.0).unwrap(),
+            butter(3, Band::Highpass(10.0), 1000.0).unwrap(),
+            vec![iirnotch(50.0, 30.0, 2000.0).unwrap()],
+            butter(10, Band::Bandpass(5.0, 300.0), 2000.0).unwrap(),
+        ];
+        let x = lanes_of(3001);
+        for sos in &designs {
+            for padtype in [PadType::Odd, PadType::Even, PadType::Constant] {
+                let stage = [ZeroPhaseStage {
+                    sos,
+                    padtype,
+                    rectify: false,
+                    warm_up: warm_up_samples(sos),
+                }];
+                let (a, b) = (streamed(&stage, &x), exact(&stage, &x));
+                assert!(a == b, "{} sections, {padtype:?}", sos.len());
+            }
+        }
+    }
+
+    #[test]
     fn short_segments_are_filtered_bit_for_bit_as_whole_signal_passes() {
         let (bp, notch, lp) = emg_chain();
         let chain = stages(&bp, &notch, &lp, None);
@@ -465,7 +492,30 @@ mod tests {
         let chain = stages(&bp, &notch, &lp, None);
         let x = lanes_of(20);
         let result = ZeroPhaseChain::new(&chain).run(x.len(), &mut |_, _| {}, &mut |_, _| {});
-        assert!(result.is_err());
         assert!(matches!(result, Err(FilterError::TooShort { len: 20, .. })));
+        // Two sections: padlen 3·(2·2 + 1) = 15, so 15 samples are too few and 16 enough, as
+        // in the scalar path.
+        let lp = [ZeroPhaseStage {
+            sos: &lp,
+            padtype: PadType::Odd,
+            rectify: false,
+            warm_up: 100,
+        }];
+        let run = |n: usize| {
+            ZeroPhaseChain::new(&lp).run(
+                n,
+                &mut |range, buffer| buffer.extend(range.map(|_| [0.0; LANES])),
+                &mut |_, _| {},
+            )
+        };
+        assert!(matches!(
+            run(15),
+            Err(FilterError::TooShort {
+                len: 15,
+                padlen: 15
+            })
+        ));
+        assert!(sosfiltfilt_padded(lp[0].sos, &[0.0; 15], None, PadType::Odd).is_err());
+        assert!(run(16).is_ok());
     }
 }
