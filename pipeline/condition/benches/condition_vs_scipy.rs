@@ -2,12 +2,15 @@
 //! removal, 20–450 Hz 4th-order band-pass, rectification, 6 Hz 4th-order envelope, all
 //! zero-phase) over 6 channels × 2 kHz × 10 min of synthetic EMG (7.2 M samples).
 //!
-//! emgpipe runs it one channel at a time on one thread (the scalar path), then with the
-//! channels in SIMD lanes (`EmgChain::envelopes`: up to eight channels per instruction) on one
-//! thread, and two such trials on one thread and on all threads (trials in parallel, rayon, as
-//! the pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain. The lane and scalar outputs must agree to 1e-12 of the envelope's peak (they differ by rounding
-//! only: the lane path runs long segments in cache-sized blocks, `filter::stream`) and scipy's to
-//! 1e-9 before the ratios are printed.
+//! emgpipe runs it one channel at a time on one thread (the scalar path), then through the
+//! lane-parallel path (`EmgChain::envelopes`: eight lanes per instruction, the six 10-minute
+//! channels cut into 24 overlapping windows that fill them, `filter::packing`) on one thread,
+//! and two such trials on one thread and on all threads (trials in parallel, rayon, as the
+//! pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain.
+//! Every run of either side allocates its outputs afresh. The lane and scalar outputs must agree
+//! to 1e-12 of the envelope's peak (they differ by rounding only: the lane path runs long
+//! segments in windows and cache-sized blocks, `filter::stream`) and scipy's to 1e-9 before the
+//! ratios are printed.
 //!
 //! ```sh
 //! cargo bench -p emgpipe-condition --bench condition_vs_scipy

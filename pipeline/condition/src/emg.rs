@@ -3,8 +3,13 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
+use crate::filter::interleave::{deinterleave, interleave};
+use std::mem::MaybeUninit;
+
+use crate::filter::hugepages::output_buffer;
 use crate::filter::lanes::{Lane, LANES};
-use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage};
+use crate::filter::packing::{self, Piece};
+use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage, BLOCK};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 
 /// The designed filters of a chain at one sample rate.
@@ -97,30 +102,36 @@ impl EmgChain {
 }
 
 impl EmgChain {
-    /// [`EmgChain::envelope`] of several segments; segments of equal length (the channels of
-    /// one contiguous run share their clock) go up to eight at a time through the lane-parallel filters
-    /// of [`crate::filter::lanes`], in cache-sized blocks ([`crate::filter::stream`]): results
-    /// bit-identical to one at a time for segments up to 16 384 samples, equal to rounding
-    /// (~1e-13 of the envelope's peak) beyond.
+    /// [`EmgChain::envelope`] of several segments. Segments of equal length (the channels of
+    /// one contiguous run share their clock) go through the lane-parallel filters of
+    /// [`crate::filter::lanes`] together, in cache-sized blocks ([`crate::filter::stream`]);
+    /// long ones are first cut into overlapping windows that fill all eight lanes
+    /// ([`crate::filter::packing`]). Results are bit-identical to one at a time for segments up
+    /// to 16 384 samples and equal to rounding (~1e-13 of the envelope's peak) beyond.
     pub fn envelopes(&self, segments: &[&[f64]]) -> Vec<Result<Vec<f64>, FilterError>> {
         let mut out: Vec<Option<Result<Vec<f64>, FilterError>>> =
             (0..segments.len()).map(|_| None).collect();
         let mut pending: Vec<usize> = (0..segments.len()).collect();
         while let Some(&first) = pending.first() {
-            let len = segments[first].len();
+            let n = segments[first].len();
             let group: Vec<usize> = pending
                 .iter()
                 .copied()
-                .filter(|&i| segments[i].len() == len)
-                .take(LANES)
+                .filter(|&i| segments[i].len() == n)
                 .collect();
             pending.retain(|i| !group.contains(i));
-            if group.len() == 1 {
-                out[first] = Some(self.envelope(segments[first]));
-                continue;
-            }
-            let lanes: Vec<&[f64]> = group.iter().map(|&i| segments[i]).collect();
-            match self.envelope_lanes(&lanes) {
+            let channels: Vec<&[f64]> = group.iter().map(|&i| segments[i]).collect();
+            let results = if n > BLOCK {
+                let pieces = packing::plan(channels.len(), n, self.context());
+                self.envelope_pieces(&channels, &pieces)
+            } else if channels.len() == 1 {
+                self.envelope(channels[0]).map(|e| vec![e])
+            } else {
+                // Short segments: whole, eight at a time.
+                let pieces = packing::whole(channels.len(), n);
+                self.envelope_pieces(&channels, &pieces)
+            };
+            match results {
                 Ok(results) => {
                     for (&i, r) in group.iter().zip(results) {
                         out[i] = Some(Ok(r));
@@ -138,32 +149,14 @@ impl EmgChain {
             .collect()
     }
 
-    /// Two to eight segments of one length through the chain in lanes; spare lanes carry zeros
-    /// and are dropped.
-    fn envelope_lanes(&self, segments: &[&[f64]]) -> Result<Vec<Vec<f64>>, FilterError> {
-        let n = segments[0].len();
-        let real = segments.len();
-        let lanes: Vec<&[f64]> = segments.iter().map(|s| &s[..n]).collect();
-        // Each lane's mean summed in sample order, as the scalar path sums, the lanes side by
-        // side (eight independent chains instead of one after another).
-        let mut sum: Lane = [0.0; LANES];
-        if self.remove_dc {
-            let padded: [&[f64]; LANES] = std::array::from_fn(|l| lanes[l.min(real - 1)]);
-            for b in (0..n).step_by(4096) {
-                let e = (b + 4096).min(n);
-                let block: [&[f64]; LANES] = std::array::from_fn(|l| &padded[l][b..e]);
-                for k in 0..e - b {
-                    for (acc, column) in sum.iter_mut().zip(&block) {
-                        *acc += column[k];
-                    }
-                }
-            }
-        }
-        let mean: Lane = std::array::from_fn(|l| if l < real { sum[l] / n as f64 } else { 0.0 });
-        // The filters in order, in cache-sized blocks (filter::stream): interleaving with the
-        // mean removal feeds the first forward pass, the rectification follows the last
-        // pre-envelope filter and de-interleaving takes the last filter's output, so the signal
-        // passes through memory once.
+    /// The overlap a cut window needs on each side: the chain's warm-ups summed, since a cut's
+    /// transient passes through every filter in turn.
+    fn context(&self) -> usize {
+        self.warm_ups.iter().sum()
+    }
+
+    /// The filters of the chain as stages of a [`ZeroPhaseChain`].
+    fn stages(&self) -> Vec<ZeroPhaseStage<'_>> {
         let filters: Vec<&Sos> = std::iter::once(&self.band_pass)
             .chain(&self.notches)
             .collect();
@@ -186,30 +179,94 @@ impl EmgChain {
                 warm_up: self.warm_ups[stages.len()],
             });
         }
-        // Spare lanes read zeros (which filter to exact zeros) and are dropped; without DC
-        // removal the mean is +0, and x − 0 is x.
-        let zeros = vec![0.0; crate::filter::stream::BLOCK.min(n)];
-        let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
-            let len = range.len();
-            let columns: [&[f64]; LANES] = std::array::from_fn(|l| match lanes.get(l) {
-                Some(lane) => &lane[range.clone()],
-                None => &zeros[..len],
-            });
-            buffer.extend(
-                (0..len).map(|k| -> Lane { std::array::from_fn(|l| columns[l][k] - mean[l]) }),
-            );
-        };
-        let mut out: Vec<Vec<f64>> = (0..real).map(|_| Vec::with_capacity(n)).collect();
-        let mut drain = |_: usize, block: &[Lane]| {
-            // In L1-sized pieces, each read once per channel while it is still there.
-            for piece in block.chunks(256) {
-                for (l, o) in out.iter_mut().enumerate() {
-                    o.extend(piece.iter().map(|v| v[l]));
-                }
+        stages
+    }
+
+    /// Channels of one length through the chain, `pieces` (a [`packing::plan`] of them) up to
+    /// eight at a time in lanes; spare lanes carry zeros and are dropped.
+    fn envelope_pieces(
+        &self,
+        channels: &[&[f64]],
+        pieces: &[Piece],
+    ) -> Result<Vec<Vec<f64>>, FilterError> {
+        let n = channels[0].len();
+        let means = self.means(channels);
+        let stages = self.stages();
+        let mut out: Vec<Vec<f64>> = channels.iter().map(|_| output_buffer(n)).collect();
+        let mut written = vec![0usize; channels.len()];
+        {
+            // Each piece's kept outputs, cut from its channel's spare capacity: the kept ranges
+            // of a channel tile 0..n in piece order (packing::plan), so the cuts are disjoint.
+            let mut dests: Vec<&mut [MaybeUninit<f64>]> = Vec::with_capacity(pieces.len());
+            let mut rest: Vec<&mut [MaybeUninit<f64>]> = out
+                .iter_mut()
+                .map(|o| &mut o.spare_capacity_mut()[..n])
+                .collect();
+            for piece in pieces {
+                let spare = std::mem::take(&mut rest[piece.channel]);
+                let (mine, later) = spare.split_at_mut(piece.kept.len());
+                rest[piece.channel] = later;
+                dests.push(mine);
             }
-        };
-        ZeroPhaseChain::new(&stages).run(n, &mut fill, &mut drain)?;
-        for y in out.iter_mut() {
+            for (group, group_dests) in pieces.chunks(LANES).zip(dests.chunks_mut(LANES)) {
+                let window = group[0].window.len();
+                // Spare lanes read zeros (which filter to exact zeros); without DC removal the
+                // means are +0, and x − 0 is x.
+                let offset: Lane =
+                    std::array::from_fn(|l| group.get(l).map_or(0.0, |p| means[p.channel]));
+                let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
+                    let columns: Vec<&[f64]> = group
+                        .iter()
+                        .map(|p| {
+                            let start = p.window.start;
+                            &channels[p.channel][start + range.start..start + range.end]
+                        })
+                        .collect();
+                    interleave(&columns, &offset, buffer);
+                };
+                // Kept outputs in window coordinates.
+                let kept: Vec<std::ops::Range<usize>> = group
+                    .iter()
+                    .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
+                    .collect();
+                let mut drain = |i: usize, block: &[Lane]| {
+                    // Between consecutive kept-range ends every lane keeps all or nothing.
+                    let end = i + block.len();
+                    let mut cuts: Vec<usize> = kept
+                        .iter()
+                        .flat_map(|r| [r.start, r.end])
+                        .filter(|&c| c > i && c < end)
+                        .chain([i, end])
+                        .collect();
+                    cuts.sort_unstable();
+                    cuts.dedup();
+                    for span in cuts.windows(2) {
+                        let (a, b) = (span[0], span[1]);
+                        let mut targets: [Option<&mut [MaybeUninit<f64>]>; LANES] =
+                            Default::default();
+                        for (target, (dest, r)) in
+                            targets.iter_mut().zip(group_dests.iter_mut().zip(&kept))
+                        {
+                            if r.start <= a && b <= r.end {
+                                *target = Some(&mut dest[a - r.start..b - r.start]);
+                            }
+                        }
+                        for (p, r) in group.iter().zip(&kept) {
+                            if r.start <= a && b <= r.end {
+                                written[p.channel] += b - a;
+                            }
+                        }
+                        deinterleave(&block[a - i..b - i], &mut targets);
+                    }
+                };
+                ZeroPhaseChain::new(&stages).run(window, &mut fill, &mut drain)?;
+            }
+        }
+        for (y, count) in out.iter_mut().zip(written) {
+            assert_eq!(count, n, "the kept ranges tile every channel");
+            // SAFETY: the first n slots of the spare capacity were all written (counted above:
+            // the kept ranges are disjoint and n samples were written into them).
+            unsafe { y.set_len(n) };
             if let Some(window) = self.moving_rms {
                 *y = moving_rms(y, window);
             }
@@ -218,6 +275,32 @@ impl EmgChain {
             }
         }
         Ok(out)
+    }
+
+    /// Each channel's mean, summed in sample order from +0 as the scalar path sums, eight
+    /// channels side by side (eight independent chains instead of one after another); zeros
+    /// without DC removal.
+    fn means(&self, channels: &[&[f64]]) -> Vec<f64> {
+        if !self.remove_dc || channels.is_empty() {
+            return vec![0.0; channels.len()];
+        }
+        let n = channels[0].len();
+        let mut means = Vec::with_capacity(channels.len());
+        for group in channels.chunks(LANES) {
+            let mut sum: Lane = [0.0; LANES];
+            let padded: [&[f64]; LANES] = std::array::from_fn(|l| group[l.min(group.len() - 1)]);
+            for b in (0..n).step_by(4096) {
+                let e = (b + 4096).min(n);
+                let block: [&[f64]; LANES] = std::array::from_fn(|l| &padded[l][b..e]);
+                for k in 0..e - b {
+                    for (acc, column) in sum.iter_mut().zip(&block) {
+                        *acc += column[k];
+                    }
+                }
+            }
+            means.extend(sum[..group.len()].iter().map(|s| s / n as f64));
+        }
+        means
     }
 }
 
@@ -275,16 +358,9 @@ mod tests {
     fn envelope_of_modulated_noise_tracks_the_modulation() {
         let config = ConditionConfig::default();
         let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
-        let mut seed = 7u64;
-        let raw: Vec<f64> = (0..8000)
-            .map(|k| {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let noise = ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0;
-                let amplitude = if k < 4000 { 0.1 } else { 0.5 };
-                amplitude * noise + 0.2 // with a DC offset the chain must remove
-            })
+        let raw: Vec<f64> = crate::test_noise(7, 8000, |k| if k < 4000 { 0.2 } else { 1.0 })
+            .into_iter()
+            .map(|v| v + 0.2) // with a DC offset the chain must remove
             .collect();
         let env = chain.envelope(&raw).unwrap();
         let mean = |r: std::ops::Range<usize>| env[r.clone()].iter().sum::<f64>() / r.len() as f64;
@@ -293,22 +369,62 @@ mod tests {
     }
 
     #[test]
-    fn lane_parallel_envelopes_equal_one_at_a_time_bit_for_bit() {
-        let mut seed = 11u64;
-        let mut channel = |n: usize, dc: f64| -> Vec<f64> {
-            (0..n)
-                .map(|_| {
-                    seed = seed
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e-3 + dc
-                })
+    fn cut_windows_give_the_whole_signal_envelopes_to_rounding() {
+        // Long enough that cutting into overlapping windows pays: one channel fills all eight
+        // lanes, three channels 24 pieces.
+        let n = 12 * BLOCK + 321;
+        let noisy = |seed: u64| -> Vec<f64> {
+            let burst = |k: usize| (0.2 + (k as f64 * 4e-4).sin().powi(2)) * 1e-3;
+            crate::test_noise(seed, n, burst)
+                .into_iter()
+                .map(|v| v + 2e-4)
                 .collect()
         };
-        // Six of one length (a group of four and one of two), one shorter, one too short.
-        let mut segments: Vec<Vec<f64>> = (0..6).map(|c| channel(4000, c as f64 * 1e-4)).collect();
-        segments.push(channel(2500, 0.0));
-        segments.push(channel(30, 0.0));
+        let config = ConditionConfig {
+            notch: None,
+            ..ConditionConfig::default()
+        };
+        let chain = EmgChain::design(&config, 2000.0, None).unwrap();
+        let signals: Vec<Vec<f64>> = (0..3).map(|c| noisy(40 + c)).collect();
+        let views: Vec<&[f64]> = signals.iter().map(|s| s.as_slice()).collect();
+        let whole: Vec<Vec<f64>> = views.iter().map(|v| chain.envelope(v).unwrap()).collect();
+        let worst = |got: &[Vec<f64>], want: &[Vec<f64>]| {
+            crate::worst_relative_difference(got.iter().flatten(), want.iter().flatten())
+        };
+        for count in [1, 3] {
+            let pieces = packing::plan(count, n, chain.context());
+            assert!(pieces.len() > count, "{count} channels are cut");
+            let got: Vec<Vec<f64>> = chain
+                .envelopes(&views[..count])
+                .into_iter()
+                .map(|r| r.unwrap())
+                .collect();
+            let difference = worst(&got, &whole[..count]);
+            assert!(difference < 1e-12, "{count} channels: {difference:e}");
+        }
+        // Windows overlapping by too little show their cut ends: the check can fail.
+        let hasty = chain
+            .envelope_pieces(&views, &packing::plan(3, n, 200))
+            .unwrap();
+        let difference = worst(&hasty, &whole);
+        assert!(difference > 1e-6, "{difference:e}");
+    }
+
+    #[test]
+    fn lane_parallel_envelopes_equal_one_at_a_time_bit_for_bit() {
+        let channel = |seed: u64, n: usize, dc: f64| -> Vec<f64> {
+            crate::test_noise(seed, n, |_| 1e-3)
+                .into_iter()
+                .map(|v| v + dc)
+                .collect()
+        };
+        // Six of one length (one group, two spare lanes), one shorter (alone: the scalar path),
+        // one too short.
+        let mut segments: Vec<Vec<f64>> = (0..6)
+            .map(|c| channel(11 + c, 4000, c as f64 * 1e-4))
+            .collect();
+        segments.push(channel(20, 2500, 0.0));
+        segments.push(channel(21, 30, 0.0));
         let views: Vec<&[f64]> = segments.iter().map(|s| s.as_slice()).collect();
         let rms = ConditionConfig {
             envelope: crate::config::Envelope::MovingRms {

@@ -8,10 +8,45 @@ pub fn sosfilt(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
     sosfilt_directed(sos, x, zi, false);
 }
 
+/// One section, one sample, direct form II transposed as scipy's `sosfilt`
+/// (`y = b0·x + z0`, `z0 ← b1·x − a1·y + z1`, `z1 ← b2·x − a2·y`) with fused multiply-adds:
+/// `y = fma(b0, x, z0)`, `z0 ← fma(−a1, y, fma(b1, x, z1))`, `z1 ← fma(−a2, y, b2·x)`.
+///
+/// Why fused: each multiply-add is one IEEE-754 rounding instead of two, so the result is the
+/// same on every CPU (hardware FMA, or libm's exact software `fma` where there is none), and the
+/// recursion through a section shortens from three dependent operations per sample (add,
+/// multiply, subtract) to two, with five operations per section instead of nine. The lane
+/// kernels ([`super::lanes`]) do exactly these operations, so they equal this path bit for bit;
+/// scipy's unfused loop differs in the last bits only (agreement ~1e-13, tested at 1e-9).
+#[inline(always)]
+pub(crate) fn section_step(section: &[f64; 6], state: &mut [f64; 2], input: f64) -> f64 {
+    let [b0, b1, b2, _, a1, a2] = *section;
+    let y = b0.mul_add(input, state[0]);
+    state[0] = (-a1).mul_add(y, b1.mul_add(input, state[1]));
+    state[1] = (-a2).mul_add(y, b2 * input);
+    y
+}
+
 /// [`sosfilt`], running from the last sample to the first when `backward` (the second pass of
-/// `sosfiltfilt` without reversing the signal twice).
+/// `sosfiltfilt` without reversing the signal twice). Compiled twice on x86-64, with and without
+/// hardware FMA, and chosen at run time: the values are the same, the speed is not.
 fn sosfilt_directed(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: bool) {
     assert_eq!(sos.len(), zi.len(), "one state pair per section");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("fma") {
+        #[target_feature(enable = "fma")]
+        fn with_fma(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: bool) {
+            sosfilt_any(sos, x, zi, backward);
+        }
+        // SAFETY: the CPU supports FMA (detected).
+        unsafe { with_fma(sos, x, zi, backward) };
+        return;
+    }
+    sosfilt_any(sos, x, zi, backward);
+}
+
+#[inline(always)]
+fn sosfilt_any(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: bool) {
     macro_rules! run {
         ($s:literal) => {
             if backward {
@@ -44,12 +79,7 @@ fn sosfilt_directed(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: boo
 /// section s at sample k+1 are independent, so the CPU overlaps the S chains; streaming one
 /// section over the whole signal instead leaves it waiting on one chain (measured 2–3× slower
 /// for 4 sections). Same operations in the same order per section: identical results.
-///
-/// The state update is summed as `(b1·x + z1) − a1·y`, where scipy's C loop computes
-/// `b1·x − a1·y + z1`: equal in exact arithmetic, different in the last bit. The order here
-/// keeps `b1·x + z1` off the loop-carried chain (which then runs through one multiply and one
-/// subtraction after y instead of a subtraction and an addition after the multiply), 21 %
-/// faster on the recursion-bound 6 Hz envelope filter; agreement with scipy stays at 1e-13.
+#[inline(always)]
 fn sosfilt_sample_major<'a, const S: usize>(
     sos: &Sos,
     x: impl Iterator<Item = &'a mut f64>,
@@ -60,11 +90,7 @@ fn sosfilt_sample_major<'a, const S: usize>(
     for v in x {
         let mut input = *v;
         for s in 0..S {
-            let [b0, b1, b2, _, a1, a2] = c[s];
-            let y = b0 * input + z[s][0];
-            z[s][0] = (b1 * input + z[s][1]) - a1 * y;
-            z[s][1] = b2 * input - a2 * y;
-            input = y;
+            input = section_step(&c[s], &mut z[s], input);
         }
         *v = input;
     }
@@ -72,18 +98,14 @@ fn sosfilt_sample_major<'a, const S: usize>(
 }
 
 /// Long cascades: one section at a time over the whole signal.
+#[inline(always)]
 fn sosfilt_section_major(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
-    for (s, state) in sos.iter().zip(zi.iter_mut()) {
-        let [b0, b1, b2, _, a1, a2] = *s;
-        let [mut z0, mut z1] = *state;
+    for (section, state) in sos.iter().zip(zi.iter_mut()) {
+        let mut z = *state;
         for v in x.iter_mut() {
-            let input = *v;
-            let y = b0 * input + z0;
-            z0 = (b1 * input + z1) - a1 * y;
-            z1 = b2 * input - a2 * y;
-            *v = y;
+            *v = section_step(section, &mut z, *v);
         }
-        *state = [z0, z1];
+        *state = z;
     }
 }
 

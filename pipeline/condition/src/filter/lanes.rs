@@ -1,5 +1,7 @@
 //! The recursion of [`super::sosfilt`] on up to eight channels at once: [`sosfilt_lanes`] runs
-//! a cascade over interleaved samples `[f64; 8]`, one channel per lane.
+//! a cascade over interleaved samples `[f64; 8]`, one channel per lane, in place;
+//! [`sosfilt_lanes_into`] writes the output elsewhere and [`sosfilt_lanes_state`] keeps only
+//! the final state (a backward pass's warm-up, whose outputs are not wanted).
 //!
 //! Why: each section's recursion is a serial chain of multiplies and adds, so a single channel
 //! leaves most of the CPU's floating-point width idle; the channels of a segment share their
@@ -7,9 +9,12 @@
 //! run time: AVX-512 (the eight lanes in one 512-bit register), AVX (two 256-bit registers,
 //! two independent chains the CPU overlaps), or portable code on whatever vector width the
 //! target has. Every lane performs exactly the operations of the scalar
-//! path in the same order (no fused multiply-add), so the results are bit-identical to it, which
+//! path in the same order, fused multiply-adds included (see [`super::apply`]: each is one
+//! IEEE-754 rounding, the same on every CPU), so the results are bit-identical to it, which
 //! the tests (in [`super::stream`], which drives these kernels block by block with the
 //! padding and initial conditions of `sosfiltfilt`) check.
+
+use std::mem::MaybeUninit;
 
 use super::Sos;
 
@@ -21,20 +26,45 @@ pub type Lane = [f64; LANES];
 fn mul(a: Lane, b: Lane) -> Lane {
     std::array::from_fn(|i| a[i] * b[i])
 }
+/// a·b + c, rounded once.
 #[inline(always)]
-fn add(a: Lane, b: Lane) -> Lane {
-    std::array::from_fn(|i| a[i] + b[i])
-}
-#[inline(always)]
-fn sub(a: Lane, b: Lane) -> Lane {
-    std::array::from_fn(|i| a[i] - b[i])
+fn fused(a: Lane, b: Lane, c: Lane) -> Lane {
+    std::array::from_fn(|i| a[i].mul_add(b[i], c[i]))
 }
 
-/// The sample-major cascade of `apply::sosfilt_sample_major`, four lanes wide.
+/// Where a pass reads and writes: raw pointers, so that one kernel serves in-place,
+/// source-to-destination and state-only passes (`dst` unused when the kernel's `STORE` is
+/// false). Built only by the safe functions at the end of this module, which check the lengths.
+#[derive(Clone, Copy)]
+struct Io {
+    src: *const Lane,
+    dst: *mut Lane,
+    len: usize,
+}
+
+impl Io {
+    /// Sample indices in the pass's order.
+    #[inline(always)]
+    fn for_each(self, backward: bool, mut step: impl FnMut(usize)) {
+        if backward {
+            (0..self.len).rev().for_each(&mut step);
+        } else {
+            (0..self.len).for_each(&mut step);
+        }
+    }
+}
+
+/// The sample-major cascade of `apply::sosfilt_sample_major`, eight lanes wide. Without
+/// hardware FMA (`f64::mul_add` then calls libm's exact software fma) this is slow but gives
+/// the same bits.
+///
+/// # Safety
+/// `io.src` is valid for reads of `io.len` samples and, when `STORE`, `io.dst` for writes of
+/// as many (it may equal `io.src`).
 #[inline(always)]
-fn cascade<const S: usize>(
+unsafe fn cascade<const S: usize, const STORE: bool>(
     sos: &Sos,
-    x: &mut [Lane],
+    io: Io,
     z: &mut [[Lane; 2]],
     backward: bool,
     rectify: bool,
@@ -42,78 +72,75 @@ fn cascade<const S: usize>(
     let splat = |v: f64| [v; LANES];
     let c: [[Lane; 5]; S] = std::array::from_fn(|s| {
         let [b0, b1, b2, _, a1, a2] = sos[s];
-        [splat(b0), splat(b1), splat(b2), splat(a1), splat(a2)]
+        [splat(b0), splat(b1), splat(b2), splat(-a1), splat(-a2)]
     });
     let mut state: [[Lane; 2]; S] = std::array::from_fn(|s| z[s]);
-    let mut step = |v: &mut Lane| {
-        let mut input = *v;
+    io.for_each(backward, |k| {
+        // SAFETY: k < io.len (the caller's contract).
+        let mut input = unsafe { io.src.add(k).read() };
         for s in 0..S {
-            let [b0, b1, b2, a1, a2] = c[s];
-            let y = add(mul(b0, input), state[s][0]);
-            state[s][0] = sub(add(mul(b1, input), state[s][1]), mul(a1, y));
-            state[s][1] = sub(mul(b2, input), mul(a2, y));
+            let [b0, b1, b2, minus_a1, minus_a2] = c[s];
+            let y = fused(b0, input, state[s][0]);
+            state[s][0] = fused(minus_a1, y, fused(b1, input, state[s][1]));
+            state[s][1] = fused(minus_a2, y, mul(b2, input));
             input = y;
         }
-        *v = if rectify { input.map(f64::abs) } else { input };
-    };
-    if backward {
-        x.iter_mut().rev().for_each(&mut step);
-    } else {
-        x.iter_mut().for_each(&mut step);
-    }
+        if STORE {
+            let y = if rectify { input.map(f64::abs) } else { input };
+            // SAFETY: as above.
+            unsafe { io.dst.add(k).write(y) };
+        }
+    });
     z.copy_from_slice(&state);
 }
 
-/// [`cascade`] in AVX registers: a sample of the eight lanes is two `__m256d`. Separate
-/// multiplies and adds (no FMA), in the scalar path's order.
+/// [`cascade`] in AVX registers with FMA: a sample of the eight lanes is two `__m256d`.
+///
+/// # Safety
+/// As [`cascade`], on a CPU with AVX and FMA.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-fn cascade_avx<const S: usize>(
+#[target_feature(enable = "avx,fma")]
+unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     sos: &Sos,
-    x: &mut [Lane],
+    io: Io,
     z: &mut [[Lane; 2]],
     backward: bool,
     rectify: bool,
 ) {
     use std::arch::x86_64::{
-        __m256d, _mm256_add_pd, _mm256_andnot_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd,
-        _mm256_storeu_pd, _mm256_sub_pd,
+        __m256d, _mm256_andnot_pd, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd,
+        _mm256_storeu_pd,
     };
     // |y| by clearing the sign bit: exact, as f64::abs.
     let sign = _mm256_set1_pd(-0.0);
     let c: [[__m256d; 5]; S] = std::array::from_fn(|s| {
         let [b0, b1, b2, _, a1, a2] = sos[s];
-        [b0, b1, b2, a1, a2].map(|v| _mm256_set1_pd(v))
+        [b0, b1, b2, -a1, -a2].map(|v| _mm256_set1_pd(v))
     });
     // SAFETY (all loads and stores below): a `Lane` is eight contiguous f64; each half is the 32
     // bytes an unaligned 256-bit load or store touches.
-    let load = |v: &Lane, h: usize| unsafe { _mm256_loadu_pd(v.as_ptr().add(4 * h)) };
+    let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
     // state[h][s]: half h (lanes 4h..4h+4) of section s's two state registers.
     let mut state: [[[__m256d; 2]; S]; 2] =
         std::array::from_fn(|h| std::array::from_fn(|s| [load(&z[s][0], h), load(&z[s][1], h)]));
-    let mut step = |v: &mut Lane| {
+    io.for_each(backward, |k| {
         for (h, half) in state.iter_mut().enumerate() {
-            let mut input = load(v, h);
-            for (z, [b0, b1, b2, a1, a2]) in half.iter_mut().zip(c) {
-                let y = _mm256_add_pd(_mm256_mul_pd(b0, input), z[0]);
-                z[0] = _mm256_sub_pd(
-                    _mm256_add_pd(_mm256_mul_pd(b1, input), z[1]),
-                    _mm256_mul_pd(a1, y),
-                );
-                z[1] = _mm256_sub_pd(_mm256_mul_pd(b2, input), _mm256_mul_pd(a2, y));
+            // SAFETY: k < io.len (the caller's contract).
+            let mut input = load(unsafe { io.src.add(k) }, h);
+            for (z, [b0, b1, b2, minus_a1, minus_a2]) in half.iter_mut().zip(c) {
+                let y = _mm256_fmadd_pd(b0, input, z[0]);
+                z[0] = _mm256_fmadd_pd(minus_a1, y, _mm256_fmadd_pd(b1, input, z[1]));
+                z[1] = _mm256_fmadd_pd(minus_a2, y, _mm256_mul_pd(b2, input));
                 input = y;
             }
-            if rectify {
-                input = _mm256_andnot_pd(sign, input);
+            if STORE {
+                if rectify {
+                    input = _mm256_andnot_pd(sign, input);
+                }
+                unsafe { _mm256_storeu_pd(io.dst.add(k).cast::<f64>().add(4 * h), input) };
             }
-            unsafe { _mm256_storeu_pd(v.as_mut_ptr().add(4 * h), input) };
         }
-    };
-    if backward {
-        x.iter_mut().rev().for_each(&mut step);
-    } else {
-        x.iter_mut().for_each(&mut step);
-    }
+    });
     for (h, half) in state.iter().enumerate() {
         for (zs, registers) in z.iter_mut().zip(half) {
             for (zk, register) in zs.iter_mut().zip(registers) {
@@ -124,49 +151,47 @@ fn cascade_avx<const S: usize>(
 }
 
 /// [`cascade`] in AVX-512 registers: one `__m512d` per sample of the eight lanes.
+///
+/// # Safety
+/// As [`cascade`], on a CPU with AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn cascade_avx512<const S: usize>(
+unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     sos: &Sos,
-    x: &mut [Lane],
+    io: Io,
     z: &mut [[Lane; 2]],
     backward: bool,
     rectify: bool,
 ) {
     use std::arch::x86_64::{
-        __m512d, _mm512_abs_pd, _mm512_add_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd,
-        _mm512_storeu_pd, _mm512_sub_pd,
+        __m512d, _mm512_abs_pd, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd,
+        _mm512_storeu_pd,
     };
     let c: [[__m512d; 5]; S] = std::array::from_fn(|s| {
         let [b0, b1, b2, _, a1, a2] = sos[s];
-        [b0, b1, b2, a1, a2].map(|v| _mm512_set1_pd(v))
+        [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
     });
     // SAFETY (all loads and stores below): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
-    let load = |v: &Lane| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+    let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
     let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
-    let mut step = |v: &mut Lane| {
-        let mut input = load(v);
+    io.for_each(backward, |k| {
+        // SAFETY: k < io.len (the caller's contract).
+        let mut input = load(unsafe { io.src.add(k) });
         for s in 0..S {
-            let [b0, b1, b2, a1, a2] = c[s];
-            let y = _mm512_add_pd(_mm512_mul_pd(b0, input), state[s][0]);
-            state[s][0] = _mm512_sub_pd(
-                _mm512_add_pd(_mm512_mul_pd(b1, input), state[s][1]),
-                _mm512_mul_pd(a1, y),
-            );
-            state[s][1] = _mm512_sub_pd(_mm512_mul_pd(b2, input), _mm512_mul_pd(a2, y));
+            let [b0, b1, b2, minus_a1, minus_a2] = c[s];
+            let y = _mm512_fmadd_pd(b0, input, state[s][0]);
+            state[s][0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, input, state[s][1]));
+            state[s][1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, input));
             input = y;
         }
-        if rectify {
-            input = _mm512_abs_pd(input);
+        if STORE {
+            if rectify {
+                input = _mm512_abs_pd(input);
+            }
+            unsafe { _mm512_storeu_pd(io.dst.add(k).cast::<f64>(), input) };
         }
-        unsafe { _mm512_storeu_pd(v.as_mut_ptr(), input) };
-    };
-    if backward {
-        x.iter_mut().rev().for_each(&mut step);
-    } else {
-        x.iter_mut().for_each(&mut step);
-    }
+    });
     for s in 0..S {
         for (k, register) in state[s].iter().enumerate() {
             unsafe { _mm512_storeu_pd(z[s][k].as_mut_ptr(), *register) };
@@ -175,7 +200,8 @@ fn cascade_avx512<const S: usize>(
 }
 
 /// Which kernel runs; `EMGPIPE_LANES_KERNEL=avx|portable` forces a narrower one (benchmarks
-/// and tests compare them).
+/// and tests compare them). `Avx` needs FMA as well (every x86-64 CPU since 2013 has both);
+/// without it the portable kernel runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
     Avx512,
@@ -191,7 +217,8 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             {
                 let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-                let avx = std::arch::is_x86_feature_detected!("avx");
+                let avx = std::arch::is_x86_feature_detected!("avx")
+                    && std::arch::is_x86_feature_detected!("fma");
                 match forced.as_deref() {
                     Some("portable") => return Kernel::Portable,
                     Some("avx") if avx => return Kernel::Avx,
@@ -206,9 +233,11 @@ impl Kernel {
     }
 }
 
-fn dispatch<const S: usize>(
+/// # Safety
+/// As [`cascade`].
+unsafe fn dispatch<const S: usize, const STORE: bool>(
     sos: &Sos,
-    x: &mut [Lane],
+    io: Io,
     z: &mut [[Lane; 2]],
     backward: bool,
     rectify: bool,
@@ -217,31 +246,43 @@ fn dispatch<const S: usize>(
     {
         let kernel = Kernel::detect();
         if kernel == Kernel::Avx512 {
-            // SAFETY: the CPU supports AVX-512F (detected).
-            unsafe { cascade_avx512::<S>(sos, x, z, backward, rectify) };
+            // SAFETY: the CPU supports AVX-512F (detected); the rest is the caller's contract.
+            unsafe { cascade_avx512::<S, STORE>(sos, io, z, backward, rectify) };
             return;
         }
         if kernel == Kernel::Avx {
-            // SAFETY: the CPU supports AVX (detected).
-            unsafe { cascade_avx::<S>(sos, x, z, backward, rectify) };
+            // SAFETY: the CPU supports AVX and FMA (detected); the rest is the caller's.
+            unsafe { cascade_avx::<S, STORE>(sos, io, z, backward, rectify) };
             return;
         }
     }
-    cascade::<S>(sos, x, z, backward, rectify);
+    // SAFETY: the caller's contract.
+    unsafe { cascade::<S, STORE>(sos, io, z, backward, rectify) };
 }
 
-/// Section-major fallback for cascades longer than eight sections.
-fn cascade_long(sos: &Sos, x: &mut [Lane], z: &mut [[Lane; 2]], backward: bool, rectify: bool) {
-    let last = sos.len() - 1;
-    for (s, (section, state)) in sos.iter().zip(z.iter_mut()).enumerate() {
-        let section = vec![*section];
-        dispatch::<1>(
-            &section,
-            x,
-            std::slice::from_mut(state),
-            backward,
-            rectify && s == last,
-        );
+/// # Safety
+/// As [`cascade`].
+unsafe fn run<const STORE: bool>(
+    sos: &Sos,
+    io: Io,
+    z: &mut [[Lane; 2]],
+    backward: bool,
+    rectify: bool,
+) {
+    assert_eq!(sos.len(), z.len(), "one state pair per section");
+    // SAFETY (each arm): the caller's contract.
+    unsafe {
+        match sos.len() {
+            1 => dispatch::<1, STORE>(sos, io, z, backward, rectify),
+            2 => dispatch::<2, STORE>(sos, io, z, backward, rectify),
+            3 => dispatch::<3, STORE>(sos, io, z, backward, rectify),
+            4 => dispatch::<4, STORE>(sos, io, z, backward, rectify),
+            5 => dispatch::<5, STORE>(sos, io, z, backward, rectify),
+            6 => dispatch::<6, STORE>(sos, io, z, backward, rectify),
+            7 => dispatch::<7, STORE>(sos, io, z, backward, rectify),
+            8 => dispatch::<8, STORE>(sos, io, z, backward, rectify),
+            _ => unreachable!("longer cascades run section by section"),
+        }
     }
 }
 
@@ -254,15 +295,72 @@ pub(crate) fn sosfilt_lanes(
     backward: bool,
     rectify: bool,
 ) {
-    match sos.len() {
-        1 => dispatch::<1>(sos, x, z, backward, rectify),
-        2 => dispatch::<2>(sos, x, z, backward, rectify),
-        3 => dispatch::<3>(sos, x, z, backward, rectify),
-        4 => dispatch::<4>(sos, x, z, backward, rectify),
-        5 => dispatch::<5>(sos, x, z, backward, rectify),
-        6 => dispatch::<6>(sos, x, z, backward, rectify),
-        7 => dispatch::<7>(sos, x, z, backward, rectify),
-        8 => dispatch::<8>(sos, x, z, backward, rectify),
-        _ => cascade_long(sos, x, z, backward, rectify),
+    if sos.len() > 8 {
+        // Section-major for long cascades, one section at a time.
+        let last = sos.len() - 1;
+        for (s, (section, state)) in sos.iter().zip(z.iter_mut()).enumerate() {
+            let rectify = rectify && s == last;
+            sosfilt_lanes(
+                &vec![*section],
+                x,
+                std::slice::from_mut(state),
+                backward,
+                rectify,
+            );
+        }
+        return;
     }
+    let io = Io {
+        src: x.as_ptr(),
+        dst: x.as_mut_ptr(),
+        len: x.len(),
+    };
+    // SAFETY: src and dst are `x`, valid for `x.len()` samples.
+    unsafe { run::<true>(sos, io, z, backward, rectify) };
+}
+
+/// [`sosfilt_lanes`] reading `src` and writing every sample of `dst` (of the same length,
+/// possibly uninitialised).
+pub(crate) fn sosfilt_lanes_into(
+    sos: &Sos,
+    src: &[Lane],
+    dst: &mut [MaybeUninit<Lane>],
+    z: &mut [[Lane; 2]],
+    backward: bool,
+    rectify: bool,
+) {
+    assert_eq!(src.len(), dst.len(), "source and destination of one length");
+    if sos.len() > 8 {
+        for (d, s) in dst.iter_mut().zip(src) {
+            d.write(*s);
+        }
+        // SAFETY: every sample of dst was just written.
+        let dst = unsafe { &mut *(dst as *mut [MaybeUninit<Lane>] as *mut [Lane]) };
+        sosfilt_lanes(sos, dst, z, backward, rectify);
+        return;
+    }
+    let io = Io {
+        src: src.as_ptr(),
+        dst: dst.as_mut_ptr().cast::<Lane>(),
+        len: src.len(),
+    };
+    // SAFETY: src is valid for reads and dst (a distinct &mut, MaybeUninit<Lane> laid out as
+    // Lane) for writes of src.len() samples.
+    unsafe { run::<true>(sos, io, z, backward, rectify) };
+}
+
+/// [`sosfilt_lanes`] over `src` keeping only the updated states.
+pub(crate) fn sosfilt_lanes_state(sos: &Sos, src: &[Lane], z: &mut [[Lane; 2]], backward: bool) {
+    if sos.len() > 8 {
+        let mut scratch = src.to_vec();
+        sosfilt_lanes(sos, &mut scratch, z, backward, false);
+        return;
+    }
+    let io = Io {
+        src: src.as_ptr(),
+        dst: std::ptr::null_mut(),
+        len: src.len(),
+    };
+    // SAFETY: src is valid for reads of src.len() samples; nothing is written.
+    unsafe { run::<false>(sos, io, z, backward, false) };
 }

@@ -6,12 +6,17 @@
 //! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
 //! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
 //! conditions of `sosfilt_zi`. [`savgol`] is `savgol_filter` with scipy's `interp` edges.
-//! [`lanes`] runs up to eight channels per instruction and [`stream`] runs a chain of
-//! zero-phase filters over a long segment in cache-sized blocks.
+//! [`lanes`] runs up to eight channels per instruction, [`packing`] cuts long channels into
+//! overlapping windows that fill the lanes, [`stream`] runs a chain of zero-phase filters over a
+//! long segment in cache-sized blocks; `interleave` moves samples into and out of the lanes and
+//! `hugepages` backs long outputs with huge pages.
 
 mod apply;
 mod design;
+pub(crate) mod hugepages;
+pub(crate) mod interleave;
 pub mod lanes;
+pub mod packing;
 pub mod savgol;
 pub mod stream;
 

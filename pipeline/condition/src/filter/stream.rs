@@ -10,8 +10,10 @@
 //! `sosfiltfilt` starts at a signal's end) instead of from the state the far future would have
 //! left. That start is forgotten geometrically: after [`warm_up_samples`] samples, chosen from
 //! the cascade's own zero-input response, its effect is below 1e-17 of the signal's local
-//! magnitude, under f64 rounding. Only outputs past that warm-up are kept, so all blocks of all
-//! filters stay in L2 and each sample leaves memory once.
+//! magnitude, under f64 rounding. Only outputs past that warm-up are kept (the pass over the
+//! warm-up updates the state and stores nothing), and they are written straight into the next
+//! filter's buffer, so a block moves from filter to filter without copies, the blocks stay
+//! close to L2 and each sample leaves memory once.
 //!
 //! The last block runs from the true end with `sosfiltfilt`'s own padding and initial
 //! conditions, so a segment of at most one block is filtered exactly as
@@ -20,8 +22,8 @@
 //! ~1e-13 of the peak (the whole-signal path differs from scipy by as much; the tests bound
 //! the difference at 1e-12 and check that too short a warm-up fails that bound).
 
-use super::apply::{sosfilt_zi, sosfiltfilt_padlen};
-use super::lanes::{sosfilt_lanes, Lane};
+use super::apply::{section_step, sosfilt_zi, sosfiltfilt_padlen};
+use super::lanes::{sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state, Lane};
 use super::{FilterError, PadType, Sos};
 
 /// Samples per block: 16 384 samples of eight lanes are 1 MiB, so a filter's window (block,
@@ -48,10 +50,7 @@ pub fn warm_up_samples(sos: &Sos) -> usize {
             let mut input = 0.0;
             let mut largest: f64 = 0.0;
             for (section, state) in sos.iter().zip(z.iter_mut()) {
-                let [b0, b1, b2, _, a1, a2] = *section;
-                let y = b0 * input + state[0];
-                state[0] = (b1 * input + state[1]) - a1 * y;
-                state[1] = b2 * input - a2 * y;
+                let y = section_step(section, state, input);
                 largest = largest.max(y.abs()).max(state[0].abs()).max(state[1].abs());
                 input = y;
             }
@@ -79,6 +78,8 @@ pub struct ZeroPhaseStage<'a> {
 /// The filters of a chain, applied in order to up to eight channels in lanes.
 pub struct ZeroPhaseChain<'a> {
     stages: Vec<Stage<'a>>,
+    /// The last filter's output for `drain`.
+    out: Vec<Lane>,
 }
 
 struct Stage<'a> {
@@ -102,9 +103,6 @@ struct Stage<'a> {
     finished: bool,
     /// Output samples emitted.
     emitted: usize,
-    /// The forward output past the last emitted sample, kept while the backward pass
-    /// overwrites `fwd`.
-    saved: Vec<Lane>,
 }
 
 thread_local! {
@@ -162,10 +160,12 @@ impl<'a> ZeroPhaseChain<'a> {
                 fwd: pooled(),
                 finished: false,
                 emitted: 0,
-                saved: pooled(),
             })
             .collect();
-        Self { stages }
+        Self {
+            stages,
+            out: pooled(),
+        }
     }
 
     /// Filters a segment of `n` samples: `fill(range, buffer)` appends input samples `range`
@@ -194,43 +194,43 @@ impl<'a> ZeroPhaseChain<'a> {
             // The first filter's input is written straight into its buffer.
             fill(start..end, &mut first.fwd);
             first.forward_pass(n, end - start);
-            first.pass_on(rest, n, drain);
+            first.pass_on(rest, n, &mut self.out, drain);
             start = end;
         }
         for stage in self.stages {
-            for v in [stage.head, stage.tail, stage.fwd, stage.saved] {
+            for v in [stage.head, stage.tail, stage.fwd] {
                 give_back(v);
             }
         }
+        give_back(self.out);
         Ok(())
     }
 }
 
-/// Hands input samples `start..start + x.len()` to the first stage; whatever it can emit goes
-/// to the next, and the last stage's output to `drain`.
-fn feed(
-    stages: &mut [Stage<'_>],
-    n: usize,
-    start: usize,
-    x: &[Lane],
-    drain: &mut dyn FnMut(usize, &[Lane]),
-) {
-    let Some((stage, rest)) = stages.split_first_mut() else {
-        drain(start, x);
-        return;
-    };
-    debug_assert_eq!(start, stage.consumed);
-    stage.fwd.extend_from_slice(x);
-    stage.forward_pass(n, x.len());
-    stage.pass_on(rest, n, drain);
-}
-
 impl Stage<'_> {
-    /// Whatever the backward pass can finish goes on to the next filters.
-    fn pass_on(&mut self, rest: &mut [Stage<'_>], n: usize, drain: &mut dyn FnMut(usize, &[Lane])) {
-        if let Some((from, emitted)) = self.backward_pass(n) {
-            feed(rest, n, from, &self.fwd[..emitted], drain);
-            self.restore();
+    /// Whatever the backward pass can finish goes straight into the next filter's buffer and
+    /// through its forward pass, or, after the last filter, to `drain` (through `out`).
+    fn pass_on(
+        &mut self,
+        rest: &mut [Stage<'_>],
+        n: usize,
+        out: &mut Vec<Lane>,
+        drain: &mut dyn FnMut(usize, &[Lane]),
+    ) {
+        match rest.split_first_mut() {
+            Some((next, later)) => {
+                if let Some((from, count)) = self.backward_pass(n, &mut next.fwd) {
+                    debug_assert_eq!(from, next.consumed);
+                    next.forward_pass(n, count);
+                    next.pass_on(later, n, out, drain);
+                }
+            }
+            None => {
+                out.clear();
+                if let Some((from, _)) = self.backward_pass(n, out) {
+                    drain(from, out);
+                }
+            }
         }
     }
 
@@ -282,11 +282,12 @@ impl Stage<'_> {
         }
     }
 
-    /// Runs backward, in place, over the forward output held and returns the signal index
-    /// and count of the outputs at the front of `fwd` that are final: all of them once the
-    /// forward pass has reached the end, else those at least a warm-up before its frontier.
-    /// The forward output behind them is set aside for [`Stage::restore`].
-    fn backward_pass(&mut self, n: usize) -> Option<(usize, usize)> {
+    /// Runs backward over the forward output held and appends to `dst` the outputs that are
+    /// final: all of them once the forward pass has reached the end, else those at least a
+    /// warm-up before its frontier. The pass over the samples behind them only warms the state
+    /// up (their outputs are not final and not kept), so the forward output there stays for the
+    /// next block; the rest of `fwd` is dropped. Returns the signal index and count appended.
+    fn backward_pass(&mut self, n: usize, dst: &mut Vec<Lane>) -> Option<(usize, usize)> {
         self.forward.as_ref()?;
         let from = self.emitted;
         let keep_end = if self.finished {
@@ -297,22 +298,19 @@ impl Stage<'_> {
         if keep_end <= from {
             return None;
         }
+        let count = keep_end - from;
         let start_value = self.fwd[self.fwd.len() - 1];
         let mut state = scaled(&self.zi, &start_value);
-        self.saved.clear();
-        if !self.finished {
-            self.saved.extend_from_slice(&self.fwd[keep_end - from..]);
-        }
-        sosfilt_lanes(self.sos, &mut self.fwd, &mut state, true, self.rectify);
+        let (final_part, warm_up) = self.fwd.split_at(count);
+        sosfilt_lanes_state(self.sos, warm_up, &mut state, true);
+        dst.reserve(count);
+        let spare = &mut dst.spare_capacity_mut()[..count];
+        sosfilt_lanes_into(self.sos, final_part, spare, &mut state, true, self.rectify);
+        // SAFETY: sosfilt_lanes_into wrote all `count` samples after the old length.
+        unsafe { dst.set_len(dst.len() + count) };
+        self.fwd.drain(..count);
         self.emitted = keep_end;
-        Some((from, keep_end - from))
-    }
-
-    /// Puts the forward output set aside by the backward pass back, once its outputs are passed
-    /// on: the two buffers trade places (no copy), and the spent one is reused next time.
-    fn restore(&mut self) {
-        std::mem::swap(&mut self.fwd, &mut self.saved);
-        self.saved.clear();
+        Some((from, count))
     }
 }
 
@@ -323,16 +321,7 @@ mod tests {
     use crate::filter::{butter, iirnotch, sosfiltfilt_padded, Band};
 
     fn noise(seed: u64, n: usize) -> Vec<f64> {
-        let mut s = seed;
-        (0..n)
-            .map(|k| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let burst = 1.0 + (k as f64 * 1e-3).sin().powi(2) * 20.0;
-                burst * ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
-            })
-            .collect()
+        crate::test_noise(seed, n, |k| 1.0 + (k as f64 * 1e-3).sin().powi(2) * 20.0)
     }
 
     /// The chain one channel at a time through the scalar whole-signal `sosfiltfilt`.
@@ -370,13 +359,7 @@ mod tests {
     }
 
     fn worst_difference(a: &[Lane], b: &[Lane]) -> f64 {
-        let peak = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-        let worst = a
-            .iter()
-            .flatten()
-            .zip(b.iter().flatten())
-            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-        worst / peak
+        crate::worst_relative_difference(a.iter().flatten(), b.iter().flatten())
     }
 
     fn emg_chain() -> (Sos, Sos, Sos) {

@@ -1,0 +1,221 @@
+//! Moving channels into and out of the lanes of [`super::lanes`]: [`interleave`] turns up to
+//! eight channel slices into samples of eight lanes (subtracting a per-lane offset on the
+//! way), [`deinterleave`] writes each lane of a run of samples into its channel's output.
+//!
+//! Why a module of its own: done one value at a time, these two moves cost about as much as the
+//! filtering between them (each value is a separate strided load or store). Eight samples of
+//! eight lanes are an 8×8 block, so with AVX-512 each block is eight full-width loads, a
+//! 24-shuffle transpose and eight full-width stores. Pure data movement plus one subtraction per
+//! value, so every path gives the same bits.
+
+use std::mem::MaybeUninit;
+
+use super::lanes::{Lane, LANES};
+
+/// Appends `columns[l][k] − offset[l]` as lane `l` of sample `k` to `dst`; lanes without a
+/// column read zero (and get `0 − offset`). All columns must have the same length.
+pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>) {
+    assert!(columns.len() <= LANES, "at most {LANES} columns");
+    let len = columns.first().map_or(0, |c| c.len());
+    assert!(
+        columns.iter().all(|c| c.len() == len),
+        "columns of one length"
+    );
+    dst.reserve(len);
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (detected).
+        done = unsafe { avx512::interleave(columns, offset, dst, len) };
+    }
+    dst.extend((done..len).map(|k| -> Lane {
+        std::array::from_fn(|l| columns.get(l).map_or(0.0, |c| c[k]) - offset[l])
+    }));
+}
+
+/// Writes lane `l` of every sample of `src` into `dests[l]` (each as long as `src`), for the
+/// lanes that have a destination.
+pub(crate) fn deinterleave(src: &[Lane], dests: &mut [Option<&mut [MaybeUninit<f64>]>]) {
+    assert!(dests.len() <= LANES, "at most {LANES} destinations");
+    assert!(
+        dests.iter().flatten().all(|d| d.len() == src.len()),
+        "destinations as long as the source"
+    );
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (detected).
+        done = unsafe { avx512::deinterleave(src, dests) };
+    }
+    for (l, dest) in dests.iter_mut().enumerate() {
+        if let Some(dest) = dest {
+            for (d, v) in dest[done..].iter_mut().zip(&src[done..]) {
+                d.write(v[l]);
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{Lane, MaybeUninit, LANES};
+    use std::arch::x86_64::{
+        __m512d, __m512i, _mm512_loadu_pd, _mm512_permutex2var_pd, _mm512_set_epi64,
+        _mm512_setzero_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd,
+    };
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn index(i: [i64; 8]) -> __m512i {
+        _mm512_set_epi64(i[7], i[6], i[5], i[4], i[3], i[2], i[1], i[0])
+    }
+
+    /// `out[j][i] = rows[i][j]`: pairs of rows interleaved, then 128-bit and 256-bit halves
+    /// exchanged.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn transpose(r: [__m512d; 8]) -> [__m512d; 8] {
+        let t: [__m512d; 8] = std::array::from_fn(|k| {
+            let (a, b) = (r[k & !1], r[k | 1]);
+            if k % 2 == 0 {
+                _mm512_unpacklo_pd(a, b)
+            } else {
+                _mm512_unpackhi_pd(a, b)
+            }
+        });
+        // u[0..4] from rows 0–3, u[4..8] from rows 4–7: elements j and j + 4 of four rows.
+        let (low_pairs, high_pairs) = (
+            index([0, 1, 8, 9, 4, 5, 12, 13]),
+            index([2, 3, 10, 11, 6, 7, 14, 15]),
+        );
+        let u: [__m512d; 8] = std::array::from_fn(|k| {
+            let base = 4 * (k / 4);
+            let (a, b) = (t[base + (k % 2)], t[base + 2 + (k % 2)]);
+            let pick = if (k % 4) < 2 { low_pairs } else { high_pairs };
+            _mm512_permutex2var_pd(a, pick, b)
+        });
+        let (low_halves, high_halves) = (
+            index([0, 1, 2, 3, 8, 9, 10, 11]),
+            index([4, 5, 6, 7, 12, 13, 14, 15]),
+        );
+        // Column j: elements j of rows 0–3 sit in u[j % 4], of rows 4–7 in u[4 + j % 4]; the
+        // low halves hold elements 0–3, the high halves 4–7.
+        std::array::from_fn(|j| {
+            let pick = if j < 4 { low_halves } else { high_halves };
+            _mm512_permutex2var_pd(u[j % 4], pick, u[4 + j % 4])
+        })
+    }
+
+    /// Returns how many samples it appended (a multiple of eight); the caller does the rest.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn interleave(
+        columns: &[&[f64]],
+        offset: &Lane,
+        dst: &mut Vec<Lane>,
+        len: usize,
+    ) -> usize {
+        let whole = len - len % 8;
+        // SAFETY: a `Lane` is 64 contiguous bytes, as a 512-bit unaligned load reads.
+        let offset = unsafe { _mm512_loadu_pd(offset.as_ptr()) };
+        let mut block = [[0.0; LANES]; 8];
+        for k in (0..whole).step_by(8) {
+            let rows: [__m512d; 8] = std::array::from_fn(|l| match columns.get(l) {
+                // SAFETY: k + 8 <= whole <= len, the column's length.
+                Some(c) => unsafe { _mm512_loadu_pd(c[k..k + 8].as_ptr()) },
+                None => _mm512_setzero_pd(),
+            });
+            for (sample, v) in block.iter_mut().zip(transpose(rows)) {
+                // SAFETY: each sample of `block` is the 64 bytes a 512-bit store writes.
+                unsafe { _mm512_storeu_pd(sample.as_mut_ptr(), _mm512_sub_pd(v, offset)) };
+            }
+            dst.extend_from_slice(&block);
+        }
+        whole
+    }
+
+    /// Returns how many samples it wrote (a multiple of eight); the caller does the rest.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn deinterleave(
+        src: &[Lane],
+        dests: &mut [Option<&mut [MaybeUninit<f64>]>],
+    ) -> usize {
+        let whole = src.len() - src.len() % 8;
+        for (k, block) in src[..whole].chunks_exact(8).enumerate() {
+            // SAFETY: each sample is the 64 bytes a 512-bit load reads.
+            let rows: [__m512d; 8] =
+                std::array::from_fn(|j| unsafe { _mm512_loadu_pd(block[j].as_ptr()) });
+            for (dest, v) in dests.iter_mut().zip(transpose(rows)) {
+                if let Some(dest) = dest {
+                    let column = &mut dest[8 * k..8 * k + 8];
+                    // SAFETY: `column` is eight f64 slots (MaybeUninit<f64> has f64's layout),
+                    // the 64 bytes a 512-bit store writes.
+                    unsafe { _mm512_storeu_pd(column.as_mut_ptr().cast(), v) };
+                }
+            }
+        }
+        whole
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn columns(n: usize, count: usize) -> Vec<Vec<f64>> {
+        (0..count)
+            .map(|c| (0..n).map(|k| (c * 1000 + k) as f64 * 0.37 - 5.0).collect())
+            .collect()
+    }
+
+    #[test]
+    fn interleave_is_the_elementwise_definition() {
+        let offset: Lane = std::array::from_fn(|l| l as f64 * 0.25 - 1.0);
+        for (n, count) in [(0, 3), (5, 8), (64, 8), (131, 6), (200, 1)] {
+            let cols = columns(n, count);
+            let views: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
+            let mut dst = vec![[9.0; LANES]];
+            interleave(&views, &offset, &mut dst);
+            assert_eq!(dst.len(), n + 1);
+            assert_eq!(dst[0], [9.0; LANES], "appends");
+            for (k, sample) in dst[1..].iter().enumerate() {
+                for l in 0..LANES {
+                    let x = if l < count { cols[l][k] } else { 0.0 };
+                    assert_eq!(
+                        sample[l].to_bits(),
+                        (x - offset[l]).to_bits(),
+                        "{n} {k} {l}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn deinterleave_takes_each_lane_back_in_order() {
+        for (n, count) in [(0, 2), (7, 8), (64, 8), (133, 5)] {
+            let src: Vec<Lane> = (0..n)
+                .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
+                .collect();
+            let mut outs: Vec<Vec<MaybeUninit<f64>>> = (0..count)
+                .map(|_| vec![MaybeUninit::new(-1.0); n])
+                .collect();
+            // Every other lane has a destination; the others are skipped.
+            let mut dests: Vec<Option<&mut [MaybeUninit<f64>]>> = outs
+                .iter_mut()
+                .enumerate()
+                .map(|(l, o)| (l % 2 == 0).then_some(o.as_mut_slice()))
+                .collect();
+            deinterleave(&src, &mut dests);
+            for (l, out) in outs.iter().enumerate() {
+                // SAFETY: every slot was initialised (to −1, or written).
+                let got: Vec<f64> = out.iter().map(|v| unsafe { v.assume_init() }).collect();
+                let expected: Vec<f64> = if l % 2 == 0 {
+                    src.iter().map(|v| v[l]).collect()
+                } else {
+                    vec![-1.0; n]
+                };
+                assert_eq!(got, expected, "{n} samples, lane {l}");
+            }
+        }
+    }
+}
