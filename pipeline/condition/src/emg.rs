@@ -11,6 +11,7 @@ use crate::filter::lanes::{Lane, LANES};
 use crate::filter::packing::{self, Piece};
 use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage, BLOCK};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
+use crate::mean::{numpy_mean, pairwise_sums};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]
@@ -78,8 +79,8 @@ impl EmgChain {
     pub fn envelope(&self, raw: &[f64]) -> Result<Vec<f64>, FilterError> {
         let mut x = raw.to_vec();
         if self.remove_dc && !x.is_empty() {
-            // Summed in sample order from +0 (the lane path sums the same way).
-            let mean = x.iter().fold(0.0, |acc, v| acc + v) / x.len() as f64;
+            // numpy's x.mean(), bit for bit (the lane path takes the same).
+            let mean = numpy_mean(&x);
             x.iter_mut().for_each(|v| *v -= mean);
         }
         let mut work = Vec::new();
@@ -190,7 +191,15 @@ impl EmgChain {
         pieces: &[Piece],
     ) -> Result<Vec<Vec<f64>>, FilterError> {
         let n = channels[0].len();
-        let means = self.means(channels);
+        // numpy's x.mean() of each channel (as the scalar path), the channels summed side by side.
+        let means: Vec<f64> = if self.remove_dc {
+            pairwise_sums(channels)
+                .into_iter()
+                .map(|sum| sum / n as f64)
+                .collect()
+        } else {
+            vec![0.0; channels.len()]
+        };
         let stages = self.stages();
         let mut out: Vec<Vec<f64>> = channels.iter().map(|_| output_buffer(n)).collect();
         let mut written = vec![0usize; channels.len()];
@@ -275,32 +284,6 @@ impl EmgChain {
             }
         }
         Ok(out)
-    }
-
-    /// Each channel's mean, summed in sample order from +0 as the scalar path sums, eight
-    /// channels side by side (eight independent chains instead of one after another); zeros
-    /// without DC removal.
-    fn means(&self, channels: &[&[f64]]) -> Vec<f64> {
-        if !self.remove_dc || channels.is_empty() {
-            return vec![0.0; channels.len()];
-        }
-        let n = channels[0].len();
-        let mut means = Vec::with_capacity(channels.len());
-        for group in channels.chunks(LANES) {
-            let mut sum: Lane = [0.0; LANES];
-            let padded: [&[f64]; LANES] = std::array::from_fn(|l| group[l.min(group.len() - 1)]);
-            for b in (0..n).step_by(4096) {
-                let e = (b + 4096).min(n);
-                let block: [&[f64]; LANES] = std::array::from_fn(|l| &padded[l][b..e]);
-                for k in 0..e - b {
-                    for (acc, column) in sum.iter_mut().zip(&block) {
-                        *acc += column[k];
-                    }
-                }
-            }
-            means.extend(sum[..group.len()].iter().map(|s| s / n as f64));
-        }
-        means
     }
 }
 

@@ -20,6 +20,7 @@
 pub mod config;
 pub mod emg;
 pub mod filter;
+pub mod mean;
 pub mod normalize;
 pub mod tables;
 pub mod trial;

@@ -5,6 +5,7 @@ use emgpipe_condition::filter::{
     butter, iirnotch, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType,
     SavitzkyGolay,
 };
+use emgpipe_condition::mean::{numpy_mean, pairwise_sum};
 use serde_json::Value;
 
 const TOLERANCE: f64 = 1e-9;
@@ -84,6 +85,37 @@ fn iirnotch_equals_scipy() {
         assert_close(&s[..3], &floats(&case["b"]), "iirnotch b");
         assert_close(&s[3..], &floats(&case["a"]), "iirnotch a");
     }
+}
+
+#[test]
+fn the_mean_is_numpys_bit_for_bit() {
+    let cases = golden();
+    let cases = cases["mean"].as_array().unwrap();
+    assert!(cases.len() >= 10);
+    let mut naive_differs = 0;
+    for case in cases {
+        let x = floats(&case["x"]);
+        let (sum, mean) = (
+            case["sum"].as_f64().unwrap(),
+            case["mean"].as_f64().unwrap(),
+        );
+        assert_eq!(
+            pairwise_sum(&x).to_bits(),
+            sum.to_bits(),
+            "sum of {}",
+            x.len()
+        );
+        assert_eq!(
+            numpy_mean(&x).to_bits(),
+            mean.to_bits(),
+            "mean of {}",
+            x.len()
+        );
+        let left_to_right = x.iter().fold(0.0, |s, v| s + v);
+        naive_differs += usize::from(left_to_right.to_bits() != sum.to_bits());
+    }
+    // The check tells summation orders apart: summed left to right, some cases differ.
+    assert!(naive_differs > 0);
 }
 
 #[test]

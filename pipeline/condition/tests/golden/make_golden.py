@@ -33,7 +33,7 @@ butter_cases = [
 ]
 
 out = {"versions": {"python": sys.version.split()[0], "numpy": np.__version__, "scipy": scipy.__version__},
-       "butter": [], "iirnotch": [], "sosfiltfilt": [], "sosfilt_zi": [], "savgol": []}
+       "butter": [], "iirnotch": [], "sosfiltfilt": [], "sosfilt_zi": [], "savgol": [], "mean": []}
 
 for order, btype, wn, fs in butter_cases:
     sos = signal.butter(order, wn, btype=btype, output="sos", fs=fs)
@@ -84,6 +84,12 @@ for window, polyorder, deriv, delta, x in [
     y = signal.savgol_filter(x, window, polyorder, deriv=deriv, delta=delta, mode="interp")
     out["savgol"].append({"window": window, "polyorder": polyorder, "deriv": deriv, "delta": delta,
                           "x": list(map(float, x)), "y": y.tolist()})
+
+# numpy's mean (pairwise summation, then division by n): lengths around its 8-wide unrolling
+# and 128-sample blocks, and a large offset under small values.
+for n in [1, 5, 8, 9, 127, 128, 129, 300, 1000, 2049]:
+    x = rng.standard_normal(n) * 1e-3 + 0.7
+    out["mean"].append({"x": list(map(float, x)), "sum": float(np.add.reduce(x)), "mean": float(np.mean(x))})
 
 json.dump(out, sys.stdout, indent=None)
 print()
