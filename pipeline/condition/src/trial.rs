@@ -286,8 +286,7 @@ pub fn condition_trial(
             }
         }
         let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(raw.emg.time_s.len()); mapped.len()];
-        let mut values: Vec<Vec<f64>> =
-            vec![Vec::with_capacity(raw.emg.time_s.len()); mapped.len()];
+        let mut values: Vec<Vec<f64>> = vec![Vec::new(); mapped.len()];
         for &(a, b) in &runs {
             // The channels of one run share their clock: filtered together, in SIMD lanes.
             let segments: Vec<&[f64]> = mapped
@@ -308,7 +307,12 @@ pub fn condition_trial(
                     }
                 };
                 times[k].extend_from_slice(&raw.emg.time_s[a..b]);
-                values[k].extend(env);
+                if values[k].is_empty() {
+                    // The usual trial without gaps: one segment, taken over without a copy.
+                    values[k] = env;
+                } else {
+                    values[k].extend(env);
+                }
             }
         }
         for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
