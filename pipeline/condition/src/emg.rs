@@ -354,7 +354,7 @@ mod tests {
     #[test]
     fn cut_windows_give_the_whole_signal_envelopes_to_rounding() {
         // Long enough that cutting into overlapping windows pays: one channel fills all eight
-        // lanes, three channels 24 pieces.
+        // lanes, three channels 24 pieces, eleven (more than a group) 88.
         let n = 12 * BLOCK + 321;
         let noisy = |seed: u64| -> Vec<f64> {
             let burst = |k: usize| (0.2 + (k as f64 * 4e-4).sin().powi(2)) * 1e-3;
@@ -368,13 +368,13 @@ mod tests {
             ..ConditionConfig::default()
         };
         let chain = EmgChain::design(&config, 2000.0, None).unwrap();
-        let signals: Vec<Vec<f64>> = (0..3).map(|c| noisy(40 + c)).collect();
+        let signals: Vec<Vec<f64>> = (0..11).map(|c| noisy(40 + c)).collect();
         let views: Vec<&[f64]> = signals.iter().map(|s| s.as_slice()).collect();
         let whole: Vec<Vec<f64>> = views.iter().map(|v| chain.envelope(v).unwrap()).collect();
         let worst = |got: &[Vec<f64>], want: &[Vec<f64>]| {
             crate::worst_relative_difference(got.iter().flatten(), want.iter().flatten())
         };
-        for count in [1, 3] {
+        for count in [1, 3, 11] {
             let pieces = packing::plan(count, n, chain.context());
             assert!(pieces.len() > count, "{count} channels are cut");
             let got: Vec<Vec<f64>> = chain
@@ -387,9 +387,9 @@ mod tests {
         }
         // Windows overlapping by too little show their cut ends: the check can fail.
         let hasty = chain
-            .envelope_pieces(&views, &packing::plan(3, n, 200))
+            .envelope_pieces(&views[..3], &packing::plan(3, n, 200))
             .unwrap();
-        let difference = worst(&hasty, &whole);
+        let difference = worst(&hasty, &whole[..3]);
         assert!(difference > 1e-6, "{difference:e}");
     }
 
