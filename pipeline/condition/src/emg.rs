@@ -238,37 +238,14 @@ impl EmgChain {
                     .iter()
                     .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
                     .collect();
+                let mut written_by_lane = [0usize; LANES];
                 let mut drain = |i: usize, block: &[Lane]| {
-                    // Between consecutive kept-range ends every lane keeps all or nothing.
-                    let end = i + block.len();
-                    let mut cuts: Vec<usize> = kept
-                        .iter()
-                        .flat_map(|r| [r.start, r.end])
-                        .filter(|&c| c > i && c < end)
-                        .chain([i, end])
-                        .collect();
-                    cuts.sort_unstable();
-                    cuts.dedup();
-                    for span in cuts.windows(2) {
-                        let (a, b) = (span[0], span[1]);
-                        let mut targets: [Option<&mut [MaybeUninit<f64>]>; LANES] =
-                            Default::default();
-                        for (target, (dest, r)) in
-                            targets.iter_mut().zip(group_dests.iter_mut().zip(&kept))
-                        {
-                            if r.start <= a && b <= r.end {
-                                *target = Some(&mut dest[a - r.start..b - r.start]);
-                            }
-                        }
-                        for (p, r) in group.iter().zip(&kept) {
-                            if r.start <= a && b <= r.end {
-                                written[p.channel] += b - a;
-                            }
-                        }
-                        deinterleave(&block[a - i..b - i], &mut targets);
-                    }
+                    write_kept(i, block, &kept, group_dests, &mut written_by_lane);
                 };
                 ZeroPhaseChain::new(&stages).run(window, &mut fill, &mut drain)?;
+                for (p, count) in group.iter().zip(written_by_lane) {
+                    written[p.channel] += count;
+                }
             }
         }
         for (y, count) in out.iter_mut().zip(written) {
@@ -284,6 +261,42 @@ impl EmgChain {
             }
         }
         Ok(out)
+    }
+}
+
+/// Writes the outputs `i..i + block.len()` (window coordinates) of each lane that falls in its
+/// kept range `kept[l]` into `dests[l]` (the kept range's slots), counting them in `written`.
+fn write_kept(
+    i: usize,
+    block: &[Lane],
+    kept: &[std::ops::Range<usize>],
+    dests: &mut [&mut [MaybeUninit<f64>]],
+    written: &mut [usize; LANES],
+) {
+    // Between consecutive kept-range ends every lane keeps all or nothing.
+    let end = i + block.len();
+    let mut cuts: Vec<usize> = kept
+        .iter()
+        .flat_map(|r| [r.start, r.end])
+        .filter(|&c| c > i && c < end)
+        .chain([i, end])
+        .collect();
+    cuts.sort_unstable();
+    cuts.dedup();
+    for span in cuts.windows(2) {
+        let (a, b) = (span[0], span[1]);
+        let mut targets: [Option<&mut [MaybeUninit<f64>]>; LANES] = Default::default();
+        for (l, (target, (dest, r))) in targets
+            .iter_mut()
+            .zip(dests.iter_mut().zip(kept))
+            .enumerate()
+        {
+            if r.start <= a && b <= r.end {
+                *target = Some(&mut dest[a - r.start..b - r.start]);
+                written[l] += b - a;
+            }
+        }
+        deinterleave(&block[a - i..b - i], &mut targets);
     }
 }
 
