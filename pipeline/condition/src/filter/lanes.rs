@@ -3,12 +3,12 @@
 //! [`sosfilt_lanes_into`] writes the output elsewhere and [`sosfilt_lanes_state`] keeps only
 //! the final state (a backward pass's warm-up, whose outputs are not wanted).
 //!
-//! Why: each section's recursion is a serial chain of multiplies and adds, so a single channel
+//! Why: each section's recursion is a serial chain of multiply-adds, so a single channel
 //! leaves most of the CPU's floating-point width idle; the channels of a segment share their
 //! clock and their filters, so several can ride the same instructions. The kernel is chosen at
-//! run time: AVX-512 (the eight lanes in one 512-bit register), AVX (two 256-bit registers,
-//! two independent chains the CPU overlaps), or portable code on whatever vector width the
-//! target has. Every lane performs exactly the operations of the scalar
+//! run time: AVX-512 (the eight lanes in one 512-bit register), AVX with FMA (two 256-bit
+//! registers, two independent chains the CPU overlaps), or portable code on whatever vector
+//! width the target has. Every lane performs exactly the operations of the scalar
 //! path in the same order, fused multiply-adds included (see [`super::apply`]: each is one
 //! IEEE-754 rounding, the same on every CPU), so the results are bit-identical to it, which
 //! the tests (in [`super::stream`], which drives these kernels block by block with the
