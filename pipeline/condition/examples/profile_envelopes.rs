@@ -1,0 +1,74 @@
+//! A profiling target for the lane path, not a benchmark (no peer; the comparison against scipy
+//! is `benches/condition_vs_scipy.rs`): runs `EmgChain::envelopes` on synthetic EMG `REPS`
+//! times and prints the best time, for `perf record` and for A/B runs of two builds.
+//!
+//! ```sh
+//! cargo build --release -p emgpipe-condition --example profile_envelopes
+//! CH=6 N=1200000 REPS=30 perf record target/release/examples/profile_envelopes
+//! ```
+//!
+//! The build-to-build noise of a shared VM is ±10 %: alternate two prebuilt binaries several
+//! times and compare minima and medians. Outputs are dropped between repetitions, so glibc may
+//! reuse their pages; the benchmark keeps the previous output alive and pays the page faults
+//! every run.
+
+use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
+use emgpipe_condition::emg::EmgChain;
+
+fn setting(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() {
+    let (channels, n, reps) = (
+        setting("CH", 6),
+        setting("N", 1_200_000),
+        setting("REPS", 30),
+    );
+    let signals: Vec<Vec<f64>> = (0..channels)
+        .map(|c| {
+            let mut s = 99 + c as u64;
+            (0..n)
+                .map(|k| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let noise = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                    1e-3 * noise + 1e-4 * (k as f64 * 1e-4).sin()
+                })
+                .collect()
+        })
+        .collect();
+    // The benchmark's chain.
+    let config = ConditionConfig {
+        band_pass: BandPass {
+            low_hz: 20.0,
+            high_hz: 450.0,
+            order: 4,
+        },
+        notch: None,
+        envelope: Envelope::LowPass {
+            cutoff_hz: 6.0,
+            order: 4,
+        },
+        clamp_envelope_at_zero: false,
+        ..ConditionConfig::default()
+    };
+    let chain = EmgChain::design(&config, 2000.0, None).expect("the benchmark's chain");
+    let views: Vec<&[f64]> = signals.iter().map(|c| c.as_slice()).collect();
+    let mut best = f64::INFINITY;
+    let mut checksum = 0.0;
+    for _ in 0..reps {
+        let started = std::time::Instant::now();
+        let envelopes = chain.envelopes(&views);
+        best = best.min(started.elapsed().as_secs_f64());
+        checksum += envelopes[0].as_ref().expect("long enough")[n / 2];
+    }
+    println!(
+        "best {best:.4} s  {:.1} M samples/s  ({channels} channels × {n} samples, checksum {checksum:e})",
+        (channels * n) as f64 / best / 1e6
+    );
+}
