@@ -20,33 +20,13 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
-use emgpipe_condition::emg::EmgChain;
 use rayon::prelude::*;
 
-const RATE: f64 = 2000.0;
-const CHANNELS: usize = 6;
+#[path = "support/chain.rs"]
+mod chain;
+use chain::{synthetic_emg, RATE};
 
-fn synthetic_emg(samples: usize) -> Vec<Vec<f64>> {
-    (0..CHANNELS)
-        .map(|c| {
-            let mut seed = 0x5eed + c as u64;
-            (0..samples)
-                .map(|k| {
-                    seed = seed
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    let noise = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-                    let t = k as f64 / RATE;
-                    // Bursts at 0.5 Hz, 50 Hz hum, a slow offset drift.
-                    let burst = 0.2 + (std::f64::consts::PI * 0.5 * t).sin().powi(2);
-                    1e-3 * (burst * noise + 0.05 * (100.0 * std::f64::consts::PI * t).sin())
-                        + 1e-4 * (0.1 * t).sin()
-                })
-                .collect()
-        })
-        .collect()
-}
+const CHANNELS: usize = 6;
 
 /// max |a − b| over all channels, relative to the largest |b|.
 fn max_difference(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
@@ -65,22 +45,8 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(600);
     let samples = seconds * RATE as usize;
-    let x = synthetic_emg(samples);
-    let config = ConditionConfig {
-        band_pass: BandPass {
-            low_hz: 20.0,
-            high_hz: 450.0,
-            order: 4,
-        },
-        notch: None,
-        envelope: Envelope::LowPass {
-            cutoff_hz: 6.0,
-            order: 4,
-        },
-        clamp_envelope_at_zero: false,
-        ..ConditionConfig::default()
-    };
-    let chain = EmgChain::design(&config, RATE, None).unwrap();
+    let x = synthetic_emg(CHANNELS, samples);
+    let chain = chain::chain();
     let total = (CHANNELS * samples) as f64;
     println!(
         "{CHANNELS} channels × {samples} samples ({seconds} s at {RATE} Hz) = {:.1} M samples",

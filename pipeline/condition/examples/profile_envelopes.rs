@@ -12,8 +12,8 @@
 //! reuse their pages; the benchmark keeps the previous output alive and pays the page faults
 //! every run.
 
-use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
-use emgpipe_condition::emg::EmgChain;
+#[path = "../benches/support/chain.rs"]
+mod chain;
 
 fn setting(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -28,36 +28,8 @@ fn main() {
         setting("N", 1_200_000),
         setting("REPS", 30),
     );
-    let signals: Vec<Vec<f64>> = (0..channels)
-        .map(|c| {
-            let mut s = 99 + c as u64;
-            (0..n)
-                .map(|k| {
-                    s = s
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    let noise = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-                    1e-3 * noise + 1e-4 * (k as f64 * 1e-4).sin()
-                })
-                .collect()
-        })
-        .collect();
-    // The benchmark's chain.
-    let config = ConditionConfig {
-        band_pass: BandPass {
-            low_hz: 20.0,
-            high_hz: 450.0,
-            order: 4,
-        },
-        notch: None,
-        envelope: Envelope::LowPass {
-            cutoff_hz: 6.0,
-            order: 4,
-        },
-        clamp_envelope_at_zero: false,
-        ..ConditionConfig::default()
-    };
-    let chain = EmgChain::design(&config, 2000.0, None).expect("the benchmark's chain");
+    let signals = chain::synthetic_emg(channels, n);
+    let chain = chain::chain();
     let views: Vec<&[f64]> = signals.iter().map(|c| c.as_slice()).collect();
     let mut best = f64::INFINITY;
     let mut checksum = 0.0;
