@@ -2,11 +2,12 @@
 //! eight channel slices into samples of eight lanes (subtracting a per-lane offset on the
 //! way), [`deinterleave`] writes each lane of a run of samples into its channel's output.
 //!
-//! Why a module of its own: done one value at a time, these two moves cost about as much as the
-//! filtering between them (each value is a separate strided load or store). Eight samples of
-//! eight lanes are an 8×8 block, so with AVX-512 each block is eight full-width loads, a
-//! 24-shuffle transpose and eight full-width stores. Pure data movement plus one subtraction per
-//! value, so every path gives the same bits.
+//! Why a module of its own: one value at a time, each value is a separate strided load or store.
+//! Eight samples of eight lanes are an 8×8 block, so with AVX-512 each block is eight full-width
+//! loads, a 24-shuffle transpose and eight full-width stores (measured 2–6 % of the whole chain's
+//! time faster than value by value: on long segments these moves are bound by memory, reading
+//! the channels and writing the outputs). Pure data movement plus one subtraction per value, so
+//! every path gives the same bits.
 
 use std::mem::MaybeUninit;
 
