@@ -23,12 +23,15 @@ pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>)
         "columns of one length"
     );
     dst.reserve(len);
-    let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    let done = if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (detected).
-        done = unsafe { avx512::interleave(columns, offset, dst, len) };
-    }
+        unsafe { avx512::interleave(columns, offset, dst, len) }
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
     dst.extend((done..len).map(|k| -> Lane {
         std::array::from_fn(|l| columns.get(l).map_or(0.0, |c| c[k]) - offset[l])
     }));
@@ -42,12 +45,15 @@ pub(crate) fn deinterleave(src: &[Lane], dests: &mut [Option<&mut [MaybeUninit<f
         dests.iter().flatten().all(|d| d.len() == src.len()),
         "destinations as long as the source"
     );
-    let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    let done = if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (detected).
-        done = unsafe { avx512::deinterleave(src, dests) };
-    }
+        unsafe { avx512::deinterleave(src, dests) }
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
     for (l, dest) in dests.iter_mut().enumerate() {
         if let Some(dest) = dest {
             for (d, v) in dest[done..].iter_mut().zip(&src[done..]) {
