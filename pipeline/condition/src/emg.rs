@@ -376,34 +376,43 @@ mod tests {
                 .map(|v| v + 2e-4)
                 .collect()
         };
-        let config = ConditionConfig {
-            notch: None,
-            ..ConditionConfig::default()
-        };
-        let chain = EmgChain::design(&config, 2000.0, None).unwrap();
         let signals: Vec<Vec<f64>> = (0..11).map(|c| noisy(40 + c)).collect();
         let views: Vec<&[f64]> = signals.iter().map(|s| s.as_slice()).collect();
-        let whole: Vec<Vec<f64>> = views.iter().map(|v| chain.envelope(v).unwrap()).collect();
         let worst = |got: &[Vec<f64>], want: &[Vec<f64>]| {
             crate::worst_relative_difference(got.iter().flatten(), want.iter().flatten())
         };
-        for count in [1, 3, 11] {
-            let pieces = packing::plan(count, n, chain.context());
-            assert!(pieces.len() > count, "{count} channels are cut");
-            let got: Vec<Vec<f64>> = chain
-                .envelopes(&views[..count])
-                .into_iter()
-                .map(|r| r.unwrap())
-                .collect();
-            let difference = worst(&got, &whole[..count]);
-            assert!(difference < 1e-12, "{count} channels: {difference:e}");
+        let low_pass = ConditionConfig {
+            notch: None,
+            ..ConditionConfig::default()
+        };
+        // The moving RMS runs on the reassembled channels, after the cut filters.
+        let rms = ConditionConfig {
+            envelope: crate::config::Envelope::MovingRms {
+                window_samples: 100,
+            },
+            ..low_pass.clone()
+        };
+        for config in [low_pass, rms] {
+            let chain = EmgChain::design(&config, 2000.0, None).unwrap();
+            let whole: Vec<Vec<f64>> = views.iter().map(|v| chain.envelope(v).unwrap()).collect();
+            for count in [1, 3, 11] {
+                let pieces = packing::plan(count, n, chain.context());
+                assert!(pieces.len() > count, "{count} channels are cut");
+                let got: Vec<Vec<f64>> = chain
+                    .envelopes(&views[..count])
+                    .into_iter()
+                    .map(|r| r.unwrap())
+                    .collect();
+                let difference = worst(&got, &whole[..count]);
+                assert!(difference < 1e-12, "{count} channels: {difference:e}");
+            }
+            // Windows overlapping by too little show their cut ends: the check can fail.
+            let hasty = chain
+                .envelope_pieces(&views[..3], &packing::plan(3, n, 200))
+                .unwrap();
+            let difference = worst(&hasty, &whole[..3]);
+            assert!(difference > 1e-6, "{difference:e}");
         }
-        // Windows overlapping by too little show their cut ends: the check can fail.
-        let hasty = chain
-            .envelope_pieces(&views[..3], &packing::plan(3, n, 200))
-            .unwrap();
-        let difference = worst(&hasty, &whole[..3]);
-        assert!(difference > 1e-6, "{difference:e}");
     }
 
     #[test]
