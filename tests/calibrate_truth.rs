@@ -269,11 +269,13 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
         .filter(|(_, p)| p.identifiable)
         .map(|(c, _)| c)
         .collect();
-    let fitted_values: HashMap<(Muscle, usize), f64> = fit
-        .parameters
-        .iter()
-        .map(|p| ((p.muscle, p.index), p.fitted))
-        .collect();
+    let values_of = |pick: fn(&emgpipe_calibrate::fit::ParameterEstimate) -> f64| {
+        fit.parameters
+            .iter()
+            .map(|p| ((p.muscle, p.index), pick(p)))
+            .collect::<HashMap<(Muscle, usize), f64>>()
+    };
+    let fitted_values = values_of(|p| p.fitted);
     let (worst_z, mahalanobis, chi2_999) =
         consistency(&fit, &identifiable, &truth, &fitted_values, true);
     let k = identifiable.len();
@@ -294,11 +296,7 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
         "jointly {mahalanobis:.1} > χ² 99.9 % {chi2_999:.1}: the fit is not in the truth's basin"
     );
     // The check has teeth: the nominal values (the start, 0–8 % off) fail it.
-    let nominal_values: HashMap<(Muscle, usize), f64> = fit
-        .parameters
-        .iter()
-        .map(|p| ((p.muscle, p.index), p.nominal))
-        .collect();
+    let nominal_values = values_of(|p| p.nominal);
     let (nominal_z, nominal_mahalanobis, _) =
         consistency(&fit, &identifiable, &truth, &nominal_values, false);
     println!("nominal values: worst {nominal_z:.1} standard errors, Mahalanobis² {nominal_mahalanobis:.0}");

@@ -11,7 +11,7 @@ use crate::filter::lanes::{Lane, LANES};
 use crate::filter::packing::{self, Piece};
 use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage, BLOCK};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
-use crate::mean::{numpy_mean, pairwise_sums};
+use crate::mean::{numpy_mean, numpy_means};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]
@@ -92,13 +92,19 @@ impl EmgChain {
         if let Some(sos) = &self.envelope {
             sosfiltfilt_in_place(sos, &mut x, None, self.envelope_padding, &mut work)?;
         }
+        Ok(self.finish(x))
+    }
+
+    /// The steps after the filters, on a whole segment: the moving RMS envelope (when chosen)
+    /// and the clamp at zero.
+    fn finish(&self, mut y: Vec<f64>) -> Vec<f64> {
         if let Some(window) = self.moving_rms {
-            x = moving_rms(&x, window);
+            y = moving_rms(&y, window);
         }
         if self.clamp_at_zero {
-            x.iter_mut().for_each(|v| *v = v.max(0.0));
+            y.iter_mut().for_each(|v| *v = v.max(0.0));
         }
-        Ok(x)
+        y
     }
 }
 
@@ -193,10 +199,7 @@ impl EmgChain {
         let n = channels[0].len();
         // numpy's x.mean() of each channel (as the scalar path), the channels summed side by side.
         let means: Vec<f64> = if self.remove_dc {
-            pairwise_sums(channels)
-                .into_iter()
-                .map(|sum| sum / n as f64)
-                .collect()
+            numpy_means(channels)
         } else {
             vec![0.0; channels.len()]
         };
@@ -248,19 +251,17 @@ impl EmgChain {
                 }
             }
         }
-        for (y, count) in out.iter_mut().zip(written) {
-            assert_eq!(count, n, "the kept ranges tile every channel");
-            // SAFETY: the first n slots of the spare capacity were all written (counted above:
-            // the kept ranges are disjoint and n samples were written into them).
-            unsafe { y.set_len(n) };
-            if let Some(window) = self.moving_rms {
-                *y = moving_rms(y, window);
-            }
-            if self.clamp_at_zero {
-                y.iter_mut().for_each(|v| *v = v.max(0.0));
-            }
-        }
-        Ok(out)
+        Ok(out
+            .into_iter()
+            .zip(written)
+            .map(|(mut y, count)| {
+                assert_eq!(count, n, "the kept ranges tile every channel");
+                // SAFETY: the first n slots of the spare capacity were all written (counted
+                // above: the kept ranges are disjoint and n samples were written into them).
+                unsafe { y.set_len(n) };
+                self.finish(y)
+            })
+            .collect())
     }
 }
 

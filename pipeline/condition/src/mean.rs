@@ -77,6 +77,16 @@ pub fn numpy_mean(x: &[f64]) -> f64 {
     pairwise_sum(x) / x.len() as f64
 }
 
+/// [`numpy_mean`] of each of several arrays of one length, summed side by side
+/// ([`pairwise_sums`]).
+pub fn numpy_means(columns: &[&[f64]]) -> Vec<f64> {
+    let n = columns.first().map_or(0, |c| c.len());
+    pairwise_sums(columns)
+        .into_iter()
+        .map(|sum| sum / n as f64)
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

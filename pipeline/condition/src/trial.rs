@@ -285,7 +285,10 @@ pub fn condition_trial(
                 }
             }
         }
-        let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(raw.emg.time_s.len()); mapped.len()];
+        // One allocation per channel (`vec![v; m]` would clone `v` without its capacity).
+        let mut times: Vec<Vec<f64>> = (0..mapped.len())
+            .map(|_| Vec::with_capacity(raw.emg.time_s.len()))
+            .collect();
         let mut values: Vec<Vec<f64>> = vec![Vec::new(); mapped.len()];
         for &(a, b) in &runs {
             // The channels of one run share their clock: filtered together, in SIMD lanes.

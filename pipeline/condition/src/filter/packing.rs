@@ -36,14 +36,11 @@ pub fn plan(channels: usize, n: usize, context: usize) -> Vec<Piece> {
         let window = window_length(n, k, context)?;
         Some(channels.saturating_mul(k).div_ceil(LANES) * window)
     };
-    let mut best = 1;
-    for k in 2..=LANES {
-        match (cost(k), cost(best)) {
-            (Some(c), Some(b)) if c < b => best = k,
-            _ => {}
-        }
-    }
-    let k = best;
+    // The cheapest count; on a tie the fewer pieces (k = 1 always fits).
+    let (_, k) = (1..=LANES)
+        .filter_map(|k| cost(k).map(|c| (c, k)))
+        .min()
+        .expect("one piece always fits");
     let window = window_length(n, k, context).expect("one piece always fits");
     (0..channels)
         .flat_map(|channel| {
