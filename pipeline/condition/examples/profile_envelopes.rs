@@ -8,9 +8,7 @@
 //! ```
 //!
 //! The build-to-build noise of a shared VM is ±10 %: alternate two prebuilt binaries several
-//! times and compare minima and medians. Outputs are dropped between repetitions, so glibc may
-//! reuse their pages; the benchmark keeps the previous output alive and pays the page faults
-//! every run.
+//! times and compare minima and medians.
 
 #[path = "../benches/support/chain.rs"]
 mod chain;
@@ -33,12 +31,21 @@ fn main() {
     let views: Vec<&[f64]> = signals.iter().map(|c| c.as_slice()).collect();
     let mut best = f64::INFINITY;
     let mut checksum = 0.0;
+    // The previous repetition's envelopes stay alive while the next is computed, as in the
+    // benchmark, so every repetition faults in fresh output pages.
+    let mut kept: Vec<Vec<f64>> = Vec::new();
     for _ in 0..reps {
         let started = std::time::Instant::now();
-        let envelopes = chain.envelopes(&views);
+        let envelopes: Vec<Vec<f64>> = chain
+            .envelopes(&views)
+            .into_iter()
+            .map(|r| r.expect("long enough"))
+            .collect();
         best = best.min(started.elapsed().as_secs_f64());
-        checksum += envelopes[0].as_ref().expect("long enough")[n / 2];
+        checksum += envelopes[0][n / 2];
+        kept = envelopes;
     }
+    drop(kept);
     println!(
         "best {best:.4} s  {:.1} M samples/s  ({channels} channels × {n} samples, checksum {checksum:e})",
         (channels * n) as f64 / best / 1e6

@@ -22,6 +22,8 @@ pub struct EmgChain {
     envelope: Option<Sos>,
     moving_rms: Option<usize>,
     remove_dc: bool,
+    /// A band-pass section's numerator sums to exactly zero ([`EmgChain::offsets`]).
+    band_pass_blocks_dc: bool,
     envelope_padding: PadType,
     clamp_at_zero: bool,
     /// [`warm_up_samples`] of the band-pass, each notch and the envelope filter.
@@ -65,6 +67,7 @@ impl EmgChain {
             .collect();
         Ok(Self {
             warm_ups,
+            band_pass_blocks_dc: band_pass.iter().any(|s| s[0] + s[1] + s[2] == 0.0),
             band_pass,
             notches,
             envelope,
@@ -118,25 +121,13 @@ impl EmgChain {
     pub fn envelopes(&self, segments: &[&[f64]]) -> Vec<Result<Vec<f64>, FilterError>> {
         let mut out: Vec<Option<Result<Vec<f64>, FilterError>>> =
             (0..segments.len()).map(|_| None).collect();
-        let mut pending: Vec<usize> = (0..segments.len()).collect();
-        while let Some(&first) = pending.first() {
-            let n = segments[first].len();
-            let group: Vec<usize> = pending
-                .iter()
-                .copied()
-                .filter(|&i| segments[i].len() == n)
-                .collect();
-            pending.retain(|i| !group.contains(i));
+        for group in equal_lengths(segments.iter().map(|s| s.len())) {
             let channels: Vec<&[f64]> = group.iter().map(|&i| segments[i]).collect();
-            let results = if n > BLOCK {
-                let pieces = packing::plan(channels.len(), n, self.context());
-                self.envelope_pieces(&channels, &pieces)
-            } else if channels.len() == 1 {
+            let n = channels[0].len();
+            let results = if n <= BLOCK && channels.len() == 1 {
                 self.envelope(channels[0]).map(|e| vec![e])
             } else {
-                // Short segments: whole, eight at a time.
-                let pieces = packing::whole(channels.len(), n);
-                self.envelope_pieces(&channels, &pieces)
+                self.envelope_pieces(&channels, &self.pieces(channels.len(), n))
             };
             match results {
                 Ok(results) => {
@@ -156,10 +147,41 @@ impl EmgChain {
             .collect()
     }
 
+    /// How `channels` segments of `n` samples share the lanes: long ones cut into windows that
+    /// fill them, short ones whole, eight at a time.
+    fn pieces(&self, channels: usize, n: usize) -> Vec<Piece> {
+        if n > BLOCK {
+            packing::plan(channels, n, self.context())
+        } else {
+            packing::whole(channels, n)
+        }
+    }
+
     /// The overlap a cut window needs on each side: the chain's warm-ups summed, since a cut's
     /// transient passes through every filter in turn.
     fn context(&self) -> usize {
         self.warm_ups.iter().sum()
+    }
+
+    /// What the lane path subtracts from each channel before the band-pass. Up to a block, and
+    /// whenever the band-pass lets DC through, numpy's `x.mean()` of each channel, as the
+    /// scalar path. Beyond a block, a band-pass that blocks DC (a section whose numerator sums
+    /// to exactly zero: Butterworth high- and band-passes have zeros at z = 1) makes the mean
+    /// removal a no-op in exact arithmetic: `sosfiltfilt` is linear in its input (odd
+    /// extension and initial conditions included), and a constant, started from its steady
+    /// state, filters to exactly zero. Then any offset will do, so the mean of the first block
+    /// (which brings the samples near zero, as the whole mean does, for the same rounding)
+    /// spares a pass over the whole segment; the outputs differ from the scalar path's by
+    /// rounding only, as blocked segments already do.
+    fn offsets(&self, channels: &[&[f64]]) -> Vec<f64> {
+        let n = channels.first().map_or(0, |c| c.len());
+        if !self.remove_dc {
+            vec![0.0; channels.len()]
+        } else if n > BLOCK && self.band_pass_blocks_dc {
+            channels.iter().map(|c| numpy_mean(&c[..BLOCK])).collect()
+        } else {
+            numpy_means(channels)
+        }
     }
 
     /// The filters of the chain as stages of a [`ZeroPhaseChain`].
@@ -190,89 +212,120 @@ impl EmgChain {
     }
 
     /// Channels of one length through the chain, `pieces` (a [`packing::plan`] of them) up to
-    /// eight at a time in lanes; spare lanes carry zeros and are dropped.
+    /// eight at a time in lanes, into fresh outputs.
     fn envelope_pieces(
         &self,
         channels: &[&[f64]],
         pieces: &[Piece],
     ) -> Result<Vec<Vec<f64>>, FilterError> {
         let n = channels[0].len();
-        // numpy's x.mean() of each channel (as the scalar path), the channels summed side by side.
-        let means: Vec<f64> = if self.remove_dc {
-            numpy_means(channels)
-        } else {
-            vec![0.0; channels.len()]
-        };
-        let stages = self.stages();
+        let offsets = self.offsets(channels);
         let mut out: Vec<Vec<f64>> = channels.iter().map(|_| output_buffer(n)).collect();
-        let mut written = vec![0usize; channels.len()];
-        {
-            // Each piece's kept outputs, cut from its channel's spare capacity: the kept ranges
-            // of a channel tile 0..n in piece order (packing::plan), so the cuts are disjoint.
-            let mut dests: Vec<&mut [MaybeUninit<f64>]> = Vec::with_capacity(pieces.len());
-            let mut rest: Vec<&mut [MaybeUninit<f64>]> = out
-                .iter_mut()
-                .map(|o| &mut o.spare_capacity_mut()[..n])
-                .collect();
-            for piece in pieces {
-                let spare = std::mem::take(&mut rest[piece.channel]);
-                let (mine, later) = spare.split_at_mut(piece.kept.len());
-                rest[piece.channel] = later;
-                dests.push(mine);
-            }
-            for (group, group_dests) in pieces.chunks(LANES).zip(dests.chunks_mut(LANES)) {
-                let window = group[0].window.len();
-                // Spare lanes read zeros (which filter to exact zeros); without DC removal the
-                // means are +0, and x − 0 is x.
-                let offset: Lane =
-                    std::array::from_fn(|l| group.get(l).map_or(0.0, |p| means[p.channel]));
-                let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
-                    let columns: Vec<&[f64]> = group
-                        .iter()
-                        .map(|p| {
-                            let start = p.window.start;
-                            &channels[p.channel][start + range.start..start + range.end]
-                        })
-                        .collect();
-                    interleave(&columns, &offset, buffer);
-                };
-                // Kept outputs in window coordinates.
-                let kept: Vec<std::ops::Range<usize>> = group
-                    .iter()
-                    .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
-                    .collect();
-                let mut written_by_lane = [0usize; LANES];
-                let mut drain = |i: usize, block: &[Lane]| {
-                    write_kept(i, block, &kept, group_dests, &mut written_by_lane);
-                };
-                ZeroPhaseChain::new(&stages).run(window, &mut fill, &mut drain)?;
-                for (p, count) in group.iter().zip(written_by_lane) {
-                    written[p.channel] += count;
-                }
-            }
-        }
+        let slots = out
+            .iter_mut()
+            .map(|o| &mut o.spare_capacity_mut()[..n])
+            .collect();
+        self.run_pieces(channels, pieces, &offsets, slots)?;
         Ok(out
             .into_iter()
-            .zip(written)
-            .map(|(mut y, count)| {
-                assert_eq!(count, n, "the kept ranges tile every channel");
-                // SAFETY: the first n slots of the spare capacity were all written (counted
-                // above: the kept ranges are disjoint and n samples were written into them).
+            .map(|mut y| {
+                // SAFETY: run_pieces wrote the first n slots of the spare capacity (it checks
+                // that the kept ranges, which tile 0..n, were written in full).
                 unsafe { y.set_len(n) };
                 self.finish(y)
             })
             .collect())
     }
+
+    /// Runs `pieces` through the chain, up to eight at a time in lanes (spare lanes carry
+    /// zeros, which filter to exact zeros, and are dropped), `offsets[c]` subtracted from
+    /// channel `c` on the way in, each piece's kept outputs written into its channel's `slots`.
+    fn run_pieces(
+        &self,
+        channels: &[&[f64]],
+        pieces: &[Piece],
+        offsets: &[f64],
+        mut slots: Vec<&mut [MaybeUninit<f64>]>,
+    ) -> Result<(), FilterError> {
+        let stages = self.stages();
+        let channel_bytes =
+            slots.iter().map(|s| s.len()).max().unwrap_or(0) * std::mem::size_of::<f64>();
+        // Each piece's kept slots, cut from its channel's: the kept ranges of a channel tile
+        // 0..n in piece order (packing::plan), so the cuts are disjoint.
+        let mut dests: Vec<&mut [MaybeUninit<f64>]> = Vec::with_capacity(pieces.len());
+        for piece in pieces {
+            let spare = std::mem::take(&mut slots[piece.channel]);
+            let (mine, later) = spare.split_at_mut(piece.kept.len());
+            slots[piece.channel] = later;
+            dests.push(mine);
+        }
+        for (group, group_dests) in pieces.chunks(LANES).zip(dests.chunks_mut(LANES)) {
+            let window = group[0].window.len();
+            // Channels of megabytes are written past the caches (interleave::deinterleave).
+            let streaming = channel_bytes >= STREAMING_BYTES;
+            // Without DC removal the offsets are +0, and x − 0 is x.
+            let offset: Lane =
+                std::array::from_fn(|l| group.get(l).map_or(0.0, |p| offsets[p.channel]));
+            // Kept outputs in window coordinates.
+            let kept: Vec<std::ops::Range<usize>> = group
+                .iter()
+                .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
+                .collect();
+            let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
+                let columns: Vec<&[f64]> = group
+                    .iter()
+                    .map(|p| {
+                        let start = p.window.start;
+                        &channels[p.channel][start + range.start..start + range.end]
+                    })
+                    .collect();
+                interleave(&columns, &offset, buffer);
+            };
+            let mut written_by_lane = [0usize; LANES];
+            let mut drain = |i: usize, block: &[Lane]| {
+                write_kept(
+                    i,
+                    block,
+                    &kept,
+                    group_dests,
+                    &mut written_by_lane,
+                    streaming,
+                );
+            };
+            ZeroPhaseChain::new(&stages).run(window, &mut fill, &mut drain)?;
+            for (p, count) in group.iter().zip(written_by_lane) {
+                assert_eq!(count, p.kept.len(), "every kept output is written");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Output channels from this size up are written with streaming stores.
+const STREAMING_BYTES: usize = 4 << 20;
+
+/// Indices of equal-length items grouped, in order of first appearance.
+fn equal_lengths(lengths: impl Iterator<Item = usize>) -> Vec<Vec<usize>> {
+    let mut groups: Vec<(usize, Vec<usize>)> = Vec::new();
+    for (i, n) in lengths.enumerate() {
+        match groups.iter_mut().find(|(m, _)| *m == n) {
+            Some((_, g)) => g.push(i),
+            None => groups.push((n, vec![i])),
+        }
+    }
+    groups.into_iter().map(|(_, g)| g).collect()
 }
 
 /// Writes the outputs `i..i + block.len()` (window coordinates) of each lane that falls in its
-/// kept range `kept[l]` into `dests[l]` (the kept range's slots), counting them in `written`.
+/// kept range `kept[l]` into `dests[l]` (the kept range's slots), counting them in `written`;
+/// `streaming` as [`deinterleave`].
 fn write_kept(
     i: usize,
     block: &[Lane],
     kept: &[std::ops::Range<usize>],
     dests: &mut [&mut [MaybeUninit<f64>]],
     written: &mut [usize; LANES],
+    streaming: bool,
 ) {
     // Between consecutive kept-range ends every lane keeps all or nothing.
     let end = i + block.len();
@@ -297,7 +350,7 @@ fn write_kept(
                 written[l] += b - a;
             }
         }
-        deinterleave(&block[a - i..b - i], &mut targets);
+        deinterleave(&block[a - i..b - i], &mut targets, streaming);
     }
 }
 
@@ -413,6 +466,57 @@ mod tests {
                 .unwrap();
             let difference = worst(&hasty, &whole[..3]);
             assert!(difference > 1e-6, "{difference:e}");
+        }
+    }
+
+    #[test]
+    fn butterworth_band_and_high_passes_block_dc_exactly() {
+        for (low, high) in [(20.0, 450.0), (10.0, 2000.0)] {
+            let config = ConditionConfig {
+                band_pass: crate::config::BandPass {
+                    low_hz: low,
+                    high_hz: high,
+                    order: 4,
+                },
+                ..ConditionConfig::default()
+            };
+            // 2000 Hz at 2 kHz is past Nyquist: a high-pass.
+            let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
+            assert!(chain.band_pass_blocks_dc, "{low}–{high} Hz");
+        }
+    }
+
+    #[test]
+    fn long_segments_remove_an_offset_from_their_first_block_to_rounding() {
+        // An offset a hundred times the EMG's amplitude that drifts by twice the amplitude over
+        // the segment: the first block's mean is not the segment's, and the envelopes still
+        // equal the scalar path's (which subtracts numpy's mean of the whole) to rounding.
+        let n = 5 * BLOCK + 77;
+        let channels: Vec<Vec<f64>> = (0..3)
+            .map(|c| {
+                crate::test_noise(90 + c, n, |_| 1e-3)
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, v)| v + 0.1 + 2e-3 * k as f64 / n as f64)
+                    .collect()
+            })
+            .collect();
+        let views: Vec<&[f64]> = channels.iter().map(|c| c.as_slice()).collect();
+        let chain = EmgChain::design(&ConditionConfig::default(), 2000.0, Some(50.0)).unwrap();
+        let offsets = chain.offsets(&views);
+        for (offset, c) in offsets.iter().zip(&views) {
+            assert_eq!(offset.to_bits(), numpy_mean(&c[..BLOCK]).to_bits());
+            assert!((offset - numpy_mean(c)).abs() > 5e-4, "the offsets differ");
+        }
+        let got: Vec<Vec<f64>> = chain
+            .envelopes(&views)
+            .into_iter()
+            .map(|r| r.unwrap())
+            .collect();
+        for (g, c) in got.iter().zip(&views) {
+            let want = chain.envelope(c).unwrap();
+            let difference = crate::worst_relative_difference(g, &want);
+            assert!(difference < 1e-12, "{difference:e}");
         }
     }
 

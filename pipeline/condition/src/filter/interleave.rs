@@ -38,25 +38,31 @@ pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>)
 }
 
 /// Writes lane `l` of every sample of `src` into `dests[l]` (each as long as `src`), for the
-/// lanes that have a destination.
-pub(crate) fn deinterleave(src: &[Lane], dests: &mut [Option<&mut [MaybeUninit<f64>]>]) {
+/// lanes that have a destination. `streaming` is for long outputs that nobody reads again
+/// soon: the AVX-512 path then writes with streaming (non-temporal) stores, which do not read
+/// each line in before overwriting it and do not push the chain's working buffers out of cache
+/// (the whole chain ~8 % faster on 10-minute channels); the values are the same either way.
+pub(crate) fn deinterleave(
+    src: &[Lane],
+    dests: &mut [Option<&mut [MaybeUninit<f64>]>],
+    streaming: bool,
+) {
     assert!(dests.len() <= LANES, "at most {LANES} destinations");
     assert!(
         dests.iter().flatten().all(|d| d.len() == src.len()),
         "destinations as long as the source"
     );
     #[cfg(target_arch = "x86_64")]
-    let done = if std::arch::is_x86_feature_detected!("avx512f") {
+    if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (detected).
-        unsafe { avx512::deinterleave(src, dests) }
-    } else {
-        0
-    };
+        unsafe { avx512::deinterleave(src, dests, streaming) };
+        return;
+    }
     #[cfg(not(target_arch = "x86_64"))]
-    let done = 0;
+    let _ = streaming;
     for (l, dest) in dests.iter_mut().enumerate() {
         if let Some(dest) = dest {
-            for (d, v) in dest[done..].iter_mut().zip(&src[done..]) {
+            for (d, v) in dest.iter_mut().zip(src) {
                 d.write(v[l]);
             }
         }
@@ -68,7 +74,8 @@ mod avx512 {
     use super::{Lane, MaybeUninit, LANES};
     use std::arch::x86_64::{
         __m512d, __m512i, _mm512_loadu_pd, _mm512_permutex2var_pd, _mm512_set_epi64,
-        _mm512_setzero_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd,
+        _mm512_setzero_pd, _mm512_storeu_pd, _mm512_stream_pd, _mm512_sub_pd, _mm512_unpackhi_pd,
+        _mm512_unpacklo_pd, _mm_sfence,
     };
 
     #[inline]
@@ -140,27 +147,79 @@ mod avx512 {
         whole
     }
 
-    /// Returns how many samples it wrote (a multiple of eight); the caller does the rest.
+    /// Every lane's 64-byte stores land on 64-byte boundaries of its destination: eight values
+    /// that straddle two cache lines cost two line writes, and on long segments these stores
+    /// are bound by memory (aligned, the whole chain ran ~10 % faster in place). A lane whose
+    /// destination starts `head` values before a boundary stores, from consecutive transposed
+    /// blocks `a` and `b`, the eight values `a[head..] ++ b[..head]` (one two-source permute);
+    /// the `head` values before the first boundary and the last few are written one by one.
     #[target_feature(enable = "avx512f")]
     pub(super) fn deinterleave(
         src: &[Lane],
         dests: &mut [Option<&mut [MaybeUninit<f64>]>],
-    ) -> usize {
-        let whole = src.len() - src.len() % 8;
-        for (k, block) in src[..whole].chunks_exact(8).enumerate() {
-            // SAFETY: each sample is the 64 bytes a 512-bit load reads.
-            let rows: [__m512d; 8] =
-                std::array::from_fn(|j| unsafe { _mm512_loadu_pd(block[j].as_ptr()) });
-            for (dest, v) in dests.iter_mut().zip(transpose(rows)) {
-                if let Some(dest) = dest {
-                    let column = &mut dest[8 * k..8 * k + 8];
-                    // SAFETY: `column` is eight f64 slots (MaybeUninit<f64> has f64's layout),
-                    // the 64 bytes a 512-bit store writes.
-                    unsafe { _mm512_storeu_pd(column.as_mut_ptr().cast(), v) };
+        streaming: bool,
+    ) {
+        let n = src.len();
+        let blocks = n / 8;
+        let heads: [usize; LANES] = std::array::from_fn(|l| {
+            dests.get(l).and_then(|d| d.as_ref()).map_or(0, |d| {
+                let misaligned = d.as_ptr() as usize % 64 / 8;
+                (8 - misaligned) % 8
+            })
+        });
+        let picks: [__m512i; LANES] = std::array::from_fn(|l| {
+            let h = heads[l] as i64;
+            index(std::array::from_fn(|j| h + j as i64))
+        });
+        // Chunks of eight that each lane stores whole: chunk m is values head + 8m.., built
+        // from blocks m and m + 1.
+        let chunks: [usize; LANES] =
+            std::array::from_fn(|l| (blocks.saturating_sub(1)).min((n - heads[l]) / 8));
+        let load = |k: usize| -> [__m512d; 8] {
+            // SAFETY: 8k + 8 <= n; each sample is the 64 bytes a 512-bit load reads.
+            transpose(std::array::from_fn(|j| unsafe {
+                _mm512_loadu_pd(src[8 * k + j].as_ptr())
+            }))
+        };
+        if blocks > 0 {
+            let mut previous = load(0);
+            for k in 1..blocks {
+                let current = load(k);
+                for (l, dest) in dests.iter_mut().enumerate() {
+                    if let Some(dest) = dest {
+                        let m = k - 1;
+                        if m < chunks[l] {
+                            let v = _mm512_permutex2var_pd(previous[l], picks[l], current[l]);
+                            let column = &mut dest[heads[l] + 8 * m..heads[l] + 8 * m + 8];
+                            // SAFETY: `column` is eight f64 slots (MaybeUninit<f64> has f64's
+                            // layout), the 64 bytes a 512-bit store writes, on a 64-byte boundary
+                            // (the head), as a streaming store needs.
+                            unsafe {
+                                if streaming {
+                                    _mm512_stream_pd(column.as_mut_ptr().cast(), v)
+                                } else {
+                                    _mm512_storeu_pd(column.as_mut_ptr().cast(), v)
+                                }
+                            };
+                        }
+                    }
+                }
+                previous = current;
+            }
+            if streaming {
+                // Streaming stores are weakly ordered: fence them before anyone reads.
+                _mm_sfence();
+            }
+        }
+        for (l, dest) in dests.iter_mut().enumerate() {
+            if let Some(dest) = dest {
+                let stored_end = heads[l] + 8 * chunks[l];
+                let head = heads[l].min(n);
+                for i in (0..head).chain(stored_end.max(head)..n) {
+                    dest[i].write(src[i][l]);
                 }
             }
         }
-        whole
     }
 }
 
@@ -198,6 +257,41 @@ mod tests {
     }
 
     #[test]
+    fn deinterleave_writes_each_lane_whatever_its_alignment() {
+        // Destinations starting at every offset within a cache line, one per lane, so the
+        // lanes' heads differ.
+        for (n, streaming) in [0, 3, 8, 15, 16, 17, 64, 130]
+            .into_iter()
+            .flat_map(|n| [(n, false), (n, true)])
+        {
+            let src: Vec<Lane> = (0..n)
+                .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
+                .collect();
+            let mut outs: Vec<Vec<MaybeUninit<f64>>> = (0..LANES)
+                .map(|_| vec![MaybeUninit::new(-1.0); n + 16])
+                .collect();
+            let mut dests: Vec<Option<&mut [MaybeUninit<f64>]>> = outs
+                .iter_mut()
+                .enumerate()
+                .map(|(l, o)| Some(&mut o[l..l + n]))
+                .collect();
+            deinterleave(&src, &mut dests, streaming);
+            for (l, out) in outs.iter().enumerate() {
+                // SAFETY: every slot was initialised (to −1, or written).
+                let got: Vec<f64> = out.iter().map(|v| unsafe { v.assume_init() }).collect();
+                for (i, v) in got.iter().enumerate() {
+                    let want = if (l..l + n).contains(&i) {
+                        src[i - l][l]
+                    } else {
+                        -1.0
+                    };
+                    assert_eq!(*v, want, "{n} samples, lane {l}, slot {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn deinterleave_takes_each_lane_back_in_order() {
         for (n, count) in [(0, 2), (7, 8), (64, 8), (133, 5)] {
             let src: Vec<Lane> = (0..n)
@@ -212,7 +306,7 @@ mod tests {
                 .enumerate()
                 .map(|(l, o)| (l % 2 == 0).then_some(o.as_mut_slice()))
                 .collect();
-            deinterleave(&src, &mut dests);
+            deinterleave(&src, &mut dests, false);
             for (l, out) in outs.iter().enumerate() {
                 // SAFETY: every slot was initialised (to −1, or written).
                 let got: Vec<f64> = out.iter().map(|v| unsafe { v.assume_init() }).collect();
