@@ -3,7 +3,7 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::interleave::{deinterleave, interleave};
+use crate::filter::interleave::{deinterleave, Columns};
 use std::mem::MaybeUninit;
 
 use crate::filter::hugepages::output_buffer;
@@ -271,15 +271,12 @@ impl EmgChain {
                 .iter()
                 .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
                 .collect();
-            let mut fill = |range: std::ops::Range<usize>, buffer: &mut Vec<Lane>| {
-                let columns: Vec<&[f64]> = group
+            let source = Columns {
+                columns: group
                     .iter()
-                    .map(|p| {
-                        let start = p.window.start;
-                        &channels[p.channel][start + range.start..start + range.end]
-                    })
-                    .collect();
-                interleave(&columns, &offset, buffer);
+                    .map(|p| &channels[p.channel][p.window.clone()])
+                    .collect(),
+                offset,
             };
             let mut written_by_lane = [0usize; LANES];
             let mut drain = |i: usize, block: &[Lane]| {
@@ -292,7 +289,7 @@ impl EmgChain {
                     streaming,
                 );
             };
-            ZeroPhaseChain::new(&stages).run(window, &mut fill, &mut drain)?;
+            ZeroPhaseChain::new(&stages).run(window, &source, &mut drain)?;
             for (p, count) in group.iter().zip(written_by_lane) {
                 assert_eq!(count, p.kept.len(), "every kept output is written");
             }

@@ -37,6 +37,35 @@ pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>)
     }));
 }
 
+/// Up to eight columns of one length as a chain's input ([`super::stream::LaneSource`]):
+/// sample `k` of lane `l` is `columns[l][k] − offset[l]`, zeros where there is no column.
+pub(crate) struct Columns<'a> {
+    pub columns: Vec<&'a [f64]>,
+    pub offset: Lane,
+}
+
+impl Columns<'_> {
+    fn range(&self, range: std::ops::Range<usize>) -> Vec<&[f64]> {
+        self.columns.iter().map(|c| &c[range.clone()]).collect()
+    }
+}
+
+impl super::stream::LaneSource for Columns<'_> {
+    fn append(&self, range: std::ops::Range<usize>, buffer: &mut Vec<Lane>) {
+        interleave(&self.range(range), &self.offset, buffer);
+    }
+
+    fn append_filtered(
+        &self,
+        sos: &super::Sos,
+        range: std::ops::Range<usize>,
+        z: &mut [[Lane; 2]],
+        buffer: &mut Vec<Lane>,
+    ) {
+        super::lanes::sosfilt_columns(sos, &self.range(range), &self.offset, z, buffer);
+    }
+}
+
 /// Writes lane `l` of every sample of `src` into `dests[l]` (each as long as `src`), for the
 /// lanes that have a destination. `streaming` is for long outputs that nobody reads again
 /// soon: the AVX-512 path then writes with streaming (non-temporal) stores, which do not read
@@ -70,7 +99,7 @@ pub(crate) fn deinterleave(
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
+pub(super) mod avx512 {
     use super::{Lane, MaybeUninit, LANES};
     use std::arch::x86_64::{
         __m512d, __m512i, _mm512_loadu_pd, _mm512_permutex2var_pd, _mm512_set_epi64,
@@ -88,7 +117,7 @@ mod avx512 {
     /// exchanged.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn transpose(r: [__m512d; 8]) -> [__m512d; 8] {
+    pub(in crate::filter) fn transpose(r: [__m512d; 8]) -> [__m512d; 8] {
         let t: [__m512d; 8] = std::array::from_fn(|k| {
             let (a, b) = (r[k & !1], r[k | 1]);
             if k % 2 == 0 {
@@ -120,6 +149,17 @@ mod avx512 {
         })
     }
 
+    /// Each lane's column and its step per eight samples: lanes without a column read the
+    /// same eight zeros over and over (step 0).
+    pub(in crate::filter) fn sources(columns: &[&[f64]]) -> [(*const f64, usize); LANES] {
+        static ZEROS: [f64; LANES] = [0.0; LANES];
+        std::array::from_fn(|l| {
+            columns
+                .get(l)
+                .map_or((ZEROS.as_ptr(), 0), |c| (c.as_ptr(), 8))
+        })
+    }
+
     /// Returns how many samples it appended (a multiple of eight); the caller does the rest.
     #[target_feature(enable = "avx512f")]
     pub(super) fn interleave(
@@ -148,8 +188,8 @@ mod avx512 {
     }
 
     /// Every lane's 64-byte stores land on 64-byte boundaries of its destination: eight values
-    /// that straddle two cache lines cost two line writes, and on long segments these stores
-    /// are bound by memory (aligned, the whole chain ran ~10 % faster in place). A lane whose
+    /// that straddle two cache lines cost two line writes (alone, writing six 10-minute
+    /// channels took 5.6 instead of 8–9 ms; the whole chain ~3 % less). A lane whose
     /// destination starts `head` values before a boundary stores, from consecutive transposed
     /// blocks `a` and `b`, the eight values `a[head..] ++ b[..head]` (one two-source permute);
     /// the `head` values before the first boundary and the last few are written one by one.

@@ -199,6 +199,133 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     }
 }
 
+/// [`cascade_avx512`] forward over samples gathered from up to eight columns: each eight
+/// samples are loaded from the columns, transposed into lanes and offset in registers
+/// ([`super::interleave`]'s operations), then run through the cascade and stored. `whole` is a
+/// multiple of eight.
+///
+/// # Safety
+/// On a CPU with AVX-512F; every column is valid for reads of `whole` values and `dst` for
+/// writes of `whole` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn cascade_columns_avx512<const S: usize>(
+    sos: &Sos,
+    columns: &[&[f64]],
+    offset: &Lane,
+    whole: usize,
+    dst: *mut Lane,
+    z: &mut [[Lane; 2]],
+) {
+    use super::interleave::avx512::{sources, transpose};
+    use std::arch::x86_64::{
+        __m512d, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_storeu_pd,
+        _mm512_sub_pd, _mm_prefetch, _MM_HINT_T0,
+    };
+    const PREFETCH_AHEAD: usize = 64;
+    let c: [[__m512d; 5]; S] = std::array::from_fn(|s| {
+        let [b0, b1, b2, _, a1, a2] = sos[s];
+        [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
+    });
+    // SAFETY (loads and stores of lanes): a `Lane` is the 64 contiguous bytes a 512-bit
+    // unaligned load or store touches.
+    let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
+    let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
+    let offset = load(offset);
+    let sources = sources(columns);
+    for k in (0..whole).step_by(8) {
+        let rows: [__m512d; 8] = std::array::from_fn(|l| {
+            let (p, step) = sources[l];
+            // SAFETY: k + 8 <= whole, the columns' length (or the zeros, step 0).
+            unsafe { _mm512_loadu_pd(p.add(k / 8 * step)) }
+        });
+        // The hardware's stream prefetch alone leaves eight streams waiting on memory now and
+        // then; asking for each stream's line 64 samples ahead was 2–7 % faster (six of six
+        // alternated runs; 128 or more ahead no better).
+        if k + PREFETCH_AHEAD < whole {
+            for &(p, step) in &sources {
+                // SAFETY: k + PREFETCH_AHEAD < whole, within the column (a prefetch never
+                // faults anyway).
+                unsafe {
+                    _mm_prefetch::<_MM_HINT_T0>(p.add((k + PREFETCH_AHEAD) / 8 * step).cast())
+                };
+            }
+        }
+        for (j, x) in transpose(rows).into_iter().enumerate() {
+            let mut input = _mm512_sub_pd(x, offset);
+            for s in 0..S {
+                let [b0, b1, b2, minus_a1, minus_a2] = c[s];
+                let y = _mm512_fmadd_pd(b0, input, state[s][0]);
+                state[s][0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, input, state[s][1]));
+                state[s][1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, input));
+                input = y;
+            }
+            // SAFETY: k + j < whole, within dst.
+            unsafe { _mm512_storeu_pd(dst.add(k + j).cast::<f64>(), input) };
+        }
+    }
+    for s in 0..S {
+        for (k, register) in state[s].iter().enumerate() {
+            // SAFETY: z[s][k] is a Lane, 64 bytes.
+            unsafe { _mm512_storeu_pd(z[s][k].as_mut_ptr(), *register) };
+        }
+    }
+}
+
+/// [`sosfilt_lanes`] forward over `columns[l][k] − offset[l]`, laid out as
+/// [`super::interleave::interleave`] lays them out, the outputs appended to `dst`. With
+/// AVX-512 the samples go from the columns through the cascade in one pass
+/// ([`cascade_columns_avx512`]): they are read from memory while the cascade computes instead
+/// of in a pass of their own, which mostly waited on memory (~20 % of the whole chain's time
+/// on 10-minute channels). Elsewhere, and for the last few samples, interleave then filter.
+/// The same operations either way, so the same bits.
+pub(crate) fn sosfilt_columns(
+    sos: &Sos,
+    columns: &[&[f64]],
+    offset: &Lane,
+    z: &mut [[Lane; 2]],
+    dst: &mut Vec<Lane>,
+) {
+    use super::interleave::interleave;
+    assert!(columns.len() <= LANES, "at most {LANES} columns");
+    assert_eq!(sos.len(), z.len(), "one state pair per section");
+    let len = columns.first().map_or(0, |c| c.len());
+    assert!(
+        columns.iter().all(|c| c.len() == len),
+        "columns of one length"
+    );
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if Kernel::detect() == Kernel::Avx512 && sos.len() <= 8 {
+        let whole = len - len % 8;
+        dst.reserve(whole);
+        let start = dst.len();
+        // SAFETY: the spare capacity holds `whole` samples past `start`.
+        let out = unsafe { dst.as_mut_ptr().add(start) };
+        // SAFETY (each arm): the CPU supports AVX-512F (detected), the columns hold `len` >=
+        // `whole` values and `out` has room for `whole` samples.
+        unsafe {
+            match sos.len() {
+                1 => cascade_columns_avx512::<1>(sos, columns, offset, whole, out, z),
+                2 => cascade_columns_avx512::<2>(sos, columns, offset, whole, out, z),
+                3 => cascade_columns_avx512::<3>(sos, columns, offset, whole, out, z),
+                4 => cascade_columns_avx512::<4>(sos, columns, offset, whole, out, z),
+                5 => cascade_columns_avx512::<5>(sos, columns, offset, whole, out, z),
+                6 => cascade_columns_avx512::<6>(sos, columns, offset, whole, out, z),
+                7 => cascade_columns_avx512::<7>(sos, columns, offset, whole, out, z),
+                _ => cascade_columns_avx512::<8>(sos, columns, offset, whole, out, z),
+            }
+            // SAFETY: the kernel wrote all `whole` samples.
+            dst.set_len(start + whole);
+        }
+        done = whole;
+    }
+    let rest: Vec<&[f64]> = columns.iter().map(|c| &c[done..]).collect();
+    let start = dst.len();
+    interleave(&rest, offset, dst);
+    sosfilt_lanes(sos, &mut dst[start..], z, false, false);
+}
+
 /// Which kernel runs; `EMGPIPE_LANES_KERNEL=avx|portable` forces a narrower one (benchmarks
 /// and tests compare them). `Avx` needs FMA as well (every x86-64 CPU since 2013 has both);
 /// without it the portable kernel runs.
@@ -363,4 +490,58 @@ pub(crate) fn sosfilt_lanes_state(sos: &Sos, src: &[Lane], z: &mut [[Lane; 2]], 
     };
     // SAFETY: src is valid for reads of src.len() samples; nothing is written.
     unsafe { run::<false>(sos, io, z, backward, false) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::interleave::interleave;
+    use crate::filter::{butter, Band};
+
+    #[test]
+    fn filtering_straight_from_columns_is_interleave_then_filter_bit_for_bit() {
+        let band = butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap();
+        let offset: Lane = std::array::from_fn(|l| l as f64 * 1e-4 - 2e-4);
+        // Fewer columns than lanes, lengths off the eight-sample step, and the state carried
+        // from one call into the next.
+        for (count, lengths) in [(6, [100, 37]), (8, [8, 3]), (1, [0, 64]), (3, [1001, 999])] {
+            let total = lengths[0] + lengths[1];
+            let columns: Vec<Vec<f64>> = (0..count)
+                .map(|c| crate::test_noise(c as u64 + 3, total, |_| 1e-3))
+                .collect();
+            let mut fused = Vec::new();
+            let mut separate = Vec::new();
+            let mut z_fused = vec![[[0.25; LANES]; 2]; band.len()];
+            let mut z_separate = z_fused.clone();
+            let mut start = 0;
+            for len in lengths {
+                let views: Vec<&[f64]> = columns.iter().map(|c| &c[start..start + len]).collect();
+                sosfilt_columns(&band, &views, &offset, &mut z_fused, &mut fused);
+                let first = separate.len();
+                interleave(&views, &offset, &mut separate);
+                sosfilt_lanes(&band, &mut separate[first..], &mut z_separate, false, false);
+                start += len;
+            }
+            let bits =
+                |v: &[Lane]| -> Vec<u64> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+            assert_eq!(
+                bits(&fused),
+                bits(&separate),
+                "{count} columns, {lengths:?}"
+            );
+            let state_bits: Vec<u64> = z_fused
+                .iter()
+                .flatten()
+                .flatten()
+                .map(|x| x.to_bits())
+                .collect();
+            let want: Vec<u64> = z_separate
+                .iter()
+                .flatten()
+                .flatten()
+                .map(|x| x.to_bits())
+                .collect();
+            assert_eq!(state_bits, want, "final states, {count} columns");
+        }
+    }
 }

@@ -25,6 +25,7 @@
 use super::apply::{section_step, sosfilt_zi, sosfiltfilt_padlen};
 use super::lanes::{sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state, Lane};
 use super::{FilterError, PadType, Sos};
+use std::ops::Range;
 
 /// Samples per block: 16 384 samples of eight lanes are 1 MiB, so a filter's window (block,
 /// warm-up and padding) stays within a 2 MiB L2.
@@ -63,6 +64,34 @@ pub fn warm_up_samples(sos: &Sos) -> usize {
         worst = worst.max(last_large + 1);
     }
     worst + worst / 10
+}
+
+/// Where a chain's input comes from, sample by sample in lanes.
+pub trait LaneSource {
+    /// Appends input samples `range` to `buffer`.
+    fn append(&self, range: Range<usize>, buffer: &mut Vec<Lane>);
+
+    /// Appends input samples `range` run forward through `sos` from (and updating) `z`: the
+    /// same values as [`LaneSource::append`] then `sosfilt_lanes` over them. A source that
+    /// gathers its samples from elsewhere can do both in one pass.
+    fn append_filtered(
+        &self,
+        sos: &Sos,
+        range: Range<usize>,
+        z: &mut [[Lane; 2]],
+        buffer: &mut Vec<Lane>,
+    ) {
+        let start = buffer.len();
+        self.append(range, buffer);
+        sosfilt_lanes(sos, &mut buffer[start..], z, false, false);
+    }
+}
+
+/// Samples already in lanes.
+impl LaneSource for &[Lane] {
+    fn append(&self, range: Range<usize>, buffer: &mut Vec<Lane>) {
+        buffer.extend_from_slice(&self[range]);
+    }
 }
 
 /// One filter of a chain: zero-phase with the given padding, the output optionally rectified
@@ -168,14 +197,14 @@ impl<'a> ZeroPhaseChain<'a> {
         }
     }
 
-    /// Filters a segment of `n` samples: `fill(range, buffer)` appends input samples `range`
-    /// to `buffer` (in order, once each), `drain(i, block)` receives the chain's output
-    /// samples `i..i + block.len()` (in order, once each). The same error as
+    /// Filters a segment of the `n` samples of `source` (read in order, each once, up to the
+    /// last few of each block, which are read twice); `drain(i, block)` receives the chain's
+    /// output samples `i..i + block.len()` (in order, once each). The same error as
     /// `sosfiltfilt` when the segment is not longer than a filter's padlen.
     pub fn run(
         mut self,
         n: usize,
-        fill: &mut dyn FnMut(std::ops::Range<usize>, &mut Vec<Lane>),
+        source: &dyn LaneSource,
         drain: &mut dyn FnMut(usize, &[Lane]),
     ) -> Result<(), FilterError> {
         if let Some(s) = self.stages.iter().find(|s| n <= s.edge) {
@@ -191,9 +220,7 @@ impl<'a> ZeroPhaseChain<'a> {
         let mut start = 0;
         while start < n {
             let end = (start + BLOCK).min(n);
-            // The first filter's input is written straight into its buffer.
-            fill(start..end, &mut first.fwd);
-            first.forward_pass(n, end - start);
+            first.forward_from(source, n, start..end);
             first.pass_on(rest, n, &mut self.out, drain);
             start = end;
         }
@@ -270,16 +297,52 @@ impl Stage<'_> {
         }
         self.consumed = end;
         if end == n {
-            // tail[edge] is sample n − 1, tail[edge − i] is sample n − 1 − i.
-            let tail = &self.tail;
-            let mut right: Vec<Lane> = (0..edge)
-                .map(|j| extension(self.padtype, &tail[edge], &tail[edge - (j + 1)]))
-                .collect();
-            let state = self.forward.as_mut().expect("n > edge, so started");
-            sosfilt_lanes(self.sos, &mut right, state, false, false);
-            self.fwd.extend_from_slice(&right);
-            self.finished = true;
+            self.pad_right();
         }
+    }
+
+    /// The first filter's forward pass over input samples `range` of `source`. Until the left
+    /// padding can be built (from the first edge + 1 samples), the input waits in `fwd` as for
+    /// later filters; after that it goes from the source through the filter in one pass
+    /// ([`LaneSource::append_filtered`]), only its last edge + 1 samples copied aside for the
+    /// right padding.
+    fn forward_from(&mut self, source: &dyn LaneSource, n: usize, range: Range<usize>) {
+        let mut range = range;
+        if self.forward.is_none() {
+            let wanted = self.edge + 1 - self.head.len();
+            let split = range.end.min(range.start + wanted);
+            source.append(range.start..split, &mut self.fwd);
+            self.forward_pass(n, split - range.start);
+            range.start = split;
+        }
+        if range.is_empty() {
+            return;
+        }
+        let from = range.end - range.len().min(self.edge + 1);
+        source.append(from..range.end, &mut self.tail);
+        if self.tail.len() > self.edge + 1 {
+            self.tail.drain(..self.tail.len() - (self.edge + 1));
+        }
+        let state = self.forward.as_mut().expect("the left padding is built");
+        source.append_filtered(self.sos, range.clone(), state, &mut self.fwd);
+        self.consumed = range.end;
+        if range.end == n {
+            self.pad_right();
+        }
+    }
+
+    /// The forward pass over the right padding, once the input has run out.
+    fn pad_right(&mut self) {
+        let edge = self.edge;
+        // tail[edge] is sample n − 1, tail[edge − i] is sample n − 1 − i.
+        let tail = &self.tail;
+        let mut right: Vec<Lane> = (0..edge)
+            .map(|j| extension(self.padtype, &tail[edge], &tail[edge - (j + 1)]))
+            .collect();
+        let state = self.forward.as_mut().expect("n > edge, so started");
+        sosfilt_lanes(self.sos, &mut right, state, false, false);
+        self.fwd.extend_from_slice(&right);
+        self.finished = true;
     }
 
     /// Runs backward over the forward output held and appends to `dst` the outputs that are
@@ -346,14 +409,10 @@ mod tests {
     fn streamed(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
         let mut out = Vec::new();
         ZeroPhaseChain::new(stages)
-            .run(
-                x.len(),
-                &mut |range, buffer| buffer.extend_from_slice(&x[range]),
-                &mut |i, block| {
-                    assert_eq!(i, out.len(), "outputs arrive in order");
-                    out.extend_from_slice(block);
-                },
-            )
+            .run(x.len(), &x, &mut |i, block| {
+                assert_eq!(i, out.len(), "outputs arrive in order");
+                out.extend_from_slice(block);
+            })
             .unwrap();
         out
     }
@@ -474,7 +533,7 @@ mod tests {
         let (bp, notch, lp) = emg_chain();
         let chain = stages(&bp, &notch, &lp, None);
         let x = lanes_of(20);
-        let result = ZeroPhaseChain::new(&chain).run(x.len(), &mut |_, _| {}, &mut |_, _| {});
+        let result = ZeroPhaseChain::new(&chain).run(x.len(), &&x[..], &mut |_, _| {});
         assert!(matches!(result, Err(FilterError::TooShort { len: 20, .. })));
         // Two sections: padlen 3·(2·2 + 1) = 15, so 15 samples are too few and 16 enough, as
         // in the scalar path.
@@ -485,11 +544,8 @@ mod tests {
             warm_up: 100,
         }];
         let run = |n: usize| {
-            ZeroPhaseChain::new(&lp).run(
-                n,
-                &mut |range, buffer| buffer.extend(range.map(|_| [0.0; LANES])),
-                &mut |_, _| {},
-            )
+            let zeros = vec![[0.0; LANES]; n];
+            ZeroPhaseChain::new(&lp).run(n, &&zeros[..], &mut |_, _| {})
         };
         assert!(matches!(
             run(15),
