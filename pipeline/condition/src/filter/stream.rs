@@ -31,6 +31,12 @@ use std::ops::Range;
 /// warm-up and padding) stays within a 2 MiB L2.
 pub const BLOCK: usize = 16_384;
 
+/// Samples the last filter hands to `drain` at a time: 128 KiB, so its output buffer stays
+/// small beside the blocks in L2, and writing the outputs (streaming stores, bound by memory)
+/// alternates with filtering in short bursts instead of one long one; 3–7 % faster than a whole
+/// block at a time (alternated runs; 1 024 to 8 192 all alike, 256 slower).
+const DRAIN_CHUNK: usize = 2048;
+
 /// How many samples a backward pass started from an approximate state must run before the
 /// start no longer shows: the first index after which the cascade's zero-input response from
 /// unit states (all sections, both states, either sign pattern) stays below 1e-17, with 10 %
@@ -199,8 +205,9 @@ impl<'a> ZeroPhaseChain<'a> {
 
     /// Filters a segment of the `n` samples of `source` (read in order, each once, up to the
     /// last few of each block, which are read twice); `drain(i, block)` receives the chain's
-    /// output samples `i..i + block.len()` (in order, once each). The same error as
-    /// `sosfiltfilt` when the segment is not longer than a filter's padlen.
+    /// output samples `i..i + block.len()`, each once, in runs that go backward within a block
+    /// (`drain` must not assume any order). The same error as `sosfiltfilt` when the segment
+    /// is not longer than a filter's padlen.
     pub fn run(
         mut self,
         n: usize,
@@ -252,12 +259,7 @@ impl Stage<'_> {
                     next.pass_on(later, n, out, drain);
                 }
             }
-            None => {
-                out.clear();
-                if let Some((from, _)) = self.backward_pass(n, out) {
-                    drain(from, out);
-                }
-            }
+            None => self.backward_pass_to(n, out, drain),
         }
     }
 
@@ -345,12 +347,44 @@ impl Stage<'_> {
         self.finished = true;
     }
 
-    /// Runs backward over the forward output held and appends to `dst` the outputs that are
-    /// final: all of them once the forward pass has reached the end, else those at least a
-    /// warm-up before its frontier. The pass over the samples behind them only warms the state
-    /// up (their outputs are not final and not kept), so the forward output there stays for the
-    /// next block; the rest of `fwd` is dropped. Returns the signal index and count appended.
-    fn backward_pass(&mut self, n: usize, dst: &mut Vec<Lane>) -> Option<(usize, usize)> {
+    /// [`Stage::backward_pass`] of the last filter, its final outputs handed to `drain` through
+    /// `out` [`DRAIN_CHUNK`] samples at a time, last chunk first (the pass runs backward).
+    fn backward_pass_to(
+        &mut self,
+        n: usize,
+        out: &mut Vec<Lane>,
+        drain: &mut dyn FnMut(usize, &[Lane]),
+    ) {
+        let Some((from, count, mut state)) = self.backward_warm_up(n) else {
+            return;
+        };
+        let final_part = &self.fwd[..count];
+        let mut end = count;
+        while end > 0 {
+            let start = end.saturating_sub(DRAIN_CHUNK);
+            out.clear();
+            out.reserve(end - start);
+            let spare = &mut out.spare_capacity_mut()[..end - start];
+            sosfilt_lanes_into(
+                self.sos,
+                &final_part[start..end],
+                spare,
+                &mut state,
+                true,
+                self.rectify,
+            );
+            // SAFETY: sosfilt_lanes_into wrote all of them.
+            unsafe { out.set_len(end - start) };
+            drain(from + start, out);
+            end = start;
+        }
+        self.fwd.drain(..count);
+        self.emitted = from + count;
+    }
+
+    /// The start of a backward pass: which outputs are final (signal index and count) and the
+    /// state after running over the warm-up behind them; `None` when nothing is final yet.
+    fn backward_warm_up(&mut self, n: usize) -> Option<(usize, usize, Vec<[Lane; 2]>)> {
         self.forward.as_ref()?;
         let from = self.emitted;
         let keep_end = if self.finished {
@@ -364,15 +398,31 @@ impl Stage<'_> {
         let count = keep_end - from;
         let start_value = self.fwd[self.fwd.len() - 1];
         let mut state = scaled(&self.zi, &start_value);
-        let (final_part, warm_up) = self.fwd.split_at(count);
-        sosfilt_lanes_state(self.sos, warm_up, &mut state, true);
+        sosfilt_lanes_state(self.sos, &self.fwd[count..], &mut state, true);
+        Some((from, count, state))
+    }
+
+    /// Runs backward over the forward output held and appends to `dst` the outputs that are
+    /// final: all of them once the forward pass has reached the end, else those at least a
+    /// warm-up before its frontier. The pass over the samples behind them only warms the state
+    /// up (their outputs are not final and not kept), so the forward output there stays for the
+    /// next block; the rest of `fwd` is dropped. Returns the signal index and count appended.
+    fn backward_pass(&mut self, n: usize, dst: &mut Vec<Lane>) -> Option<(usize, usize)> {
+        let (from, count, mut state) = self.backward_warm_up(n)?;
         dst.reserve(count);
         let spare = &mut dst.spare_capacity_mut()[..count];
-        sosfilt_lanes_into(self.sos, final_part, spare, &mut state, true, self.rectify);
+        sosfilt_lanes_into(
+            self.sos,
+            &self.fwd[..count],
+            spare,
+            &mut state,
+            true,
+            self.rectify,
+        );
         // SAFETY: sosfilt_lanes_into wrote all `count` samples after the old length.
         unsafe { dst.set_len(dst.len() + count) };
         self.fwd.drain(..count);
-        self.emitted = keep_end;
+        self.emitted = from + count;
         Some((from, count))
     }
 }
@@ -407,14 +457,17 @@ mod tests {
     }
 
     fn streamed(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
-        let mut out = Vec::new();
+        let mut out: Vec<Option<Lane>> = vec![None; x.len()];
         ZeroPhaseChain::new(stages)
             .run(x.len(), &x, &mut |i, block| {
-                assert_eq!(i, out.len(), "outputs arrive in order");
-                out.extend_from_slice(block);
+                for (slot, v) in out[i..i + block.len()].iter_mut().zip(block) {
+                    assert!(slot.replace(*v).is_none(), "each output arrives once");
+                }
             })
             .unwrap();
-        out
+        out.into_iter()
+            .map(|v| v.expect("every output arrives"))
+            .collect()
     }
 
     fn worst_difference(a: &[Lane], b: &[Lane]) -> f64 {
