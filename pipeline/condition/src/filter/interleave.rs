@@ -214,7 +214,7 @@ pub(super) mod avx512 {
         // Chunks of eight that each lane stores whole: chunk m is values head + 8m.., built
         // from blocks m and m + 1.
         let chunks: [usize; LANES] =
-            std::array::from_fn(|l| (blocks.saturating_sub(1)).min((n - heads[l]) / 8));
+            std::array::from_fn(|l| blocks.saturating_sub(1).min(n.saturating_sub(heads[l]) / 8));
         let load = |k: usize| -> [__m512d; 8] {
             // SAFETY: 8k + 8 <= n; each sample is the 64 bytes a 512-bit load reads.
             transpose(std::array::from_fn(|j| unsafe {

@@ -1,7 +1,8 @@
 //! The recursion of [`super::sosfilt`] on up to eight channels at once: [`sosfilt_lanes`] runs
 //! a cascade over interleaved samples `[f64; 8]`, one channel per lane, in place;
-//! [`sosfilt_lanes_into`] writes the output elsewhere and [`sosfilt_lanes_state`] keeps only
-//! the final state (a backward pass's warm-up, whose outputs are not wanted).
+//! [`sosfilt_lanes_into`] writes the output elsewhere, [`sosfilt_lanes_state`] keeps only
+//! the final state (a backward pass's warm-up, whose outputs are not wanted) and
+//! [`sosfilt_columns`] gathers its input from up to eight channels itself.
 //!
 //! Why: each section's recursion is a serial chain of multiply-adds, so a single channel
 //! leaves most of the CPU's floating-point width idle; the channels of a segment share their

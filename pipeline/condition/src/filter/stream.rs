@@ -13,7 +13,10 @@
 //! magnitude, under f64 rounding. Only outputs past that warm-up are kept (the pass over the
 //! warm-up updates the state and stores nothing), and they are written straight into the next
 //! filter's buffer, so a block moves from filter to filter without copies, the blocks stay
-//! close to L2 and each sample leaves memory once.
+//! close to L2 and each sample leaves memory once. The first filter's forward pass reads the
+//! input itself ([`LaneSource::append_filtered`]: on AVX-512 straight from the channels, while
+//! it computes), and the last filter's backward pass hands its outputs over in short runs
+//! ([`DRAIN_CHUNK`]), so reading and writing memory overlap with the arithmetic.
 //!
 //! The last block runs from the true end with `sosfiltfilt`'s own padding and initial
 //! conditions, so a segment of at most one block is filtered exactly as
