@@ -82,7 +82,8 @@ impl EmgChain {
     pub fn envelope(&self, raw: &[f64]) -> Result<Vec<f64>, FilterError> {
         let mut x = raw.to_vec();
         if self.remove_dc && !x.is_empty() {
-            // numpy's x.mean(), bit for bit (the lane path takes the same).
+            // numpy's x.mean(), bit for bit (the lane path takes the same up to a block, see
+            // EmgChain::offsets).
             let mean = numpy_mean(&x);
             x.iter_mut().for_each(|v| *v -= mean);
         }
