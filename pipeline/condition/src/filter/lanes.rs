@@ -151,6 +151,35 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     }
 }
 
+/// The sections' coefficients `[b0, b1, b2, −a1, −a2]`, each broadcast to eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn coefficients_avx512<const S: usize>(sos: &Sos) -> [[std::arch::x86_64::__m512d; 5]; S] {
+    use std::arch::x86_64::_mm512_set1_pd;
+    std::array::from_fn(|s| {
+        let [b0, b1, b2, _, a1, a2] = sos[s];
+        [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
+    })
+}
+
+/// One section, one sample of eight lanes: [`super::apply::section_step`]'s operations.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn section_avx512(
+    c: &[std::arch::x86_64::__m512d; 5],
+    z: &mut [std::arch::x86_64::__m512d; 2],
+    x: std::arch::x86_64::__m512d,
+) -> std::arch::x86_64::__m512d {
+    use std::arch::x86_64::{_mm512_fmadd_pd, _mm512_mul_pd};
+    let [b0, b1, b2, minus_a1, minus_a2] = *c;
+    let y = _mm512_fmadd_pd(b0, x, z[0]);
+    z[0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, x, z[1]));
+    z[1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, x));
+    y
+}
+
 /// [`cascade`] in AVX-512 registers: one `__m512d` per sample of the eight lanes.
 ///
 /// # Safety
@@ -164,14 +193,8 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     backward: bool,
     rectify: bool,
 ) {
-    use std::arch::x86_64::{
-        __m512d, _mm512_abs_pd, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd,
-        _mm512_storeu_pd,
-    };
-    let c: [[__m512d; 5]; S] = std::array::from_fn(|s| {
-        let [b0, b1, b2, _, a1, a2] = sos[s];
-        [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
-    });
+    use std::arch::x86_64::{__m512d, _mm512_abs_pd, _mm512_loadu_pd, _mm512_storeu_pd};
+    let c = coefficients_avx512::<S>(sos);
     // SAFETY (all loads and stores below): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
@@ -179,12 +202,8 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     io.for_each(backward, |k| {
         // SAFETY: k < io.len (the caller's contract).
         let mut input = load(unsafe { io.src.add(k) });
-        for s in 0..S {
-            let [b0, b1, b2, minus_a1, minus_a2] = c[s];
-            let y = _mm512_fmadd_pd(b0, input, state[s][0]);
-            state[s][0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, input, state[s][1]));
-            state[s][1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, input));
-            input = y;
+        for (c, z) in c.iter().zip(state.iter_mut()) {
+            input = section_avx512(c, z, input);
         }
         if STORE {
             if rectify {
@@ -220,14 +239,10 @@ unsafe fn cascade_columns_avx512<const S: usize>(
 ) {
     use super::interleave::avx512::{sources, transpose};
     use std::arch::x86_64::{
-        __m512d, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_storeu_pd,
-        _mm512_sub_pd, _mm_prefetch, _MM_HINT_T0,
+        __m512d, _mm512_loadu_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm_prefetch, _MM_HINT_T0,
     };
     const PREFETCH_AHEAD: usize = 64;
-    let c: [[__m512d; 5]; S] = std::array::from_fn(|s| {
-        let [b0, b1, b2, _, a1, a2] = sos[s];
-        [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
-    });
+    let c = coefficients_avx512::<S>(sos);
     // SAFETY (loads and stores of lanes): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
@@ -254,12 +269,8 @@ unsafe fn cascade_columns_avx512<const S: usize>(
         }
         for (j, x) in transpose(rows).into_iter().enumerate() {
             let mut input = _mm512_sub_pd(x, offset);
-            for s in 0..S {
-                let [b0, b1, b2, minus_a1, minus_a2] = c[s];
-                let y = _mm512_fmadd_pd(b0, input, state[s][0]);
-                state[s][0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, input, state[s][1]));
-                state[s][1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, input));
-                input = y;
+            for (c, z) in c.iter().zip(state.iter_mut()) {
+                input = section_avx512(c, z, input);
             }
             // SAFETY: k + j < whole, within dst.
             unsafe { _mm512_storeu_pd(dst.add(k + j).cast::<f64>(), input) };
