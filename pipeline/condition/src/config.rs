@@ -78,6 +78,8 @@ pub enum Normalization {
 #[serde(deny_unknown_fields, default)]
 pub struct ConditionConfig {
     /// Subtract each segment's mean before filtering (shortens the filter's start-up transient).
+    /// Segments longer than a block subtract their first block's mean instead when the
+    /// band-pass blocks DC, which changes the envelopes by rounding only (`EmgChain::offsets`).
     pub remove_dc: bool,
     pub band_pass: BandPass,
     pub notch: Option<Notch>,
