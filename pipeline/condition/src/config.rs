@@ -78,8 +78,9 @@ pub enum Normalization {
 #[serde(deny_unknown_fields, default)]
 pub struct ConditionConfig {
     /// Subtract each segment's mean before filtering (shortens the filter's start-up transient).
-    /// Segments longer than a block subtract their first block's mean instead when the
-    /// band-pass blocks DC, which changes the envelopes by rounding only (`EmgChain::offsets`).
+    /// In `EmgChain::envelopes` (the pipeline's path) segments longer than a block subtract their
+    /// first block's mean instead when the band-pass blocks DC, which changes the envelopes by
+    /// rounding only (`EmgChain::offsets`).
     pub remove_dc: bool,
     pub band_pass: BandPass,
     pub notch: Option<Notch>,
