@@ -22,8 +22,6 @@ pub struct EmgChain {
     envelope: Option<Sos>,
     moving_rms: Option<usize>,
     remove_dc: bool,
-    /// A band-pass section's numerator sums to exactly zero ([`EmgChain::offsets`]).
-    band_pass_blocks_dc: bool,
     envelope_padding: PadType,
     clamp_at_zero: bool,
     /// [`warm_up_samples`] of the band-pass, each notch and the envelope filter.
@@ -67,7 +65,6 @@ impl EmgChain {
             .collect();
         Ok(Self {
             warm_ups,
-            band_pass_blocks_dc: band_pass.iter().any(|s| s[0] + s[1] + s[2] == 0.0),
             band_pass,
             notches,
             envelope,
@@ -178,11 +175,16 @@ impl EmgChain {
         let n = channels.first().map_or(0, |c| c.len());
         if !self.remove_dc {
             vec![0.0; channels.len()]
-        } else if n > BLOCK && self.band_pass_blocks_dc {
+        } else if n > BLOCK && self.band_pass_blocks_dc() {
             channels.iter().map(|c| numpy_mean(&c[..BLOCK])).collect()
         } else {
             numpy_means(channels)
         }
+    }
+
+    /// A band-pass section's numerator sums to exactly zero: the cascade's DC gain is zero.
+    fn band_pass_blocks_dc(&self) -> bool {
+        self.band_pass.iter().any(|s| s[0] + s[1] + s[2] == 0.0)
     }
 
     /// The filters of the chain as stages of a [`ZeroPhaseChain`].
@@ -249,8 +251,9 @@ impl EmgChain {
         mut slots: Vec<&mut [MaybeUninit<f64>]>,
     ) -> Result<(), FilterError> {
         let stages = self.stages();
-        let channel_bytes =
-            slots.iter().map(|s| s.len()).max().unwrap_or(0) * std::mem::size_of::<f64>();
+        // Channels of megabytes are written past the caches (interleave::deinterleave).
+        let streaming =
+            slots.first().map_or(0, |s| s.len()) * std::mem::size_of::<f64>() >= STREAMING_BYTES;
         // Each piece's kept slots, cut from its channel's: the kept ranges of a channel tile
         // 0..n in piece order (packing::plan), so the cuts are disjoint.
         let mut dests: Vec<&mut [MaybeUninit<f64>]> = Vec::with_capacity(pieces.len());
@@ -262,8 +265,6 @@ impl EmgChain {
         }
         for (group, group_dests) in pieces.chunks(LANES).zip(dests.chunks_mut(LANES)) {
             let window = group[0].window.len();
-            // Channels of megabytes are written past the caches (interleave::deinterleave).
-            let streaming = channel_bytes >= STREAMING_BYTES;
             // Without DC removal the offsets are +0, and x − 0 is x.
             let offset: Lane =
                 std::array::from_fn(|l| group.get(l).map_or(0.0, |p| offsets[p.channel]));
@@ -480,7 +481,7 @@ mod tests {
             };
             // 2000 Hz at 2 kHz is past Nyquist: a high-pass.
             let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
-            assert!(chain.band_pass_blocks_dc, "{low}–{high} Hz");
+            assert!(chain.band_pass_blocks_dc(), "{low}–{high} Hz");
         }
     }
 

@@ -1,13 +1,16 @@
 //! Moving channels into and out of the lanes of [`super::lanes`]: [`interleave`] turns up to
 //! eight channel slices into samples of eight lanes (subtracting a per-lane offset on the
-//! way), [`deinterleave`] writes each lane of a run of samples into its channel's output.
+//! way), [`deinterleave`] writes each lane of a run of samples into its channel's output, and
+//! [`Columns`] is the channels of a lane group as a chain's input.
 //!
 //! Why a module of its own: one value at a time, each value is a separate strided load or store.
 //! Eight samples of eight lanes are an 8×8 block, so with AVX-512 each block is eight full-width
-//! loads, a 24-shuffle transpose and eight full-width stores (measured 2–6 % of the whole chain's
-//! time faster than value by value: on long segments these moves are bound by memory, reading
-//! the channels and writing the outputs). Pure data movement plus one subtraction per value, so
-//! every path gives the same bits.
+//! loads, a 24-shuffle transpose and eight full-width stores. The long way in runs through
+//! [`super::lanes::sosfilt_columns`], which transposes inside the band-pass's first pass (with
+//! this module's `transpose`), so [`interleave`] only moves the few samples kept for the
+//! padding and the remainders, one value at a time; the way out ([`deinterleave`]) carries
+//! every output. Pure data movement plus one subtraction per value, so every path gives the
+//! same bits.
 
 use std::mem::MaybeUninit;
 
@@ -22,17 +25,7 @@ pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>)
         columns.iter().all(|c| c.len() == len),
         "columns of one length"
     );
-    dst.reserve(len);
-    #[cfg(target_arch = "x86_64")]
-    let done = if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU supports AVX-512F (detected).
-        unsafe { avx512::interleave(columns, offset, dst, len) }
-    } else {
-        0
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let done = 0;
-    dst.extend((done..len).map(|k| -> Lane {
+    dst.extend((0..len).map(|k| -> Lane {
         std::array::from_fn(|l| columns.get(l).map_or(0.0, |c| c[k]) - offset[l])
     }));
 }
@@ -103,8 +96,7 @@ pub(super) mod avx512 {
     use super::{Lane, MaybeUninit, LANES};
     use std::arch::x86_64::{
         __m512d, __m512i, _mm512_loadu_pd, _mm512_permutex2var_pd, _mm512_set_epi64,
-        _mm512_setzero_pd, _mm512_storeu_pd, _mm512_stream_pd, _mm512_sub_pd, _mm512_unpackhi_pd,
-        _mm512_unpacklo_pd, _mm_sfence,
+        _mm512_storeu_pd, _mm512_stream_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd, _mm_sfence,
     };
 
     #[inline]
@@ -158,33 +150,6 @@ pub(super) mod avx512 {
                 .get(l)
                 .map_or((ZEROS.as_ptr(), 0), |c| (c.as_ptr(), 8))
         })
-    }
-
-    /// Returns how many samples it appended (a multiple of eight); the caller does the rest.
-    #[target_feature(enable = "avx512f")]
-    pub(super) fn interleave(
-        columns: &[&[f64]],
-        offset: &Lane,
-        dst: &mut Vec<Lane>,
-        len: usize,
-    ) -> usize {
-        let whole = len - len % 8;
-        // SAFETY: a `Lane` is 64 contiguous bytes, as a 512-bit unaligned load reads.
-        let offset = unsafe { _mm512_loadu_pd(offset.as_ptr()) };
-        let mut block = [[0.0; LANES]; 8];
-        for k in (0..whole).step_by(8) {
-            let rows: [__m512d; 8] = std::array::from_fn(|l| match columns.get(l) {
-                // SAFETY: k + 8 <= whole <= len, the column's length.
-                Some(c) => unsafe { _mm512_loadu_pd(c[k..k + 8].as_ptr()) },
-                None => _mm512_setzero_pd(),
-            });
-            for (sample, v) in block.iter_mut().zip(transpose(rows)) {
-                // SAFETY: each sample of `block` is the 64 bytes a 512-bit store writes.
-                unsafe { _mm512_storeu_pd(sample.as_mut_ptr(), _mm512_sub_pd(v, offset)) };
-            }
-            dst.extend_from_slice(&block);
-        }
-        whole
     }
 
     /// Every lane's 64-byte stores land on 64-byte boundaries of its destination: eight values

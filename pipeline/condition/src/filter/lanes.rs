@@ -541,19 +541,12 @@ mod tests {
                 bits(&separate),
                 "{count} columns, {lengths:?}"
             );
-            let state_bits: Vec<u64> = z_fused
-                .iter()
-                .flatten()
-                .flatten()
-                .map(|x| x.to_bits())
-                .collect();
-            let want: Vec<u64> = z_separate
-                .iter()
-                .flatten()
-                .flatten()
-                .map(|x| x.to_bits())
-                .collect();
-            assert_eq!(state_bits, want, "final states, {count} columns");
+            let states = |z: &[[Lane; 2]]| bits(&z.concat());
+            assert_eq!(
+                states(&z_fused),
+                states(&z_separate),
+                "final states, {count} columns"
+            );
         }
     }
 }
