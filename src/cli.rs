@@ -50,6 +50,42 @@ enum Encoding {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Build a nominal parameter set from a CEINMS subject XML and OpenSim sweep tables.
+    ///
+    /// Muscle properties come from the subject file (Fmax × strength coefficient, pennation,
+    /// optimal fiber and tendon slack lengths); Eq. 6's knee terms C0–C2 and its fixed
+    /// multi-joint terms (hip flexion for rectus femoris and the long hamstrings, ankle angle for
+    /// the gastrocnemii) are fitted by least squares to the sweeps' lengths and knee moment arms.
+    /// Prints each unit's fit RMS. Example (the CEINMS-RT gait data):
+    ///   emgpipe nominal --subject-xml ../shared/datasets/ceinmsrt-lowerlimb/data/gait2392_simbody_marker_ankle_knee_hip_r.xml \
+    ///     --knee-hip-sweep ../shared/datasets/ceinmsrt-lowerlimb/derived/sweep_knee_hip.csv \
+    ///     --knee-ankle-sweep ../shared/datasets/ceinmsrt-lowerlimb/derived/sweep_knee_ankle.csv \
+    ///     --out datasets/ceinmsrt-nominal.toml
+    #[command(verbatim_doc_comment)]
+    Nominal {
+        #[arg(long)]
+        subject_xml: PathBuf,
+        /// Knee × hip sweep (CSV: knee_angle_r_deg, hip_flexion_r_deg, lmt_<unit>_r, ma_knee_<unit>_r).
+        #[arg(long)]
+        knee_hip_sweep: PathBuf,
+        /// Knee × ankle sweep (CSV with ankle_angle_r_deg).
+        #[arg(long)]
+        knee_ankle_sweep: PathBuf,
+        /// Units, comma-separated (default: all ten knee-spanning units the model knows).
+        #[arg(long, value_delimiter = ',')]
+        muscles: Vec<String>,
+        /// Side suffix of the subject's muscle names.
+        #[arg(long, default_value = "_r")]
+        side: String,
+        /// Total degree of the length polynomial in (knee, second joint).
+        #[arg(long, default_value_t = 4)]
+        degree: u8,
+        /// Name of the set.
+        #[arg(long, default_value = "ceinms-gait2392")]
+        name: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Generate a synthetic cohort in the protocol of paper 000 Table 1, with ground truth.
     ///
     /// Each subject gets true model parameters within ±spread of nominal, 40 quasi-static trials
@@ -273,8 +309,11 @@ impl ConditionArgs {
 /// How to calibrate: configuration file and nominal parameters.
 #[derive(clap::Args)]
 struct CalibrationArgs {
-    /// Calibration settings (TOML, fields of CalibrateConfig: split, bound_fraction, bounds,
-    /// fixed, trial_weights, residual_rate_hz, starts, seed, [solver], [model]); defaults otherwise.
+    /// Calibration settings (TOML, fields of CalibrateConfig). `preset = "gait"` starts from
+    /// the preset for walking data (per-group strength 0.5–2.5, A in (−3, 0), tendon slack
+    /// ±5 %, a Gaussian prior, delay search 0–150 ms, prior weight and activation dynamics
+    /// chosen by cross-validation inside the calibration trials); the file's other keys
+    /// override the preset's. Default: the karavas2015 preset (paper 000 §3.1, ±10 %).
     #[arg(long)]
     calibration_config: Option<PathBuf>,
     /// Nominal parameter set (TOML in the format of pipeline/model/data/nominal_gait2392.toml);
@@ -290,7 +329,15 @@ impl CalibrationArgs {
         emgpipe_calibrate::CalibrateConfig,
         emgpipe_model::ParameterSet,
     )> {
-        let config = toml_or_default(self.calibration_config.as_deref())?;
+        let config = match self.calibration_config.as_deref() {
+            None => emgpipe_calibrate::CalibrateConfig::default(),
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                emgpipe_calibrate::CalibrateConfig::from_toml_str(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+            }
+        };
         let nominal = match &self.nominal {
             Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
             None => emgpipe_model::ParameterSet::gait2392(),
@@ -332,6 +379,25 @@ impl DatasetArgs {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Nominal {
+            subject_xml,
+            knee_hip_sweep,
+            knee_ankle_sweep,
+            muscles,
+            side,
+            degree,
+            name,
+            out,
+        } => nominal_command(
+            &subject_xml,
+            &knee_hip_sweep,
+            &knee_ankle_sweep,
+            &muscles,
+            &side,
+            degree,
+            &name,
+            &out,
+        ),
         Command::Simulate {
             subjects,
             seed,
@@ -746,6 +812,81 @@ fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
         started.elapsed().as_secs_f64(),
         summary.index.display(),
         summary.markdown.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn nominal_command(
+    subject_xml: &std::path::Path,
+    knee_hip: &std::path::Path,
+    knee_ankle: &std::path::Path,
+    muscles: &[String],
+    side: &str,
+    degree: u8,
+    name: &str,
+    out: &std::path::Path,
+) -> Result<ExitCode> {
+    use emgpipe_model::nominal::{nominal_from_ceinms, read_ceinms_subject, SweepTable};
+    let read = |p: &std::path::Path| {
+        std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
+    };
+    let subject = read_ceinms_subject(&read(subject_xml)?, &subject_xml.display().to_string())
+        .map_err(anyhow::Error::msg)?;
+    let sweep = |p: &std::path::Path| {
+        SweepTable::parse(&read(p)?, &p.display().to_string()).map_err(anyhow::Error::msg)
+    };
+    let units: Vec<emgpipe_model::Muscle> = if muscles.is_empty() {
+        emgpipe_model::Muscle::KNOWN.to_vec()
+    } else {
+        muscles
+            .iter()
+            .map(|m| {
+                emgpipe_model::Muscle::from_name(m)
+                    .ok_or_else(|| anyhow::anyhow!("--muscles: unknown muscle {m:?}"))
+            })
+            .collect::<Result<_>>()?
+    };
+    let (set, reports) = nominal_from_ceinms(
+        name,
+        &subject,
+        side,
+        &units,
+        &sweep(knee_hip)?,
+        &sweep(knee_ankle)?,
+        degree,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let mut text = format!(
+        "# Made by: emgpipe nominal --subject-xml {} --knee-hip-sweep {} --knee-ankle-sweep {} --degree {degree} --out {}\n",
+        subject_xml.display(),
+        knee_hip.display(),
+        knee_ankle.display(),
+        out.display()
+    );
+    text.push_str("# Fit RMS over each sweep (length / knee moment arm, mm):\n");
+    for r in &reports {
+        text.push_str(&format!(
+            "#   {}: {:.2} / {:.2}\n",
+            r.muscle.name(),
+            1e3 * r.length_rms_m,
+            1e3 * r.moment_arm_rms_m
+        ));
+        println!(
+            "{:<28} length RMS {:.2} mm, moment arm RMS {:.2} mm",
+            r.muscle.name(),
+            1e3 * r.length_rms_m,
+            1e3 * r.moment_arm_rms_m
+        );
+    }
+    text.push_str(&toml::to_string(&set).context("writing the set as TOML")?);
+    emgpipe_model::ParameterSet::from_toml(&text, &out.display().to_string())
+        .map_err(anyhow::Error::msg)?;
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "nominal parameter set with {} units: {}",
+        set.muscle.len(),
+        out.display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -10,8 +10,9 @@ use std::collections::HashMap;
 
 use emgpipe_calibrate::fit::build_layout;
 use emgpipe_calibrate::problem::KneeCalibrationProblem;
+use emgpipe_calibrate::timing::{append_samples, model_excitations};
 use emgpipe_calibrate::{
-    append_trial_samples, calibrate_subject, calibration_trials, CalibrateConfig,
+    calibrate_subject, calibration_trials, read_trial_inputs, ActivationDynamics, CalibrateConfig,
     CalibrationSamples,
 };
 use emgpipe_model::{Muscle, ParameterSet, PARAMETER_NAMES};
@@ -38,11 +39,11 @@ fn parameter_map(path: &std::path::Path, value: &str) -> Values {
 fn rmse(problem: &KneeCalibrationProblem, values: &Values) -> f64 {
     let layout = problem.layout;
     let x = DVector::from_iterator(
-        layout.free.len(),
+        layout.columns.len(),
         layout
-            .free
+            .columns
             .iter()
-            .map(|&j| values[&key(Muscle::ALL[j / 7], j % 7)] / layout.nominal[j]),
+            .map(|c| values[&key(Muscle::PAPER[c[0] / 7], c[0] % 7)] / layout.nominal[c[0]]),
     );
     let r = problem.residuals(&x);
     (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt()
@@ -67,12 +68,15 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     // 1. Conditioned data, as `emgpipe run` calibrated it: the noise floor is the RMSE of the
     // true parameters on the same samples (envelope bias, crosstalk and noise included).
     let nominal_set = ParameterSet::gait2392();
-    let layout = build_layout(&nominal_set, &config).unwrap();
-    let mut samples = CalibrationSamples::default();
+    let layout = build_layout(&nominal_set, &Muscle::PAPER, &config, 0.0).unwrap();
+    let mut samples = CalibrationSamples::new(6);
     for (i, t) in trials.iter().enumerate() {
         let path =
             emgpipe_ingest::trial_table_path(&out.join("condition"), "conditioned", "S01", &t.id);
-        append_trial_samples(&path, i as u32, 1.0, config.residual_rate_hz, &mut samples).unwrap();
+        let inputs = read_trial_inputs(&path, &t.id, &Muscle::PAPER, 1.0).unwrap();
+        let u = model_excitations(&inputs, 0.0, &ActivationDynamics::None);
+        let every = emgpipe_calibrate::decimation(&inputs.time_s, config.residual_rate_hz);
+        append_samples(&mut samples, &inputs, i as u32, &u, &[], every, None);
     }
     let problem = KneeCalibrationProblem::new(&samples, &layout, config.model);
     let (rmse_true, rmse_fit) = (rmse(&problem, &truth), rmse(&problem, &fitted));
@@ -87,7 +91,7 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     // 2. Noise-free data (the generator's excitations and model torque): the identifiable
     // parameters come back. lo_m is held at its true value, because the rigid-tendon scaling
     // symmetry makes it unidentifiable (fixed by default, see CalibrateConfig::fixed).
-    let mut clean = CalibrationSamples::default();
+    let mut clean = CalibrationSamples::new(6);
     for (i, t) in trials.iter().enumerate() {
         let g = read_one(&cohort.join(format!(
             "ground_truth/signals/subject=S01/trial={}.parquet",
@@ -96,29 +100,26 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
         let q = f64_column(&g, "knee_angle_rad");
         let qd = f64_column(&g, "knee_velocity_rad_per_s");
         let tau = f64_column(&g, "model_torque_nm");
-        let u: Vec<Vec<f64>> = Muscle::ALL
+        let u: Vec<Vec<f64>> = Muscle::PAPER
             .iter()
             .map(|m| f64_column(&g, &format!("excitation_{}", m.name())))
             .collect();
         let t = f64_column(&g, "time_s");
         for k in (0..q.len()).step_by(emgpipe_calibrate::decimation(&t, config.residual_rate_hz)) {
-            clean.excitations.push(std::array::from_fn(|m| u[m][k]));
-            clean.knee_angle_rad.push(q[k]);
-            clean.knee_velocity_rad_per_s.push(qd[k]);
-            clean.measured_torque_nm.push(tau[k]);
-            clean.weight.push(1.0);
-            clean.trial.push(i as u32);
+            let at: Vec<f64> = u.iter().map(|e| e[k]).collect();
+            clean.push(&at, &[], q[k], qd[k], tau[k], 1.0, i as u32);
         }
     }
     let mut lo_true_set = nominal_set.clone();
     for r in &mut lo_true_set.muscle {
         r.optimal_fiber_length_m = truth[&key(r.muscle, 2)];
     }
-    let clean_layout = build_layout(&lo_true_set, &config).unwrap();
+    let clean_layout = build_layout(&lo_true_set, &Muscle::PAPER, &config, 0.0).unwrap();
     let clean_problem = KneeCalibrationProblem::new(&clean, &clean_layout, config.model);
-    let nominal_values: Values = Muscle::ALL
+    let nominal_of = &clean_layout.nominal;
+    let nominal_values: Values = Muscle::PAPER
         .iter()
-        .flat_map(|&m| (0..7).map(move |k| (key(m, k), clean_layout.nominal[7 * m.index() + k])))
+        .flat_map(|&m| (0..7).map(move |k| (key(m, k), nominal_of[7 * m.index() + k])))
         .collect();
     assert!(
         rmse(&clean_problem, &truth) < 1e-12,
@@ -169,11 +170,11 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     // the fit to the truth (cost 0): a stall would fall monotonically, a local minimum rises first.
     let x_of = |values: &dyn Fn(Muscle, usize) -> f64| {
         DVector::from_iterator(
-            clean_layout.free.len(),
+            clean_layout.columns.len(),
             clean_layout
-                .free
+                .columns
                 .iter()
-                .map(|&j| values(Muscle::ALL[j / 7], j % 7) / clean_layout.nominal[j]),
+                .map(|c| values(Muscle::PAPER[c[0] / 7], c[0] % 7) / clean_layout.nominal[c[0]]),
         )
     };
     let fitted_of: HashMap<(Muscle, usize), f64> = fit

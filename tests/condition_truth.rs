@@ -28,7 +28,7 @@ fn conditioned_envelopes_track_true_excitations() {
         let truth_q = f64_column(&t, "knee_angle_rad");
         let q = f64_column(&c, "knee_angle_rad");
         let k = truth_rows(&index, &q, &truth_q);
-        for m in Muscle::ALL {
+        for m in Muscle::PAPER {
             let e = f64_column(&c, &format!("emg_{}", m.name()));
             let u = f64_column(&t, &format!("excitation_{}", m.name()));
             e_all[m.index()].extend(e);
@@ -45,7 +45,7 @@ fn conditioned_envelopes_track_true_excitations() {
         worst_torque < 0.0085,
         "Eq. 13 from conditioned data off by {worst_torque} N·m"
     );
-    for m in Muscle::ALL {
+    for m in Muscle::PAPER {
         let (e, u) = (&e_all[m.index()], &u_all[m.index()]);
         let n = e.len() as f64;
         let (me, mu) = (e.iter().sum::<f64>() / n, u.iter().sum::<f64>() / n);

@@ -20,7 +20,7 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
         f64_column(&params, "true_value"),
     );
     let nominal = ParameterSet::gait2392();
-    let true_parameters: [MuscleParameters; 6] = Muscle::ALL.map(|m| {
+    let true_parameters: [MuscleParameters; 6] = Muscle::PAPER.map(|m| {
         MuscleParameters::from_array(std::array::from_fn(|k| {
             let row = (0..muscles.len())
                 .find(|&r| muscles[r] == m.name() && names[r] == PARAMETER_NAMES[k])
@@ -38,7 +38,7 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
     );
     let model = model_with_parameters(
         &true_parameters,
-        &nominal.tendon_slack_lengths_m(),
+        &nominal.paper_tendon_slack_lengths_m().unwrap(),
         ModelOptions::default(),
     );
 
@@ -71,7 +71,7 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
         let model_torque = f64_column(&truth, "model_torque_nm");
         let human = f64_column(&truth, "human_torque_nm");
         let quasi_static = f64_column(&truth, "quasi_static_torque_nm");
-        let u: Vec<Vec<f64>> = Muscle::ALL
+        let u: Vec<Vec<f64>> = Muscle::PAPER
             .iter()
             .map(|m| f64_column(&truth, &format!("excitation_{}", m.name())))
             .collect();

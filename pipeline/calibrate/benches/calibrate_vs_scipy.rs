@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 /// torque from a "true" model 5 % off nominal plus 0.5 N·m noise.
 fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
     let mut rng = ChaCha8Rng::seed_from_u64(2015);
-    let nominal = set.parameters();
+    let nominal = set.paper_parameters().unwrap();
     let truth: [MuscleParameters; 6] = std::array::from_fn(|i| {
         let p = nominal[i].to_array();
         MuscleParameters::from_array(std::array::from_fn(|k| {
@@ -39,8 +39,12 @@ fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
             }
         }))
     });
-    let model = model_with_parameters(&truth, &set.tendon_slack_lengths_m(), Default::default());
-    let mut s = CalibrationSamples::default();
+    let model = model_with_parameters(
+        &truth,
+        &set.paper_tendon_slack_lengths_m().unwrap(),
+        Default::default(),
+    );
+    let mut s = CalibrationSamples::new(6);
     for i in 0..m {
         let t = i as f64 * 0.01; // 100 Hz
         let trial = (i / 800) as u32;
@@ -53,17 +57,12 @@ fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
         let qd = if flexion { 0.36 } else { -0.4 } * (t * 0.8).sin();
         let level = 0.1 + 0.25 * (0.5 - 0.5 * (t * 0.8).cos());
         let u: [f64; 6] = std::array::from_fn(|k| {
-            let agonist = (Muscle::ALL[k].group() == MuscleGroup::Flexor) == flexion;
+            let agonist = (Muscle::PAPER[k].group() == MuscleGroup::Flexor) == flexion;
             let base = if agonist { level } else { 0.03 };
             (base * (1.0 + 0.1 * (t * (1.0 + k as f64)).sin())).clamp(0.0, 1.0)
         });
         let torque = model.evaluate(&u, q, qd).torque_nm + 0.5 * (rng.random::<f64>() - 0.5) * 3.46;
-        s.excitations.push(u);
-        s.knee_angle_rad.push(q);
-        s.knee_velocity_rad_per_s.push(qd);
-        s.measured_torque_nm.push(torque);
-        s.weight.push(1.0);
-        s.trial.push(trial);
+        s.push(&u, &[], q, qd, torque, 1.0, trial);
     }
     s
 }
@@ -82,9 +81,9 @@ fn main() {
         .unwrap_or(100_000);
     let set = ParameterSet::gait2392();
     let config = CalibrateConfig::default();
-    let layout = build_layout(&set, &config).unwrap();
+    let layout = build_layout(&set, &Muscle::PAPER, &config, 0.0).unwrap();
     let s = samples(m, &set);
-    let n = layout.free.len();
+    let n = layout.columns.len();
     let (lower, upper) = layout.normalized_bounds();
     let x0 = DVector::from_element(n, 1.0);
     let settings = config.solver;
@@ -102,7 +101,7 @@ fn main() {
             .map(|(r, c)| jacobian[(r, c)]),
     );
     let mut columns: Vec<Vec<f64>> = (0..6)
-        .map(|k| s.excitations.iter().map(|u| u[k]).collect())
+        .map(|k| (0..s.len()).map(|i| s.excitations_at(i)[k]).collect())
         .collect();
     columns.push(s.knee_angle_rad.clone());
     columns.push(s.knee_velocity_rad_per_s.clone());
@@ -116,12 +115,12 @@ fn main() {
     let meta = serde_json::json!({
         "samples": m,
         "nominal": layout.nominal.to_vec(),
-        "free": layout.free,
+        "free": layout.columns.iter().map(|c| c[0]).collect::<Vec<_>>(),
         "lower": lower.as_slice(),
         "upper": upper.as_slice(),
         "x0": x0.as_slice(),
         "tendon_slack_lengths_m": layout.tendon_slack_lengths_m.to_vec(),
-        "extensor": Muscle::ALL.iter().map(|m| m.group() == MuscleGroup::Extensor).collect::<Vec<_>>(),
+        "extensor": Muscle::PAPER.iter().map(|m| m.group() == MuscleGroup::Extensor).collect::<Vec<_>>(),
         "curves": {
             "gamma": config.model.optimal_length_activation_gain,
             "vmax": curves.max_contraction_velocity_per_s,

@@ -42,10 +42,126 @@ impl Default for SolverSettings {
     }
 }
 
+/// How the maximum isometric forces are calibrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StrengthTying {
+    /// Each unit's Fmax is its own parameter (paper 000 §3.1).
+    #[default]
+    PerMuscle,
+    /// One strength factor per muscle group (quadriceps, hamstrings, gastrocnemii) multiplies
+    /// the nominal Fmax of its units, as CEINMS calibrates "strength coefficients" per group
+    /// (Lloyd & Besier 2003; Pizzolato et al. 2015): the units' relative strengths stay the
+    /// anatomical ones, which surface EMG of one channel per group cannot separate.
+    PerGroup,
+}
+
+/// Activation dynamics between the envelope and Eq. 1's nonlinearity (none in paper 000).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum ActivationDynamics {
+    /// u(t) = e(t − d): the paper's model.
+    #[default]
+    None,
+    /// The critically damped second-order recursive filter of Lloyd & Besier 2003 (Eq. 2–3;
+    /// Buchanan et al. 2004): `u(t) = α·e(t−d) − β1·u(t−1) − β2·u(t−2)` with β1 = c1 + c2,
+    /// β2 = c1·c2, α = 1 + β1 + β2 (unit gain), at `rate_hz`. On another clock the filter keeps
+    /// its poles in continuous time (each pole −cₖ raised to rate_hz / clock rate), so the same
+    /// c1, c2 mean the same dynamics at 100 Hz and at 1 kHz. c1, c2 ∈ (−1, 0]: real poles (CEINMS
+    /// subject files carry them per muscle; −0.5 each in the CEINMS-RT gait2392 file).
+    SecondOrder { c1: f64, c2: f64, rate_hz: f64 },
+    /// A first-order low-pass `τ·du/dt = e − u` (exact discretization on the trial's clock).
+    FirstOrder { time_constant_s: f64 },
+}
+
+/// The electromechanical delay d: the envelopes drive the model at t − d. Fitted per subject by
+/// an outer search around the least-squares fit: every delay of the grid `min_s..=max_s` in
+/// steps of `step_s` is calibrated (warm-started from its neighbour) and the one with the lowest
+/// mean squared residual wins; the envelope is linearly interpolated between its samples, so the
+/// grid need not fall on the clock. The default grid is the single delay 0 (paper 000).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DelaySearch {
+    pub min_s: f64,
+    pub max_s: f64,
+    pub step_s: f64,
+}
+
+impl Default for DelaySearch {
+    fn default() -> Self {
+        Self {
+            min_s: 0.0,
+            max_s: 0.0,
+            step_s: 0.01,
+        }
+    }
+}
+
+impl DelaySearch {
+    /// The grid's delays in seconds.
+    pub fn grid(&self) -> Vec<f64> {
+        let steps = ((self.max_s - self.min_s) / self.step_s + 1e-9).floor() as usize;
+        (0..=steps)
+            .map(|k| self.min_s + k as f64 * self.step_s)
+            .collect()
+    }
+}
+
+/// A Gaussian prior on every free parameter centred on its nominal value: the fit becomes a
+/// maximum a posteriori estimate, `½Σw·r² + ½·λ·Σw·Σⱼ((x̃ⱼ − 1)/sⱼ)²`, where x̃ⱼ is the
+/// parameter over its nominal value, sⱼ a quarter of its normalized box width (the box's edges
+/// two standard deviations out for a box centred on nominal) and λ = `weight`. With the data
+/// term a sum over samples, λ is per unit of sample weight: moving one parameter by one prior
+/// standard deviation costs as much as raising the mean squared torque residual by λ (N·m)².
+/// Parameters the data cannot determine then stay near nominal instead of on a bound.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorConfig {
+    /// λ in (N·m)²; 0 for no prior (plain least squares, paper 000).
+    pub weight: f64,
+}
+
+/// Settings chosen by cross-validation inside the calibration trials, never on held-out ones.
+/// The calibration samples are cut into `folds` contiguous blocks of equal duration (of the
+/// concatenated calibration trials); each candidate is calibrated on all blocks but one and
+/// scored by its NRMSE (Eq. 14) on the one left out, and the candidate with the lowest mean
+/// wins. The winner is then calibrated on all calibration samples. Empty lists: nothing is
+/// selected and the configured `prior` and `activation_dynamics` are used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SettingsSelection {
+    pub folds: usize,
+    /// Candidate prior weights λ.
+    pub prior_weights: Vec<f64>,
+    /// Candidate activation dynamics.
+    pub activation_dynamics: Vec<ActivationDynamics>,
+}
+
+impl Default for SettingsSelection {
+    fn default() -> Self {
+        Self {
+            folds: 4,
+            prior_weights: Vec::new(),
+            activation_dynamics: Vec::new(),
+        }
+    }
+}
+
+impl SettingsSelection {
+    pub fn is_active(&self) -> bool {
+        self.prior_weights.len() > 1 || self.activation_dynamics.len() > 1
+    }
+}
+
+/// The named presets: starting points that a configuration file's keys override.
+pub const PRESETS: [&str; 2] = ["karavas2015", "gait"];
+
 /// The calibration of paper 000 §3.1 and its knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CalibrateConfig {
+    /// Which preset the other fields started from (reported; `karavas2015` or `gait`).
+    pub preset: String,
     pub split: CalibrationSplit,
     /// Half-width of each parameter's box as a fraction of |nominal| (paper 000 §3.1: ±10 %).
     pub bound_fraction: f64,
@@ -53,6 +169,18 @@ pub struct CalibrateConfig {
     /// `<muscle>.<parameter or symbol>`, e.g. `"biceps_femoris.Fmax"`; they replace the
     /// ±`bound_fraction` box (and must contain the nominal value).
     pub bounds: BTreeMap<String, [f64; 2]>,
+    /// Boxes relative to nominal, `[lower factor, upper factor]`, for a parameter of every
+    /// muscle or one muscle's (same keys as `bounds`), e.g. `"Fmax" = [0.5, 2.5]`.
+    pub relative_bounds: BTreeMap<String, [f64; 2]>,
+    /// If set, C0's box is ± this share of the unit's tendon slack length: with a rigid tendon
+    /// C0 and l_s^t enter only as C0 − l_s^t, so this is the tendon slack length's box that
+    /// CEINMS calibrates (Pizzolato et al. 2015: ±5 %).
+    pub c0_slack_fraction: Option<f64>,
+    pub strength: StrengthTying,
+    pub prior: PriorConfig,
+    pub delay: DelaySearch,
+    pub activation_dynamics: ActivationDynamics,
+    pub selection: SettingsSelection,
     /// Parameters held at nominal: a symbol or name for all muscles (`"A"`), or one muscle's
     /// (`"rectus_femoris.C0"`). A parameter whose nominal is 0 has an empty ±10 % box and is
     /// always fixed (e.g. the gait2392 biceps femoris pennation).
@@ -88,11 +216,20 @@ pub struct CalibrateConfig {
 }
 
 impl Default for CalibrateConfig {
+    /// The `karavas2015` preset: paper 000 §3.1, ±10 % boxes, no delay, no dynamics, no prior.
     fn default() -> Self {
         Self {
+            preset: "karavas2015".into(),
             split: CalibrationSplit::ManifestRole,
             bound_fraction: 0.10,
             bounds: BTreeMap::new(),
+            relative_bounds: BTreeMap::new(),
+            c0_slack_fraction: None,
+            strength: StrengthTying::PerMuscle,
+            prior: PriorConfig::default(),
+            delay: DelaySearch::default(),
+            activation_dynamics: ActivationDynamics::None,
+            selection: SettingsSelection::default(),
             fixed: vec!["lo_m".into()],
             trial_weights: BTreeMap::new(),
             residual_rate_hz: 100.0,
@@ -102,6 +239,91 @@ impl Default for CalibrateConfig {
             model: ModelOptions::default(),
             max_relative_standard_error: 0.5,
             max_correlation: 0.95,
+        }
+    }
+}
+
+impl CalibrateConfig {
+    /// A named preset (see [`PRESETS`]).
+    ///
+    /// `gait`, for over-ground or treadmill walking with processed envelopes of unknown
+    /// normalization, follows what CEINMS calibrates (Lloyd & Besier 2003; Pizzolato et al.
+    /// 2015; the CEINMS-RT `Calibration.xml` of the gait data: strength coefficients, shape
+    /// factor and tendon slack length, electromechanical delay 0.1 s):
+    /// - strength: one factor per muscle group, in [0.5, 2.5] × nominal Fmax (CEINMS's range
+    ///   for strength coefficients);
+    /// - A in (−3, 0), the whole range of paper 000 Eq. 1;
+    /// - C0 ± 5 % of the tendon slack length (CEINMS's tendon slack length range);
+    /// - ψo, C1, C2 ± 10 % (paper 000 §3.1); lo_m fixed (the scaling symmetry);
+    /// - electromechanical delay searched over 0–150 ms in 10 ms steps;
+    /// - prior weight and activation dynamics chosen by 4-fold cross-validation inside the
+    ///   calibration trials, among λ ∈ {0.1, 1, 10} (N·m)² and none / the Lloyd & Besier filter
+    ///   with c1 = c2 = −0.5 at 100 Hz.
+    pub fn preset(name: &str) -> Result<Self, String> {
+        match name {
+            "karavas2015" => Ok(Self::default()),
+            "gait" => Ok(Self {
+                preset: "gait".into(),
+                bounds: BTreeMap::from([("A".into(), [-3.0, 0.0])]),
+                relative_bounds: BTreeMap::from([("Fmax".into(), [0.5, 2.5])]),
+                c0_slack_fraction: Some(0.05),
+                strength: StrengthTying::PerGroup,
+                prior: PriorConfig { weight: 1.0 },
+                delay: DelaySearch {
+                    min_s: 0.0,
+                    max_s: 0.15,
+                    step_s: 0.01,
+                },
+                selection: SettingsSelection {
+                    folds: 4,
+                    prior_weights: vec![0.1, 1.0, 10.0],
+                    activation_dynamics: vec![
+                        ActivationDynamics::None,
+                        ActivationDynamics::SecondOrder {
+                            c1: -0.5,
+                            c2: -0.5,
+                            rate_hz: 100.0,
+                        },
+                    ],
+                },
+                ..Self::default()
+            }),
+            other => Err(format!(
+                "preset: unknown preset {other:?} (known: {})",
+                PRESETS.join(", ")
+            )),
+        }
+    }
+
+    /// A configuration file: its `preset` (default `karavas2015`) gives every field, and the
+    /// file's own keys replace the preset's (tables key by key: `[delay] max_s = 0.2` keeps the
+    /// preset's `min_s` and `step_s`). Unknown keys are errors naming the key.
+    pub fn from_toml_str(text: &str) -> Result<Self, String> {
+        let user: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let preset = match user.get("preset") {
+            None => "karavas2015".to_string(),
+            Some(toml::Value::String(name)) => name.clone(),
+            Some(other) => return Err(format!("preset: expected a string, got {other}")),
+        };
+        let base = Self::preset(&preset)?;
+        let mut merged = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
+        merge_tables(&mut merged, user);
+        let config: Self = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())?;
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+/// `over`'s keys replace `base`'s, recursing into tables present in both.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
         }
     }
 }
@@ -146,11 +368,92 @@ impl CalibrateConfig {
             );
         }
         let known = |entry: &str| {
-            Muscle::ALL
+            Muscle::KNOWN
                 .iter()
                 .any(|&m| (0..7).any(|k| entry_matches(entry, m, k)))
         };
-        for entry in self.fixed.iter().chain(self.bounds.keys()) {
+        for (entry, &[a, b]) in &self.relative_bounds {
+            if !(a.is_finite() && b.is_finite() && 0.0 < a && a <= 1.0 && 1.0 <= b) {
+                return Err(format!(
+                    "relative_bounds.{entry}: [{a}, {b}] must be factors with 0 < lower ≤ 1 ≤ upper"
+                ));
+            }
+        }
+        if let Some(f) = self.c0_slack_fraction {
+            if !(f > 0.0 && f < 1.0) {
+                return Err(format!("c0_slack_fraction must be in (0, 1), got {f}"));
+            }
+        }
+        if !(self.prior.weight.is_finite() && self.prior.weight >= 0.0) {
+            return Err(format!(
+                "prior.weight must be ≥ 0, got {}",
+                self.prior.weight
+            ));
+        }
+        let d = &self.delay;
+        if !(d.min_s >= 0.0 && d.max_s >= d.min_s && d.max_s <= 1.0 && d.step_s > 0.0) {
+            return Err(format!(
+                "delay: need 0 ≤ min_s ≤ max_s ≤ 1 s and step_s > 0, got min_s {}, max_s {}, step_s {}",
+                d.min_s, d.max_s, d.step_s
+            ));
+        }
+        if d.grid().len() > 201 {
+            return Err("delay: more than 201 delays in the grid; use a larger step_s".into());
+        }
+        for (i, dynamics) in std::iter::once(&self.activation_dynamics)
+            .chain(&self.selection.activation_dynamics)
+            .enumerate()
+        {
+            let field = if i == 0 {
+                "activation_dynamics".to_string()
+            } else {
+                format!("selection.activation_dynamics[{}]", i - 1)
+            };
+            match *dynamics {
+                ActivationDynamics::None => {}
+                ActivationDynamics::SecondOrder { c1, c2, rate_hz } => {
+                    if !((-1.0..=0.0).contains(&c1)
+                        && c1 > -1.0
+                        && (-1.0..=0.0).contains(&c2)
+                        && c2 > -1.0)
+                    {
+                        return Err(format!(
+                            "{field}: c1 and c2 must be in (−1, 0], got {c1}, {c2}"
+                        ));
+                    }
+                    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+                        return Err(format!("{field}: rate_hz must be positive, got {rate_hz}"));
+                    }
+                }
+                ActivationDynamics::FirstOrder { time_constant_s } => {
+                    if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
+                        return Err(format!(
+                            "{field}: time_constant_s must be positive, got {time_constant_s}"
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(w) = self
+            .selection
+            .prior_weights
+            .iter()
+            .find(|w| !(w.is_finite() && **w >= 0.0))
+        {
+            return Err(format!("selection.prior_weights: {w} is not a weight ≥ 0"));
+        }
+        if self.selection.is_active() && self.selection.folds < 2 {
+            return Err("selection.folds must be ≥ 2 to cross-validate".into());
+        }
+        if !PRESETS.contains(&self.preset.as_str()) {
+            return Err(format!("preset: unknown preset {:?}", self.preset));
+        }
+        for entry in self
+            .fixed
+            .iter()
+            .chain(self.bounds.keys())
+            .chain(self.relative_bounds.keys())
+        {
             if !known(entry) {
                 return Err(format!(
                     "unknown parameter {entry:?}: use a symbol ({}) or a name, optionally after `<muscle>.`",

@@ -9,7 +9,7 @@ use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{entry_matches, parameter_key, CalibrateConfig};
+use crate::config::{entry_matches, parameter_key, CalibrateConfig, StrengthTying};
 use crate::identifiability::{gauss_newton_uncertainty, lag1_autocorrelation, Uncertainty};
 use crate::problem::{CalibrationSamples, KneeCalibrationProblem, ParameterLayout};
 use crate::solver::{TraceRow, TrustRegionReflective};
@@ -17,23 +17,59 @@ use crate::solver::{TraceRow, TrustRegionReflective};
 /// Activation shape A must stay inside (−3, 0) (paper 000, under Eq. 1), whatever the box says.
 const SHAPE_LIMITS: (f64, f64) = (-3.0 + 1e-6, -1e-6);
 const SHAPE_INDEX: usize = 3;
+const FMAX_INDEX: usize = 0;
+const C0_INDEX: usize = 4;
 
-/// The boxes and free set of the 42 parameters for a nominal set and configuration.
+/// The boxes and columns of the 7·units parameters of `muscles` (each in `nominal`) for a
+/// configuration. The prior's precisions are those of `config.prior`, for `weight_sum` = Σw of
+/// the samples the layout will be fitted to.
 pub fn build_layout(
     nominal: &ParameterSet,
+    muscles: &[Muscle],
     config: &CalibrateConfig,
+    weight_sum: f64,
 ) -> Result<ParameterLayout, String> {
-    let parameters = nominal.parameters();
-    let nominal_values: [f64; 42] = std::array::from_fn(|j| parameters[j / 7].to_array()[j % 7]);
-    let mut lower = [0.0; 42];
-    let mut upper = [0.0; 42];
+    let records: Vec<&emgpipe_model::params::MuscleRecord> = muscles
+        .iter()
+        .map(|&m| {
+            nominal.record(m).ok_or_else(|| {
+                format!(
+                    "the nominal parameter set {} has no {} (add it, or drop its channel)",
+                    nominal.name,
+                    m.name()
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let nominal_values: Vec<f64> = records
+        .iter()
+        .flat_map(|r| r.parameters().to_array())
+        .collect();
+    let units = muscles.len();
+    let mut lower = vec![0.0; 7 * units];
+    let mut upper = vec![0.0; 7 * units];
     let mut free = Vec::new();
-    for m in Muscle::ALL {
+    for (u, &m) in muscles.iter().enumerate() {
         for k in 0..7 {
-            let j = 7 * m.index() + k;
+            let j = 7 * u + k;
             let value = nominal_values[j];
-            let half = config.bound_fraction * value.abs();
+            let half = if k == C0_INDEX {
+                config
+                    .c0_slack_fraction
+                    .map_or(config.bound_fraction * value.abs(), |f| {
+                        f * records[u].tendon_slack_length_m
+                    })
+            } else {
+                config.bound_fraction * value.abs()
+            };
             let (mut lo, mut hi) = (value - half, value + half);
+            if let Some((_, &[a, b])) = config
+                .relative_bounds
+                .iter()
+                .find(|(entry, _)| entry_matches(entry, m, k))
+            {
+                (lo, hi) = ((value * a).min(value * b), (value * a).max(value * b));
+            }
             if let Some((_, &[l, h])) = config
                 .bounds
                 .iter()
@@ -60,13 +96,52 @@ pub fn build_layout(
             }
         }
     }
-    Ok(ParameterLayout {
+    let mut columns: Vec<Vec<usize>> = Vec::new();
+    for &j in &free {
+        let (u, k) = (j / 7, j % 7);
+        if k == FMAX_INDEX && config.strength == StrengthTying::PerGroup {
+            let group = muscles[u].strength_group();
+            if let Some(column) = columns
+                .iter_mut()
+                .find(|c| c[0] % 7 == FMAX_INDEX && muscles[c[0] / 7].strength_group() == group)
+            {
+                column.push(j);
+                // One factor moves them all, so they share the first member's relative box.
+                let first = column[0];
+                lower[j] = nominal_values[j] * lower[first] / nominal_values[first];
+                upper[j] = nominal_values[j] * upper[first] / nominal_values[first];
+                continue;
+            }
+        }
+        columns.push(vec![j]);
+    }
+    let mut layout = ParameterLayout {
+        muscles: muscles.to_vec(),
         nominal: nominal_values,
         lower,
         upper,
-        free,
-        tendon_slack_lengths_m: nominal.tendon_slack_lengths_m(),
-    })
+        prior_precision: vec![0.0; columns.len()],
+        columns,
+        tendon_slack_lengths_m: records.iter().map(|r| r.tendon_slack_length_m).collect(),
+    };
+    set_prior(&mut layout, config.prior.weight, weight_sum);
+    Ok(layout)
+}
+
+/// The Gaussian prior of [`crate::config::PriorConfig`]: precision λ·Σw / s² per column, s a
+/// quarter of its normalized box width.
+pub fn set_prior(layout: &mut ParameterLayout, weight: f64, weight_sum: f64) {
+    let (lower, upper) = layout.normalized_bounds();
+    layout.prior_precision = (0..layout.columns.len())
+        .map(|c| {
+            let sd = 0.25 * (upper[c] - lower[c]);
+            if weight > 0.0 && sd > 0.0 {
+                weight * weight_sum / (sd * sd)
+            } else {
+                0.0
+            }
+        })
+        .collect();
 }
 
 /// One solver run from one start.
@@ -121,7 +196,33 @@ pub struct SubjectCalibration {
     pub uncertainty: Uncertainty,
     /// Unweighted RMSE of model against measured torque over the calibration samples.
     pub rmse_nm: f64,
-    pub fitted: [MuscleParameters; 6],
+    /// The model's units, in order, and their calibrated parameters.
+    pub muscles: Vec<Muscle>,
+    pub fitted: Vec<MuscleParameters>,
+    /// ½·Σ precision·(x̃ − 1)² of the selected start: the prior's share of its final cost.
+    pub prior_cost: f64,
+    /// The delay, activation dynamics and prior weight the samples were built and fitted with.
+    pub timing: crate::search::Timing,
+    /// The cross-validation scores that chose them (empty when nothing was chosen).
+    pub cross_validation: Vec<crate::search::FoldScore>,
+    /// The final delay search's profile (one point without a search).
+    pub delay_profile: Vec<crate::search::DelayPoint>,
+}
+
+/// The name of solver column `c`: its parameter's key, or `<group>.max_isometric_force_n` for a
+/// strength factor shared by a muscle group.
+pub fn column_key(layout: &ParameterLayout, c: usize) -> String {
+    let members = &layout.columns[c];
+    let j = members[0];
+    if members.len() > 1 {
+        format!(
+            "{}.{}",
+            layout.muscles[j / 7].strength_group(),
+            emgpipe_model::PARAMETER_NAMES[j % 7]
+        )
+    } else {
+        parameter_key(layout.muscles[j / 7], j % 7)
+    }
 }
 
 fn subject_seed(seed: u64, subject_id: &str) -> u64 {
@@ -141,7 +242,7 @@ pub fn calibrate_subject(
     layout: &ParameterLayout,
     config: &CalibrateConfig,
 ) -> Result<SubjectCalibration, String> {
-    let n = layout.free.len();
+    let n = layout.columns.len();
     if n == 0 {
         return Err("every parameter is fixed: nothing to calibrate".into());
     }
@@ -189,17 +290,17 @@ pub fn calibrate_subject(
     let mut correlations = Vec::with_capacity(n * (n - 1) / 2);
     for a in 0..n {
         for b in (a + 1)..n {
-            let key = |j: usize| parameter_key(Muscle::ALL[j / 7], j % 7);
             correlations.push((
-                key(layout.free[a]),
-                key(layout.free[b]),
+                column_key(layout, a),
+                column_key(layout, b),
                 uncertainty.correlation[(a, b)],
             ));
         }
     }
-    let fitted = std::array::from_fn(|m| {
-        MuscleParameters::from_array(std::array::from_fn(|k| physical[7 * m + k]))
-    });
+    let fitted = (0..layout.units())
+        .map(|m| MuscleParameters::from_array(std::array::from_fn(|k| physical[7 * m + k])))
+        .collect();
+    let prior_cost = layout.prior_cost(&best.normalized);
     Ok(SubjectCalibration {
         subject_id: subject_id.to_string(),
         trials,
@@ -210,11 +311,21 @@ pub fn calibrate_subject(
         correlations,
         uncertainty,
         rmse_nm,
+        muscles: layout.muscles.clone(),
         fitted,
+        prior_cost,
+        timing: crate::search::Timing {
+            delay_s: 0.0,
+            dynamics: config.activation_dynamics,
+            prior_weight: config.prior.weight,
+        },
+        cross_validation: Vec::new(),
+        delay_profile: Vec::new(),
     })
 }
 
-fn run_start(
+/// One solver run from `x0` (normalized columns).
+pub fn run_start(
     start: usize,
     x0: DVector<f64>,
     samples: &CalibrationSamples,
@@ -273,7 +384,7 @@ fn run_start(
     })
 }
 
-fn unweighted_rmse(problem: &KneeCalibrationProblem, normalized: &DVector<f64>) -> f64 {
+pub fn unweighted_rmse(problem: &KneeCalibrationProblem, normalized: &DVector<f64>) -> f64 {
     let measured = &problem.samples.measured_torque_nm;
     let squares: f64 = problem
         .model_torque(normalized)
@@ -299,54 +410,60 @@ pub const SYMMETRY_PARAMETERS: [usize; 5] = [0, 2, 4, 5, 6];
 /// Fixing any one of the five (e.g. `fixed = ["lo_m"]`) removes the symmetry.
 pub fn scaling_symmetry(
     layout: &ParameterLayout,
-    physical: &[f64; 42],
+    physical: &[f64],
     gram: &nalgebra::DMatrix<f64>,
-) -> [bool; 6] {
-    std::array::from_fn(|m| {
-        let columns: Vec<Option<usize>> = SYMMETRY_PARAMETERS
-            .iter()
-            .map(|&k| layout.free.iter().position(|&j| j == 7 * m + k))
-            .collect();
-        if columns.iter().any(Option::is_none) {
-            return false;
-        }
-        let p = |k: usize| physical[7 * m + k];
-        let relative_change = [
-            -p(0),
-            p(2),
-            p(4) - layout.tendon_slack_lengths_m[m],
-            p(5),
-            p(6),
-        ];
-        let mut delta = DVector::zeros(layout.free.len());
-        for (i, c) in columns.iter().enumerate() {
-            let j = 7 * m + SYMMETRY_PARAMETERS[i];
-            delta[c.expect("checked")] = relative_change[i] / layout.nominal[j];
-        }
-        let curvature = delta.dot(&(gram * &delta));
-        let scale: f64 = (0..delta.len())
-            .map(|i| delta[i] * delta[i] * gram[(i, i)])
-            .sum();
-        // J·δ vanishes up to rounding: its square is ~ε² of the columns' scale.
-        scale > 0.0 && curvature <= 1e-12 * scale
-    })
+) -> Vec<bool> {
+    (0..layout.units())
+        .map(|m| {
+            let columns: Vec<Option<usize>> = SYMMETRY_PARAMETERS
+                .iter()
+                .map(|&k| layout.column_of(7 * m + k))
+                .collect();
+            // A column shared with other units (a group's strength) cannot move this unit alone.
+            if columns
+                .iter()
+                .any(|c| c.is_none_or(|c| layout.columns[c].len() > 1))
+            {
+                return false;
+            }
+            let p = |k: usize| physical[7 * m + k];
+            let relative_change = [
+                -p(0),
+                p(2),
+                p(4) - layout.tendon_slack_lengths_m[m],
+                p(5),
+                p(6),
+            ];
+            let mut delta = DVector::zeros(layout.columns.len());
+            for (i, c) in columns.iter().enumerate() {
+                let j = 7 * m + SYMMETRY_PARAMETERS[i];
+                delta[c.expect("checked")] = relative_change[i] / layout.nominal[j];
+            }
+            let curvature = delta.dot(&(gram * &delta));
+            let scale: f64 = (0..delta.len())
+                .map(|i| delta[i] * delta[i] * gram[(i, i)])
+                .sum();
+            // J·δ vanishes up to rounding: its square is ~ε² of the columns' scale.
+            scale > 0.0 && curvature <= 1e-12 * scale
+        })
+        .collect()
 }
 
 fn estimates(
     layout: &ParameterLayout,
-    physical: &[f64; 42],
+    physical: &[f64],
     normalized: &DVector<f64>,
     uncertainty: &Uncertainty,
-    symmetric: &[bool; 6],
+    symmetric: &[bool],
     config: &CalibrateConfig,
 ) -> Vec<ParameterEstimate> {
     let (lower_n, upper_n) = layout.normalized_bounds();
-    let n = layout.free.len();
-    let mut rows = Vec::with_capacity(42);
-    for m in Muscle::ALL {
+    let n = layout.columns.len();
+    let mut rows = Vec::with_capacity(7 * layout.units());
+    for (u, &m) in layout.muscles.iter().enumerate() {
         for k in 0..7 {
-            let j = 7 * m.index() + k;
-            let column = layout.free.iter().position(|&f| f == j);
+            let j = 7 * u + k;
+            let column = layout.column_of(j);
             let mut row = ParameterEstimate {
                 muscle: m,
                 index: k,
@@ -376,7 +493,13 @@ fn estimates(
             row.standard_error = Some(se);
             let half_width = 0.5 * (layout.upper[j] - layout.lower[j]);
             let mut reasons = Vec::new();
-            if symmetric[m.index()] && SYMMETRY_PARAMETERS.contains(&k) {
+            if layout.columns[c].len() > 1 {
+                reasons.push(format!(
+                    "shared: the {} strength factor",
+                    column_key(layout, c)
+                ));
+            }
+            if symmetric[u] && SYMMETRY_PARAMETERS.contains(&k) {
                 reasons.push(
                     "rigid-tendon scaling symmetry: only Fmax·lo_m, C1/lo_m, C2/lo_m and (C0 − l_s)/lo_m are determined"
                         .into(),
@@ -400,20 +523,19 @@ fn estimates(
                 .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
             if let Some((o, r)) = partner {
                 if r.abs() > config.max_correlation {
-                    let other = layout.free[o];
                     reasons.push(format!(
                         "correlation {r:+.3} with {}",
-                        parameter_key(Muscle::ALL[other / 7], other % 7)
+                        column_key(layout, o)
                     ));
                 }
             }
-            row.identifiable = reasons.is_empty();
+            // Being shared is information, not a flaw of identification.
+            row.identifiable = reasons.iter().all(|r| r.starts_with("shared:"));
             if !reasons.is_empty() {
                 row.note = Some(reasons.join("; "));
             }
             rows.push(row);
         }
     }
-    debug_assert_eq!(rows.len(), 42);
     rows
 }

@@ -31,8 +31,10 @@ pub mod config;
 pub mod fit;
 pub mod identifiability;
 pub mod problem;
+pub mod search;
 pub mod solver;
 pub mod tables;
+pub mod timing;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -44,9 +46,11 @@ use emgpipe_io::{sha256_file, write_parquet, IoError, Manifest, Provenance};
 use emgpipe_model::{Muscle, MuscleParameters, ParameterSet, PARAMETER_NAMES};
 use rayon::prelude::*;
 
-pub use config::{CalibrateConfig, CalibrationSplit};
+pub use config::{ActivationDynamics, CalibrateConfig, CalibrationSplit};
 pub use fit::{calibrate_subject, SubjectCalibration};
 pub use problem::CalibrationSamples;
+pub use search::Timing;
+pub use timing::TrialInputs;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
@@ -91,61 +95,96 @@ pub fn decimation(time_s: &[f64], residual_rate_hz: f64) -> usize {
     ((rate / residual_rate_hz).round() as usize).max(1)
 }
 
-/// One conditioned trial's usable rows (not interpolated, every input finite), decimated to about
-/// `residual_rate_hz`, appended to `samples`. Returns how many rows were dropped for missing inputs.
-pub fn append_trial_samples(
+/// One conditioned trial's full-rate columns for the model's `muscles` (their `emg_<muscle>`
+/// columns, the second-joint angles where the table has them). An error names the file and what
+/// is missing.
+pub fn read_trial_inputs(
     path: &Path,
-    trial_index: u32,
+    trial_id: &str,
+    muscles: &[Muscle],
     weight: f64,
-    residual_rate_hz: f64,
-    samples: &mut CalibrationSamples,
-) -> Result<usize, String> {
+) -> Result<TrialInputs, String> {
     let origin = path.display().to_string();
     let batch = read_table(path).map_err(|e| e.to_string())?;
-    let decimate = decimation(&f64_values(&batch, "time_s", &origin)?, residual_rate_hz);
-    let angle = f64_values(&batch, "knee_angle_rad", &origin)?;
-    let velocity = f64_values(&batch, "knee_velocity_rad_per_s", &origin)?;
     let torque = f64_values(&batch, "human_torque_nm", &origin)?;
-    let interpolated = bool_values(&batch, "interpolated", &origin)?;
-    let emg: Vec<Vec<f64>> = Muscle::ALL
-        .iter()
-        .map(|m| f64_values(&batch, &format!("emg_{}", m.name()), &origin))
-        .collect::<Result<_, _>>()?;
     if torque.iter().all(|t| t.is_nan()) {
         return Err(format!(
             "{origin}: no measured human torque (human_torque_nm is null: the trial lacks the spring deflection or subject masses of Eq. 13)"
         ));
     }
-    if let Some(m) = Muscle::ALL
-        .iter()
-        .find(|m| emg[m.index()].iter().all(|v| v.is_nan()))
-    {
-        return Err(format!(
-            "{origin}: no EMG for {} (emg_{} is null)",
-            m.name(),
-            m.name()
-        ));
-    }
-    let mut dropped = 0;
-    for i in (0..torque.len()).step_by(decimate) {
-        let u: [f64; 6] = std::array::from_fn(|m| emg[m][i]);
-        let usable = !interpolated[i]
-            && angle[i].is_finite()
-            && velocity[i].is_finite()
-            && torque[i].is_finite()
-            && u.iter().all(|v| v.is_finite());
-        if !usable {
-            dropped += 1;
-            continue;
+    let mut emg = Vec::with_capacity(muscles.len());
+    for m in muscles {
+        let column = format!("emg_{}", m.name());
+        let values = if batch.schema().column_with_name(&column).is_some() {
+            f64_values(&batch, &column, &origin)?
+        } else {
+            Vec::new()
+        };
+        if values.iter().all(|v| v.is_nan()) {
+            return Err(format!(
+                "{origin}: no EMG for {} ({column} is null), which the nominal parameter set's model needs: map a channel to it (`muscle` or `also_drives` in the manifest) or use a set without it",
+                m.name()
+            ));
         }
-        samples.excitations.push(u);
-        samples.knee_angle_rad.push(angle[i]);
-        samples.knee_velocity_rad_per_s.push(velocity[i]);
-        samples.measured_torque_nm.push(torque[i]);
-        samples.weight.push(weight);
-        samples.trial.push(trial_index);
+        emg.push(values);
     }
-    Ok(dropped)
+    let second_joint_rad = timing::second_joint_columns().map(|(_, column)| {
+        if batch.schema().column_with_name(&column).is_none() {
+            return None;
+        }
+        f64_values(&batch, &column, &origin)
+            .ok()
+            .filter(|v| v.iter().any(|x| x.is_finite()))
+    });
+    Ok(TrialInputs {
+        trial_id: trial_id.to_string(),
+        time_s: f64_values(&batch, "time_s", &origin)?,
+        knee_angle_rad: f64_values(&batch, "knee_angle_rad", &origin)?,
+        knee_velocity_rad_per_s: f64_values(&batch, "knee_velocity_rad_per_s", &origin)?,
+        human_torque_nm: torque,
+        interpolated: bool_values(&batch, "interpolated", &origin)?,
+        second_joint_rad,
+        emg,
+        weight,
+    })
+}
+
+/// One subject's calibration from its trials' inputs: the delay, prior weight and activation
+/// dynamics chosen as [`search`] says, then the least-squares fit from every start.
+pub fn calibrate_from_inputs(
+    subject_id: &str,
+    trials: &[TrialInputs],
+    nominal: &ParameterSet,
+    config: &CalibrateConfig,
+) -> Result<SubjectCalibration, String> {
+    let muscles = nominal.muscles();
+    let geometry: Vec<_> = muscles
+        .iter()
+        .map(|&m| {
+            nominal
+                .record(m)
+                .map(|r| r.geometry.clone())
+                .unwrap_or_default()
+        })
+        .collect();
+    for t in trials {
+        timing::check_second_joints(t, &muscles, &geometry)?;
+    }
+    let inputs = search::SubjectInputs {
+        trials,
+        muscles: &muscles,
+        geometry,
+        nominal,
+        config,
+    };
+    let (chosen, scores, profile) = inputs.choose()?;
+    let (samples, layout) = inputs.final_problem(&chosen)?;
+    let ids = trials.iter().map(|t| t.trial_id.clone()).collect();
+    let mut fit = calibrate_subject(subject_id, ids, &samples, &layout, config)?;
+    fit.timing = chosen;
+    fit.cross_validation = scores;
+    fit.delay_profile = profile;
+    Ok(fit)
 }
 
 /// Calibrates every subject of the manifest that has conditioned calibration trials in
@@ -159,7 +198,9 @@ pub fn calibrate_dataset(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<CalibrateSummary, CalibrateError> {
     config.validate().map_err(CalibrateError::Config)?;
-    let layout = fit::build_layout(nominal, config).map_err(CalibrateError::Config)?;
+    // Caught before any work: a box that excludes its nominal, a muscle the set lacks.
+    fit::build_layout(nominal, &nominal.muscles(), config, 0.0).map_err(CalibrateError::Config)?;
+    let muscles = nominal.muscles();
     type Outcome = Result<(SubjectCalibration, Vec<(String, String)>), Rejected>;
     let outcomes: Vec<(Outcome, Vec<Rejected>)> = manifest
         .subjects
@@ -171,7 +212,7 @@ pub fn calibrate_dataset(
                 reason,
             };
             let mut trial_rejects = Vec::new();
-            let mut samples = CalibrationSamples::default();
+            let mut trial_inputs = Vec::new();
             let mut used = Vec::new();
             let mut inputs = Vec::new();
             for t in calibration_trials(manifest, &subject.id, &config.split) {
@@ -183,14 +224,10 @@ pub fn calibrate_dataset(
                 let appended = sha256_file(&path)
                     .map_err(|e| e.to_string())
                     .and_then(|sha| {
-                        append_trial_samples(
-                            &path,
-                            used.len() as u32,
-                            weight,
-                            config.residual_rate_hz,
-                            &mut samples,
-                        )
-                        .map(|_| sha)
+                        read_trial_inputs(&path, &t.id, &muscles, weight).map(|trial| {
+                            trial_inputs.push(trial);
+                            sha
+                        })
                     });
                 match appended {
                     Ok(sha) => {
@@ -207,7 +244,7 @@ pub fn calibrate_dataset(
                     config.split
                 )))
             } else {
-                calibrate_subject(&subject.id, used, &samples, &layout, config)
+                calibrate_from_inputs(&subject.id, &trial_inputs, nominal, config)
                     .map(|fit| (fit, inputs))
                     .map_err(reject)
             };
@@ -243,7 +280,11 @@ pub fn calibrate_dataset(
             tables::correlations_table(&fits)?,
         ),
         ("calibration_trace", tables::trace_table(&fits)?),
-        ("calibration_summary", tables::summary_table(&fits)?),
+        (
+            "calibration_summary",
+            tables::summary_table(&fits, &config.preset)?,
+        ),
+        ("calibration_selection", tables::selection_table(&fits)?),
     ];
     for (name, batch) in tables {
         write_parquet(
@@ -259,18 +300,27 @@ pub fn calibrate_dataset(
     })
 }
 
-/// The calibrated parameters of every subject in `calibration_parameters.parquet`.
-pub fn read_fitted_parameters(
-    path: &Path,
-) -> Result<HashMap<String, [MuscleParameters; 6]>, String> {
+/// A subject's calibrated model as the later stages need it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FittedSubject {
+    pub muscles: Vec<Muscle>,
+    pub parameters: Vec<MuscleParameters>,
+    pub timing: Timing,
+    /// The calibration trials (for baselines fitted on the same data).
+    pub trials: Vec<String>,
+}
+
+/// The calibrated parameters of every subject in `calibration_parameters.parquet`, with the
+/// delay, dynamics and prior weight of the selected start in `calibration_summary.parquet`
+/// beside it.
+pub fn read_fitted_parameters(path: &Path) -> Result<HashMap<String, FittedSubject>, String> {
     let origin = path.display().to_string();
     let batch = read_table(path).map_err(|e| e.to_string())?;
     let subjects = str_values(&batch, "subject_id", &origin)?;
     let muscles = str_values(&batch, "muscle", &origin)?;
     let names = str_values(&batch, "parameter", &origin)?;
     let fitted = f64_values(&batch, "fitted", &origin)?;
-    let mut values: HashMap<String, [[f64; 7]; 6]> = HashMap::new();
-    let mut seen: HashMap<String, usize> = HashMap::new();
+    let mut values: HashMap<String, Vec<(Muscle, [f64; 7])>> = HashMap::new();
     for i in 0..fitted.len() {
         let (Some(subject), Some(muscle), Some(name)) = (&subjects[i], &muscles[i], &names[i])
         else {
@@ -282,18 +332,78 @@ pub fn read_fitted_parameters(
             .iter()
             .position(|p| p == name)
             .ok_or_else(|| format!("{origin}: row {i}: unknown parameter {name}"))?;
-        values.entry(subject.clone()).or_insert([[f64::NAN; 7]; 6])[m.index()][k] = fitted[i];
-        *seen.entry(subject.clone()).or_default() += 1;
+        let rows = values.entry(subject.clone()).or_default();
+        if rows.last().is_none_or(|(last, _)| *last != m) {
+            rows.push((m, [f64::NAN; 7]));
+        }
+        rows.last_mut().expect("pushed").1[k] = fitted[i];
     }
+    let timings = read_timings(&path.with_file_name("calibration_summary.parquet"))?;
     values
         .into_iter()
-        .map(|(subject, v)| {
-            if seen[&subject] != 42 || v.iter().flatten().any(|x| !x.is_finite()) {
+        .map(|(subject, rows)| {
+            if rows.iter().any(|(_, v)| v.iter().any(|x| !x.is_finite())) {
                 return Err(format!(
-                    "{origin}: subject {subject} does not have all 42 parameters"
+                    "{origin}: subject {subject} lacks some of its units' seven parameters"
                 ));
             }
-            Ok((subject, v.map(MuscleParameters::from_array)))
+            let (timing, trials) = timings.get(&subject).cloned().ok_or_else(|| {
+                format!("{origin}: subject {subject} has no selected row in calibration_summary")
+            })?;
+            Ok((
+                subject,
+                FittedSubject {
+                    muscles: rows.iter().map(|r| r.0).collect(),
+                    parameters: rows
+                        .iter()
+                        .map(|r| MuscleParameters::from_array(r.1))
+                        .collect(),
+                    timing,
+                    trials,
+                },
+            ))
         })
         .collect()
+}
+
+/// The delay, dynamics and prior weight of each subject's selected start.
+fn read_timings(path: &Path) -> Result<HashMap<String, (Timing, Vec<String>)>, String> {
+    let origin = path.display().to_string();
+    let batch = read_table(path).map_err(|e| e.to_string())?;
+    let subjects = str_values(&batch, "subject_id", &origin)?;
+    let selected = bool_values(&batch, "selected", &origin)?;
+    let delay = f64_values(&batch, "delay_s", &origin)?;
+    let weight = f64_values(&batch, "prior_weight", &origin)?;
+    let dynamics = str_values(&batch, "activation_dynamics_json", &origin)?;
+    let trials = str_values(&batch, "trials", &origin)?;
+    let mut out = HashMap::new();
+    for i in 0..subjects.len() {
+        if !selected[i] {
+            continue;
+        }
+        let (Some(subject), Some(json)) = (&subjects[i], &dynamics[i]) else {
+            return Err(format!("{origin}: row {i} has a null key"));
+        };
+        let dynamics: ActivationDynamics = serde_json::from_str(json)
+            .map_err(|e| format!("{origin}: row {i}: activation_dynamics_json: {e}"))?;
+        let ids = trials[i]
+            .as_deref()
+            .unwrap_or_default()
+            .split(',')
+            .filter(|t| !t.is_empty())
+            .map(str::to_string)
+            .collect();
+        out.insert(
+            subject.clone(),
+            (
+                Timing {
+                    delay_s: delay[i],
+                    dynamics,
+                    prior_weight: weight[i],
+                },
+                ids,
+            ),
+        );
+    }
+    Ok(out)
 }

@@ -16,8 +16,8 @@
 //! so the result does not depend on the thread count.
 
 use emgpipe_model::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient_with, GradientConstants,
-    ModelOptions, Muscle, MuscleGroup,
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient_with, GeometryOffset,
+    GradientConstants, ModelOptions, Muscle, MuscleGroup,
 };
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -25,14 +25,19 @@ use rayon::prelude::*;
 use crate::solver::{BoundedLeastSquares, NormalEquations};
 
 /// Samples per parallel work item: large enough for an efficient `JᵀJ` product, small enough
-/// that the chunk's rows (CHUNK × 42 f64 = 336 kB) stay in cache.
+/// that the chunk's rows (CHUNK × 70 f64 = 560 kB for ten units) stay in cache.
 pub const CHUNK: usize = 1024;
 
-/// The calibration samples of one subject, column-wise.
+/// The calibration samples of one subject, column-wise; per-unit inputs sample-major.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CalibrationSamples {
-    /// u_i(t) in [`Muscle::ALL`] order.
-    pub excitations: Vec<[f64; 6]>,
+    /// Units per sample (the model's muscles, in [`ParameterLayout::muscles`] order).
+    pub units: usize,
+    /// u_i(t): `excitations[units·i + m]`, after any delay and activation dynamics.
+    pub excitations: Vec<f64>,
+    /// What the fixed multi-joint terms of Eq. 6 add at each sample, same layout; empty when
+    /// every unit has the paper's knee-only form.
+    pub offsets: Vec<GeometryOffset>,
     pub knee_angle_rad: Vec<f64>,
     pub knee_velocity_rad_per_s: Vec<f64>,
     /// τ̂_h, the measured human torque (flexion positive).
@@ -44,6 +49,13 @@ pub struct CalibrationSamples {
 }
 
 impl CalibrationSamples {
+    pub fn new(units: usize) -> Self {
+        Self {
+            units,
+            ..Self::default()
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.measured_torque_nm.len()
     }
@@ -51,36 +63,91 @@ impl CalibrationSamples {
     pub fn is_empty(&self) -> bool {
         self.measured_torque_nm.is_empty()
     }
+
+    /// Sample `i`'s excitations, one per unit.
+    pub fn excitations_at(&self, i: usize) -> &[f64] {
+        &self.excitations[self.units * i..self.units * (i + 1)]
+    }
+
+    /// The geometry offset of unit `m` at sample `i`.
+    pub fn offset(&self, i: usize, m: usize) -> GeometryOffset {
+        if self.offsets.is_empty() {
+            GeometryOffset::NONE
+        } else {
+            self.offsets[self.units * i + m]
+        }
+    }
+
+    /// Appends one sample; `offsets` empty for the paper's form (then it must stay so).
+    #[allow(clippy::too_many_arguments)]
+    pub fn push(
+        &mut self,
+        excitations: &[f64],
+        offsets: &[GeometryOffset],
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+        measured_torque_nm: f64,
+        weight: f64,
+        trial: u32,
+    ) {
+        debug_assert_eq!(excitations.len(), self.units);
+        self.excitations.extend_from_slice(excitations);
+        self.offsets.extend_from_slice(offsets);
+        self.knee_angle_rad.push(knee_angle_rad);
+        self.knee_velocity_rad_per_s.push(knee_velocity_rad_per_s);
+        self.measured_torque_nm.push(measured_torque_nm);
+        self.weight.push(weight);
+        self.trial.push(trial);
+    }
 }
 
-/// Where the 42 parameters stand: nominal values, boxes, and which are free.
+/// Where the 7·units parameters stand: nominal values, boxes, which are free, and how the
+/// solver's columns move them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParameterLayout {
-    /// Muscle-major: index `7·muscle + k` with k in `PARAMETER_NAMES` order.
-    pub nominal: [f64; 42],
-    pub lower: [f64; 42],
-    pub upper: [f64; 42],
-    /// Indices (into the 42) of the parameters the solver moves.
-    pub free: Vec<usize>,
-    pub tendon_slack_lengths_m: [f64; 6],
+    /// The model's units, in order.
+    pub muscles: Vec<Muscle>,
+    /// Muscle-major: index `7·unit + k` with k in `PARAMETER_NAMES` order.
+    pub nominal: Vec<f64>,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    /// The solver's columns: each moves the parameters it lists by one common factor of their
+    /// nominal values (one parameter, or e.g. a muscle group's Fmax as one strength factor).
+    pub columns: Vec<Vec<usize>>,
+    pub tendon_slack_lengths_m: Vec<f64>,
+    /// Precision of the Gaussian prior on each column's normalized value (mean 1, the nominal;
+    /// 0 without a prior), in cost units: the cost gains ½·Σ precision·(x̃ − 1)².
+    pub prior_precision: Vec<f64>,
 }
 
 impl ParameterLayout {
-    /// Physical parameters for normalized free values `x̃` (fixed ones at nominal).
-    pub fn physical(&self, normalized_free: &DVector<f64>) -> [f64; 42] {
-        let mut p = self.nominal;
-        for (column, &j) in self.free.iter().enumerate() {
-            p[j] = self.nominal[j] * normalized_free[column];
+    pub fn units(&self) -> usize {
+        self.muscles.len()
+    }
+
+    /// The column that moves parameter `j`, if it is free.
+    pub fn column_of(&self, j: usize) -> Option<usize> {
+        self.columns.iter().position(|c| c.contains(&j))
+    }
+
+    /// Physical parameters for normalized column values `x̃` (fixed ones at nominal).
+    pub fn physical(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
+        let mut p = self.nominal.clone();
+        for (column, members) in self.columns.iter().enumerate() {
+            for &j in members {
+                p[j] = self.nominal[j] * normalized_free[column];
+            }
         }
         p
     }
 
-    /// The free parameters' boxes in normalized units.
+    /// The columns' boxes in normalized units (members of a column share one relative box).
     pub fn normalized_bounds(&self) -> (DVector<f64>, DVector<f64>) {
         let pairs: Vec<(f64, f64)> = self
-            .free
+            .columns
             .iter()
-            .map(|&j| {
+            .map(|members| {
+                let j = members[0];
                 let (a, b) = (
                     self.lower[j] / self.nominal[j],
                     self.upper[j] / self.nominal[j],
@@ -93,6 +160,16 @@ impl ParameterLayout {
             DVector::from_iterator(pairs.len(), pairs.iter().map(|p| p.1)),
         )
     }
+
+    /// ½·Σ precision·(x̃ − 1)², the prior's part of the cost.
+    pub fn prior_cost(&self, normalized_free: &DVector<f64>) -> f64 {
+        0.5 * self
+            .prior_precision
+            .iter()
+            .zip(normalized_free.iter())
+            .map(|(p, x)| p * (x - 1.0) * (x - 1.0))
+            .sum::<f64>()
+    }
 }
 
 /// The problem handed to the solver.
@@ -100,12 +177,13 @@ pub struct KneeCalibrationProblem<'a> {
     pub samples: &'a CalibrationSamples,
     pub layout: &'a ParameterLayout,
     pub options: ModelOptions,
-    /// For each muscle: (k, column) of its free parameters.
-    columns: [Vec<(usize, usize)>; 6],
+    /// For each unit: (k, column) of its free parameters.
+    columns: Vec<Vec<(usize, usize)>>,
+    groups: Vec<MuscleGroup>,
 }
 
-fn muscle_parameters<T: Copy>(p: &[T; 42], muscle: usize) -> [T; 7] {
-    std::array::from_fn(|k| p[7 * muscle + k])
+fn muscle_parameters<T: Copy>(p: &[T], unit: usize) -> [T; 7] {
+    std::array::from_fn(|k| p[7 * unit + k])
 }
 
 impl<'a> KneeCalibrationProblem<'a> {
@@ -114,32 +192,42 @@ impl<'a> KneeCalibrationProblem<'a> {
         layout: &'a ParameterLayout,
         options: ModelOptions,
     ) -> Self {
-        let mut columns: [Vec<(usize, usize)>; 6] = Default::default();
-        for (column, &j) in layout.free.iter().enumerate() {
-            columns[j / 7].push((j % 7, column));
+        assert_eq!(
+            samples.units,
+            layout.units(),
+            "samples and layout must have the same units"
+        );
+        let mut columns: Vec<Vec<(usize, usize)>> = vec![Vec::new(); layout.units()];
+        for (column, members) in layout.columns.iter().enumerate() {
+            for &j in members {
+                columns[j / 7].push((j % 7, column));
+            }
         }
         Self {
             samples,
             layout,
             options,
             columns,
+            groups: layout.muscles.iter().map(|m| m.group()).collect(),
         }
     }
 
     /// Model torque (Eq. 9) at sample `i` for physical parameters `p`.
-    fn torque_at(&self, p: &[f64; 42], i: usize) -> f64 {
+    fn torque_at(&self, p: &[f64], i: usize) -> f64 {
         let s = self.samples;
+        let u = s.excitations_at(i);
         let (mut flexor, mut extensor) = (0.0, 0.0);
-        for m in Muscle::ALL {
+        for (m, group) in self.groups.iter().enumerate() {
             let tau = rigid_tendon_flexion_torque(
-                &muscle_parameters(p, m.index()),
-                self.layout.tendon_slack_lengths_m[m.index()],
+                &muscle_parameters(p, m),
+                self.layout.tendon_slack_lengths_m[m],
                 &self.options,
-                s.excitations[i][m.index()],
+                u[m],
                 s.knee_angle_rad[i],
                 s.knee_velocity_rad_per_s[i],
+                s.offset(i, m),
             );
-            match m.group() {
+            match group {
                 MuscleGroup::Flexor => flexor += tau,
                 MuscleGroup::Extensor => extensor += tau,
             }
@@ -158,7 +246,7 @@ impl<'a> KneeCalibrationProblem<'a> {
             .collect()
     }
 
-    /// Weighted residuals `√w·(τ_model − τ̂_h)`.
+    /// Weighted residuals `√w·(τ_model − τ̂_h)` (the data term; the prior is not a residual here).
     pub fn residuals(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
         let s = self.samples;
         self.model_torque(normalized_free)
@@ -176,7 +264,7 @@ impl<'a> KneeCalibrationProblem<'a> {
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>) {
-        let n = self.layout.free.len();
+        let n = self.layout.columns.len();
         let mut jacobian = DMatrix::zeros(end - start, n);
         let mut residual = DVector::zeros(end - start);
         self.for_each_row(normalized_free, start, end, |row, derivatives, r| {
@@ -227,7 +315,7 @@ impl<'a> KneeCalibrationProblem<'a> {
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
-        let n = self.layout.free.len();
+        let n = self.layout.columns.len();
         // Upper triangle, row-major with rows padded to a multiple of eight: row a holds
         // (a, a..n), contiguous for the update. Rows of J are added four at a time,
         // ((j₀ₐ·j₀ + j₁ₐ·j₁) + j₂ₐ·j₂) + j₃ₐ·j₃ per element, so each element of the triangle
@@ -271,26 +359,32 @@ impl<'a> KneeCalibrationProblem<'a> {
     ) {
         let p = self.layout.physical(normalized_free);
         let s = self.samples;
-        let n = self.layout.free.len();
+        let units = self.layout.units();
+        let n = self.layout.columns.len();
         let mut jacobian = vec![0.0; n];
-        let parameters: [[f64; 7]; 6] = std::array::from_fn(|m| muscle_parameters(&p, m));
-        let constants: [GradientConstants; 6] =
-            std::array::from_fn(|m| GradientConstants::new(&parameters[m], &self.options));
+        let parameters: Vec<[f64; 7]> = (0..units).map(|m| muscle_parameters(&p, m)).collect();
+        let constants: Vec<GradientConstants> = parameters
+            .iter()
+            .map(|q| GradientConstants::new(q, &self.options))
+            .collect();
+        let tied = self.layout.columns.iter().any(|c| c.len() > 1);
+        let mut gradients = vec![[0.0; 7]; units];
         for (row, i) in (start..end).enumerate() {
             let mut sums = [0.0; 2];
-            let mut gradients = [[0.0; 7]; 6];
-            for m in Muscle::ALL {
+            let u = s.excitations_at(i);
+            for m in 0..units {
                 let (tau, gradient) = rigid_tendon_flexion_torque_gradient_with(
-                    &parameters[m.index()],
-                    &constants[m.index()],
-                    self.layout.tendon_slack_lengths_m[m.index()],
+                    &parameters[m],
+                    &constants[m],
+                    self.layout.tendon_slack_lengths_m[m],
                     &self.options,
-                    s.excitations[i][m.index()],
+                    u[m],
                     s.knee_angle_rad[i],
                     s.knee_velocity_rad_per_s[i],
+                    s.offset(i, m),
                 );
-                sums[usize::from(m.group() == MuscleGroup::Extensor)] += tau;
-                gradients[m.index()] = gradient;
+                sums[usize::from(self.groups[m] == MuscleGroup::Extensor)] += tau;
+                gradients[m] = gradient;
             }
             let (flexor, extensor) = (sums[0], sums[1]);
             let torque = flexor.abs() - extensor.abs();
@@ -299,15 +393,24 @@ impl<'a> KneeCalibrationProblem<'a> {
             // ∂|F|/∂F = sign F (sign 0 taken as +), and τ = |F| − |E|.
             let flexor_sign = if flexor >= 0.0 { 1.0 } else { -1.0 };
             let extensor_sign = if extensor > 0.0 { -1.0 } else { 1.0 };
-            for m in Muscle::ALL {
-                let sign = match m.group() {
+            if tied {
+                jacobian.fill(0.0);
+            }
+            for m in 0..units {
+                let sign = match self.groups[m] {
                     MuscleGroup::Flexor => flexor_sign,
                     MuscleGroup::Extensor => extensor_sign,
                 };
-                for &(k, column) in &self.columns[m.index()] {
-                    let j = 7 * m.index() + k;
-                    jacobian[column] =
-                        root_weight * sign * gradients[m.index()][k] * self.layout.nominal[j];
+                for &(k, column) in &self.columns[m] {
+                    let j = 7 * m + k;
+                    let d = root_weight * sign * gradients[m][k] * self.layout.nominal[j];
+                    // A tied column sums its members' derivatives; an untied one is set, so
+                    // the paper's layout computes exactly what it always did.
+                    if tied {
+                        jacobian[column] += d;
+                    } else {
+                        jacobian[column] = d;
+                    }
                 }
             }
             f(row, &jacobian, residual);
@@ -395,11 +498,11 @@ impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
                     .sum::<f64>()
             })
             .collect();
-        Ok(0.5 * partial.iter().sum::<f64>())
+        Ok(0.5 * partial.iter().sum::<f64>() + self.layout.prior_cost(x))
     }
 
     fn normal_equations(&self, x: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
-        let n = self.layout.free.len();
+        let n = self.layout.columns.len();
         let partial: Vec<(DMatrix<f64>, DVector<f64>, f64)> = self
             .chunks()
             .into_par_iter()
@@ -413,8 +516,15 @@ impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
             gradient += v;
             squares += s;
         }
+        // The Gaussian prior as n extra residuals √precision·(x̃ − 1): diagonal in JᵀJ.
+        for (c, &precision) in self.layout.prior_precision.iter().enumerate() {
+            if precision > 0.0 {
+                gram[(c, c)] += precision;
+                gradient[c] += precision * (x[c] - 1.0);
+            }
+        }
         Ok(NormalEquations {
-            cost: 0.5 * squares,
+            cost: 0.5 * squares + self.layout.prior_cost(x),
             gram,
             gradient,
             residuals: self.samples.len(),
@@ -430,12 +540,19 @@ mod tests {
     /// A small problem: nominal gait2392, samples over a grid of angles, velocities and
     /// co-contraction levels, torques from a perturbed model.
     fn fixture() -> (CalibrationSamples, ParameterLayout) {
+        fixture_with(false)
+    }
+
+    /// With `geometry`, every sample carries a multi-joint offset for each unit.
+    fn fixture_with(geometry: bool) -> (CalibrationSamples, ParameterLayout) {
         let set = ParameterSet::gait2392();
-        let nominal: [f64; 42] = {
-            let p = set.parameters();
-            std::array::from_fn(|j| p[j / 7].to_array()[j % 7])
-        };
-        let mut samples = CalibrationSamples::default();
+        let nominal: Vec<f64> = set
+            .paper_parameters()
+            .unwrap()
+            .iter()
+            .flat_map(|p| p.to_array())
+            .collect();
+        let mut samples = CalibrationSamples::new(6);
         // More than two chunks, the last one partial.
         for k in 0..2500 {
             let t = k as f64 * 0.0012;
@@ -447,31 +564,80 @@ mod tests {
                 0.15,
                 0.12 + 0.05 * (5.0 * t).cos(),
             ];
-            samples.excitations.push(u);
-            samples
-                .knee_angle_rad
-                .push(0.2 + 1.5 * (0.7 * t).sin().abs());
-            samples.knee_velocity_rad_per_s.push(0.8 * (1.3 * t).cos());
-            samples.measured_torque_nm.push(5.0 * (t * 2.0).sin());
-            samples.weight.push(if k < 1200 { 1.0 } else { 2.0 });
-            samples.trial.push(u32::from(k >= 1200));
+            let offsets: Vec<GeometryOffset> = if geometry {
+                (0..6)
+                    .map(|m| GeometryOffset {
+                        length_m: 0.01 * (t + m as f64).sin(),
+                        moment_arm_m: 0.004 * (2.0 * t + m as f64).cos(),
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            samples.push(
+                &u,
+                &offsets,
+                0.2 + 1.5 * (0.7 * t).sin().abs(),
+                0.8 * (1.3 * t).cos(),
+                5.0 * (t * 2.0).sin(),
+                if k < 1200 { 1.0 } else { 2.0 },
+                u32::from(k >= 1200),
+            );
         }
-        let free = (0..42).filter(|&j| nominal[j] != 0.0).collect();
+        let columns: Vec<Vec<usize>> = (0..42)
+            .filter(|&j| nominal[j] != 0.0)
+            .map(|j| vec![j])
+            .collect();
         let layout = ParameterLayout {
+            muscles: Muscle::PAPER.to_vec(),
+            lower: nominal.iter().map(|v| v - 0.1 * v.abs()).collect(),
+            upper: nominal.iter().map(|v| v + 0.1 * v.abs()).collect(),
+            prior_precision: vec![0.0; columns.len()],
+            columns,
             nominal,
-            lower: nominal.map(|v| v - 0.1 * v.abs()),
-            upper: nominal.map(|v| v + 0.1 * v.abs()),
-            free,
-            tendon_slack_lengths_m: set.tendon_slack_lengths_m(),
+            tendon_slack_lengths_m: set.paper_tendon_slack_lengths_m().unwrap().to_vec(),
         };
         (samples, layout)
+    }
+
+    #[test]
+    fn geometry_offsets_tied_columns_and_the_prior_have_exact_derivatives() {
+        let (samples, mut layout) = fixture_with(true);
+        // Tie the three extensors' Fmax (one strength factor) and put a prior on every column.
+        let fmax: Vec<usize> = (0..3).map(|m| 7 * m).collect();
+        layout.columns.retain(|c| !fmax.contains(&c[0]));
+        layout.columns.insert(0, fmax);
+        layout.prior_precision = (0..layout.columns.len()).map(|c| 50.0 + c as f64).collect();
+        let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
+        let n = layout.columns.len();
+        let x = DVector::from_iterator(n, (0..n).map(|c| 1.0 + 0.03 * ((c as f64) * 1.3).cos()));
+        let equations = problem.normal_equations(&x).unwrap();
+        assert!((problem.cost(&x).unwrap() - equations.cost).abs() <= 1e-12 * equations.cost);
+        let h = 1e-6;
+        for c in 0..n {
+            let mut plus = x.clone();
+            plus[c] += h;
+            let mut minus = x.clone();
+            minus[c] -= h;
+            let fd = (problem.cost(&plus).unwrap() - problem.cost(&minus).unwrap()) / (2.0 * h);
+            let analytic = equations.gradient[c];
+            assert!(
+                (fd - analytic).abs() <= 1e-5 * fd.abs().max(analytic.abs()) + 1e-6,
+                "column {c}: {analytic} vs {fd}"
+            );
+        }
+        // The offsets matter: without them the same parameters give other torques.
+        let (plain, _) = fixture_with(false);
+        let without = KneeCalibrationProblem::new(&plain, &layout, ModelOptions::default());
+        let (a, b) = (problem.model_torque(&x), without.model_torque(&x));
+        assert!(a.iter().zip(&b).any(|(p, q)| (p - q).abs() > 0.1));
     }
 
     #[test]
     fn jacobian_equals_central_differences_of_the_residuals() {
         let (samples, layout) = fixture();
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
-        let n = layout.free.len();
+        let n = layout.columns.len();
         assert_eq!(n, 41, "all but the zero biceps femoris pennation");
         let x = DVector::from_iterator(n, (0..n).map(|c| 1.0 + 0.03 * ((c as f64) * 1.7).sin()));
         let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
@@ -492,8 +658,8 @@ mod tests {
                 let tolerance = 1e-6 * fd.abs().max(analytic.abs()) + 1e-7;
                 assert!(
                     (fd - analytic).abs() <= tolerance,
-                    "column {c} (parameter {}), sample {i}: {analytic} vs {fd}",
-                    layout.free[c]
+                    "column {c} (parameter {:?}), sample {i}: {analytic} vs {fd}",
+                    layout.columns[c]
                 );
             }
         }
@@ -531,7 +697,7 @@ mod tests {
     fn the_avx2_normal_equations_are_bit_for_bit_the_portable_ones() {
         let (samples, layout) = fixture();
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
-        let x = DVector::from_element(layout.free.len(), 0.97);
+        let x = DVector::from_element(layout.columns.len(), 0.97);
         let portable = problem.chunk_equations_portable(&x, 0, samples.len());
         let dispatched = problem.chunk_equations(&x, 0, samples.len());
         let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
@@ -544,7 +710,7 @@ mod tests {
     fn chunked_normal_equations_equal_the_dense_product() {
         let (samples, layout) = fixture();
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
-        let n = layout.free.len();
+        let n = layout.columns.len();
         let x = DVector::from_element(n, 1.02);
         let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
         let equations = problem.normal_equations(&x).unwrap();
@@ -561,18 +727,18 @@ mod tests {
         // The finding behind fit::scaling_symmetry: lo_m, C0 − l_s, C1, C2 × λ and Fmax / λ.
         let (samples, layout) = fixture();
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
-        let n = layout.free.len();
+        let n = layout.columns.len();
         let base = DVector::from_element(n, 1.0);
         let mut scaled = base.clone();
         let lambda = 1.07;
         for m in 0..6 {
             for (k, factor) in [(0, 1.0 / lambda), (2, lambda), (5, lambda), (6, lambda)] {
-                let c = layout.free.iter().position(|&j| j == 7 * m + k).unwrap();
+                let c = layout.column_of(7 * m + k).unwrap();
                 scaled[c] *= factor;
             }
             let c0 = layout.nominal[7 * m + 4];
             let slack = layout.tendon_slack_lengths_m[m];
-            let c = layout.free.iter().position(|&j| j == 7 * m + 4).unwrap();
+            let c = layout.column_of(7 * m + 4).unwrap();
             scaled[c] = (slack + lambda * (c0 - slack)) / c0;
         }
         let (a, b) = (problem.model_torque(&base), problem.model_torque(&scaled));
@@ -589,7 +755,7 @@ mod tests {
         let physical = layout.physical(&base);
         assert_eq!(
             crate::fit::scaling_symmetry(&layout, &physical, &gram),
-            [true; 6]
+            vec![true; 6]
         );
     }
 }

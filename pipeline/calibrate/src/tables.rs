@@ -5,6 +5,7 @@ use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
 
 use crate::fit::SubjectCalibration;
+use crate::search::dynamics_label;
 
 pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
@@ -83,7 +84,7 @@ pub fn trace_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> 
         .finish()
 }
 
-pub fn summary_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
         .iter()
         .flat_map(|f| f.starts.iter().map(move |s| (f, s)))
@@ -166,5 +167,101 @@ pub fn summary_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError
                 .map(|(f, _)| f.uncertainty.condition_number)
                 .collect(),
         )
+        .utf8("preset", rows.iter().map(|_| preset))
+        .utf8(
+            "muscles",
+            rows.iter().map(|(f, _)| {
+                f.muscles
+                    .iter()
+                    .map(|m| m.name())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            }),
+        )
+        .f64(
+            "delay_s",
+            rows.iter().map(|(f, _)| f.timing.delay_s).collect(),
+        )
+        .utf8(
+            "activation_dynamics",
+            rows.iter().map(|(f, _)| dynamics_label(&f.timing.dynamics)),
+        )
+        .utf8(
+            "activation_dynamics_json",
+            rows.iter()
+                .map(|(f, _)| serde_json::to_string(&f.timing.dynamics).expect("serializable")),
+        )
+        .f64(
+            "prior_weight",
+            rows.iter().map(|(f, _)| f.timing.prior_weight).collect(),
+        )
+        .opt_f64(
+            "prior_cost",
+            rows.iter()
+                .map(|(f, s)| (s.start == f.selected).then_some(f.prior_cost))
+                .collect(),
+        )
+        .finish()
+}
+
+/// `calibration_selection`: the cross-validation scores and the final delay profile.
+pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    struct Row<'a> {
+        subject: &'a str,
+        stage: &'static str,
+        weight: f64,
+        dynamics: String,
+        fold: Option<i64>,
+        delay: f64,
+        nrmse: Option<f64>,
+        mse: Option<f64>,
+        chosen: bool,
+    }
+    let mut rows = Vec::new();
+    for f in fits {
+        let t = &f.timing;
+        for s in &f.cross_validation {
+            rows.push(Row {
+                subject: &f.subject_id,
+                stage: "cross_validation",
+                weight: s.prior_weight,
+                dynamics: dynamics_label(&s.dynamics),
+                fold: Some(s.fold as i64),
+                delay: s.delay_s,
+                nrmse: Some(s.held_out_nrmse),
+                mse: None,
+                chosen: s.prior_weight == t.prior_weight && s.dynamics == t.dynamics,
+            });
+        }
+        for p in &f.delay_profile {
+            rows.push(Row {
+                subject: &f.subject_id,
+                stage: "delay_search",
+                weight: t.prior_weight,
+                dynamics: dynamics_label(&t.dynamics),
+                fold: None,
+                delay: p.delay_s,
+                nrmse: None,
+                mse: Some(p.mean_squared_residual),
+                chosen: p.delay_s == t.delay_s,
+            });
+        }
+    }
+    TableBuilder::new("calibration_selection")
+        .utf8("subject_id", rows.iter().map(|r| r.subject))
+        .utf8("stage", rows.iter().map(|r| r.stage))
+        .f64("prior_weight", rows.iter().map(|r| r.weight).collect())
+        .utf8(
+            "activation_dynamics",
+            rows.iter().map(|r| r.dynamics.as_str()),
+        )
+        .opt_i64("fold", rows.iter().map(|r| r.fold).collect())
+        .f64("delay_s", rows.iter().map(|r| r.delay).collect())
+        .opt_f64("held_out_nrmse", rows.iter().map(|r| r.nrmse).collect())
+        .opt_f64(
+            "mean_squared_residual",
+            rows.iter().map(|r| r.mse).collect(),
+        )
+        .bool("chosen", rows.iter().map(|r| r.chosen).collect())
         .finish()
 }

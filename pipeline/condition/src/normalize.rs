@@ -49,7 +49,7 @@ pub fn divisors(
     window_s: f64,
 ) -> Vec<Divisor> {
     let mut out = Vec::new();
-    for muscle in Muscle::ALL {
+    for muscle in Muscle::KNOWN {
         // Envelopes the dataset normalized itself are used as they are (divisor 1).
         if let Some((trial, reference)) = trials.iter().find_map(|t| {
             t.declared_normalization[muscle.index()]

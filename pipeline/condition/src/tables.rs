@@ -30,8 +30,10 @@ pub fn conditioned_table(
         )
         .opt_f64("exo_torque_nm", optional(&t.exo_torque_nm))
         .opt_f64("gravity_torque_nm", optional(&t.gravity_torque_nm))
-        .opt_f64("human_torque_nm", optional(&t.human_torque_nm));
-    for m in Muscle::ALL {
+        .opt_f64("human_torque_nm", optional(&t.human_torque_nm))
+        .opt_f64("hip_flexion_rad", optional(&t.second_joint_rad[0]))
+        .opt_f64("ankle_angle_rad", optional(&t.second_joint_rad[1]));
+    for m in Muscle::KNOWN {
         let divisor = divisors.iter().find(|d| d.muscle == m).map(|d| d.divisor_v);
         let column = match (&t.envelope_v[m.index()], divisor) {
             (Some(env), Some(d)) => env.iter().map(|v| Some(v / d)).collect(),

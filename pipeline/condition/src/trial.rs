@@ -32,13 +32,20 @@ pub struct ConditionedTrial {
     pub gravity_torque_nm: Option<Vec<f64>>,
     /// τ̂_h of Eq. 13 (or Eq. 12 when J and D are configured); `None` when either part is missing.
     pub human_torque_nm: Option<Vec<f64>>,
-    /// Envelope of each model muscle [V], `None` for muscles without a channel.
-    pub envelope_v: [Option<Vec<f64>>; 6],
+    /// Hip flexion and ankle angles [rad] on the grid (indexed by `SecondJoint::index`), where
+    /// the source has them: the second joints of Eq. 6's multi-joint form.
+    pub second_joint_rad: [Option<Vec<f64>>; 2],
+    /// Envelope of each known muscle (indexed by [`Muscle::index`]) [V], `None` for muscles
+    /// without a channel.
+    pub envelope_v: [Option<Vec<f64>>; MUSCLES],
     /// The channel each envelope came from.
-    pub envelope_channel: [Option<String>; 6],
+    pub envelope_channel: [Option<String>; MUSCLES],
     /// For envelopes the dataset provided already normalized: what they are normalized to.
-    pub declared_normalization: [Option<String>; 6],
+    pub declared_normalization: [Option<String>; MUSCLES],
 }
+
+/// How many muscles a conditioned trial has slots for: every one the model knows.
+pub const MUSCLES: usize = Muscle::KNOWN.len();
 
 /// Linear fill of the encoder grid; refuses gaps longer than `max_gap` samples.
 fn fill_grid(
@@ -251,9 +258,23 @@ pub fn condition_trial(
         human_torque_nm = Some(moment);
     }
 
-    let mut envelope_v: [Option<Vec<f64>>; 6] = Default::default();
-    let mut envelope_channel: [Option<String>; 6] = Default::default();
-    let mut declared_normalization: [Option<String>; 6] = Default::default();
+    let mut second_joint_rad: [Option<Vec<f64>>; 2] = Default::default();
+    for (j, series) in enc.second_joint_rad.iter().enumerate() {
+        if series.is_empty() {
+            continue;
+        }
+        let label = ["hip flexion angle", "ankle angle"][j];
+        let (angles, gaps) = fill_grid(&enc.sample_index, series, max_gap, label, rate)?;
+        if angles.len() != n {
+            return Err(format!("{label} and knee angle cover different samples"));
+        }
+        interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
+        second_joint_rad[j] = Some(angles);
+    }
+
+    let mut envelope_v: [Option<Vec<f64>>; MUSCLES] = Default::default();
+    let mut envelope_channel: [Option<String>; MUSCLES] = Default::default();
+    let mut declared_normalization: [Option<String>; MUSCLES] = Default::default();
     let grid = Grid {
         time_s: &time_s,
         max_gap_s: config.max_interpolated_gap_s,
@@ -401,6 +422,7 @@ pub fn condition_trial(
         exo_torque_nm,
         gravity_torque_nm,
         human_torque_nm,
+        second_joint_rad,
         envelope_v,
         envelope_channel,
         declared_normalization,

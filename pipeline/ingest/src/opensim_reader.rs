@@ -150,6 +150,21 @@ pub fn read_opensim_trial(
         .map(|v| Some(sign * layout.knee_angle.unit.to_radians(*v) + offset))
         .collect();
 
+    let mut second_joint_rad: [Vec<Option<f64>>; 2] = Default::default();
+    for (j, spec) in [&layout.hip_flexion, &layout.ankle_angle]
+        .into_iter()
+        .enumerate()
+    {
+        let Some(spec) = spec else { continue };
+        let values = column(&ik, &spec.column).map_err(|e| at(kinematics_file, e))?;
+        require_finite(values, &spec.column, &locate(&ik)).map_err(|e| at(kinematics_file, e))?;
+        let offset = spec.offset_deg.to_radians();
+        second_joint_rad[j] = values
+            .iter()
+            .map(|v| Some(spec.sign * spec.unit.to_radians(*v) + offset))
+            .collect();
+    }
+
     let knee_moment_nm = match (texts.dynamics, &layout.knee_moment_column) {
         (Some(source @ (dynamics_file, _)), Some(label)) => {
             let id = parse(source)?;
@@ -204,6 +219,7 @@ pub fn read_opensim_trial(
         motor_position_rad: vec![None; ik.rows()],
         spring_deflection_rad: vec![None; ik.rows()],
         knee_moment_nm,
+        second_joint_rad,
     };
     Ok(RawTrial {
         subject_id: trial.subject.clone(),

@@ -27,6 +27,20 @@ pub struct RawEncoder {
     pub spring_deflection_rad: Vec<Option<f64>>,
     /// An external knee moment (inverse dynamics, a torque sensor), flexion positive.
     pub knee_moment_nm: Vec<Option<f64>>,
+    /// Hip flexion and ankle angles [rad] where the source has them (empty otherwise), indexed
+    /// by `emgpipe_model::SecondJoint::index`.
+    pub second_joint_rad: [Vec<Option<f64>>; 2],
+}
+
+impl RawEncoder {
+    /// Second joint `j`'s angles as a column of `n` rows (all null when the source has none).
+    pub fn second_joint(&self, j: usize, n: usize) -> Vec<Option<f64>> {
+        if self.second_joint_rad[j].is_empty() {
+            vec![None; n]
+        } else {
+            self.second_joint_rad[j].clone()
+        }
+    }
 }
 
 /// Envelopes a dataset provides already processed, on their own clock.
@@ -145,6 +159,8 @@ impl RawTrial {
                 self.encoder.spring_deflection_rad.clone(),
             )
             .opt_f64("knee_moment_nm", self.encoder.knee_moment_nm.clone())
+            .opt_f64("hip_flexion_rad", self.encoder.second_joint(0, n))
+            .opt_f64("ankle_angle_rad", self.encoder.second_joint(1, n))
             .finish()
     }
 
@@ -211,6 +227,13 @@ impl RawTrial {
             motor_position_rad: opt("motor_position_rad")?,
             spring_deflection_rad: opt("spring_deflection_rad")?,
             knee_moment_nm: opt("knee_moment_nm")?,
+            second_joint_rad: [opt("hip_flexion_rad")?, opt("ankle_angle_rad")?].map(|v| {
+                if v.iter().all(Option::is_none) {
+                    Vec::new()
+                } else {
+                    v
+                }
+            }),
         };
         raw.emg.rate_hz = emg_rate_hz;
         if let Some(emg) = emg {

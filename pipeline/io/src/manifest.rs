@@ -196,6 +196,14 @@ pub struct OpenSimLayout {
     /// Inverse-kinematics file holding the knee angle.
     pub kinematics_file: String,
     pub knee_angle: KneeAngleColumn,
+    /// The hip flexion angle (flexion positive) in the kinematics file, for the multi-joint
+    /// geometry of rectus femoris and the long hamstrings; `sign` makes the column flexion
+    /// positive (OpenSim's `hip_flexion_r` already is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hip_flexion: Option<KneeAngleColumn>,
+    /// The ankle angle (dorsiflexion positive, OpenSim's `ankle_angle_r`), for the gastrocnemii.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ankle_angle: Option<KneeAngleColumn>,
     /// Inverse-dynamics file holding the knee moment, if any.
     #[serde(default)]
     pub dynamics_file: Option<String>,

@@ -54,6 +54,7 @@ schema_files!(
     "calibration_correlations",
     "calibration_trace",
     "calibration_summary",
+    "calibration_selection",
     "validation_metrics",
     "validation_series",
     "validation_summary",

@@ -66,6 +66,10 @@ impl TableBuilder {
         self.column(name, Arc::new(Int64Array::from(values)))
     }
 
+    pub fn opt_i64(self, name: &str, values: Vec<Option<i64>>) -> Self {
+        self.column(name, Arc::new(Int64Array::from(values)))
+    }
+
     pub fn opt_i32(self, name: &str, values: Vec<Option<i32>>) -> Self {
         self.column(name, Arc::new(Int32Array::from(values)))
     }

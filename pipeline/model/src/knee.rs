@@ -2,17 +2,19 @@
 
 use crate::muscle::{ModelOptions, Muscle, MuscleGroup, MuscleState, MuscleTendonUnit};
 
-/// The six-muscle EMG-driven knee model of paper 000 §2, one unit per [`Muscle::ALL`] entry.
+/// The EMG-driven knee model of paper 000 §2: one unit per muscle of its parameter set (the
+/// paper's six in [`Muscle::PAPER`] order by default; gait sets add the gastrocnemii and others).
 #[derive(Debug, Clone, PartialEq)]
 pub struct KneeModel {
-    pub units: [MuscleTendonUnit; 6],
+    pub units: Vec<MuscleTendonUnit>,
     pub options: ModelOptions,
 }
 
 /// The model's outputs at one instant.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct KneeState {
-    pub muscles: [MuscleState; 6],
+    /// One per unit, in the model's unit order.
+    pub muscles: Vec<MuscleState>,
     /// Σ τ_i over the flexors [N·m] (flexion positive, so normally ≥ 0).
     pub flexor_torque_nm: f64,
     /// Σ τ_i over the extensors [N·m] (normally ≤ 0).
@@ -24,28 +26,51 @@ pub struct KneeState {
 }
 
 impl KneeModel {
-    /// Evaluates the model for the six processed EMG values `excitations` (in [`Muscle::ALL`]
-    /// order) at knee angle and velocity in radians (flexion positive).
+    /// Evaluates the model for processed EMG values `excitations` (one per unit, in the
+    /// model's unit order) at knee angle and velocity in radians (flexion positive), with every
+    /// second joint at 0 (the paper's knee-only form for units without multi-joint terms).
     pub fn evaluate(
         &self,
-        excitations: &[f64; 6],
+        excitations: &[f64],
         knee_angle_rad: f64,
         knee_velocity_rad_per_s: f64,
     ) -> KneeState {
-        let mut muscles = [MuscleState::default(); 6];
+        self.evaluate_with(
+            excitations,
+            knee_angle_rad,
+            knee_velocity_rad_per_s,
+            [0.0; 2],
+        )
+    }
+
+    /// [`KneeModel::evaluate`] with the second joints' angles (radians, indexed by
+    /// [`crate::SecondJoint::index`]) entering the multi-joint geometry of Eq. 6.
+    pub fn evaluate_with(
+        &self,
+        excitations: &[f64],
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+        second_joint_rad: [f64; 2],
+    ) -> KneeState {
+        let mut muscles = Vec::with_capacity(self.units.len());
         let (mut flexor, mut extensor) = (0.0, 0.0);
         for (i, unit) in self.units.iter().enumerate() {
-            let state = unit.evaluate(
+            let phi = unit
+                .geometry
+                .joint
+                .map_or(0.0, |j| second_joint_rad[j.index()]);
+            let state = unit.evaluate_at(
                 &self.options,
                 excitations[i],
                 knee_angle_rad,
                 knee_velocity_rad_per_s,
+                unit.geometry.offset(knee_angle_rad, phi),
             );
             match unit.muscle.group() {
                 MuscleGroup::Flexor => flexor += state.flexion_torque_nm,
                 MuscleGroup::Extensor => extensor += state.flexion_torque_nm,
             }
-            muscles[i] = state;
+            muscles.push(state);
         }
         KneeState {
             muscles,
@@ -59,9 +84,19 @@ impl KneeModel {
         }
     }
 
-    /// The unit for one muscle.
+    /// The unit for one muscle. Panics if the model lacks it; see [`KneeModel::position`].
     pub fn unit(&self, muscle: Muscle) -> &MuscleTendonUnit {
-        &self.units[muscle.index()]
+        &self.units[self.position(muscle).expect("the model has this muscle")]
+    }
+
+    /// Where `muscle` stands in the unit order, if the model has it.
+    pub fn position(&self, muscle: Muscle) -> Option<usize> {
+        self.units.iter().position(|u| u.muscle == muscle)
+    }
+
+    /// The model's muscles in unit order.
+    pub fn muscles(&self) -> Vec<Muscle> {
+        self.units.iter().map(|u| u.muscle).collect()
     }
 }
 

@@ -33,6 +33,7 @@ pub mod geometry;
 pub mod integrate;
 pub mod knee;
 pub mod muscle;
+pub mod nominal;
 pub mod observer;
 pub mod params;
 
@@ -45,13 +46,15 @@ impl<T: num_dual::DualNum<f64> + Copy> Scalar for T {}
 
 pub use activation::{activation_from_excitation, excitation_from_activation};
 pub use curves::CurveShapes;
-pub use geometry::LengthPolynomial;
+pub use geometry::{
+    fit_geometry, GeometryExtension, GeometryFit, GeometryOffset, LengthPolynomial, PolynomialTerm,
+};
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
     rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient,
     rigid_tendon_flexion_torque_gradient_with, GradientConstants, ModelOptions, Muscle,
-    MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, TendonModel, PARAMETER_NAMES,
-    PARAMETER_SYMBOLS,
+    MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, SecondJoint, TendonModel,
+    PARAMETER_NAMES, PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 
@@ -75,7 +78,7 @@ mod tests {
         for deg in [5.0_f64, 20.0, 45.0, 70.0] {
             let theta = deg.to_radians();
             let rest = model.evaluate(&[0.0; 6], theta, 0.0).torque_nm;
-            for m in Muscle::ALL {
+            for m in Muscle::PAPER {
                 let active = model.evaluate(&only(m, 0.5), theta, 0.0).torque_nm - rest;
                 match m.group() {
                     MuscleGroup::Flexor => assert!(active > 1.0, "{m:?} at {deg}°: {active}"),
@@ -151,7 +154,7 @@ mod tests {
             ..ModelOptions::default()
         };
         let model = ParameterSet::gait2392().model(opts);
-        for m in Muscle::ALL {
+        for m in Muscle::PAPER {
             let unit = model.unit(m);
             let s = unit.evaluate(&opts, 0.6, 0.5, 0.0);
             let strain =
@@ -196,20 +199,35 @@ mod tests {
 
     #[test]
     fn parameter_arrays_round_trip() {
-        for p in ParameterSet::gait2392().parameters() {
+        for p in ParameterSet::gait2392().paper_parameters().unwrap() {
             assert_eq!(MuscleParameters::from_array(p.to_array()), p);
         }
     }
 
     #[test]
-    fn rejects_a_set_missing_a_muscle() {
+    fn a_set_without_a_muscle_is_not_the_paper_six() {
         let start = params::GAIT2392_TOML
             .find("[[muscle]]\nmuscle = \"semitendinosus\"")
             .unwrap();
-        let text = &params::GAIT2392_TOML[..start];
-        let err = ParameterSet::from_toml(text, "test")
+        let five = ParameterSet::from_toml(&params::GAIT2392_TOML[..start], "test").unwrap();
+        assert_eq!(five.muscles().len(), 5);
+        let err = five.paper_parameters().unwrap_err().to_string();
+        assert!(err.contains("needs exactly the six muscles"), "{err}");
+    }
+
+    #[test]
+    fn rejects_a_muscle_twice() {
+        let start = params::GAIT2392_TOML
+            .find("[[muscle]]\nmuscle = \"semitendinosus\"")
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            params::GAIT2392_TOML,
+            &params::GAIT2392_TOML[start..]
+        );
+        let err = ParameterSet::from_toml(&text, "test")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("semitendinosus appears 0 times"), "{err}");
+        assert!(err.contains("semitendinosus appears 2 times"), "{err}");
     }
 }

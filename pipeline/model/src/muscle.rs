@@ -4,10 +4,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::activation::activation_from_excitation;
 use crate::curves::CurveShapes;
-use crate::geometry::LengthPolynomial;
+use crate::geometry::{GeometryExtension, GeometryOffset, LengthPolynomial};
 use crate::Scalar;
 
-/// The six thigh muscles of the model (paper 000 §2, Fig. 1), in the project's fixed order.
+/// The knee-spanning muscle–tendon units the model knows: the six thigh muscles of paper 000
+/// (§2, Fig. 1) first, in the project's fixed order, then the other knee-spanning units of
+/// OpenSim's gait2392 that gait data need (the gastrocnemii flex the knee in stance and swing;
+/// vastus intermedius and the biceps femoris short head have no surface electrode of their own
+/// and are driven by a neighbour's channel, `also_drives` in the manifest).
+///
+/// A nominal parameter file names the units a subject's model has; the paper's six are the
+/// default set of the Table 1 protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Muscle {
@@ -17,6 +24,10 @@ pub enum Muscle {
     BicepsFemoris,
     Semimembranosus,
     Semitendinosus,
+    VastusIntermedius,
+    BicepsFemorisShortHead,
+    GastrocnemiusMedialis,
+    GastrocnemiusLateralis,
 }
 
 /// Which side of the knee a muscle acts on.
@@ -27,15 +38,60 @@ pub enum MuscleGroup {
     Flexor,
 }
 
+/// The joint besides the knee that a biarticular unit crosses (gait2392 coordinates, radians):
+/// its angle enters the unit's muscle–tendon length (the multi-joint extension of Eq. 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SecondJoint {
+    /// `hip_flexion_r`, flexion positive.
+    HipFlexion,
+    /// `ankle_angle_r`, dorsiflexion positive.
+    AnkleAngle,
+}
+
+impl SecondJoint {
+    pub const ALL: [SecondJoint; 2] = [SecondJoint::HipFlexion, SecondJoint::AnkleAngle];
+
+    /// The snake_case name used in files, tables (`<name>_rad`) and manifests.
+    pub fn name(self) -> &'static str {
+        match self {
+            SecondJoint::HipFlexion => "hip_flexion",
+            SecondJoint::AnkleAngle => "ankle_angle",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<SecondJoint> {
+        SecondJoint::ALL.into_iter().find(|j| j.name() == name)
+    }
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
 impl Muscle {
-    /// All six, in the order used by every table and array of the project.
-    pub const ALL: [Muscle; 6] = [
+    /// The six muscles of paper 000, in the order of the Table 1 protocol's tables and arrays.
+    pub const PAPER: [Muscle; 6] = [
         Muscle::RectusFemoris,
         Muscle::VastusMedialis,
         Muscle::VastusLateralis,
         Muscle::BicepsFemoris,
         Muscle::Semimembranosus,
         Muscle::Semitendinosus,
+    ];
+
+    /// Every unit the model knows, in [`Muscle::index`] order (the paper's six first).
+    pub const KNOWN: [Muscle; 10] = [
+        Muscle::RectusFemoris,
+        Muscle::VastusMedialis,
+        Muscle::VastusLateralis,
+        Muscle::BicepsFemoris,
+        Muscle::Semimembranosus,
+        Muscle::Semitendinosus,
+        Muscle::VastusIntermedius,
+        Muscle::BicepsFemorisShortHead,
+        Muscle::GastrocnemiusMedialis,
+        Muscle::GastrocnemiusLateralis,
     ];
 
     /// The snake_case name used in files and tables, e.g. `rectus_femoris`.
@@ -47,10 +103,15 @@ impl Muscle {
             Muscle::BicepsFemoris => "biceps_femoris",
             Muscle::Semimembranosus => "semimembranosus",
             Muscle::Semitendinosus => "semitendinosus",
+            Muscle::VastusIntermedius => "vastus_intermedius",
+            Muscle::BicepsFemorisShortHead => "biceps_femoris_short_head",
+            Muscle::GastrocnemiusMedialis => "gastrocnemius_medialis",
+            Muscle::GastrocnemiusLateralis => "gastrocnemius_lateralis",
         }
     }
 
-    /// The two-letter abbreviation of paper 000 (RF, VM, VL, BF, SM, ST).
+    /// The abbreviation: paper 000's for its six (RF, VM, VL, BF, SM, ST), the usual ones for
+    /// the others (VI, BFsh, GM, GL).
     pub fn abbreviation(self) -> &'static str {
         match self {
             Muscle::RectusFemoris => "RF",
@@ -59,25 +120,77 @@ impl Muscle {
             Muscle::BicepsFemoris => "BF",
             Muscle::Semimembranosus => "SM",
             Muscle::Semitendinosus => "ST",
+            Muscle::VastusIntermedius => "VI",
+            Muscle::BicepsFemorisShortHead => "BFsh",
+            Muscle::GastrocnemiusMedialis => "GM",
+            Muscle::GastrocnemiusLateralis => "GL",
+        }
+    }
+
+    /// The unit's name in OpenSim's gait2392 and CEINMS subject files, without the side suffix.
+    pub fn gait2392_name(self) -> &'static str {
+        match self {
+            Muscle::RectusFemoris => "rect_fem",
+            Muscle::VastusMedialis => "vas_med",
+            Muscle::VastusLateralis => "vas_lat",
+            Muscle::BicepsFemoris => "bifemlh",
+            Muscle::Semimembranosus => "semimem",
+            Muscle::Semitendinosus => "semiten",
+            Muscle::VastusIntermedius => "vas_int",
+            Muscle::BicepsFemorisShortHead => "bifemsh",
+            Muscle::GastrocnemiusMedialis => "med_gas",
+            Muscle::GastrocnemiusLateralis => "lat_gas",
         }
     }
 
     pub fn from_name(name: &str) -> Option<Muscle> {
-        Muscle::ALL
+        Muscle::KNOWN
             .into_iter()
             .find(|m| m.name() == name || m.abbreviation().eq_ignore_ascii_case(name))
     }
 
     pub fn group(self) -> MuscleGroup {
         match self {
-            Muscle::RectusFemoris | Muscle::VastusMedialis | Muscle::VastusLateralis => {
-                MuscleGroup::Extensor
-            }
+            Muscle::RectusFemoris
+            | Muscle::VastusMedialis
+            | Muscle::VastusLateralis
+            | Muscle::VastusIntermedius => MuscleGroup::Extensor,
             _ => MuscleGroup::Flexor,
         }
     }
 
-    /// Position in [`Muscle::ALL`].
+    /// The other joint the unit crosses, if any: the hip for rectus femoris and the
+    /// long hamstrings, the ankle for the gastrocnemii.
+    pub fn second_joint(self) -> Option<SecondJoint> {
+        match self {
+            Muscle::RectusFemoris
+            | Muscle::BicepsFemoris
+            | Muscle::Semimembranosus
+            | Muscle::Semitendinosus => Some(SecondJoint::HipFlexion),
+            Muscle::GastrocnemiusMedialis | Muscle::GastrocnemiusLateralis => {
+                Some(SecondJoint::AnkleAngle)
+            }
+            _ => None,
+        }
+    }
+
+    /// The anatomical group whose units share one strength factor when calibration ties them:
+    /// `quadriceps`, `hamstrings` (with the biceps femoris short head) or `gastrocnemii`.
+    pub fn strength_group(self) -> &'static str {
+        match self {
+            Muscle::RectusFemoris
+            | Muscle::VastusMedialis
+            | Muscle::VastusLateralis
+            | Muscle::VastusIntermedius => "quadriceps",
+            Muscle::BicepsFemoris
+            | Muscle::BicepsFemorisShortHead
+            | Muscle::Semimembranosus
+            | Muscle::Semitendinosus => "hamstrings",
+            Muscle::GastrocnemiusMedialis | Muscle::GastrocnemiusLateralis => "gastrocnemii",
+        }
+    }
+
+    /// Position in [`Muscle::KNOWN`] (and, for the paper's six, in [`Muscle::PAPER`]).
     pub fn index(self) -> usize {
         self as usize
     }
@@ -179,12 +292,16 @@ impl Default for ModelOptions {
 }
 
 /// A muscle with its calibrated parameters and its fixed inputs.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuscleTendonUnit {
     pub muscle: Muscle,
     pub parameters: MuscleParameters,
     /// l_s^t [m], a fixed input (not calibrated in paper 000).
     pub tendon_slack_length_m: f64,
+    /// Fixed terms of Eq. 6 beyond C0–C2 (a second joint, higher knee powers); empty for the
+    /// paper's form.
+    #[serde(default)]
+    pub geometry: GeometryExtension,
 }
 
 /// Everything Eq. 1–5 and 7 say about one muscle at one instant.
@@ -224,10 +341,29 @@ impl MuscleTendonUnit {
         knee_angle_rad: f64,
         knee_velocity_rad_per_s: f64,
     ) -> MuscleState {
+        self.evaluate_at(
+            options,
+            excitation,
+            knee_angle_rad,
+            knee_velocity_rad_per_s,
+            self.geometry.offset(knee_angle_rad, 0.0),
+        )
+    }
+
+    /// [`MuscleTendonUnit::evaluate`] with the second joint's contribution to Eq. 6–7 given
+    /// (from [`GeometryExtension::offset`] at the instant's joint angles).
+    pub fn evaluate_at(
+        &self,
+        options: &ModelOptions,
+        excitation: f64,
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+        offset: GeometryOffset,
+    ) -> MuscleState {
         let p = &self.parameters;
         let activation = activation_from_excitation(excitation, p.activation_shape);
-        let muscle_tendon_length_m = p.length.length_m(knee_angle_rad);
-        let moment_arm_m = p.length.moment_arm_m(knee_angle_rad);
+        let muscle_tendon_length_m = p.length.length_m(knee_angle_rad) + offset.length_m;
+        let moment_arm_m = p.length.moment_arm_m(knee_angle_rad) + offset.moment_arm_m;
         let mut state = MuscleState {
             activation,
             muscle_tendon_length_m,
@@ -359,13 +495,15 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
     excitation: f64,
     knee_angle_rad: f64,
     knee_velocity_rad_per_s: f64,
+    offset: GeometryOffset,
 ) -> T {
     let [max_force, pennation_at_optimal, optimal_length, shape, c0, c1, c2] = *parameters;
     let q = knee_angle_rad;
     let activation = activation_from_excitation(excitation, shape);
-    // Eq. 6 and its derivative, Eq. 7-8.
-    let muscle_tendon_length = c0 + (c1 + c2 * q) * q;
-    let moment_arm = c1 + c2 * (2.0 * q);
+    // Eq. 6 and its derivative, Eq. 7-8, plus the fixed multi-joint terms (0 in the paper's
+    // form, and x + 0.0 is x bit for bit).
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + offset.length_m;
+    let moment_arm = c1 + c2 * (2.0 * q) + offset.moment_arm_m;
     let along_tendon = muscle_tendon_length - tendon_slack_length_m;
     if along_tendon <= 0.0 {
         return T::from(0.0);
@@ -406,6 +544,7 @@ pub fn rigid_tendon_flexion_torque_gradient(
     excitation: f64,
     knee_angle_rad: f64,
     knee_velocity_rad_per_s: f64,
+    offset: GeometryOffset,
 ) -> (f64, [f64; 7]) {
     rigid_tendon_flexion_torque_gradient_with(
         parameters,
@@ -415,6 +554,7 @@ pub fn rigid_tendon_flexion_torque_gradient(
         excitation,
         knee_angle_rad,
         knee_velocity_rad_per_s,
+        offset,
     )
 }
 
@@ -456,6 +596,7 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
     excitation: f64,
     knee_angle_rad: f64,
     knee_velocity_rad_per_s: f64,
+    offset: GeometryOffset,
 ) -> (f64, [f64; 7]) {
     const FMAX: usize = 0;
     const PSI: usize = 1;
@@ -479,8 +620,8 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
             / (denominator * denominator);
         (a, da)
     };
-    let muscle_tendon_length = c0 + (c1 + c2 * q) * q;
-    let moment_arm = c1 + c2 * (2.0 * q);
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + offset.length_m;
+    let moment_arm = c1 + c2 * (2.0 * q) + offset.moment_arm_m;
     let along = muscle_tendon_length - tendon_slack_length_m;
     if along <= 0.0 {
         return (0.0, [0.0; 7]);
@@ -616,12 +757,21 @@ mod tests {
 
     /// Excitations, angles and velocities that cover rest, shortening, lengthening and the
     /// passive region.
-    fn operating_points() -> Vec<(f64, f64, f64)> {
+    /// Half of them with a multi-joint geometry offset (a second joint's contribution).
+    fn operating_points() -> Vec<(f64, f64, f64, GeometryOffset)> {
         let mut points = Vec::new();
         for &u in &[0.0, 0.05, 0.4, 1.0] {
             for &deg in &[2.0_f64, 35.0, 80.0, 115.0] {
-                for &qd in &[-3.0, -0.2, 0.0, 0.5, 4.0] {
-                    points.push((u, deg.to_radians(), qd));
+                for (k, &qd) in [-3.0, -0.2, 0.0, 0.5, 4.0].iter().enumerate() {
+                    let offset = if (k + points.len()) % 2 == 0 {
+                        GeometryOffset::NONE
+                    } else {
+                        GeometryOffset {
+                            length_m: 0.011,
+                            moment_arm_m: -0.003,
+                        }
+                    };
+                    points.push((u, deg.to_radians(), qd, offset));
                 }
             }
         }
@@ -633,8 +783,10 @@ mod tests {
         let model = ParameterSet::gait2392().model(ModelOptions::default());
         for unit in &model.units {
             let p = unit.parameters.to_array();
-            for (u, q, qd) in operating_points() {
-                let expected = unit.evaluate(&model.options, u, q, qd).flexion_torque_nm;
+            for (u, q, qd, offset) in operating_points() {
+                let expected = unit
+                    .evaluate_at(&model.options, u, q, qd, offset)
+                    .flexion_torque_nm;
                 let got = rigid_tendon_flexion_torque(
                     &p,
                     unit.tendon_slack_length_m,
@@ -642,6 +794,7 @@ mod tests {
                     u,
                     q,
                     qd,
+                    offset,
                 );
                 assert!(
                     (got - expected).abs() <= 1e-12 * expected.abs().max(1e-3),
@@ -662,7 +815,7 @@ mod tests {
                 *v *= 1.0 + 0.03 * (k as f64 - 3.0) / 3.0;
             }
             p[1] = p[1].max(0.05);
-            for (u, q, qd) in operating_points() {
+            for (u, q, qd, offset) in operating_points() {
                 let dual: [DualSVec64<7>; 7] =
                     std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
                 let reference = rigid_tendon_flexion_torque(
@@ -672,6 +825,7 @@ mod tests {
                     u,
                     q,
                     qd,
+                    offset,
                 );
                 let expected = reference
                     .eps
@@ -683,6 +837,7 @@ mod tests {
                     u,
                     q,
                     qd,
+                    offset,
                 );
                 assert!((torque - reference.re).abs() <= 1e-12 * reference.re.abs().max(1e-3));
                 let scale = expected.amax().max(1e-9);
@@ -706,7 +861,7 @@ mod tests {
         let mut checked = 0;
         for unit in &model.units {
             let p = unit.parameters.to_array();
-            for (u, q, qd) in operating_points() {
+            for (u, q, qd, offset) in operating_points() {
                 let dual: [DualSVec64<7>; 7] =
                     std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
                 let torque = rigid_tendon_flexion_torque(
@@ -716,6 +871,7 @@ mod tests {
                     u,
                     q,
                     qd,
+                    offset,
                 );
                 let gradient = torque
                     .eps
@@ -732,6 +888,7 @@ mod tests {
                             u,
                             q,
                             qd,
+                            offset,
                         )
                     };
                     let fd = (at(h) - at(-h)) / (2.0 * h);

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use crate::geometry::LengthPolynomial;
+use crate::geometry::{GeometryExtension, LengthPolynomial};
 use crate::knee::KneeModel;
 use crate::muscle::{ModelOptions, Muscle, MuscleParameters, MuscleTendonUnit};
 
@@ -36,9 +36,14 @@ pub struct MuscleRecord {
     pub length_c1_m_per_rad: f64,
     pub length_c2_m_per_rad2: f64,
     pub tendon_slack_length_m: f64,
+    /// Eq. 6's fixed multi-joint terms (see [`GeometryExtension`]); absent: the paper's
+    /// quadratic in the knee angle alone.
+    #[serde(default, skip_serializing_if = "GeometryExtension::is_empty")]
+    pub geometry: GeometryExtension,
 }
 
-/// A named set of nominal parameters for the six muscles.
+/// A named set of nominal parameters: one record per muscle–tendon unit of the model (the
+/// paper's six in the shipped `gait2392` set; any of [`Muscle::KNOWN`], each once).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParameterSet {
@@ -67,24 +72,50 @@ impl ParameterSet {
         Self::from_toml(&text, &path.display().to_string())
     }
 
-    /// Parses and checks a set: every muscle exactly once, physical ranges respected.
+    /// Parses and checks a set: at least one muscle, none twice, physical ranges respected.
+    /// Records are kept in [`Muscle::index`] order, whatever the file's order.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ParameterSetError> {
+        let mut set: ParameterSet =
+            toml::from_str(text).map_err(|e| ParameterSetError::Invalid {
+                origin: origin.to_string(),
+                message: e.to_string(),
+            })?;
+        set.muscle.sort_by_key(|r| r.muscle.index());
+        set.validate(origin)?;
+        Ok(set)
+    }
+
+    /// The checks of [`ParameterSet::from_toml`], for a set built in code.
+    pub fn validate(&self, origin: &str) -> Result<(), ParameterSetError> {
         let invalid = |message: String| ParameterSetError::Invalid {
             origin: origin.to_string(),
             message,
         };
-        let set: ParameterSet = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
-        for muscle in Muscle::ALL {
-            let count = set.muscle.iter().filter(|r| r.muscle == muscle).count();
-            if count != 1 {
+        if self.muscle.is_empty() {
+            return Err(invalid("the set has no muscle".into()));
+        }
+        for muscle in Muscle::KNOWN {
+            let count = self.muscle.iter().filter(|r| r.muscle == muscle).count();
+            if count > 1 {
                 return Err(invalid(format!(
-                    "muscle {} appears {count} times, expected once",
+                    "muscle {} appears {count} times, expected at most once",
                     muscle.name()
                 )));
             }
         }
-        for r in &set.muscle {
+        for r in &self.muscle {
             let name = r.muscle.name();
+            r.geometry
+                .validate()
+                .map_err(|e| invalid(format!("{name}.geometry: {e}")))?;
+            if let Some(joint) = r.geometry.joint {
+                if r.muscle.second_joint() != Some(joint) {
+                    return Err(invalid(format!(
+                        "{name}.geometry: {name} does not cross the {} joint",
+                        joint.name()
+                    )));
+                }
+            }
             if !positive(r.max_isometric_force_n) {
                 return Err(invalid(format!(
                     "{name}: max_isometric_force_n must be > 0"
@@ -106,54 +137,110 @@ impl ParameterSet {
                 )));
             }
         }
-        Ok(set)
+        Ok(())
     }
 
-    pub fn record(&self, muscle: Muscle) -> &MuscleRecord {
-        self.muscle
-            .iter()
-            .find(|r| r.muscle == muscle)
-            .expect("validated on load")
+    pub fn record(&self, muscle: Muscle) -> Option<&MuscleRecord> {
+        self.muscle.iter().find(|r| r.muscle == muscle)
     }
 
-    /// The seven calibrated parameters of each muscle, in [`Muscle::ALL`] order.
-    pub fn parameters(&self) -> [MuscleParameters; 6] {
-        Muscle::ALL.map(|m| {
-            let r = self.record(m);
-            MuscleParameters {
-                max_isometric_force_n: r.max_isometric_force_n,
-                pennation_at_optimal_rad: r.pennation_at_optimal_deg.to_radians(),
-                optimal_fiber_length_m: r.optimal_fiber_length_m,
-                activation_shape: r.activation_shape,
-                length: LengthPolynomial {
-                    c0_m: r.length_c0_m,
-                    c1_m_per_rad: r.length_c1_m_per_rad,
-                    c2_m_per_rad2: r.length_c2_m_per_rad2,
-                },
-            }
+    /// The set's muscles, in [`Muscle::index`] order.
+    pub fn muscles(&self) -> Vec<Muscle> {
+        self.muscle.iter().map(|r| r.muscle).collect()
+    }
+
+    /// Whether the set has the paper's six muscles and no other (the Table 1 model).
+    pub fn is_paper_six(&self) -> bool {
+        self.muscles() == Muscle::PAPER
+    }
+
+    /// The seven parameters of the paper's six, in [`Muscle::PAPER`] order; an error for a set
+    /// that is not exactly those six (the simulator and the paper-six tools need them).
+    pub fn paper_parameters(&self) -> Result<[MuscleParameters; 6], ParameterSetError> {
+        self.require_paper_six()?;
+        Ok(std::array::from_fn(|i| self.muscle[i].parameters()))
+    }
+
+    pub fn paper_tendon_slack_lengths_m(&self) -> Result<[f64; 6], ParameterSetError> {
+        self.require_paper_six()?;
+        Ok(std::array::from_fn(|i| {
+            self.muscle[i].tendon_slack_length_m
+        }))
+    }
+
+    fn require_paper_six(&self) -> Result<(), ParameterSetError> {
+        if self.is_paper_six() {
+            return Ok(());
+        }
+        Err(ParameterSetError::Invalid {
+            origin: self.name.clone(),
+            message: format!(
+                "needs exactly the six muscles of paper 000 ({}), has {}",
+                Muscle::PAPER.map(|m| m.name()).join(", "),
+                self.muscles()
+                    .iter()
+                    .map(|m| m.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
         })
     }
 
-    pub fn tendon_slack_lengths_m(&self) -> [f64; 6] {
-        Muscle::ALL.map(|m| self.record(m).tendon_slack_length_m)
+    /// Every unit of the set with its nominal parameters and geometry.
+    pub fn units(&self) -> Vec<MuscleTendonUnit> {
+        self.muscle.iter().map(MuscleRecord::unit).collect()
     }
 
     /// The model with these nominal parameters.
     pub fn model(&self, options: ModelOptions) -> KneeModel {
-        model_with_parameters(&self.parameters(), &self.tendon_slack_lengths_m(), options)
+        KneeModel {
+            units: self.units(),
+            options,
+        }
     }
 }
 
-/// A model from explicit per-muscle parameters (e.g. a subject's true or fitted values).
+impl MuscleRecord {
+    /// The seven calibrated parameters in SI units.
+    pub fn parameters(&self) -> MuscleParameters {
+        MuscleParameters {
+            max_isometric_force_n: self.max_isometric_force_n,
+            pennation_at_optimal_rad: self.pennation_at_optimal_deg.to_radians(),
+            optimal_fiber_length_m: self.optimal_fiber_length_m,
+            activation_shape: self.activation_shape,
+            length: LengthPolynomial {
+                c0_m: self.length_c0_m,
+                c1_m_per_rad: self.length_c1_m_per_rad,
+                c2_m_per_rad2: self.length_c2_m_per_rad2,
+            },
+        }
+    }
+
+    pub fn unit(&self) -> MuscleTendonUnit {
+        MuscleTendonUnit {
+            muscle: self.muscle,
+            parameters: self.parameters(),
+            tendon_slack_length_m: self.tendon_slack_length_m,
+            geometry: self.geometry.clone(),
+        }
+    }
+}
+
+/// A paper-six model from explicit per-muscle parameters (e.g. a subject's true or fitted
+/// values), knee-only geometry.
 pub fn model_with_parameters(
     parameters: &[MuscleParameters; 6],
     tendon_slack_lengths_m: &[f64; 6],
     options: ModelOptions,
 ) -> KneeModel {
-    let units = Muscle::ALL.map(|m| MuscleTendonUnit {
-        muscle: m,
-        parameters: parameters[m.index()],
-        tendon_slack_length_m: tendon_slack_lengths_m[m.index()],
-    });
+    let units = Muscle::PAPER
+        .iter()
+        .map(|&m| MuscleTendonUnit {
+            muscle: m,
+            parameters: parameters[m.index()],
+            tendon_slack_length_m: tendon_slack_lengths_m[m.index()],
+            geometry: GeometryExtension::default(),
+        })
+        .collect();
     KneeModel { units, options }
 }

@@ -21,7 +21,7 @@ fn write_series(root: &Path, subject: &str, trial: &str, torque: Vec<Option<f64>
         .opt_f64("model_torque_nm", torque)
         .opt_f64("nominal_model_torque_nm", vec![None; n])
         .opt_f64("stiffness_trend_index_nm", sti);
-    for m in emgpipe_model::Muscle::ALL {
+    for m in emgpipe_model::Muscle::PAPER {
         b = b.opt_f64(&format!("emg_{}", m.name()), vec![Some(0.1); n]);
     }
     let path = root

@@ -138,7 +138,7 @@ fn contributing(task: &str) -> Vec<Muscle> {
         "extension" => Some(MuscleGroup::Extensor),
         _ => None,
     };
-    Muscle::ALL
+    Muscle::PAPER
         .into_iter()
         .filter(|m| group.is_none_or(|g| m.group() == g))
         .collect()

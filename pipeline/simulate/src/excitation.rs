@@ -23,7 +23,7 @@ pub struct CoContraction {
 impl CoContraction {
     pub fn floors(&self, required_torque_nm: f64) -> [f64; 6] {
         let mut floors = self.tonic;
-        for m in Muscle::ALL {
+        for m in Muscle::PAPER {
             let antagonist = match m.group() {
                 MuscleGroup::Flexor => required_torque_nm < 0.0,
                 MuscleGroup::Extensor => required_torque_nm > 0.0,
@@ -57,7 +57,7 @@ pub fn solve_excitations(
     let weights = torque_per_activation(model, knee_angle_rad, knee_velocity_rad_per_s);
     let excitations_for = |drive: f64| -> [f64; 6] {
         let mut activation = *floors;
-        for m in Muscle::ALL {
+        for m in Muscle::PAPER {
             let i = m.index();
             let driven = match m.group() {
                 MuscleGroup::Flexor => drive > 0.0,
@@ -67,7 +67,7 @@ pub fn solve_excitations(
                 activation[i] = (drive.abs() * weights[i]).clamp(floors[i], 1.0);
             }
         }
-        Muscle::ALL.map(|m| {
+        Muscle::PAPER.map(|m| {
             excitation_from_activation(
                 activation[m.index()],
                 model.unit(m).parameters.activation_shape,
@@ -137,7 +137,7 @@ fn torque_per_activation(
     knee_angle_rad: f64,
     knee_velocity_rad_per_s: f64,
 ) -> [f64; 6] {
-    Muscle::ALL.map(|m| {
+    Muscle::PAPER.map(|m| {
         let unit = model.unit(m);
         let shape = unit.parameters.activation_shape;
         let torque = |a: f64| {
@@ -176,7 +176,7 @@ mod tests {
                 "{torque} at {angle_deg}°: {}",
                 state.torque_nm
             );
-            for m in Muscle::ALL {
+            for m in Muscle::PAPER {
                 assert!(state.muscles[m.index()].activation >= floors[m.index()] - 1e-12);
                 assert!(state.muscles[m.index()].activation <= 1.0 + 1e-12);
             }

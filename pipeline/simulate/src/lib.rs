@@ -196,9 +196,9 @@ fn holds_protocol_postures(subject: &SyntheticSubject) -> bool {
     })
 }
 
-/// The EMG channel names of the synthetic logger, in [`Muscle::ALL`] order.
+/// The EMG channel names of the synthetic logger, in [`Muscle::PAPER`] order.
 pub fn channel_names() -> [String; 6] {
-    Muscle::ALL.map(|m| format!("emg_{}", m.abbreviation().to_lowercase()))
+    Muscle::PAPER.map(|m| format!("emg_{}", m.abbreviation().to_lowercase()))
 }
 
 const BASE_START_NS: u64 = 1_765_000_000_000_000_000;
@@ -459,7 +459,7 @@ fn cohort_manifest(
         delimited: None,
         channels: channel_names()
             .into_iter()
-            .zip(Muscle::ALL)
+            .zip(Muscle::PAPER)
             .map(|(name, m)| EmgChannel {
                 name,
                 muscle: Some(m.name().to_string()),

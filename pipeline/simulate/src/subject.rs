@@ -34,7 +34,7 @@ impl SyntheticSubject {
     /// Draws a subject: every one of the 42 parameters uniformly within ±`spread` of nominal
     /// (a zero nominal, such as the biceps femoris pennation, stays zero).
     pub fn draw(id: String, nominal: &ParameterSet, spread: f64, rng: &mut ChaCha8Rng) -> Self {
-        let true_parameters = nominal.parameters().map(|p| {
+        let true_parameters = paper_six(nominal).0.map(|p| {
             let values = p
                 .to_array()
                 .map(|v| v * (1.0 + rng.random_range(-spread..=spread)));
@@ -61,7 +61,7 @@ impl SyntheticSubject {
         Self {
             id,
             true_parameters,
-            tendon_slack_lengths_m: nominal.tendon_slack_lengths_m(),
+            tendon_slack_lengths_m: paper_six(nominal).1,
             body_mass_kg,
             shank_mass_kg,
             exo_lower_segment_mass_kg,
@@ -78,5 +78,20 @@ impl SyntheticSubject {
 
     pub fn parameters_of(&self, muscle: Muscle) -> &MuscleParameters {
         &self.true_parameters[muscle.index()]
+    }
+}
+
+/// The paper's six muscles of `nominal`: the simulator generates the Table 1 protocol of
+/// paper 000, whose model has exactly those (the cohort generator uses the shipped gait2392
+/// set, which has them; a caller passing another set gets this panic's message).
+pub fn paper_six(nominal: &ParameterSet) -> ([MuscleParameters; 6], [f64; 6]) {
+    match (
+        nominal.paper_parameters(),
+        nominal.paper_tendon_slack_lengths_m(),
+    ) {
+        (Ok(p), Ok(s)) => (p, s),
+        (Err(e), _) | (_, Err(e)) => {
+            panic!("the synthetic cohort needs the paper's six muscles: {e}")
+        }
     }
 }

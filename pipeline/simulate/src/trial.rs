@@ -203,7 +203,7 @@ fn simulate_mvc(
         } else {
             0.0
         };
-        let u = Muscle::ALL.map(|m| {
+        let u = Muscle::PAPER.map(|m| {
             let agonist = (m.group() == emgpipe_model::MuscleGroup::Flexor) == agonist_is_flexor;
             let tonic = co.tonic[m.index()];
             if agonist {
@@ -251,7 +251,7 @@ fn push_sample(
     s.stiffness_trend_index_nm
         .push(state.stiffness_trend_index_nm);
     s.excitation.push(u);
-    s.activation.push(Muscle::ALL.map(|m| {
+    s.activation.push(Muscle::PAPER.map(|m| {
         activation_from_excitation(u[m.index()], model.unit(m).parameters.activation_shape)
     }));
 }

@@ -11,11 +11,11 @@ pub fn parameters_table(
     subjects: &[SyntheticSubject],
     nominal: &ParameterSet,
 ) -> Result<RecordBatch, IoError> {
-    let nominal_parameters = nominal.parameters();
+    let nominal_parameters = crate::subject::paper_six(nominal).0;
     let (mut subject, mut muscle, mut parameter, mut symbol) = (vec![], vec![], vec![], vec![]);
     let (mut nominal_values, mut true_values, mut deviation) = (vec![], vec![], vec![]);
     for s in subjects {
-        for m in Muscle::ALL {
+        for m in Muscle::PAPER {
             let nominal_array = nominal_parameters[m.index()].to_array();
             let true_array = s.true_parameters[m.index()].to_array();
             for k in 0..7 {
@@ -99,13 +99,13 @@ pub fn signals_table(
             "stiffness_trend_index_nm",
             s.stiffness_trend_index_nm.clone(),
         );
-    for m in Muscle::ALL {
+    for m in Muscle::PAPER {
         builder = builder.f64(
             &format!("excitation_{}", m.name()),
             s.excitation.iter().map(|u| u[m.index()]).collect(),
         );
     }
-    for m in Muscle::ALL {
+    for m in Muscle::PAPER {
         builder = builder.f64(
             &format!("activation_{}", m.name()),
             s.activation.iter().map(|a| a[m.index()]).collect(),

@@ -28,6 +28,8 @@ pub struct SummaryRow {
     pub rmse_mean_nm: f64,
     pub r_squared_mean: f64,
     pub nominal_nrmse_mean: f64,
+    /// Mean NRMSE of the linear regression baseline on the same trials.
+    pub baseline_nrmse_mean: f64,
 }
 
 fn aggregates() -> Vec<Expr> {
@@ -41,6 +43,7 @@ fn aggregates() -> Vec<Expr> {
         col("rmse_nm").mean().alias("rmse_mean_nm"),
         col("r_squared").mean().alias("r_squared_mean"),
         col("nominal_nrmse").mean().alias("nominal_nrmse_mean"),
+        col("baseline_nrmse").mean().alias("baseline_nrmse_mean"),
     ]
 }
 
@@ -83,6 +86,7 @@ fn rows(
         float("r_squared_mean")?,
         float("nominal_nrmse_mean")?,
     );
+    let baseline = float("baseline_nrmse_mean")?;
     let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
     Ok((0..n)
         .map(|i| SummaryRow {
@@ -98,6 +102,7 @@ fn rows(
             rmse_mean_nm: nan(rmse[i]),
             r_squared_mean: nan(r2[i]),
             nominal_nrmse_mean: nan(nominal[i]),
+            baseline_nrmse_mean: nan(baseline[i]),
         })
         .collect())
 }
@@ -123,6 +128,7 @@ fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
         float("rmse_nm")?,
         float("r_squared")?,
         float("nominal_nrmse")?,
+        float("baseline_nrmse")?,
     ])
 }
 

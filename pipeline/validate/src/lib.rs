@@ -18,6 +18,7 @@
 //! ```
 
 pub mod aggregate;
+pub mod baseline;
 pub mod metrics;
 pub mod tables;
 pub mod trial;
@@ -28,7 +29,7 @@ use emgpipe_ingest::{trial_table_path, Rejected};
 use emgpipe_io::{
     read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, Provenance,
 };
-use emgpipe_model::{model_with_parameters, ModelOptions, ParameterSet};
+use emgpipe_model::{KneeModel, ModelOptions, MuscleTendonUnit, ParameterSet};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -110,8 +111,53 @@ pub fn validate_dataset(
     let fitted = emgpipe_calibrate::read_fitted_parameters(&parameters_path)
         .map_err(ValidateError::Input)?;
     let options = calibration_model_options(&parameters_path).map_err(ValidateError::Input)?;
-    let slack = nominal.tendon_slack_lengths_m();
     let nominal_model = nominal.model(options);
+    let condition_dir = root.join("condition");
+    // Per subject: the calibrated model (the nominal set's geometry and slack lengths with the
+    // fitted parameters) and the linear baseline fitted on the same calibration trials.
+    let mut subject_rejects = Vec::new();
+    let mut subjects: std::collections::HashMap<String, (KneeModel, baseline::LinearBaseline)> =
+        Default::default();
+    let mut fitted_sorted: Vec<_> = fitted.iter().collect();
+    fitted_sorted.sort_by(|a, b| a.0.cmp(b.0));
+    for (subject, fit) in fitted_sorted {
+        let reject = |reason: String| Rejected {
+            subject_id: subject.clone(),
+            trial_id: "*".into(),
+            reason,
+        };
+        if fit.muscles != nominal.muscles() {
+            subject_rejects.push(reject(format!(
+                "calibrated with units {:?}, but the nominal parameter set {} has {:?}: validate with the set it was calibrated with",
+                fit.muscles, nominal.name, nominal.muscles()
+            )));
+            continue;
+        }
+        let units = nominal
+            .units()
+            .into_iter()
+            .zip(&fit.parameters)
+            .map(|(unit, p)| MuscleTendonUnit {
+                parameters: *p,
+                ..unit
+            })
+            .collect();
+        let model = KneeModel { units, options };
+        let calibration: Result<Vec<_>, String> = fit
+            .trials
+            .iter()
+            .map(|id| {
+                let path = trial_table_path(&condition_dir, "conditioned", subject, id);
+                emgpipe_calibrate::read_trial_inputs(&path, id, &fit.muscles, 1.0)
+            })
+            .collect();
+        match calibration.and_then(|trials| baseline::LinearBaseline::fit(&trials, &fit.muscles)) {
+            Ok(b) => {
+                subjects.insert(subject.clone(), (model, b));
+            }
+            Err(reason) => subject_rejects.push(reject(format!("baseline: {reason}"))),
+        }
+    }
     let held_out: Vec<_> = manifest
         .trials
         .iter()
@@ -120,9 +166,8 @@ pub fn validate_dataset(
             ValidationSplit::OddNumbered => t.number.is_some_and(|n| n % 2 == 1),
             ValidationSplit::Trials(ids) => ids.contains(&t.id),
         })
-        .filter(|t| fitted.contains_key(&t.subject))
+        .filter(|t| subjects.contains_key(&t.subject))
         .collect();
-    let condition_dir = root.join("condition");
     // A validated trial and its input's provenance entry (path, SHA-256).
     type Outcome = Result<(TrialValidation, (String, String)), Rejected>;
     let outcomes: Vec<Outcome> = held_out
@@ -131,17 +176,30 @@ pub fn validate_dataset(
             let path = trial_table_path(&condition_dir, "conditioned", &t.subject, &t.id);
             let result = sha256_file(&path)
                 .map_err(|e| e.to_string())
-                .and_then(|sha| Ok((trial::TrialInputs::read(&path)?, sha)))
-                .map(|(inputs, sha)| {
-                    let model = model_with_parameters(&fitted[&t.subject], &slack, options);
+                .and_then(|sha| {
+                    let fit = &fitted[&t.subject];
+                    let inputs = trial::TrialInputs::read(&path, &fit.muscles, &fit.timing)?;
+                    // The nominal model as paper 000 has it: no delay, no activation dynamics.
+                    let paper = emgpipe_calibrate::Timing {
+                        delay_s: 0.0,
+                        dynamics: emgpipe_calibrate::ActivationDynamics::None,
+                        prior_weight: 0.0,
+                    };
+                    let nominal_inputs = trial::TrialInputs::read(&path, &fit.muscles, &paper)?;
+                    Ok((inputs, nominal_inputs, sha))
+                })
+                .map(|(inputs, nominal_inputs, sha)| {
+                    let (model, baseline) = &subjects[&t.subject];
                     let v = validate_trial(
                         &t.subject,
                         &t.id,
                         t.number,
                         &t.task,
                         inputs,
-                        &model,
+                        model,
                         &nominal_model,
+                        &nominal_inputs,
+                        baseline,
                         config.max_lag_s,
                     );
                     let relative = path.strip_prefix(root).unwrap_or(&path);
@@ -160,7 +218,7 @@ pub fn validate_dataset(
         sha256_file(&parameters_path)?,
     );
     let mut validated = Vec::new();
-    let mut rejected = Vec::new();
+    let mut rejected = subject_rejects;
     for o in outcomes {
         match o {
             Ok(pair) => validated.push(pair),

@@ -27,12 +27,14 @@ pub fn series_table(v: &TrialValidation) -> Result<RecordBatch, IoError> {
         .opt_f64(
             "stiffness_trend_index_nm",
             optional(&v.stiffness_trend_index_nm),
-        );
-    for m in Muscle::ALL {
-        b = b.opt_f64(
-            &format!("emg_{}", m.name()),
-            optional(&v.inputs.emg[m.index()]),
-        );
+        )
+        .opt_f64("baseline_torque_nm", optional(&v.baseline_torque_nm));
+    for m in Muscle::KNOWN {
+        let column = match v.inputs.envelope(m) {
+            Some(e) => optional(e),
+            None => vec![None; n],
+        };
+        b = b.opt_f64(&format!("emg_{}", m.name()), column);
     }
     b.finish()
 }
@@ -65,6 +67,9 @@ pub fn metrics_table(trials: &[TrialValidation]) -> Result<RecordBatch, IoError>
         )
         .f64("nominal_rmse_nm", m(|t| t.nominal_metrics.rmse_nm))
         .f64("nominal_nrmse", m(|t| t.nominal_metrics.nrmse))
+        .f64("baseline_rmse_nm", m(|t| t.baseline_metrics.rmse_nm))
+        .f64("baseline_nrmse", m(|t| t.baseline_metrics.nrmse))
+        .f64("baseline_delay_s", m(|t| t.baseline_delay_s))
         .finish()
 }
 
@@ -93,6 +98,10 @@ pub fn summary_table(rows: &[SummaryRow]) -> Result<RecordBatch, IoError> {
         .f64(
             "nominal_nrmse_mean",
             rows.iter().map(|r| r.nominal_nrmse_mean).collect(),
+        )
+        .f64(
+            "baseline_nrmse_mean",
+            rows.iter().map(|r| r.baseline_nrmse_mean).collect(),
         )
         .finish()
 }

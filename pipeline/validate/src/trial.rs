@@ -1,6 +1,7 @@
 //! One held-out trial: the calibrated and nominal models evaluated on its conditioned inputs.
 
-use emgpipe_io::columns::{f64_values, read_table};
+use emgpipe_calibrate::timing::{model_excitations, offsets_at};
+use emgpipe_calibrate::Timing;
 use emgpipe_model::{KneeModel, Muscle};
 use std::path::Path;
 
@@ -9,38 +10,37 @@ use crate::metrics::{metrics, Metrics};
 /// A conditioned trial's model inputs and measured torque.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrialInputs {
+    /// The trial's columns as calibration reads them (envelopes of the model's units).
+    pub raw: emgpipe_calibrate::TrialInputs,
+    pub muscles: Vec<Muscle>,
     pub time_s: Vec<f64>,
     pub knee_angle_rad: Vec<f64>,
     pub knee_velocity_rad_per_s: Vec<f64>,
-    /// τ_measured = τ_g + τ_e (Eq. 13).
+    /// τ_measured = τ_g + τ_e (Eq. 13), or the external moment.
     pub measured_torque_nm: Vec<f64>,
-    /// u_i(t) in [`Muscle::ALL`] order.
-    pub emg: [Vec<f64>; 6],
+    /// u_i(t) after the subject's delay and activation dynamics, one per unit (unit order).
+    pub emg: Vec<Vec<f64>>,
 }
 
 impl TrialInputs {
-    pub fn read(path: &Path) -> Result<Self, String> {
-        let origin = path.display().to_string();
-        let batch = read_table(path).map_err(|e| e.to_string())?;
-        let column = |name: &str| f64_values(&batch, name, &origin);
-        let emg = Muscle::ALL.map(|m| column(&format!("emg_{}", m.name())));
-        let mut channels: [Vec<f64>; 6] = Default::default();
-        for (i, c) in emg.into_iter().enumerate() {
-            channels[i] = c?;
-        }
-        let inputs = Self {
-            time_s: column("time_s")?,
-            knee_angle_rad: column("knee_angle_rad")?,
-            knee_velocity_rad_per_s: column("knee_velocity_rad_per_s")?,
-            measured_torque_nm: column("human_torque_nm")?,
-            emg: channels,
-        };
-        if inputs.measured_torque_nm.iter().all(|v| v.is_nan()) {
-            return Err(format!(
-                "{origin}: no measured torque (human_torque_nm is null), nothing to validate against"
-            ));
-        }
-        Ok(inputs)
+    /// Reads the trial's envelopes of `muscles` and applies `timing`'s delay and dynamics.
+    pub fn read(path: &Path, muscles: &[Muscle], timing: &Timing) -> Result<Self, String> {
+        let raw = emgpipe_calibrate::read_trial_inputs(path, "", muscles, 1.0).map_err(|e| {
+            e.replace(
+                "(human_torque_nm is null: the trial lacks the spring deflection or subject masses of Eq. 13)",
+                "(human_torque_nm is null), nothing to validate against",
+            )
+        })?;
+        let emg = model_excitations(&raw, timing.delay_s, &timing.dynamics);
+        Ok(Self {
+            muscles: muscles.to_vec(),
+            time_s: raw.time_s.clone(),
+            knee_angle_rad: raw.knee_angle_rad.clone(),
+            knee_velocity_rad_per_s: raw.knee_velocity_rad_per_s.clone(),
+            measured_torque_nm: raw.human_torque_nm.clone(),
+            emg,
+            raw,
+        })
     }
 
     /// The sample rate from the time column (median step).
@@ -49,19 +49,47 @@ impl TrialInputs {
         steps.sort_by(f64::total_cmp);
         steps.get(steps.len() / 2).map_or(f64::NAN, |s| 1.0 / s)
     }
+
+    /// The processed envelope of `muscle`, if the model has it.
+    pub fn envelope(&self, muscle: Muscle) -> Option<&[f64]> {
+        self.muscles
+            .iter()
+            .position(|&m| m == muscle)
+            .map(|u| self.emg[u].as_slice())
+    }
 }
 
-/// The model's torque and STI over a trial; NaN where an input is missing.
+/// The model's torque and STI over a trial; NaN where an input is missing. `model`'s units
+/// must be `inputs.muscles`, in order; its multi-joint geometry uses the trial's second-joint
+/// angles.
 pub fn model_series(model: &KneeModel, inputs: &TrialInputs) -> (Vec<f64>, Vec<f64>) {
+    let geometry: Vec<_> = model.units.iter().map(|u| u.geometry.clone()).collect();
+    let mut u = vec![0.0; inputs.emg.len()];
     (0..inputs.time_s.len())
         .map(|i| {
-            let u: [f64; 6] = std::array::from_fn(|m| inputs.emg[m][i]);
+            for (m, e) in inputs.emg.iter().enumerate() {
+                u[m] = e[i];
+            }
             let (q, qd) = (inputs.knee_angle_rad[i], inputs.knee_velocity_rad_per_s[i]);
             if !(u.iter().all(|v| v.is_finite()) && q.is_finite() && qd.is_finite()) {
                 return (f64::NAN, f64::NAN);
             }
-            let state = model.evaluate(&u, q, qd);
-            (state.torque_nm, state.stiffness_trend_index_nm)
+            let offsets = offsets_at(&inputs.raw, &geometry, i);
+            let (mut flexor, mut extensor) = (0.0, 0.0);
+            for (m, unit) in model.units.iter().enumerate() {
+                let offset = offsets.get(m).copied().unwrap_or_default();
+                let tau = unit
+                    .evaluate_at(&model.options, u[m], q, qd, offset)
+                    .flexion_torque_nm;
+                match unit.muscle.group() {
+                    emgpipe_model::MuscleGroup::Flexor => flexor += tau,
+                    emgpipe_model::MuscleGroup::Extensor => extensor += tau,
+                }
+            }
+            // Eq. 9 and Eq. 10, as KneeModel::evaluate computes them.
+            let f: f64 = flexor;
+            let e: f64 = extensor;
+            (f.abs() - e.abs(), f.abs() + e.abs())
         })
         .unzip()
 }
@@ -79,6 +107,10 @@ pub struct TrialValidation {
     pub stiffness_trend_index_nm: Vec<f64>,
     pub metrics: Metrics,
     pub nominal_metrics: Metrics,
+    /// The linear regression baseline's torque and metrics (see [`crate::baseline`]).
+    pub baseline_torque_nm: Vec<f64>,
+    pub baseline_metrics: Metrics,
+    pub baseline_delay_s: f64,
 }
 
 /// Validates the calibrated `model` (and the `nominal` baseline) on one trial.
@@ -91,10 +123,13 @@ pub fn validate_trial(
     inputs: TrialInputs,
     model: &KneeModel,
     nominal: &KneeModel,
+    nominal_inputs: &TrialInputs,
+    baseline: &crate::baseline::LinearBaseline,
     max_lag_s: f64,
 ) -> TrialValidation {
     let (model_torque_nm, stiffness_trend_index_nm) = model_series(model, &inputs);
-    let (nominal_model_torque_nm, _) = model_series(nominal, &inputs);
+    let (nominal_model_torque_nm, _) = model_series(nominal, nominal_inputs);
+    let baseline_torque_nm = baseline.predict(&inputs.raw);
     let rate = inputs.rate_hz();
     let metrics = metrics(
         &inputs.measured_torque_nm,
@@ -109,7 +144,12 @@ pub fn validate_trial(
         rate,
         0.0,
     );
+    let baseline_metrics =
+        crate::metrics::metrics(&inputs.measured_torque_nm, &baseline_torque_nm, rate, 0.0);
     TrialValidation {
+        baseline_torque_nm,
+        baseline_metrics,
+        baseline_delay_s: baseline.delay_s,
         subject_id: subject_id.to_string(),
         trial_id: trial_id.to_string(),
         trial_number,

@@ -1,0 +1,270 @@
+//! The outer loops around the least-squares fit: the electromechanical delay (a calibrated
+//! quantity, by grid search on the calibration cost) and the settings that a lab cannot know in
+//! advance (the prior's weight, the activation dynamics), chosen by cross-validation inside the
+//! calibration trials. Held-out (validation) trials are never read here.
+//!
+//! Cross-validation: the calibration trials, concatenated in manifest order, are cut into
+//! `folds` contiguous blocks of equal length (contiguous, because neighbouring samples of a
+//! 6 Hz envelope are nearly copies of each other: a random split would score interpolation,
+//! not prediction). For each candidate and each block, the model is calibrated on the other
+//! blocks (delay searched there too) and scored by NRMSE (Eq. 14) on the block it did not see.
+//! The candidate with the lowest mean NRMSE wins and is calibrated on every block.
+
+use emgpipe_model::{GeometryExtension, Muscle, ParameterSet};
+use nalgebra::DVector;
+
+use crate::config::{ActivationDynamics, CalibrateConfig};
+use crate::decimation;
+use crate::fit::{build_layout, run_start, set_prior, StartResult};
+use crate::problem::{CalibrationSamples, KneeCalibrationProblem, ParameterLayout};
+use crate::timing::{append_samples, model_excitations, TrialInputs};
+
+/// The settings a subject was finally calibrated with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    pub delay_s: f64,
+    pub dynamics: ActivationDynamics,
+    pub prior_weight: f64,
+}
+
+/// One cross-validation score: a candidate, a fold, the delay chosen on the other folds, and
+/// the NRMSE on the fold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoldScore {
+    pub prior_weight: f64,
+    pub dynamics: ActivationDynamics,
+    pub fold: usize,
+    pub delay_s: f64,
+    pub held_out_nrmse: f64,
+}
+
+/// One point of the final delay search: the delay and its mean squared torque residual.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayPoint {
+    pub delay_s: f64,
+    pub mean_squared_residual: f64,
+}
+
+/// A short, stable text for a dynamics setting (tables and reports).
+pub fn dynamics_label(dynamics: &ActivationDynamics) -> String {
+    match *dynamics {
+        ActivationDynamics::None => "none".into(),
+        ActivationDynamics::SecondOrder { c1, c2, rate_hz } => {
+            format!("second_order(c1={c1}, c2={c2}, rate_hz={rate_hz})")
+        }
+        ActivationDynamics::FirstOrder { time_constant_s } => {
+            format!("first_order(time_constant_s={time_constant_s})")
+        }
+    }
+}
+
+/// Which rows of which trial a sample set takes.
+#[derive(Debug, Clone, Copy)]
+enum Rows {
+    All,
+    /// Only fold `f` of `k`.
+    Fold(usize, usize),
+    /// All but fold `f` of `k`.
+    AllBut(usize, usize),
+}
+
+/// The inputs of one subject's calibration, with the geometry of its units.
+pub struct SubjectInputs<'a> {
+    pub trials: &'a [TrialInputs],
+    pub muscles: &'a [Muscle],
+    pub geometry: Vec<GeometryExtension>,
+    pub nominal: &'a ParameterSet,
+    pub config: &'a CalibrateConfig,
+}
+
+impl SubjectInputs<'_> {
+    fn samples(
+        &self,
+        delay_s: f64,
+        dynamics: &ActivationDynamics,
+        rows: Rows,
+    ) -> CalibrationSamples {
+        let mut samples = CalibrationSamples::new(self.muscles.len());
+        let total: usize = self.trials.iter().map(TrialInputs::len).sum();
+        let mut start = 0;
+        for (index, trial) in self.trials.iter().enumerate() {
+            let excitations = model_excitations(trial, delay_s, dynamics);
+            let decimate = decimation(&trial.time_s, self.config.residual_rate_hz);
+            let fold_range = |f: usize, k: usize| {
+                let (a, b) = (f * total / k, (f + 1) * total / k);
+                a.saturating_sub(start).min(trial.len())..b.saturating_sub(start).min(trial.len())
+            };
+            let ranges = match rows {
+                Rows::All => vec![0..trial.len()],
+                Rows::Fold(f, k) => vec![fold_range(f, k)],
+                Rows::AllBut(f, k) => {
+                    let r = fold_range(f, k);
+                    vec![0..r.start, r.end..trial.len()]
+                }
+            };
+            for range in ranges.into_iter().filter(|r| !r.is_empty()) {
+                append_samples(
+                    &mut samples,
+                    trial,
+                    index as u32,
+                    &excitations,
+                    &self.geometry,
+                    decimate,
+                    Some(range),
+                );
+            }
+            start += trial.len();
+        }
+        samples
+    }
+
+    fn layout(
+        &self,
+        samples: &CalibrationSamples,
+        prior_weight: f64,
+    ) -> Result<ParameterLayout, String> {
+        let mut layout = build_layout(self.nominal, self.muscles, self.config, 0.0)?;
+        set_prior(&mut layout, prior_weight, samples.weight.iter().sum());
+        Ok(layout)
+    }
+
+    /// Calibrates (one start, from `x0` or nominal) at every delay of the grid on `rows`,
+    /// warm-starting each delay from the previous one; returns the best delay, its solution and
+    /// the profile of mean squared residuals.
+    fn delay_search(
+        &self,
+        dynamics: &ActivationDynamics,
+        prior_weight: f64,
+        rows: Rows,
+    ) -> Result<(f64, StartResult, Vec<DelayPoint>), String> {
+        let mut best: Option<(f64, StartResult, f64)> = None;
+        let mut profile = Vec::new();
+        let mut warm: Option<DVector<f64>> = None;
+        for delay_s in self.config.delay.grid() {
+            let samples = self.samples(delay_s, dynamics, rows);
+            let layout = self.layout(&samples, prior_weight)?;
+            if samples.len() <= layout.columns.len() {
+                return Err(format!(
+                    "{} samples for {} free parameters at delay {delay_s} s",
+                    samples.len(),
+                    layout.columns.len()
+                ));
+            }
+            let (lower, upper) = layout.normalized_bounds();
+            let x0 = warm
+                .clone()
+                .unwrap_or_else(|| DVector::from_element(layout.columns.len(), 1.0));
+            let result = run_start(0, x0, &samples, &layout, self.config, &lower, &upper)?;
+            let weight_sum: f64 = samples.weight.iter().sum();
+            let data_cost = result.final_cost - layout.prior_cost(&result.normalized);
+            let mse = 2.0 * data_cost / weight_sum;
+            profile.push(DelayPoint {
+                delay_s,
+                mean_squared_residual: mse,
+            });
+            warm = Some(result.normalized.clone());
+            // Compared per unit weight: a longer delay drops the trials' first rows.
+            let objective = result.final_cost / weight_sum;
+            if best.as_ref().is_none_or(|b| objective < b.2) {
+                best = Some((delay_s, result, objective));
+            }
+        }
+        let (delay_s, result, _) = best.ok_or("the delay grid is empty")?;
+        Ok((delay_s, result, profile))
+    }
+
+    /// NRMSE (Eq. 14: RMSE over the range of the measured torque) of `x` on `rows`.
+    fn nrmse(
+        &self,
+        x: &DVector<f64>,
+        delay_s: f64,
+        dynamics: &ActivationDynamics,
+        prior_weight: f64,
+        rows: Rows,
+    ) -> Result<f64, String> {
+        let samples = self.samples(delay_s, dynamics, rows);
+        let layout = self.layout(&samples, prior_weight)?;
+        let problem = KneeCalibrationProblem::new(&samples, &layout, self.config.model);
+        let model = problem.model_torque(x);
+        let measured = &samples.measured_torque_nm;
+        if measured.is_empty() {
+            return Err("an empty cross-validation fold".into());
+        }
+        let squares: f64 = model
+            .iter()
+            .zip(measured)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        let (lo, hi) = measured
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        Ok((squares / measured.len() as f64).sqrt() / (hi - lo))
+    }
+
+    /// Chooses the prior weight and the activation dynamics by cross-validation (when the
+    /// configuration lists more than one candidate), then the delay on all calibration rows.
+    pub fn choose(&self) -> Result<(Timing, Vec<FoldScore>, Vec<DelayPoint>), String> {
+        let config = self.config;
+        let weights = if config.selection.prior_weights.is_empty() {
+            vec![config.prior.weight]
+        } else {
+            config.selection.prior_weights.clone()
+        };
+        let dynamics_list = if config.selection.activation_dynamics.is_empty() {
+            vec![config.activation_dynamics]
+        } else {
+            config.selection.activation_dynamics.clone()
+        };
+        let mut scores = Vec::new();
+        let (mut prior_weight, mut dynamics) = (weights[0], dynamics_list[0]);
+        if weights.len() * dynamics_list.len() > 1 {
+            let k = config.selection.folds;
+            let mut best = f64::INFINITY;
+            for d in &dynamics_list {
+                for &w in &weights {
+                    let mut sum = 0.0;
+                    for f in 0..k {
+                        let (delay_s, fit, _) = self.delay_search(d, w, Rows::AllBut(f, k))?;
+                        let held_out =
+                            self.nrmse(&fit.normalized, delay_s, d, w, Rows::Fold(f, k))?;
+                        sum += held_out;
+                        scores.push(FoldScore {
+                            prior_weight: w,
+                            dynamics: *d,
+                            fold: f,
+                            delay_s,
+                            held_out_nrmse: held_out,
+                        });
+                    }
+                    // Strictly better only: ties keep the earlier (simpler) candidate.
+                    if sum / (k as f64) < best {
+                        best = sum / k as f64;
+                        (prior_weight, dynamics) = (w, *d);
+                    }
+                }
+            }
+        }
+        let (delay_s, _, profile) = self.delay_search(&dynamics, prior_weight, Rows::All)?;
+        Ok((
+            Timing {
+                delay_s,
+                dynamics,
+                prior_weight,
+            },
+            scores,
+            profile,
+        ))
+    }
+
+    /// The samples and layout of the final calibration under `timing`.
+    pub fn final_problem(
+        &self,
+        timing: &Timing,
+    ) -> Result<(CalibrationSamples, ParameterLayout), String> {
+        let samples = self.samples(timing.delay_s, &timing.dynamics, Rows::All);
+        let layout = self.layout(&samples, timing.prior_weight)?;
+        Ok((samples, layout))
+    }
+}

@@ -1,0 +1,226 @@
+//! Nominal parameter sets from the ecosystem's files: a CEINMS subject XML for the muscle
+//! properties, OpenSim sweep tables for the geometry of Eq. 6 and its multi-joint extension.
+//!
+//! - CEINMS subject XML (`<subject><mtuSet><mtu>` or `<muscle>` elements): `maxIsometricForce`
+//!   times `strengthCoefficient` is Fmax (CEINMS scales the force by the coefficient, so the
+//!   product is the force the subject's model uses), `pennationAngle` [deg] is ψo,
+//!   `optimalFiberLength` lo_m, `tendonSlackLength` l_s^t, all in SI units.
+//! - Sweep tables (CSV with a header, as `tools/sweep_gait2392.py` of the CEINMS-RT data
+//!   writes them): `knee_angle_r_deg`, the second joint's column (`hip_flexion_r_deg` or
+//!   `ankle_angle_r_deg`), `lmt_<unit>_r` [m] and `ma_knee_<unit>_r` [m] (OpenSim's moment arm
+//!   about `knee_angle_r`, positive towards extension, which equals this project's r = ∂l/∂θ
+//!   for θ = −knee_angle_r).
+
+use crate::geometry::fit_geometry;
+use crate::muscle::{Muscle, SecondJoint};
+use crate::params::{MuscleRecord, ParameterSet};
+
+/// One muscle's properties as a CEINMS subject file gives them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CeinmsMuscle {
+    pub name: String,
+    pub max_isometric_force_n: f64,
+    pub strength_coefficient: f64,
+    pub pennation_deg: f64,
+    pub optimal_fiber_length_m: f64,
+    pub tendon_slack_length_m: f64,
+    pub activation_c1: Option<f64>,
+    pub activation_c2: Option<f64>,
+    pub shape_factor: Option<f64>,
+}
+
+/// Reads every muscle of a CEINMS subject XML. Errors name the muscle and the element.
+pub fn read_ceinms_subject(text: &str, origin: &str) -> Result<Vec<CeinmsMuscle>, String> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| format!("{origin}: {e}"))?;
+    let mut out = Vec::new();
+    for node in doc
+        .descendants()
+        .filter(|n| n.has_tag_name("muscle") || n.has_tag_name("mtu"))
+    {
+        let child = |tag: &str| {
+            node.children()
+                .find(|c| c.has_tag_name(tag))
+                .and_then(|c| c.text())
+                .map(str::trim)
+        };
+        let Some(name) = child("name") else { continue };
+        let number = |tag: &str| -> Result<f64, String> {
+            let text = child(tag).ok_or_else(|| format!("{origin}: muscle {name}: no <{tag}>"))?;
+            text.parse()
+                .map_err(|_| format!("{origin}: muscle {name}: <{tag}> is not a number: {text:?}"))
+        };
+        let optional = |tag: &str| child(tag).and_then(|t| t.parse().ok());
+        out.push(CeinmsMuscle {
+            name: name.to_string(),
+            max_isometric_force_n: number("maxIsometricForce")?,
+            strength_coefficient: optional("strengthCoefficient").unwrap_or(1.0),
+            pennation_deg: number("pennationAngle")?,
+            optimal_fiber_length_m: number("optimalFiberLength")?,
+            tendon_slack_length_m: number("tendonSlackLength")?,
+            activation_c1: optional("C1"),
+            activation_c2: optional("C2"),
+            shape_factor: optional("shapeFactor"),
+        });
+    }
+    if out.is_empty() {
+        return Err(format!("{origin}: no <muscle> or <mtu> elements"));
+    }
+    Ok(out)
+}
+
+/// A CSV table of numbers with a header row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepTable {
+    pub origin: String,
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl SweepTable {
+    pub fn parse(text: &str, origin: &str) -> Result<Self, String> {
+        let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+        let header: Vec<String> = lines
+            .next()
+            .ok_or_else(|| format!("{origin}: empty file"))?
+            .split(',')
+            .map(|h| h.trim().to_string())
+            .collect();
+        let mut rows = Vec::new();
+        for (k, line) in lines.enumerate() {
+            let row: Result<Vec<f64>, _> = line.split(',').map(|v| v.trim().parse()).collect();
+            let row = row.map_err(|_| format!("{origin}: line {}: not all numbers", k + 2))?;
+            if row.len() != header.len() {
+                return Err(format!(
+                    "{origin}: line {}: {} fields, the header has {}",
+                    k + 2,
+                    row.len(),
+                    header.len()
+                ));
+            }
+            rows.push(row);
+        }
+        Ok(Self {
+            origin: origin.to_string(),
+            header,
+            rows,
+        })
+    }
+
+    pub fn column(&self, name: &str) -> Result<Vec<f64>, String> {
+        let c = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| format!("{}: no column {name}", self.origin))?;
+        Ok(self.rows.iter().map(|r| r[c]).collect())
+    }
+}
+
+/// The sweep column of a second joint.
+fn sweep_column(joint: SecondJoint) -> &'static str {
+    match joint {
+        SecondJoint::HipFlexion => "hip_flexion_r_deg",
+        SecondJoint::AnkleAngle => "ankle_angle_r_deg",
+    }
+}
+
+/// Fit quality of one unit's geometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeometryReport {
+    pub muscle: Muscle,
+    pub sweep: String,
+    pub length_rms_m: f64,
+    pub moment_arm_rms_m: f64,
+}
+
+/// A nominal set for `muscles`: properties from the CEINMS subject (`side` suffix, e.g. `_r`),
+/// geometry fitted to the sweeps (the one that varies the unit's second joint; a knee-only
+/// unit takes the knee × hip sweep with the hip at 0), total degree `degree`. The activation
+/// shape A is CEINMS's `shapeFactor` if it lies in (−3, 0), else −1.5 (the middle of Eq. 1's
+/// range; CEINMS's own shape factors follow a different convention).
+pub fn nominal_from_ceinms(
+    name: &str,
+    subject: &[CeinmsMuscle],
+    side: &str,
+    muscles: &[Muscle],
+    knee_hip: &SweepTable,
+    knee_ankle: &SweepTable,
+    degree: u8,
+) -> Result<(ParameterSet, Vec<GeometryReport>), String> {
+    let mut records = Vec::new();
+    let mut reports = Vec::new();
+    for &m in muscles {
+        let unit = format!("{}{side}", m.gait2392_name());
+        let c = subject
+            .iter()
+            .find(|c| c.name == unit)
+            .ok_or_else(|| format!("the CEINMS subject has no muscle {unit} (for {})", m.name()))?;
+        let joint = m.second_joint();
+        let sweep = if joint == Some(SecondJoint::AnkleAngle) {
+            knee_ankle
+        } else {
+            knee_hip
+        };
+        let knee_deg = sweep.column("knee_angle_r_deg")?;
+        let length = sweep.column(&format!("lmt_{unit}"))?;
+        let arm = sweep.column(&format!("ma_knee_{unit}"))?;
+        // Knee-only units: the rows where every other joint is at 0.
+        let second_deg = match joint {
+            Some(j) => Some(sweep.column(sweep_column(j))?),
+            None => None,
+        };
+        let keep: Vec<usize> = (0..knee_deg.len())
+            .filter(|&i| {
+                joint.is_some()
+                    || sweep
+                        .column("hip_flexion_r_deg")
+                        .map(|h| h[i] == 0.0)
+                        .unwrap_or(true)
+            })
+            .collect();
+        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+        let knee_rad: Vec<f64> = pick(&knee_deg).iter().map(|d| -d.to_radians()).collect();
+        let second_rad: Option<Vec<f64>> =
+            second_deg.map(|s| pick(&s).iter().map(|d| d.to_radians()).collect());
+        let fit = fit_geometry(
+            &knee_rad,
+            joint.zip(second_rad.as_deref()),
+            &pick(&length),
+            &pick(&arm),
+            degree,
+        )
+        .map_err(|e| format!("{}: {e}", m.name()))?;
+        reports.push(GeometryReport {
+            muscle: m,
+            sweep: sweep.origin.clone(),
+            length_rms_m: fit.length_rms_m,
+            moment_arm_rms_m: fit.moment_arm_rms_m,
+        });
+        let shape = c
+            .shape_factor
+            .filter(|a| *a > -3.0 && *a < 0.0)
+            .unwrap_or(-1.5);
+        records.push(MuscleRecord {
+            muscle: m,
+            source_name: Some(unit),
+            max_isometric_force_n: c.max_isometric_force_n * c.strength_coefficient,
+            pennation_at_optimal_deg: c.pennation_deg,
+            optimal_fiber_length_m: c.optimal_fiber_length_m,
+            activation_shape: shape,
+            length_c0_m: fit.knee.c0_m,
+            length_c1_m_per_rad: fit.knee.c1_m_per_rad,
+            length_c2_m_per_rad2: fit.knee.c2_m_per_rad2,
+            tendon_slack_length_m: c.tendon_slack_length_m,
+            geometry: fit.extension,
+        });
+    }
+    let set = ParameterSet {
+        name: name.to_string(),
+        description: format!(
+            "CEINMS subject properties (Fmax × strength coefficient) with Eq. 6 fitted to OpenSim sweeps, total degree {degree}"
+        ),
+        muscle: records,
+    };
+    set.validate(name).map_err(|e| e.to_string())?;
+    Ok((set, reports))
+}
