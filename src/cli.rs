@@ -3,6 +3,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use emgpipe_calibrate::fit::distinct_columns;
 
 /// `println!` that tolerates a closed stdout (`emgpipe run | head`): the summary is a courtesy,
 /// the outputs are already written, so a broken pipe must not turn into a panic.
@@ -624,11 +625,8 @@ fn calibrate_stage(
     );
     for fit in &summary.fits {
         let best = &fit.starts[fit.selected];
-        let poorly = fit
-            .parameters
-            .iter()
-            .filter(|p| p.free && !p.identifiable)
-            .count();
+        // Counted as the solver sees them: a group's shared strength factor is one parameter.
+        let poorly = distinct_columns(fit.parameters.iter().filter(|p| p.free && !p.identifiable));
         say!(
             "  {}: RMSE {:.2} N·m on {} samples of {} trials, {} iterations ({}); of {} free parameters {} at a bound, {} poorly identified (the note column says why)",
             fit.subject_id,
@@ -637,8 +635,8 @@ fn calibrate_stage(
             fit.trials.len(),
             best.iterations,
             best.termination,
-            fit.parameters.iter().filter(|p| p.free).count(),
-            fit.parameters.iter().filter(|p| p.at_bound).count(),
+            distinct_columns(&fit.parameters),
+            distinct_columns(fit.parameters.iter().filter(|p| p.at_bound)),
             poorly,
         );
     }
@@ -712,7 +710,7 @@ fn validate_command(
     );
     for row in summary.summary.iter().filter(|r| r.level != "subject_task") {
         say!(
-            "  {:<8} {:<6} {:<10} NRMSE {:5.1} % ± {:>4} (nominal model {:5.1} %) over {} trials",
+            "  {:<8} {:<6} {:<10} NRMSE {:5.1} % ± {:>4} (nominal model {:5.1} %, linear baseline {:5.1} %) over {} trials",
             row.level,
             row.subject_id.as_deref().unwrap_or("all"),
             row.task.as_deref().unwrap_or("all"),
@@ -722,11 +720,12 @@ fn validate_command(
                 .filter(|sd| sd.is_finite())
                 .map_or("—".to_string(), |sd| format!("{:.1}", 100.0 * sd)),
             100.0 * row.nominal_nrmse_mean,
+            100.0 * row.baseline_nrmse_mean,
             row.trials
         );
     }
     say!(
-        "  (paper 000 §3.2 reports a 12.4 % mean)\n  tables: {}",
+        "  (paper 000 §3.2 reports a 12.4 % mean; the baseline is a sign-constrained regression of torque on delayed envelopes fitted on the same calibration trials)\n  tables: {}",
         summary.out_dir.display()
     );
     Ok(report_rejected(&summary.rejected))

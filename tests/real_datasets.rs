@@ -252,3 +252,141 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
         "{stdout}"
     );
 }
+
+/// A CSV of numbers with a header, read independently of the project's sweep reader.
+fn csv_columns(path: &Path) -> std::collections::HashMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); header.len()];
+    for line in lines.filter(|l| !l.trim().is_empty()) {
+        for (c, v) in line.split(',').enumerate() {
+            columns[c].push(v.trim().parse().unwrap());
+        }
+    }
+    header.into_iter().zip(columns).collect()
+}
+
+/// The committed nominal gait set (made by `emgpipe nominal` from the OpenSim sweeps) against
+/// OpenSim's own per-frame muscle–tendon lengths and knee moment arms over both walks, which
+/// the fit never saw: every unit within 2.5 mm RMS in length and 2 mm RMS in moment arm.
+#[test]
+fn gait_geometry_matches_opensim_frame_by_frame_on_both_walks() {
+    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+        return;
+    };
+    let set =
+        emgpipe_model::ParameterSet::from_path(&repo_root().join("datasets/ceinmsrt-nominal.toml"))
+            .unwrap();
+    assert_eq!(set.muscle.len(), 10);
+    for walk in ["walk36", "walk45"] {
+        let frames = csv_columns(&data.join(format!("derived/{walk}_lmt_ma_knee.csv")));
+        let ik = data.join(format!("data/{walk}/ik.sto"));
+        let knee: Vec<f64> = frames["knee_angle_r_deg"]
+            .iter()
+            .map(|d| -d.to_radians())
+            .collect();
+        let hip: Vec<f64> = frames["hip_flexion_r_deg"]
+            .iter()
+            .map(|d| d.to_radians())
+            .collect();
+        let ankle: Vec<f64> = storage_column(&ik, "ankle_angle_r")
+            .iter()
+            .map(|d| d.to_radians())
+            .collect();
+        assert_eq!(
+            ankle.len(),
+            knee.len(),
+            "{walk}: ik.sto and the derived frames"
+        );
+        for record in &set.muscle {
+            let unit = record.unit();
+            let name = record.source_name.clone().unwrap();
+            let (mut length, mut arm) = (0.0, 0.0);
+            for i in 0..knee.len() {
+                let phi = match unit.geometry.joint {
+                    Some(emgpipe_model::SecondJoint::HipFlexion) => hip[i],
+                    Some(emgpipe_model::SecondJoint::AnkleAngle) => ankle[i],
+                    None => 0.0,
+                };
+                let offset = unit.geometry.offset(knee[i], phi);
+                let l = unit.parameters.length.length_m(knee[i]) + offset.length_m;
+                let r = unit.parameters.length.moment_arm_m(knee[i]) + offset.moment_arm_m;
+                length += (l - frames[&format!("lmt_{name}")][i]).powi(2);
+                arm += (r - frames[&format!("ma_knee_{name}")][i]).powi(2);
+            }
+            let n = knee.len() as f64;
+            let (length_mm, arm_mm) = (1e3 * (length / n).sqrt(), 1e3 * (arm / n).sqrt());
+            println!("{walk} {name}: length {length_mm:.2} mm, moment arm {arm_mm:.2} mm RMS");
+            assert!(length_mm <= 2.5, "{walk} {name}: length {length_mm} mm RMS");
+            assert!(arm_mm <= 2.0, "{walk} {name}: moment arm {arm_mm} mm RMS");
+        }
+    }
+}
+
+/// The gait model (ten units, two-joint geometry, delay, the `gait` preset) on both splits:
+/// below the linear baseline and below 13.5 % NRMSE on the held-out walk (measured: 12.7 % on
+/// walk45, 10.5 % on walk36); on walk36 → walk45 at most 5 free parameters (solver columns)
+/// on a bound. The numbers are printed.
+#[test]
+fn gait_model_beats_the_linear_baseline_on_both_splits() {
+    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+        return;
+    };
+    for (manifest, calibrated, held_out) in [
+        ("datasets/ceinmsrt-lowerlimb.toml", "walk36", "walk45"),
+        (
+            "datasets/ceinmsrt-lowerlimb-reverse.toml",
+            "walk45",
+            "walk36",
+        ),
+    ] {
+        let out = tempfile::tempdir().unwrap();
+        let root = out.path();
+        let stdout = run_ok(&[
+            "run",
+            "--dataset",
+            manifest,
+            "--data-root",
+            data.to_str().unwrap(),
+            "--nominal",
+            "datasets/ceinmsrt-nominal.toml",
+            "--calibration-config",
+            "datasets/ceinmsrt-calibration.toml",
+            "--out",
+            root.to_str().unwrap(),
+        ]);
+        let metrics = read_one(&root.join("validate/validation_metrics.parquet"));
+        let nrmse = f64_column(&metrics, "nrmse")[0];
+        let baseline = f64_column(&metrics, "baseline_nrmse")[0];
+        let summary = read_one(&root.join("calibrate/calibration_summary.parquet"));
+        let delay = f64_column(&summary, "delay_s")[0];
+        // "of N free parameters K at a bound", as the solver counts them.
+        let at_bound: usize = stdout
+            .split(" free parameters ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|k| k.parse().ok())
+            .unwrap_or_else(|| panic!("no bound count in {stdout}"));
+        println!(
+            "{calibrated} → {held_out}: NRMSE {:.2} % (linear baseline {:.2} %), delay {:.0} ms, {at_bound} free parameters at a bound",
+            100.0 * nrmse,
+            100.0 * baseline,
+            1e3 * delay
+        );
+        assert!(stdout.contains("linear baseline"), "{stdout}");
+        assert!(
+            nrmse < baseline,
+            "{calibrated} → {held_out}: {nrmse} vs baseline {baseline}"
+        );
+        assert!(nrmse < 0.135, "{calibrated} → {held_out}: {nrmse}");
+        if calibrated == "walk36" {
+            assert!(at_bound <= 5, "{at_bound} free parameters at a bound");
+        }
+    }
+}

@@ -78,13 +78,17 @@ pub enum ActivationDynamics {
 /// an outer search around the least-squares fit: every delay of the grid `min_s..=max_s` in
 /// steps of `step_s` is calibrated (warm-started from its neighbour) and the one with the lowest
 /// mean squared residual wins; the envelope is linearly interpolated between its samples, so the
-/// grid need not fall on the clock. The default grid is the single delay 0 (paper 000).
+/// grid need not fall on the clock. A best delay on the grid's upper edge is not a minimum:
+/// the search then goes on in the same steps while the cost keeps falling, up to `limit_s`.
+/// The default grid is the single delay 0 (paper 000).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DelaySearch {
     pub min_s: f64,
     pub max_s: f64,
     pub step_s: f64,
+    /// How far past `max_s` the search may follow a falling cost (≥ max_s; = max_s: never).
+    pub limit_s: f64,
 }
 
 impl Default for DelaySearch {
@@ -93,6 +97,7 @@ impl Default for DelaySearch {
             min_s: 0.0,
             max_s: 0.0,
             step_s: 0.01,
+            limit_s: 0.0,
         }
     }
 }
@@ -255,7 +260,8 @@ impl CalibrateConfig {
     /// - A in (−3, 0), the whole range of paper 000 Eq. 1;
     /// - C0 ± 5 % of the tendon slack length (CEINMS's tendon slack length range);
     /// - ψo, C1, C2 ± 10 % (paper 000 §3.1); lo_m fixed (the scaling symmetry);
-    /// - electromechanical delay searched over 0–150 ms in 10 ms steps;
+    /// - electromechanical delay searched over 0–150 ms in 10 ms steps, and on up to 300 ms
+    ///   while the calibration cost still falls at the edge;
     /// - prior weight and activation dynamics chosen by 4-fold cross-validation inside the
     ///   calibration trials, among λ ∈ {0.1, 1, 10} (N·m)² and none / the Lloyd & Besier filter
     ///   with c1 = c2 = −0.5 at 100 Hz.
@@ -273,6 +279,7 @@ impl CalibrateConfig {
                     min_s: 0.0,
                     max_s: 0.15,
                     step_s: 0.01,
+                    limit_s: 0.3,
                 },
                 selection: SettingsSelection {
                     folds: 4,
@@ -391,10 +398,16 @@ impl CalibrateConfig {
             ));
         }
         let d = &self.delay;
-        if !(d.min_s >= 0.0 && d.max_s >= d.min_s && d.max_s <= 1.0 && d.step_s > 0.0) {
+        if !(d.min_s >= 0.0 && d.max_s >= d.min_s && d.limit_s <= 1.0 && d.step_s > 0.0) {
             return Err(format!(
-                "delay: need 0 ≤ min_s ≤ max_s ≤ 1 s and step_s > 0, got min_s {}, max_s {}, step_s {}",
-                d.min_s, d.max_s, d.step_s
+                "delay: need 0 ≤ min_s ≤ max_s ≤ limit_s ≤ 1 s and step_s > 0, got min_s {}, max_s {}, limit_s {}, step_s {}",
+                d.min_s, d.max_s, d.limit_s, d.step_s
+            ));
+        }
+        if d.limit_s < d.max_s {
+            return Err(format!(
+                "delay.limit_s ({}) must be at least delay.max_s ({})",
+                d.limit_s, d.max_s
             ));
         }
         if d.grid().len() > 201 {

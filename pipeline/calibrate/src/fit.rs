@@ -173,12 +173,22 @@ pub struct ParameterEstimate {
     pub upper: f64,
     pub fitted: f64,
     pub free: bool,
+    /// The solver column that moves it (shared by the units of a tied strength factor).
+    pub column: Option<usize>,
     pub at_bound: bool,
     /// Physical units; None for fixed parameters, infinite for unidentifiable ones.
     pub standard_error: Option<f64>,
     pub identifiable: bool,
     /// Why a parameter is fixed or poorly identified, in words.
     pub note: Option<String>,
+}
+
+/// Distinct solver columns among `rows` (a strength factor shared by a group counts once).
+pub fn distinct_columns<'a>(rows: impl IntoIterator<Item = &'a ParameterEstimate>) -> usize {
+    let mut columns: Vec<usize> = rows.into_iter().filter_map(|p| p.column).collect();
+    columns.sort_unstable();
+    columns.dedup();
+    columns.len()
 }
 
 /// Everything the calibration of one subject produced.
@@ -472,6 +482,7 @@ fn estimates(
                 upper: layout.upper[j],
                 fitted: physical[j],
                 free: column.is_some(),
+                column,
                 at_bound: false,
                 standard_error: None,
                 identifiable: false,

@@ -129,9 +129,7 @@ pub fn read_trial_inputs(
         emg.push(values);
     }
     let second_joint_rad = timing::second_joint_columns().map(|(_, column)| {
-        if batch.schema().column_with_name(&column).is_none() {
-            return None;
-        }
+        batch.schema().column_with_name(&column)?;
         f64_values(&batch, &column, &origin)
             .ok()
             .filter(|v| v.iter().any(|x| x.is_finite()))

@@ -396,14 +396,14 @@ impl<'a> KneeCalibrationProblem<'a> {
             if tied {
                 jacobian.fill(0.0);
             }
-            for m in 0..units {
+            for (m, gradient) in gradients.iter().enumerate() {
                 let sign = match self.groups[m] {
                     MuscleGroup::Flexor => flexor_sign,
                     MuscleGroup::Extensor => extensor_sign,
                 };
                 for &(k, column) in &self.columns[m] {
                     let j = 7 * m + k;
-                    let d = root_weight * sign * gradients[m][k] * self.layout.nominal[j];
+                    let d = root_weight * sign * gradient[k] * self.layout.nominal[j];
                     // A tied column sums its members' derivatives; an untied one is set, so
                     // the paper's layout computes exactly what it always did.
                     if tied {
@@ -611,20 +611,55 @@ mod tests {
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
         let n = layout.columns.len();
         let x = DVector::from_iterator(n, (0..n).map(|c| 1.0 + 0.03 * ((c as f64) * 1.3).cos()));
-        let equations = problem.normal_equations(&x).unwrap();
-        assert!((problem.cost(&x).unwrap() - equations.cost).abs() <= 1e-12 * equations.cost);
+        // Per residual, the Jacobian (offsets and the tied column included) equals central
+        // differences, with the tolerance of the paper-form test above.
+        let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
         let h = 1e-6;
         for c in 0..n {
             let mut plus = x.clone();
             plus[c] += h;
             let mut minus = x.clone();
             minus[c] -= h;
-            let fd = (problem.cost(&plus).unwrap() - problem.cost(&minus).unwrap()) / (2.0 * h);
-            let analytic = equations.gradient[c];
-            assert!(
-                (fd - analytic).abs() <= 1e-5 * fd.abs().max(analytic.abs()) + 1e-6,
-                "column {c}: {analytic} vs {fd}"
-            );
+            let (rp, rm) = (problem.residuals(&plus), problem.residuals(&minus));
+            for i in 0..samples.len() {
+                let fd = (rp[i] - rm[i]) / (2.0 * h);
+                let analytic = jacobian[(i, c)];
+                assert!(
+                    (fd - analytic).abs() <= 1e-6 * fd.abs().max(analytic.abs()) + 1e-7,
+                    "column {c}, sample {i}: {analytic} vs {fd}"
+                );
+            }
+        }
+        // The normal equations are the data's JᵀJ, Jᵀr, ½‖r‖² plus the prior's diagonal terms.
+        let equations = problem.normal_equations(&x).unwrap();
+        let mut gram = jacobian.tr_mul(&jacobian);
+        let mut gradient = jacobian.tr_mul(&residual);
+        for c in 0..n {
+            gram[(c, c)] += layout.prior_precision[c];
+            gradient[c] += layout.prior_precision[c] * (x[c] - 1.0);
+        }
+        let cost = 0.5 * residual.norm_squared() + layout.prior_cost(&x);
+        assert!((&equations.gram - &gram).amax() <= 1e-9 * gram.amax());
+        assert!((&equations.gradient - &gradient).amax() <= 1e-9 * gradient.amax());
+        assert!((equations.cost - cost).abs() <= 1e-12 * cost);
+        assert!((problem.cost(&x).unwrap() - cost).abs() <= 1e-12 * cost);
+        // The tie moves all three extensors' Fmax: its column is the sum of theirs.
+        let mut untied = layout.clone();
+        untied.columns.remove(0);
+        for j in [0, 7, 14] {
+            untied.columns.insert(0, vec![j]);
+        }
+        untied.prior_precision = vec![0.0; untied.columns.len()];
+        let separate = KneeCalibrationProblem::new(&samples, &untied, ModelOptions::default());
+        let mut y = DVector::from_element(untied.columns.len(), 0.0);
+        for (c, members) in untied.columns.iter().enumerate() {
+            let source = layout.column_of(members[0]).unwrap();
+            y[c] = x[source];
+        }
+        let (split, _) = separate.jacobian_rows(&y, 0, samples.len());
+        for i in 0..samples.len() {
+            let sum = split[(i, 0)] + split[(i, 1)] + split[(i, 2)];
+            assert!((jacobian[(i, 0)] - sum).abs() <= 1e-12 * sum.abs().max(1.0));
         }
         // The offsets matter: without them the same parameters give other torques.
         let (plain, _) = fixture_with(false);

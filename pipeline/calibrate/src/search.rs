@@ -94,9 +94,9 @@ impl SubjectInputs<'_> {
                 let (a, b) = (f * total / k, (f + 1) * total / k);
                 a.saturating_sub(start).min(trial.len())..b.saturating_sub(start).min(trial.len())
             };
-            let ranges = match rows {
-                Rows::All => vec![0..trial.len()],
-                Rows::Fold(f, k) => vec![fold_range(f, k)],
+            let ranges: Vec<std::ops::Range<usize>> = match rows {
+                Rows::All => std::iter::once(0..trial.len()).collect(),
+                Rows::Fold(f, k) => std::iter::once(fold_range(f, k)).collect(),
                 Rows::AllBut(f, k) => {
                     let r = fold_range(f, k);
                     vec![0..r.start, r.end..trial.len()]
@@ -140,7 +140,25 @@ impl SubjectInputs<'_> {
         let mut best: Option<(f64, StartResult, f64)> = None;
         let mut profile = Vec::new();
         let mut warm: Option<DVector<f64>> = None;
-        for delay_s in self.config.delay.grid() {
+        let search = self.config.delay;
+        let grid = search.grid();
+        let mut k = 0;
+        loop {
+            // The grid, then on past its edge while the best delay is the last one tried.
+            let delay_s = match grid.get(k) {
+                Some(&d) => d,
+                None => {
+                    let last = search.min_s + k as f64 * search.step_s;
+                    let at_edge = best.as_ref().is_some_and(|b| {
+                        b.0 == profile.last().map_or(f64::NAN, |p: &DelayPoint| p.delay_s)
+                    });
+                    if !(at_edge && last <= search.limit_s + 1e-9) {
+                        break;
+                    }
+                    last
+                }
+            };
+            k += 1;
             let samples = self.samples(delay_s, dynamics, rows);
             let layout = self.layout(&samples, prior_weight)?;
             if samples.len() <= layout.columns.len() {

@@ -143,6 +143,8 @@ mod tests {
         let batch = encoder("time_s")
             .opt_f64("spring_deflection_rad", vec![None])
             .opt_f64("knee_moment_nm", vec![None])
+            .opt_f64("hip_flexion_rad", vec![None])
+            .opt_f64("ankle_angle_rad", vec![None])
             .finish()
             .unwrap();
         assert_eq!(batch.schema(), arrow_schema("raw_encoder"));
@@ -158,6 +160,8 @@ mod tests {
         let renamed = encoder("t")
             .opt_f64("spring_deflection_rad", vec![None])
             .opt_f64("knee_moment_nm", vec![None])
+            .opt_f64("hip_flexion_rad", vec![None])
+            .opt_f64("ankle_angle_rad", vec![None])
             .finish()
             .unwrap_err()
             .to_string();
@@ -168,6 +172,8 @@ mod tests {
         let retyped = encoder("time_s")
             .i64("spring_deflection_rad", vec![1])
             .opt_f64("knee_moment_nm", vec![None])
+            .opt_f64("hip_flexion_rad", vec![None])
+            .opt_f64("ankle_angle_rad", vec![None])
             .finish()
             .unwrap_err()
             .to_string();

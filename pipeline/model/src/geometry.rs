@@ -178,7 +178,7 @@ pub fn fit_geometry(
     degree: u8,
 ) -> Result<GeometryFit, String> {
     let n = knee_angle_rad.len();
-    if degree < 2 || degree > 6 {
+    if !(2..=6).contains(&degree) {
         return Err(format!("degree must be in 2..=6, got {degree}"));
     }
     if length_m.len() != n || moment_arm_m.len() != n || second.is_some_and(|(_, s)| s.len() != n) {

@@ -588,6 +588,7 @@ impl GradientConstants {
 /// Always inlined, so a caller compiled for wider vectors (the calibration's Jacobian loop)
 /// gets this body compiled for them too.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)] // the model's inputs at one instant, kept as scalars for the hot loop
 pub fn rigid_tendon_flexion_torque_gradient_with(
     parameters: &[f64; 7],
     constants: &GradientConstants,

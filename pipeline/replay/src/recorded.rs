@@ -41,7 +41,10 @@ pub struct RecordedTrial {
 impl RecordedTrial {
     /// Checks the series are usable: same lengths, at least three samples, increasing time,
     /// finite values (the validate stage writes null where the model had no input; those
-    /// samples arrive here as NaN and are named).
+    /// samples arrive here as NaN and are named). Leading samples without a model torque are
+    /// dropped first: a subject calibrated with an electromechanical delay d has no model input
+    /// for the trial's first d seconds, and the replay starts where the estimate does. A gap
+    /// anywhere after that still rejects the trial.
     pub fn new(
         subject_id: String,
         trial_id: String,
@@ -50,6 +53,25 @@ impl RecordedTrial {
         torque_estimate_nm: Vec<f64>,
         stiffness_trend_index: Vec<f64>,
     ) -> Result<Self, String> {
+        let start = (0..time_s.len())
+            .find(|&i| {
+                torque_estimate_nm.get(i).is_some_and(|v| v.is_finite())
+                    && stiffness_trend_index.get(i).is_some_and(|v| v.is_finite())
+            })
+            .unwrap_or(0);
+        let tail = |v: Vec<f64>| {
+            if start == 0 {
+                v
+            } else {
+                v.get(start..).unwrap_or(&[]).to_vec()
+            }
+        };
+        let (time_s, knee_angle_rad, torque_estimate_nm, stiffness_trend_index) = (
+            tail(time_s),
+            tail(knee_angle_rad),
+            tail(torque_estimate_nm),
+            tail(stiffness_trend_index),
+        );
         let n = time_s.len();
         if n < 3
             || knee_angle_rad.len() != n
@@ -72,7 +94,8 @@ impl RecordedTrial {
         ] {
             if let Some(k) = column.iter().position(|v| !v.is_finite()) {
                 return Err(format!(
-                    "{name} is missing or not finite at sample {k} (t = {:.4} s)",
+                    "{name} is missing or not finite at sample {} (t = {:.4} s)",
+                    k + start,
                     time_s[k]
                 ));
             }
@@ -181,5 +204,39 @@ impl Human for RecordedTrialHuman {
             stiffness_trend_index: self.trial.stiffness_trend_index[k],
             environment_torque_nm: 0.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_leading_stretch_without_model_torque_is_dropped_and_a_later_gap_rejects() {
+        let n = 50;
+        let time: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+        let mut torque: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        torque[..16].fill(f64::NAN); // a 160 ms delay: no model input yet
+        let sti = torque.clone();
+        let t = RecordedTrial::new(
+            "S".into(),
+            "T".into(),
+            time.clone(),
+            vec![0.1; n],
+            torque.clone(),
+            sti.clone(),
+        )
+        .unwrap();
+        assert_eq!(t.time_s.len(), n - 16);
+        assert_eq!(t.time_s[0], time[16]);
+        assert_eq!(t.torque_estimate_nm[0], 16.0);
+        let mut gap = torque;
+        gap[30] = f64::NAN;
+        let err =
+            RecordedTrial::new("S".into(), "T".into(), time, vec![0.1; n], gap, sti).unwrap_err();
+        assert!(
+            err.contains("model_torque_nm") && err.contains("sample 30"),
+            "{err}"
+        );
     }
 }

@@ -20,8 +20,9 @@ fn write_series(root: &Path, subject: &str, trial: &str, torque: Vec<Option<f64>
         .opt_f64("measured_torque_nm", vec![None; n])
         .opt_f64("model_torque_nm", torque)
         .opt_f64("nominal_model_torque_nm", vec![None; n])
-        .opt_f64("stiffness_trend_index_nm", sti);
-    for m in emgpipe_model::Muscle::PAPER {
+        .opt_f64("stiffness_trend_index_nm", sti)
+        .opt_f64("baseline_torque_nm", vec![None; n]);
+    for m in emgpipe_model::Muscle::KNOWN {
         b = b.opt_f64(&format!("emg_{}", m.name()), vec![Some(0.1); n]);
     }
     let path = root

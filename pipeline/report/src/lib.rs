@@ -75,28 +75,35 @@ impl Table {
 }
 
 /// The torque series of a validation figure: legend label and `validation_series` column.
-const TORQUE_SERIES: [(&str, &str); 3] = [
+const TORQUE_SERIES: [(&str, &str); 4] = [
     ("measured τ", "measured_torque_nm"),
     ("calibrated model τ (Eq. 9)", "model_torque_nm"),
     ("nominal model τ", "nominal_model_torque_nm"),
+    ("linear baseline τ", "baseline_torque_nm"),
 ];
 /// Trials longer than this also get a zoomed figure of `ZOOM_S` from their middle.
 const LONG_TRIAL_S: f64 = 15.0;
 const ZOOM_S: f64 = 10.0;
 
-const TORQUE_COLORS: [RGBColor; 3] = [
+const TORQUE_COLORS: [RGBColor; 4] = [
     RGBColor(0, 0, 0),
     RGBColor(214, 39, 40),
     RGBColor(150, 150, 150),
+    RGBColor(44, 160, 44),
 ];
 const ANGLE_COLOR: RGBColor = RGBColor(31, 119, 180);
-const MUSCLE_COLORS: [RGBColor; 6] = [
+/// One per known muscle, by `Muscle::index` (the paper's six keep their colors).
+const MUSCLE_COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(127, 127, 127),
+    RGBColor(214, 39, 40),
 ];
 
 fn write_page(path: &Path, title: &str, body: &str) -> Result<(), String> {
@@ -131,14 +138,14 @@ fn number(v: f64) -> String {
 }
 
 /// The muscles whose envelopes the figure shows: the agonists of the task (flexors in flexion,
-/// extensors in extension), all six otherwise.
+/// extensors in extension), every known muscle otherwise.
 fn contributing(task: &str) -> Vec<Muscle> {
     let group = match task {
         "flexion" => Some(MuscleGroup::Flexor),
         "extension" => Some(MuscleGroup::Extensor),
         _ => None,
     };
-    Muscle::PAPER
+    Muscle::KNOWN
         .into_iter()
         .filter(|m| group.is_none_or(|g| m.group() == g))
         .collect()
@@ -159,6 +166,7 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
     let metric_tasks = metrics.text("task")?;
     let nrmse = metrics.float("nrmse")?;
     let nominal_nrmse = metrics.float("nominal_nrmse")?;
+    let baseline_nrmse = metrics.float("baseline_nrmse")?;
     let rmse = metrics.float("rmse_nm")?;
     let r2 = metrics.float("r_squared")?;
     let lag = metrics.float("best_lag_s")?;
@@ -177,17 +185,18 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
         );
         body += &calibration_section(subject, &parameters, &summary, &trace)?;
         body += "<h2>Validation on held-out trials (paper 000 Fig. 4)</h2>";
-        body += "<p>Upper panel: measured torque τ<sub>measured</sub> = τ<sub>g</sub> + τ<sub>e</sub> (Eq. 13), the calibrated model torque (Eq. 9) and the nominal model, with the knee angle on the right axis. Lower panel: the normalized EMG envelopes u<sub>i</sub> of the task's agonists (the model inputs).</p>";
-        body += "<table><tr><th>trial</th><th>task</th><th>NRMSE</th><th>nominal NRMSE</th><th>RMSE [N·m]</th><th>R²</th><th>best lag [ms]</th><th>r at lag</th></tr>";
+        body += "<p>Upper panel: measured torque τ<sub>measured</sub> = τ<sub>g</sub> + τ<sub>e</sub> (Eq. 13), the calibrated model torque (Eq. 9), the nominal model and the linear baseline (a sign-constrained regression of torque on delayed envelopes, fitted on the same calibration trials: the model adds something only where it beats it), with the knee angle on the right axis. Lower panel: the normalized EMG envelopes u<sub>i</sub> of the task's agonists (the model inputs).</p>";
+        body += "<table><tr><th>trial</th><th>task</th><th>NRMSE</th><th>nominal NRMSE</th><th>baseline NRMSE</th><th>RMSE [N·m]</th><th>R²</th><th>best lag [ms]</th><th>r at lag</th></tr>";
         let rows: Vec<usize> = (0..metric_subjects.len())
             .filter(|&i| &metric_subjects[i] == subject)
             .collect();
         for &i in &rows {
             body += &format!(
-                "<tr><td><a href=\"#trial-{t}\">{t}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.0}</td><td>{}</td></tr>",
+                "<tr><td><a href=\"#trial-{t}\">{t}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.0}</td><td>{}</td></tr>",
                 escape(&metric_tasks[i]),
                 percent(nrmse[i]),
                 percent(nominal_nrmse[i]),
+                percent(baseline_nrmse[i]),
                 number(rmse[i]),
                 number(r2[i]),
                 1000.0 * lag[i],
@@ -213,11 +222,16 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
                 .iter()
                 .map(|a| a.to_degrees())
                 .collect();
-            let muscles = contributing(&metric_tasks[i]);
-            let emg_columns: Vec<Vec<f64>> = muscles
-                .iter()
-                .map(|m| series.float(&format!("emg_{}", m.name())))
-                .collect::<Result<_, String>>()?;
+            // The model's units among the task's agonists: a unit the model lacks is all null.
+            let mut muscles = Vec::new();
+            let mut emg_columns: Vec<Vec<f64>> = Vec::new();
+            for m in contributing(&metric_tasks[i]) {
+                let values = series.float(&format!("emg_{}", m.name()))?;
+                if values.iter().any(|v| v.is_finite()) {
+                    muscles.push(m);
+                    emg_columns.push(values);
+                }
+            }
             let title = format!(
                 "{subject} {} ({}): NRMSE {}",
                 metric_trials[i],
@@ -306,26 +320,28 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
     let c_mean = cohort.float("nrmse_mean")?;
     let c_sd = cohort.float("nrmse_sd")?;
     let c_nominal = cohort.float("nominal_nrmse_mean")?;
+    let c_baseline = cohort.float("baseline_nrmse_mean")?;
     let c_r2 = cohort.float("r_squared_mean")?;
     let mut body = format!(
         "<h1>emgpipe report — {}</h1><p>Calibrated EMG-driven knee models (paper 000 §3.1) validated on held-out trials (§3.2). The paper reports a mean NRMSE of 12.4 % over its test trials.</p>",
         escape(dataset_name)
     );
     body += &format!("<figure id=\"nrmse-distribution\">{distribution}<figcaption>NRMSE of every held-out trial by task; bars: task means; grey line: the published mean.</figcaption></figure>");
-    body += "<table><tr><th>level</th><th>subject</th><th>task</th><th>trials</th><th>NRMSE mean</th><th>NRMSE sd</th><th>nominal model NRMSE</th><th>R² mean</th></tr>";
+    body += "<table><tr><th>level</th><th>subject</th><th>task</th><th>trials</th><th>NRMSE mean</th><th>NRMSE sd</th><th>nominal model NRMSE</th><th>linear baseline NRMSE</th><th>R² mean</th></tr>";
     for i in 0..level.len() {
         let subject_cell = match &c_subject[i] {
             Some(s) => format!("<a href=\"{0}.html\">{0}</a>", escape(s)),
             None => "all".into(),
         };
         body += &format!(
-            "<tr><td>{}</td><td>{subject_cell}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{subject_cell}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             escape(&level[i]),
             escape(c_task[i].as_deref().unwrap_or("all")),
             c_trials[i],
             percent(c_mean[i]),
             percent(c_sd[i]),
             percent(c_nominal[i]),
+            percent(c_baseline[i]),
             number(c_r2[i])
         );
     }
@@ -347,17 +363,18 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
     .map_err(|e| e.to_string())?;
 
     // Markdown summary.
-    let mut md = format!("# emgpipe: {dataset_name}\n\n| level | subject | task | trials | NRMSE mean | sd | nominal NRMSE |\n|---|---|---|---|---|---|---|\n");
+    let mut md = format!("# emgpipe: {dataset_name}\n\n| level | subject | task | trials | NRMSE mean | sd | nominal NRMSE | linear baseline NRMSE |\n|---|---|---|---|---|---|---|---|\n");
     for i in 0..level.len() {
         md += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
             level[i],
             c_subject[i].as_deref().unwrap_or("all"),
             c_task[i].as_deref().unwrap_or("all"),
             c_trials[i],
             percent(c_mean[i]),
             percent(c_sd[i]),
-            percent(c_nominal[i])
+            percent(c_nominal[i]),
+            percent(c_baseline[i])
         );
     }
     md += &format!(
@@ -394,6 +411,11 @@ fn calibration_section(
     let inflation = summary.float("standard_error_inflation")?;
     let rank = summary.int("jtj_rank")?;
     let free = summary.int("free_parameters")?;
+    let preset = summary.text("preset")?;
+    let units = summary.text("muscles")?;
+    let delay = summary.float("delay_s")?;
+    let dynamics = summary.text("activation_dynamics")?;
+    let prior = summary.float("prior_weight")?;
     s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>time [s]</th></tr>";
     let mut info = String::new();
     for i in (0..subjects.len()).filter(|&i| subjects[i] == subject) {
@@ -416,6 +438,13 @@ fn calibration_section(
                 free[i],
                 rank[i],
                 inflation[i]
+            ) + &format!(
+                "<p>Preset <code>{}</code>; units {}; electromechanical delay {:.0} ms; activation dynamics {}; prior weight λ = {} (N·m)² (settings chosen inside the calibration trials: <code>calibration_selection.parquet</code>).</p>",
+                escape(&preset[i]),
+                escape(&units[i].replace(',', ", ")),
+                1000.0 * delay[i],
+                escape(&dynamics[i]),
+                number(prior[i])
             );
         }
     }
