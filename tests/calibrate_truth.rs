@@ -354,3 +354,79 @@ fn consistency(
         dof * (1.0 - h + 3.090 * h.sqrt()).powi(3),
     )
 }
+
+/// Recovery with the gait model: ten units with two-joint geometry (the committed
+/// `datasets/ceinmsrt-nominal.toml`), true group strengths off nominal, envelopes driving the
+/// model 80 ms late through the Lloyd & Besier filter, noise-free torque. The delay search finds
+/// the delay exactly and the fit the strength factors.
+#[test]
+fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
+    use emgpipe_calibrate::timing::{model_excitations, TrialInputs};
+    use emgpipe_calibrate::{calibrate_from_inputs, config::SettingsSelection};
+    let nominal = ParameterSet::from_path(&repo_root().join("datasets/ceinmsrt-nominal.toml")).unwrap();
+    let strength = |m: Muscle| match m.strength_group() {
+        "quadriceps" => 1.3,
+        "hamstrings" => 0.8,
+        _ => 1.15,
+    };
+    let mut truth = nominal.clone();
+    for r in &mut truth.muscle {
+        r.max_isometric_force_n *= strength(r.muscle);
+    }
+    let dynamics = ActivationDynamics::SecondOrder { c1: -0.5, c2: -0.5, rate_hz: 100.0 };
+    let (delay_s, rate, n) = (0.08, 100.0, 4000);
+    let time: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
+    let w = 2.0 * std::f64::consts::PI * 0.9;
+    let knee: Vec<f64> = time.iter().map(|t| 0.6 + 0.5 * (w * t).sin()).collect();
+    let knee_velocity: Vec<f64> = time.iter().map(|t| 0.5 * w * (w * t).cos()).collect();
+    let hip: Vec<f64> = time.iter().map(|t| 0.2 + 0.35 * (w * t + 1.0).sin()).collect();
+    let ankle: Vec<f64> = time.iter().map(|t| 0.15 * (w * t - 0.7).sin()).collect();
+    let envelopes: Vec<Vec<f64>> = (0..10)
+        .map(|u| {
+            let (a, b) = (0.37 + 0.11 * u as f64, 1.3 + 0.07 * u as f64);
+            time.iter()
+                .map(|t| 0.2 + 0.12 * (a * w * t + u as f64).sin().abs() + 0.08 * (b * t).sin())
+                .collect()
+        })
+        .collect();
+    let mut trial = TrialInputs {
+        trial_id: "synthetic".into(),
+        time_s: time.clone(),
+        knee_angle_rad: knee.clone(),
+        knee_velocity_rad_per_s: knee_velocity.clone(),
+        human_torque_nm: vec![0.0; n],
+        interpolated: vec![false; n],
+        second_joint_rad: [Some(hip.clone()), Some(ankle.clone())],
+        emg: envelopes,
+        weight: 1.0,
+    };
+    let driven = model_excitations(&trial, delay_s, &dynamics);
+    let model = truth.model(Default::default());
+    trial.human_torque_nm = (0..n)
+        .map(|i| {
+            let u: Vec<f64> = driven.iter().map(|e| e[i]).collect();
+            if u.iter().any(|v| !v.is_finite()) {
+                return f64::NAN; // before the delay: no input yet
+            }
+            model.evaluate_with(&u, knee[i], knee_velocity[i], [hip[i], ankle[i]]).torque_nm
+        })
+        .collect();
+    let mut config = CalibrateConfig::preset("gait").unwrap();
+    config.prior.weight = 0.0; // noise-free data: plain least squares
+    config.activation_dynamics = dynamics;
+    config.selection = SettingsSelection { folds: 4, prior_weights: vec![], activation_dynamics: vec![] };
+    config.starts = 1;
+    let fit = calibrate_from_inputs("S", &[trial], &nominal, &config).unwrap();
+    println!(
+        "delay {} ms, RMSE {:.2e} N·m, profile {:?}",
+        1e3 * fit.timing.delay_s,
+        fit.rmse_nm,
+        fit.delay_profile.iter().map(|p| (p.delay_s, p.mean_squared_residual)).collect::<Vec<_>>()
+    );
+    assert!((fit.timing.delay_s - delay_s).abs() < 1e-9, "delay {}", fit.timing.delay_s);
+    assert!(fit.rmse_nm < 0.05, "RMSE {}", fit.rmse_nm);
+    for (m, p) in fit.muscles.iter().zip(&fit.fitted) {
+        let factor = p.max_isometric_force_n / nominal.record(*m).unwrap().max_isometric_force_n;
+        assert!((factor / strength(*m) - 1.0).abs() < 0.01, "{}: strength {factor}", m.name());
+    }
+}

@@ -543,6 +543,34 @@ mod tests {
         fixture_with(false)
     }
 
+    /// Every Jacobian entry against central differences of its residual (h = 1e-6 in
+    /// normalized units; the tolerance covers O(h²) and rounding, kinks are rare at h).
+    fn assert_jacobian_is_central_differences(
+        problem: &KneeCalibrationProblem,
+        layout: &ParameterLayout,
+        x: &DVector<f64>,
+        jacobian: &DMatrix<f64>,
+    ) {
+        let h = 1e-6;
+        for c in 0..x.len() {
+            let mut plus = x.clone();
+            plus[c] += h;
+            let mut minus = x.clone();
+            minus[c] -= h;
+            let (rp, rm) = (problem.residuals(&plus), problem.residuals(&minus));
+            for i in 0..rp.len() {
+                let fd = (rp[i] - rm[i]) / (2.0 * h);
+                let analytic = jacobian[(i, c)];
+                let tolerance = 1e-6 * fd.abs().max(analytic.abs()) + 1e-7;
+                assert!(
+                    (fd - analytic).abs() <= tolerance,
+                    "column {c} (parameters {:?}), sample {i}: {analytic} vs {fd}",
+                    layout.columns[c]
+                );
+            }
+        }
+    }
+
     /// With `geometry`, every sample carries a multi-joint offset for each unit.
     fn fixture_with(geometry: bool) -> (CalibrationSamples, ParameterLayout) {
         let set = ParameterSet::gait2392();
@@ -614,22 +642,7 @@ mod tests {
         // Per residual, the Jacobian (offsets and the tied column included) equals central
         // differences, with the tolerance of the paper-form test above.
         let (jacobian, residual) = problem.jacobian_rows(&x, 0, samples.len());
-        let h = 1e-6;
-        for c in 0..n {
-            let mut plus = x.clone();
-            plus[c] += h;
-            let mut minus = x.clone();
-            minus[c] -= h;
-            let (rp, rm) = (problem.residuals(&plus), problem.residuals(&minus));
-            for i in 0..samples.len() {
-                let fd = (rp[i] - rm[i]) / (2.0 * h);
-                let analytic = jacobian[(i, c)];
-                assert!(
-                    (fd - analytic).abs() <= 1e-6 * fd.abs().max(analytic.abs()) + 1e-7,
-                    "column {c}, sample {i}: {analytic} vs {fd}"
-                );
-            }
-        }
+        assert_jacobian_is_central_differences(&problem, &layout, &x, &jacobian);
         // The normal equations are the data's JᵀJ, Jᵀr, ½‖r‖² plus the prior's diagonal terms.
         let equations = problem.normal_equations(&x).unwrap();
         let mut gram = jacobian.tr_mul(&jacobian);
@@ -680,24 +693,7 @@ mod tests {
         for i in 0..samples.len() {
             assert!((residual[i] - direct[i]).abs() <= 1e-12 * direct[i].abs().max(1.0));
         }
-        let h = 1e-6;
-        for c in 0..n {
-            let mut plus = x.clone();
-            plus[c] += h;
-            let mut minus = x.clone();
-            minus[c] -= h;
-            let (rp, rm) = (problem.residuals(&plus), problem.residuals(&minus));
-            for i in 0..samples.len() {
-                let fd = (rp[i] - rm[i]) / (2.0 * h);
-                let analytic = jacobian[(i, c)];
-                let tolerance = 1e-6 * fd.abs().max(analytic.abs()) + 1e-7;
-                assert!(
-                    (fd - analytic).abs() <= tolerance,
-                    "column {c} (parameter {:?}), sample {i}: {analytic} vs {fd}",
-                    layout.columns[c]
-                );
-            }
-        }
+        assert_jacobian_is_central_differences(&problem, &layout, &x, &jacobian);
     }
 
     #[test]
