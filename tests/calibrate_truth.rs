@@ -363,7 +363,8 @@ fn consistency(
 fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
     use emgpipe_calibrate::timing::{model_excitations, TrialInputs};
     use emgpipe_calibrate::{calibrate_from_inputs, config::SettingsSelection};
-    let nominal = ParameterSet::from_path(&repo_root().join("datasets/ceinmsrt-nominal.toml")).unwrap();
+    let nominal =
+        ParameterSet::from_path(&repo_root().join("datasets/ceinmsrt-nominal.toml")).unwrap();
     let strength = |m: Muscle| match m.strength_group() {
         "quadriceps" => 1.3,
         "hamstrings" => 0.8,
@@ -373,13 +374,20 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
     for r in &mut truth.muscle {
         r.max_isometric_force_n *= strength(r.muscle);
     }
-    let dynamics = ActivationDynamics::SecondOrder { c1: -0.5, c2: -0.5, rate_hz: 100.0 };
+    let dynamics = ActivationDynamics::SecondOrder {
+        c1: -0.5,
+        c2: -0.5,
+        rate_hz: 100.0,
+    };
     let (delay_s, rate, n) = (0.08, 100.0, 4000);
     let time: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
     let w = 2.0 * std::f64::consts::PI * 0.9;
     let knee: Vec<f64> = time.iter().map(|t| 0.6 + 0.5 * (w * t).sin()).collect();
     let knee_velocity: Vec<f64> = time.iter().map(|t| 0.5 * w * (w * t).cos()).collect();
-    let hip: Vec<f64> = time.iter().map(|t| 0.2 + 0.35 * (w * t + 1.0).sin()).collect();
+    let hip: Vec<f64> = time
+        .iter()
+        .map(|t| 0.2 + 0.35 * (w * t + 1.0).sin())
+        .collect();
     let ankle: Vec<f64> = time.iter().map(|t| 0.15 * (w * t - 0.7).sin()).collect();
     let envelopes: Vec<Vec<f64>> = (0..10)
         .map(|u| {
@@ -408,25 +416,42 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
             if u.iter().any(|v| !v.is_finite()) {
                 return f64::NAN; // before the delay: no input yet
             }
-            model.evaluate_with(&u, knee[i], knee_velocity[i], [hip[i], ankle[i]]).torque_nm
+            model
+                .evaluate_with(&u, knee[i], knee_velocity[i], [hip[i], ankle[i]])
+                .torque_nm
         })
         .collect();
     let mut config = CalibrateConfig::preset("gait").unwrap();
     config.prior.weight = 0.0; // noise-free data: plain least squares
     config.activation_dynamics = dynamics;
-    config.selection = SettingsSelection { folds: 4, prior_weights: vec![], activation_dynamics: vec![] };
+    config.selection = SettingsSelection {
+        folds: 4,
+        prior_weights: vec![],
+        activation_dynamics: vec![],
+    };
     config.starts = 1;
     let fit = calibrate_from_inputs("S", &[trial], &nominal, &config).unwrap();
     println!(
         "delay {} ms, RMSE {:.2e} N·m, profile {:?}",
         1e3 * fit.timing.delay_s,
         fit.rmse_nm,
-        fit.delay_profile.iter().map(|p| (p.delay_s, p.mean_squared_residual)).collect::<Vec<_>>()
+        fit.delay_profile
+            .iter()
+            .map(|p| (p.delay_s, p.mean_squared_residual))
+            .collect::<Vec<_>>()
     );
-    assert!((fit.timing.delay_s - delay_s).abs() < 1e-9, "delay {}", fit.timing.delay_s);
+    assert!(
+        (fit.timing.delay_s - delay_s).abs() < 1e-9,
+        "delay {}",
+        fit.timing.delay_s
+    );
     assert!(fit.rmse_nm < 0.05, "RMSE {}", fit.rmse_nm);
     for (m, p) in fit.muscles.iter().zip(&fit.fitted) {
         let factor = p.max_isometric_force_n / nominal.record(*m).unwrap().max_isometric_force_n;
-        assert!((factor / strength(*m) - 1.0).abs() < 0.01, "{}: strength {factor}", m.name());
+        assert!(
+            (factor / strength(*m) - 1.0).abs() < 0.01,
+            "{}: strength {factor}",
+            m.name()
+        );
     }
 }

@@ -285,7 +285,14 @@ pub fn calibrate_subject(
             .map_err(|e| e.to_string())?;
     let residuals = problem.residuals(&best.normalized);
     let rho = lag1_autocorrelation(&residuals, &samples.trial);
-    let uncertainty = gauss_newton_uncertainty(&equations.gram, equations.cost, samples.len(), rho);
+    // Identifiability is the data's: the prior's diagonal would make every parameter look
+    // determined. So JᵀJ and the residual cost without it (a MAP fit's posterior would add it).
+    let mut data_gram = equations.gram.clone();
+    for (c, precision) in layout.prior_precision.iter().enumerate() {
+        data_gram[(c, c)] -= precision;
+    }
+    let data_cost = equations.cost - layout.prior_cost(&best.normalized);
+    let uncertainty = gauss_newton_uncertainty(&data_gram, data_cost, samples.len(), rho);
     let rmse_nm = best.rmse_nm;
     let physical = layout.physical(&best.normalized);
     let symmetric = scaling_symmetry(layout, &physical, &equations.gram);

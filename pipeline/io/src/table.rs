@@ -190,6 +190,8 @@ mod tests {
             .opt_f64("motor_position_rad", vec![None])
             .opt_f64("spring_deflection_rad", vec![None])
             .opt_f64("knee_moment_nm", vec![None])
+            .opt_f64("hip_flexion_rad", vec![None])
+            .opt_f64("ankle_angle_rad", vec![None])
             .finish()
             .unwrap_err()
             .to_string();

@@ -497,7 +497,7 @@ fn calibration_section(
         .filter(|&i| is_free[i] && !identifiable[i])
         .collect();
     s += &format!(
-        "<h3>Identifiability</h3><p>{} of {} free parameters are not pinned down by the calibration data (standard error above half the box, correlation above 0.95, or a direction the torque does not see). Their fitted values are one of many that fit equally well; do not interpret them individually.</p><ul>",
+        "<h3>Identifiability</h3><p>{} of {} free parameter rows (a muscle group's shared strength factor appears once per unit) are not pinned down by the calibration data (standard error above half the box, correlation above 0.95, or a direction the torque does not see; judged without the prior). Their fitted values are one of many that fit equally well; do not interpret them individually.</p><ul>",
         poorly.len(),
         rows.iter().filter(|&&i| is_free[i]).count()
     );
