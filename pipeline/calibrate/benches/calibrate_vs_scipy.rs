@@ -75,6 +75,7 @@ fn write_f64(path: &Path, values: impl IntoIterator<Item = f64>) {
 }
 
 fn main() {
+    println!("{}", emgpipe_io::machine::describe());
     let m: usize = std::env::var("EMGPIPE_BENCH_SAMPLES")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -326,15 +326,12 @@ impl<'a> KneeCalibrationProblem<'a> {
         let mut squares = 0.0;
         let mut block = vec![0.0; 4 * stride];
         let mut held = 0;
-        #[cfg(target_arch = "x86_64")]
-        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-        #[cfg(not(target_arch = "x86_64"))]
-        let avx512 = false;
+        let width = TriangleWidth::detect();
         self.for_each_row(normalized_free, start, end, |_, jacobian, r| {
             block[held * stride..held * stride + n].copy_from_slice(jacobian);
             held += 1;
             if held == 4 {
-                add_rows(&mut upper, &block, (n, stride), 4, avx512);
+                add_rows(&mut upper, &block, (n, stride), 4, width);
                 held = 0;
             }
             for (g, &j) in gradient.iter_mut().zip(jacobian) {
@@ -342,7 +339,7 @@ impl<'a> KneeCalibrationProblem<'a> {
             }
             squares += r * r;
         });
-        add_rows(&mut upper, &block, (n, stride), held, avx512);
+        add_rows(&mut upper, &block, (n, stride), held, width);
         let gram = DMatrix::from_fn(n, n, |i, j| upper[i.min(j) * stride + i.max(j)]);
         (gram, DVector::from_vec(gradient), squares)
     }
@@ -457,28 +454,66 @@ fn add_rows_portable(upper: &mut [f64], block: &[f64], n: usize, stride: usize, 
     }
 }
 
-/// [`add_rows_portable`] in 512-bit registers where the CPU has them: eight elements of the
-/// triangle per instruction, with the same separate multiplies and adds per element (no FMA),
-/// so the values do not depend on which version ran.
+/// Which vector width [`add_rows`] compiles the triangle update for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+enum TriangleWidth {
+    Avx512,
+    Avx2,
+    Baseline,
+}
+
+impl TriangleWidth {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Self::Avx2;
+            }
+        }
+        Self::Baseline
+    }
+}
+
+/// [`add_rows_portable`] in 512-bit registers where the CPU has them, else 256-bit ones: eight
+/// or four elements of the triangle per instruction, with the same separate multiplies and
+/// adds per element (no FMA), so the values do not depend on which version ran. The row
+/// callback of [`KneeCalibrationProblem::for_each_row`] that calls this is a closure, compiled
+/// as a function of its own without the AVX2 of the loop around it, so the width has to be
+/// chosen here: without the AVX2 arm an AVX2-only CPU (AMD EPYC) ran this update, a third of
+/// the calibration's time, two elements at a time.
 #[inline(always)]
 fn add_rows(
     upper: &mut [f64],
     block: &[f64],
     (n, stride): (usize, usize),
     rows: usize,
-    avx512: bool,
+    width: TriangleWidth,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if avx512 {
-        #[target_feature(enable = "avx512f")]
-        fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
-            add_rows_portable(upper, block, n, stride, rows);
+    match width {
+        TriangleWidth::Avx512 => {
+            #[target_feature(enable = "avx512f")]
+            fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
+                add_rows_portable(upper, block, n, stride, rows);
+            }
+            // SAFETY: the CPU supports AVX-512F (detected).
+            return unsafe { wide(upper, block, n, stride, rows) };
         }
-        // SAFETY: the caller detected AVX-512F.
-        unsafe { wide(upper, block, n, stride, rows) };
-        return;
+        TriangleWidth::Avx2 => {
+            #[target_feature(enable = "avx2")]
+            fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
+                add_rows_portable(upper, block, n, stride, rows);
+            }
+            // SAFETY: the CPU supports AVX2 (detected).
+            return unsafe { wide(upper, block, n, stride, rows) };
+        }
+        TriangleWidth::Baseline => {}
     }
-    let _ = avx512;
+    let _ = width;
     add_rows_portable(upper, block, n, stride, rows);
 }
 
@@ -697,31 +732,42 @@ mod tests {
     }
 
     #[test]
-    fn the_avx512_triangle_update_is_bit_for_bit_the_portable_one() {
+    fn every_wide_triangle_update_on_this_cpu_is_bit_for_bit_the_portable_one() {
+        let (n, stride) = (35, 40);
+        let block: Vec<f64> = (0..4 * stride)
+            .map(|k| {
+                if k % stride < n {
+                    ((k * 37 % 101) as f64 - 50.0) / 7.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+        let mut widths = vec![];
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            let (n, stride) = (35, 40);
-            let block: Vec<f64> = (0..4 * stride)
-                .map(|k| {
-                    if k % stride < n {
-                        ((k * 37 % 101) as f64 - 50.0) / 7.0
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                widths.push(TriangleWidth::Avx512);
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                widths.push(TriangleWidth::Avx2);
+            }
+        }
+        if widths.is_empty() {
+            println!("no AVX2 or AVX-512F here: only the portable update runs");
+        }
+        for width in widths {
             for rows in 1..=4 {
                 let (mut a, mut b) = (vec![0.5; stride * stride], vec![0.5; stride * stride]);
-                add_rows(&mut a, &block, (n, stride), rows, true);
-                add_rows(&mut b, &block, (n, stride), rows, false);
+                add_rows(&mut a, &block, (n, stride), rows, width);
+                add_rows(&mut b, &block, (n, stride), rows, TriangleWidth::Baseline);
                 assert!(
                     a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
-                    "{rows} rows"
+                    "{width:?}, {rows} rows"
                 );
             }
-            return;
         }
-        println!("no AVX-512F here: only the portable update runs");
     }
 
     #[test]

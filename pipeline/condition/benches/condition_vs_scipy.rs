@@ -48,6 +48,7 @@ fn main() {
     let x = synthetic_emg(CHANNELS, samples);
     let chain = chain::chain();
     let total = (CHANNELS * samples) as f64;
+    println!("{}", emgpipe_io::machine::describe());
     println!(
         "{CHANNELS} channels × {samples} samples ({seconds} s at {RATE} Hz) = {:.1} M samples",
         total / 1e6

@@ -160,6 +160,7 @@ fn generate(path: &Path, seconds: u64) -> (u64, u64) {
 }
 
 fn main() {
+    println!("{}", emgpipe_io::machine::describe());
     let seconds: u64 = std::env::var("EMGPIPE_BENCH_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -1,6 +1,6 @@
 //! One held-out trial: the calibrated and nominal models evaluated on its conditioned inputs.
 
-use emgpipe_calibrate::timing::{model_excitations, offsets_at};
+use emgpipe_calibrate::timing::model_excitations;
 use emgpipe_calibrate::Timing;
 use emgpipe_model::{KneeModel, Muscle};
 use std::path::Path;
@@ -25,12 +25,7 @@ pub struct TrialInputs {
 impl TrialInputs {
     /// Reads the trial's envelopes of `muscles` and applies `timing`'s delay and dynamics.
     pub fn read(path: &Path, muscles: &[Muscle], timing: &Timing) -> Result<Self, String> {
-        let raw = emgpipe_calibrate::read_trial_inputs(path, "", muscles, 1.0).map_err(|e| {
-            e.replace(
-                "(human_torque_nm is null: the trial lacks the spring deflection or subject masses of Eq. 13)",
-                "(human_torque_nm is null), nothing to validate against",
-            )
-        })?;
+        let raw = emgpipe_calibrate::read_trial_inputs(path, "", muscles, 1.0)?;
         let emg = model_excitations(&raw, timing.delay_s, &timing.dynamics);
         Ok(Self {
             muscles: muscles.to_vec(),
@@ -63,7 +58,6 @@ impl TrialInputs {
 /// must be `inputs.muscles`, in order; its multi-joint geometry uses the trial's second-joint
 /// angles.
 pub fn model_series(model: &KneeModel, inputs: &TrialInputs) -> (Vec<f64>, Vec<f64>) {
-    let geometry: Vec<_> = model.units.iter().map(|u| u.geometry.clone()).collect();
     let mut u = vec![0.0; inputs.emg.len()];
     (0..inputs.time_s.len())
         .map(|i| {
@@ -74,22 +68,16 @@ pub fn model_series(model: &KneeModel, inputs: &TrialInputs) -> (Vec<f64>, Vec<f
             if !(u.iter().all(|v| v.is_finite()) && q.is_finite() && qd.is_finite()) {
                 return (f64::NAN, f64::NAN);
             }
-            let offsets = offsets_at(&inputs.raw, &geometry, i);
-            let (mut flexor, mut extensor) = (0.0, 0.0);
-            for (m, unit) in model.units.iter().enumerate() {
-                let offset = offsets.get(m).copied().unwrap_or_default();
-                let tau = unit
-                    .evaluate_at(&model.options, u[m], q, qd, offset)
-                    .flexion_torque_nm;
-                match unit.muscle.group() {
-                    emgpipe_model::MuscleGroup::Flexor => flexor += tau,
-                    emgpipe_model::MuscleGroup::Extensor => extensor += tau,
-                }
-            }
-            // Eq. 9 and Eq. 10, as KneeModel::evaluate computes them.
-            let f: f64 = flexor;
-            let e: f64 = extensor;
-            (f.abs() - e.abs(), f.abs() + e.abs())
+            // A joint the trial lacks reads 0, as in calibration; a unit that needs it was
+            // refused before (`check_second_joints`), so only units without it see the 0.
+            let angles = inputs
+                .raw
+                .second_joint_rad
+                .each_ref()
+                .map(|a| a.as_ref().map_or(0.0, |a| a[i]));
+            // Eq. 9 and Eq. 10.
+            let state = model.evaluate_with(&u, q, qd, angles);
+            (state.torque_nm, state.stiffness_trend_index_nm)
         })
         .unzip()
 }

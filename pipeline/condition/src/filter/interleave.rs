@@ -63,7 +63,8 @@ impl super::stream::LaneSource for Columns<'_> {
 /// lanes that have a destination. `streaming` is for long outputs that nobody reads again
 /// soon: the AVX-512 path then writes with streaming (non-temporal) stores, which do not read
 /// each line in before overwriting it and do not push the chain's working buffers out of cache
-/// (the whole chain ~8 % faster on 10-minute channels); the values are the same either way.
+/// (the whole chain ~8 % faster on 10-minute channels on Intel; on AMD Zen with AVX they were
+/// slower, see [`avx::deinterleave`]); the values are the same either way.
 pub(crate) fn deinterleave(
     src: &[Lane],
     dests: &mut [Option<&mut [MaybeUninit<f64>]>],
@@ -75,17 +76,106 @@ pub(crate) fn deinterleave(
         "destinations as long as the source"
     );
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU supports AVX-512F (detected).
-        unsafe { avx512::deinterleave(src, dests, streaming) };
-        return;
+    {
+        use super::lanes::Kernel;
+        match Kernel::detect() {
+            // SAFETY: the CPU supports AVX-512F (detected).
+            Kernel::Avx512 => return unsafe { avx512::deinterleave(src, dests, streaming) },
+            // SAFETY: the CPU supports AVX (detected).
+            Kernel::Avx => return unsafe { avx::deinterleave(src, dests) },
+            Kernel::Portable => {}
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = streaming;
+    deinterleave_portable(src, dests);
+}
+
+/// [`deinterleave`] one value at a time.
+fn deinterleave_portable(src: &[Lane], dests: &mut [Option<&mut [MaybeUninit<f64>]>]) {
     for (l, dest) in dests.iter_mut().enumerate() {
         if let Some(dest) = dest {
             for (d, v) in dest.iter_mut().zip(src) {
                 d.write(v[l]);
+            }
+        }
+    }
+}
+
+/// Each lane's column and its step per `step` samples (at most eight), for kernels that load
+/// `step` samples of a column at once: lanes without a column read the same eight zeros over
+/// and over (step 0).
+#[cfg(target_arch = "x86_64")]
+pub(super) fn sources(columns: &[&[f64]], step: usize) -> [(*const f64, usize); LANES] {
+    static ZEROS: [f64; LANES] = [0.0; LANES];
+    debug_assert!(step <= LANES);
+    std::array::from_fn(|l| {
+        columns
+            .get(l)
+            .map_or((ZEROS.as_ptr(), 0), |c| (c.as_ptr(), step))
+    })
+}
+
+/// The AVX (256-bit, four f64) moves: a lane sample is two registers, and four samples of four
+/// lanes are a 4×4 block.
+#[cfg(target_arch = "x86_64")]
+pub(super) mod avx {
+    use super::{Lane, MaybeUninit};
+    use std::arch::x86_64::{
+        __m256d, _mm256_loadu_pd, _mm256_permute2f128_pd, _mm256_storeu_pd, _mm256_unpackhi_pd,
+        _mm256_unpacklo_pd,
+    };
+
+    /// `out[j][i] = rows[i][j]` for four rows of four: pairs of rows interleaved, then 128-bit
+    /// halves exchanged.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub(in crate::filter) fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
+        // t0 = [r0₀ r1₀ r0₂ r1₂], t1 = [r0₁ r1₁ r0₃ r1₃], t2, t3 likewise from rows 2 and 3.
+        let t = [
+            _mm256_unpacklo_pd(r[0], r[1]),
+            _mm256_unpackhi_pd(r[0], r[1]),
+            _mm256_unpacklo_pd(r[2], r[3]),
+            _mm256_unpackhi_pd(r[2], r[3]),
+        ];
+        [
+            _mm256_permute2f128_pd::<0x20>(t[0], t[2]),
+            _mm256_permute2f128_pd::<0x20>(t[1], t[3]),
+            _mm256_permute2f128_pd::<0x31>(t[0], t[2]),
+            _mm256_permute2f128_pd::<0x31>(t[1], t[3]),
+        ]
+    }
+
+    /// [`super::deinterleave`] with AVX: each four samples are two 4×4 blocks (one per half
+    /// of the lanes), transposed and stored four values per lane with plain unaligned stores,
+    /// whatever `streaming` asks. Measured on AMD EPYC (Zen, AVX2), the whole chain: storing
+    /// on 32-byte boundaries (shifting each lane's values across blocks, as the AVX-512 path
+    /// does) was 3–7 % slower, and streaming stores on those boundaries 4–5 % slower still.
+    #[target_feature(enable = "avx")]
+    pub(super) fn deinterleave(src: &[Lane], dests: &mut [Option<&mut [MaybeUninit<f64>]>]) {
+        let n = src.len();
+        let whole = n - n % 4;
+        // SAFETY: each half of a `Lane` is the 32 contiguous bytes an unaligned 256-bit load
+        // reads.
+        let load = |v: &Lane, h: usize| unsafe { _mm256_loadu_pd(v.as_ptr().add(4 * h)) };
+        for k in (0..whole).step_by(4) {
+            for h in 0..2 {
+                let columns = transpose(std::array::from_fn(|j| load(&src[k + j], h)));
+                for (i, v) in columns.into_iter().enumerate() {
+                    if let Some(Some(dest)) = dests.get_mut(4 * h + i) {
+                        let four = &mut dest[k..k + 4];
+                        // SAFETY: `four` is four f64 slots (MaybeUninit<f64> has f64's
+                        // layout), the 32 bytes an unaligned 256-bit store writes.
+                        unsafe { _mm256_storeu_pd(four.as_mut_ptr().cast(), v) };
+                    }
+                }
+            }
+        }
+        for (l, dest) in dests.iter_mut().enumerate() {
+            if let Some(dest) = dest {
+                for i in whole..n {
+                    dest[i].write(src[i][l]);
+                }
             }
         }
     }
@@ -138,17 +228,6 @@ pub(super) mod avx512 {
         std::array::from_fn(|j| {
             let pick = if j < 4 { low_halves } else { high_halves };
             _mm512_permutex2var_pd(u[j % 4], pick, u[4 + j % 4])
-        })
-    }
-
-    /// Each lane's column and its step per eight samples: lanes without a column read the
-    /// same eight zeros over and over (step 0).
-    pub(in crate::filter) fn sources(columns: &[&[f64]]) -> [(*const f64, usize); LANES] {
-        static ZEROS: [f64; LANES] = [0.0; LANES];
-        std::array::from_fn(|l| {
-            columns
-                .get(l)
-                .map_or((ZEROS.as_ptr(), 0), |c| (c.as_ptr(), 8))
         })
     }
 
@@ -232,6 +311,30 @@ pub(super) mod avx512 {
 mod tests {
     use super::*;
 
+    type Deinterleave = fn(&[Lane], &mut [Option<&mut [MaybeUninit<f64>]>], bool);
+
+    /// Every way out this CPU can run, each by name: the portable loop always, the AVX and
+    /// AVX-512 transposes where the CPU has them.
+    fn every_deinterleave() -> Vec<(&'static str, Deinterleave)> {
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+        let mut paths: Vec<(&'static str, Deinterleave)> =
+            vec![("portable", |s, d, _| deinterleave_portable(s, d))];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx") {
+                // SAFETY: the CPU supports AVX (detected).
+                paths.push(("avx", |s, d, _| unsafe { avx::deinterleave(s, d) }));
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F (detected).
+                paths.push(("avx512", |s, d, st| unsafe {
+                    avx512::deinterleave(s, d, st)
+                }));
+            }
+        }
+        paths
+    }
+
     fn columns(n: usize, count: usize) -> Vec<Vec<f64>> {
         (0..count)
             .map(|c| (0..n).map(|k| (c * 1000 + k) as f64 * 0.37 - 5.0).collect())
@@ -265,9 +368,10 @@ mod tests {
     fn deinterleave_writes_each_lane_whatever_its_alignment() {
         // Destinations starting at every offset within a cache line, one per lane, so the
         // lanes' heads differ.
-        for (n, streaming) in [0, 3, 8, 15, 16, 17, 64, 130]
+        for ((n, streaming), (path, deinterleave)) in [0, 3, 8, 15, 16, 17, 64, 130]
             .into_iter()
             .flat_map(|n| [(n, false), (n, true)])
+            .flat_map(|case| every_deinterleave().into_iter().map(move |p| (case, p)))
         {
             let src: Vec<Lane> = (0..n)
                 .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
@@ -290,7 +394,7 @@ mod tests {
                     } else {
                         -1.0
                     };
-                    assert_eq!(*v, want, "{n} samples, lane {l}, slot {i}");
+                    assert_eq!(*v, want, "{path}: {n} samples, lane {l}, slot {i}");
                 }
             }
         }
@@ -298,7 +402,10 @@ mod tests {
 
     #[test]
     fn deinterleave_takes_each_lane_back_in_order() {
-        for (n, count) in [(0, 2), (7, 8), (64, 8), (133, 5)] {
+        for ((n, count), (path, deinterleave)) in [(0, 2), (7, 8), (64, 8), (133, 5)]
+            .into_iter()
+            .flat_map(|case| every_deinterleave().into_iter().map(move |p| (case, p)))
+        {
             let src: Vec<Lane> = (0..n)
                 .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
                 .collect();
@@ -320,7 +427,7 @@ mod tests {
                 } else {
                     vec![-1.0; n]
                 };
-                assert_eq!(got, expected, "{n} samples, lane {l}");
+                assert_eq!(got, expected, "{path}: {n} samples, lane {l}");
             }
         }
     }

@@ -27,10 +27,27 @@ pub type Lane = [f64; LANES];
 fn mul(a: Lane, b: Lane) -> Lane {
     std::array::from_fn(|i| a[i] * b[i])
 }
+#[inline(always)]
+fn add(a: Lane, b: Lane) -> Lane {
+    std::array::from_fn(|i| a[i] + b[i])
+}
 /// a·b + c, rounded once.
 #[inline(always)]
 fn fused(a: Lane, b: Lane, c: Lane) -> Lane {
     std::array::from_fn(|i| a[i].mul_add(b[i], c[i]))
+}
+
+/// A section whose numerator is `[1, b1, 1]`: every section of a Butterworth design but the
+/// one that carries the gain (scipy's `zpk2sos` puts the gain into the first), so four of the
+/// six sections of the usual EMG chain. There `b0·x + z0` is `x + z0` and `b2·x` is `x`, exactly
+/// (a product by one is exact, so the fused multiply-add rounds the same sum as the add), so
+/// the kernels run an add instead of a multiply-add and skip the multiply: the same values,
+/// bit for bit, with two fused operations per section instead of four plus a multiply. On AMD
+/// Zen the adds go to pipes of their own, on Intel they share the multiply-add ports; either
+/// way the recursion `z0 → y → z0` gets shorter (an add's latency instead of an FMA's).
+#[inline(always)]
+pub(crate) fn unit_numerator(section: &[f64; 6]) -> bool {
+    section[0] == 1.0 && section[2] == 1.0
 }
 
 /// Where a pass reads and writes: raw pointers, so that one kernel serves in-place,
@@ -43,16 +60,19 @@ struct Io {
     len: usize,
 }
 
-impl Io {
-    /// Sample indices in the pass's order.
-    #[inline(always)]
-    fn for_each(self, backward: bool, mut step: impl FnMut(usize)) {
-        if backward {
-            (0..self.len).rev().for_each(&mut step);
+/// Runs `body` for each sample index `k` below `len`, in the pass's order. A macro, not a
+/// method taking a closure: a closure inside a `#[target_feature]` kernel was compiled as a
+/// function of its own, called once per sample, with the filter states behind a reference in
+/// memory instead of in registers (measured on AMD EPYC, AVX2: the four-section band-pass at
+/// half the multiply-add peak; written out as a loop, the whole chain 1.5× faster).
+macro_rules! each_sample {
+    ($len:expr, $backward:expr, $k:ident, $body:block) => {
+        if $backward {
+            for $k in (0..$len).rev() $body
         } else {
-            (0..self.len).for_each(&mut step);
+            for $k in 0..$len $body
         }
-    }
+    };
 }
 
 /// The sample-major cascade of `apply::sosfilt_sample_major`, eight lanes wide. Without
@@ -75,15 +95,20 @@ unsafe fn cascade<const S: usize, const STORE: bool>(
         let [b0, b1, b2, _, a1, a2] = sos[s];
         [splat(b0), splat(b1), splat(b2), splat(-a1), splat(-a2)]
     });
+    let unit: [bool; S] = std::array::from_fn(|s| unit_numerator(&sos[s]));
     let mut state: [[Lane; 2]; S] = std::array::from_fn(|s| z[s]);
-    io.for_each(backward, |k| {
+    each_sample!(io.len, backward, k, {
         // SAFETY: k < io.len (the caller's contract).
         let mut input = unsafe { io.src.add(k).read() };
         for s in 0..S {
             let [b0, b1, b2, minus_a1, minus_a2] = c[s];
-            let y = fused(b0, input, state[s][0]);
+            let (y, b2_x) = if unit[s] {
+                (add(input, state[s][0]), input)
+            } else {
+                (fused(b0, input, state[s][0]), mul(b2, input))
+            };
             state[s][0] = fused(minus_a1, y, fused(b1, input, state[s][1]));
-            state[s][1] = fused(minus_a2, y, mul(b2, input));
+            state[s][1] = fused(minus_a2, y, b2_x);
             input = y;
         }
         if STORE {
@@ -95,7 +120,53 @@ unsafe fn cascade<const S: usize, const STORE: bool>(
     z.copy_from_slice(&state);
 }
 
-/// [`cascade`] in AVX registers with FMA: a sample of the eight lanes is two `__m256d`.
+/// One section, one sample of four lanes: [`super::apply::section_step`]'s operations (with
+/// the shortcut of [`unit_numerator`] when `unit`).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx,fma")]
+fn section_avx(
+    c: &[std::arch::x86_64::__m256d; 5],
+    unit: bool,
+    z: &mut [std::arch::x86_64::__m256d; 2],
+    x: std::arch::x86_64::__m256d,
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::{_mm256_add_pd, _mm256_fmadd_pd, _mm256_mul_pd};
+    let [b0, b1, b2, minus_a1, minus_a2] = *c;
+    let (y, b2_x) = if unit {
+        (_mm256_add_pd(x, z[0]), x)
+    } else {
+        (_mm256_fmadd_pd(b0, x, z[0]), _mm256_mul_pd(b2, x))
+    };
+    z[0] = _mm256_fmadd_pd(minus_a1, y, _mm256_fmadd_pd(b1, x, z[1]));
+    z[1] = _mm256_fmadd_pd(minus_a2, y, b2_x);
+    y
+}
+
+/// The sections' coefficients `[b0, b1, b2, −a1, −a2]`, each broadcast to four lanes, and which
+/// have a [`unit_numerator`].
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx")]
+fn coefficients_avx<const S: usize>(
+    sos: &Sos,
+) -> ([[std::arch::x86_64::__m256d; 5]; S], [bool; S]) {
+    use std::arch::x86_64::_mm256_set1_pd;
+    let c = std::array::from_fn(|s| {
+        let [b0, b1, b2, _, a1, a2] = sos[s];
+        [b0, b1, b2, -a1, -a2].map(|v| _mm256_set1_pd(v))
+    });
+    (c, std::array::from_fn(|s| unit_numerator(&sos[s])))
+}
+
+/// [`cascade`] in AVX registers with FMA: a sample of the eight lanes is two `__m256d`, run
+/// through each section in turn (section-major: both halves of a section, then the next
+/// section). The two halves are independent chains, so the CPU overlaps them; the order within
+/// a sample does not change any value. Measured on AMD EPYC (Zen, AVX2), the whole chain:
+/// section-major 8–15 % faster than half by half; running the sections two at a time over
+/// L1-sized chunks (to keep fewer states live in sixteen registers) no faster; two or three
+/// groups of eight lanes interleaved in one loop (more chains to hide the multiply-add
+/// latency) 20–40 % slower, their states spilled.
 ///
 /// # Safety
 /// As [`cascade`], on a CPU with AVX and FMA.
@@ -108,75 +179,184 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     backward: bool,
     rectify: bool,
 ) {
-    use std::arch::x86_64::{
-        __m256d, _mm256_andnot_pd, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd,
-        _mm256_storeu_pd,
-    };
-    // |y| by clearing the sign bit: exact, as f64::abs.
-    let sign = _mm256_set1_pd(-0.0);
-    let c: [[__m256d; 5]; S] = std::array::from_fn(|s| {
-        let [b0, b1, b2, _, a1, a2] = sos[s];
-        [b0, b1, b2, -a1, -a2].map(|v| _mm256_set1_pd(v))
-    });
-    // SAFETY (all loads and stores below): a `Lane` is eight contiguous f64; each half is the 32
-    // bytes an unaligned 256-bit load or store touches.
+    use std::arch::x86_64::{__m256d, _mm256_loadu_pd, _mm256_storeu_pd};
+    let (c, unit) = coefficients_avx::<S>(sos);
+    // SAFETY (loads and stores of the states): a `Lane` is eight contiguous f64; each half is
+    // the 32 bytes an unaligned 256-bit load or store touches.
     let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
-    // state[h][s]: half h (lanes 4h..4h+4) of section s's two state registers.
-    let mut state: [[[__m256d; 2]; S]; 2] =
-        std::array::from_fn(|h| std::array::from_fn(|s| [load(&z[s][0], h), load(&z[s][1], h)]));
-    io.for_each(backward, |k| {
-        for (h, half) in state.iter_mut().enumerate() {
-            // SAFETY: k < io.len (the caller's contract).
-            let mut input = load(unsafe { io.src.add(k) }, h);
-            for (z, [b0, b1, b2, minus_a1, minus_a2]) in half.iter_mut().zip(c) {
-                let y = _mm256_fmadd_pd(b0, input, z[0]);
-                z[0] = _mm256_fmadd_pd(minus_a1, y, _mm256_fmadd_pd(b1, input, z[1]));
-                z[1] = _mm256_fmadd_pd(minus_a2, y, _mm256_mul_pd(b2, input));
-                input = y;
-            }
-            if STORE {
-                if rectify {
-                    input = _mm256_andnot_pd(sign, input);
-                }
-                unsafe { _mm256_storeu_pd(io.dst.add(k).cast::<f64>().add(4 * h), input) };
-            }
-        }
-    });
-    for (h, half) in state.iter().enumerate() {
-        for (zs, registers) in z.iter_mut().zip(half) {
+    // state[s][h]: section s's two state registers for half h (lanes 4h..4h+4).
+    let mut state: [[[__m256d; 2]; 2]; S] =
+        std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
+    // SAFETY: the caller's contract.
+    unsafe { sections_avx::<S, STORE>(&c, &unit, &mut state, io, backward, rectify) };
+    for (zs, halves) in z.iter_mut().zip(&state) {
+        for (h, registers) in halves.iter().enumerate() {
             for (zk, register) in zs.iter_mut().zip(registers) {
+                // SAFETY: zk is a Lane; half h is 32 bytes within it.
                 unsafe { _mm256_storeu_pd(zk.as_mut_ptr().add(4 * h), *register) };
             }
         }
     }
 }
 
-/// The sections' coefficients `[b0, b1, b2, −a1, −a2]`, each broadcast to eight lanes.
+/// The `P` sections of `c` over `io`, from and updating their states; with `STORE` the outputs
+/// (|y| when `rectify`) go to `io.dst`.
+///
+/// # Safety
+/// As [`cascade`], on a CPU with AVX and FMA; `c`, `unit` and `state` hold at least `P`
+/// sections.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,fma")]
+unsafe fn sections_avx<const P: usize, const STORE: bool>(
+    c: &[[std::arch::x86_64::__m256d; 5]],
+    unit: &[bool],
+    state: &mut [[[std::arch::x86_64::__m256d; 2]; 2]],
+    io: Io,
+    backward: bool,
+    rectify: bool,
+) {
+    use std::arch::x86_64::{
+        __m256d, _mm256_andnot_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_storeu_pd,
+    };
+    // |y| by clearing the sign bit: exact, as f64::abs.
+    let sign = _mm256_set1_pd(-0.0);
+    let c: [[__m256d; 5]; P] = std::array::from_fn(|s| c[s]);
+    let unit: [bool; P] = std::array::from_fn(|s| unit[s]);
+    let mut z: [[[__m256d; 2]; 2]; P] = std::array::from_fn(|s| state[s]);
+    // SAFETY (all loads and stores below): k < io.len (the caller's contract); each half of a
+    // `Lane` is the 32 bytes an unaligned 256-bit load or store touches.
+    let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
+    each_sample!(io.len, backward, k, {
+        let mut input: [__m256d; 2] = std::array::from_fn(|h| load(unsafe { io.src.add(k) }, h));
+        for ((c, unit), halves) in c.iter().zip(unit).zip(z.iter_mut()) {
+            for (x, z) in input.iter_mut().zip(halves.iter_mut()) {
+                *x = section_avx(c, unit, z, *x);
+            }
+        }
+        if STORE {
+            for (h, mut y) in input.into_iter().enumerate() {
+                if rectify {
+                    y = _mm256_andnot_pd(sign, y);
+                }
+                unsafe { _mm256_storeu_pd(io.dst.add(k).cast::<f64>().add(4 * h), y) };
+            }
+        }
+    });
+    state[..P].copy_from_slice(&z);
+}
+
+/// [`cascade_avx`] forward over samples gathered from up to eight columns, as
+/// [`cascade_columns_avx512`] does with AVX-512: each four samples are loaded from the columns,
+/// transposed into lanes (two 4×4 blocks) and offset in registers, then run through the
+/// cascade and stored. `whole` is a multiple of four. Measured on AMD EPYC (AVX2): gathering
+/// 256 samples into lanes first and filtering them from L1 was 0–5 % slower.
+///
+/// # Safety
+/// On a CPU with AVX and FMA; every column is valid for reads of `whole` values and `dst` for
+/// writes of `whole` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,fma")]
+unsafe fn cascade_columns_avx<const S: usize>(
+    sos: &Sos,
+    columns: &[&[f64]],
+    offset: &Lane,
+    whole: usize,
+    dst: *mut Lane,
+    z: &mut [[Lane; 2]],
+) {
+    use super::interleave::{avx::transpose, sources};
+    use std::arch::x86_64::{
+        __m256d, _mm256_loadu_pd, _mm256_storeu_pd, _mm256_sub_pd, _mm_prefetch, _MM_HINT_T0,
+    };
+    const PREFETCH_AHEAD: usize = 64;
+    let (c, unit) = coefficients_avx::<S>(sos);
+    // SAFETY (loads and stores of half lanes): a `Lane` is eight contiguous f64; each half is
+    // the 32 bytes an unaligned 256-bit load or store touches.
+    let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
+    let mut state: [[[__m256d; 2]; 2]; S] =
+        std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
+    let offset: [__m256d; 2] = std::array::from_fn(|h| load(offset, h));
+    let sources = sources(columns, 4);
+    for k in (0..whole).step_by(4) {
+        // rows[h][i]: four samples of column 4h + i.
+        let rows: [[__m256d; 4]; 2] = std::array::from_fn(|h| {
+            std::array::from_fn(|i| {
+                let (p, step) = sources[4 * h + i];
+                // SAFETY: k + 4 <= whole, the columns' length (or the zeros, step 0).
+                unsafe { _mm256_loadu_pd(p.add(k / 4 * step)) }
+            })
+        });
+        if k + PREFETCH_AHEAD < whole {
+            for &(p, step) in &sources {
+                // SAFETY: within the column (a prefetch never faults anyway).
+                unsafe {
+                    _mm_prefetch::<_MM_HINT_T0>(p.add((k + PREFETCH_AHEAD) / 4 * step).cast())
+                };
+            }
+        }
+        let [low, high] = [transpose(rows[0]), transpose(rows[1])];
+        for (j, (low, high)) in low.into_iter().zip(high).enumerate() {
+            let mut input = [
+                _mm256_sub_pd(low, offset[0]),
+                _mm256_sub_pd(high, offset[1]),
+            ];
+            for ((c, unit), halves) in c.iter().zip(unit).zip(state.iter_mut()) {
+                for (x, z) in input.iter_mut().zip(halves.iter_mut()) {
+                    *x = section_avx(c, unit, z, *x);
+                }
+            }
+            for (h, y) in input.into_iter().enumerate() {
+                // SAFETY: k + j < whole, within dst.
+                unsafe { _mm256_storeu_pd(dst.add(k + j).cast::<f64>().add(4 * h), y) };
+            }
+        }
+    }
+    for (zs, halves) in z.iter_mut().zip(&state) {
+        for (h, registers) in halves.iter().enumerate() {
+            for (zk, register) in zs.iter_mut().zip(registers) {
+                // SAFETY: zk is a Lane; half h is 32 bytes within it.
+                unsafe { _mm256_storeu_pd(zk.as_mut_ptr().add(4 * h), *register) };
+            }
+        }
+    }
+}
+
+/// The sections' coefficients `[b0, b1, b2, −a1, −a2]`, each broadcast to eight lanes, and which
+/// have a [`unit_numerator`].
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-fn coefficients_avx512<const S: usize>(sos: &Sos) -> [[std::arch::x86_64::__m512d; 5]; S] {
+fn coefficients_avx512<const S: usize>(
+    sos: &Sos,
+) -> ([[std::arch::x86_64::__m512d; 5]; S], [bool; S]) {
     use std::arch::x86_64::_mm512_set1_pd;
-    std::array::from_fn(|s| {
+    let c = std::array::from_fn(|s| {
         let [b0, b1, b2, _, a1, a2] = sos[s];
         [b0, b1, b2, -a1, -a2].map(|v| _mm512_set1_pd(v))
-    })
+    });
+    (c, std::array::from_fn(|s| unit_numerator(&sos[s])))
 }
 
-/// One section, one sample of eight lanes: [`super::apply::section_step`]'s operations.
+/// One section, one sample of eight lanes: [`super::apply::section_step`]'s operations (with
+/// the shortcut of [`unit_numerator`] when `unit`).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
 fn section_avx512(
     c: &[std::arch::x86_64::__m512d; 5],
+    unit: bool,
     z: &mut [std::arch::x86_64::__m512d; 2],
     x: std::arch::x86_64::__m512d,
 ) -> std::arch::x86_64::__m512d {
-    use std::arch::x86_64::{_mm512_fmadd_pd, _mm512_mul_pd};
+    use std::arch::x86_64::{_mm512_add_pd, _mm512_fmadd_pd, _mm512_mul_pd};
     let [b0, b1, b2, minus_a1, minus_a2] = *c;
-    let y = _mm512_fmadd_pd(b0, x, z[0]);
+    let (y, b2_x) = if unit {
+        (_mm512_add_pd(x, z[0]), x)
+    } else {
+        (_mm512_fmadd_pd(b0, x, z[0]), _mm512_mul_pd(b2, x))
+    };
     z[0] = _mm512_fmadd_pd(minus_a1, y, _mm512_fmadd_pd(b1, x, z[1]));
-    z[1] = _mm512_fmadd_pd(minus_a2, y, _mm512_mul_pd(b2, x));
+    z[1] = _mm512_fmadd_pd(minus_a2, y, b2_x);
     y
 }
 
@@ -194,16 +374,16 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     rectify: bool,
 ) {
     use std::arch::x86_64::{__m512d, _mm512_abs_pd, _mm512_loadu_pd, _mm512_storeu_pd};
-    let c = coefficients_avx512::<S>(sos);
+    let (c, unit) = coefficients_avx512::<S>(sos);
     // SAFETY (all loads and stores below): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
     let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
-    io.for_each(backward, |k| {
+    each_sample!(io.len, backward, k, {
         // SAFETY: k < io.len (the caller's contract).
         let mut input = load(unsafe { io.src.add(k) });
-        for (c, z) in c.iter().zip(state.iter_mut()) {
-            input = section_avx512(c, z, input);
+        for ((c, unit), z) in c.iter().zip(unit).zip(state.iter_mut()) {
+            input = section_avx512(c, unit, z, input);
         }
         if STORE {
             if rectify {
@@ -237,18 +417,18 @@ unsafe fn cascade_columns_avx512<const S: usize>(
     dst: *mut Lane,
     z: &mut [[Lane; 2]],
 ) {
-    use super::interleave::avx512::{sources, transpose};
+    use super::interleave::{avx512::transpose, sources};
     use std::arch::x86_64::{
         __m512d, _mm512_loadu_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm_prefetch, _MM_HINT_T0,
     };
     const PREFETCH_AHEAD: usize = 64;
-    let c = coefficients_avx512::<S>(sos);
+    let (c, unit) = coefficients_avx512::<S>(sos);
     // SAFETY (loads and stores of lanes): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
     let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
     let offset = load(offset);
-    let sources = sources(columns);
+    let sources = sources(columns, 8);
     for k in (0..whole).step_by(8) {
         let rows: [__m512d; 8] = std::array::from_fn(|l| {
             let (p, step) = sources[l];
@@ -269,8 +449,8 @@ unsafe fn cascade_columns_avx512<const S: usize>(
         }
         for (j, x) in transpose(rows).into_iter().enumerate() {
             let mut input = _mm512_sub_pd(x, offset);
-            for (c, z) in c.iter().zip(state.iter_mut()) {
-                input = section_avx512(c, z, input);
+            for ((c, unit), z) in c.iter().zip(unit).zip(state.iter_mut()) {
+                input = section_avx512(c, unit, z, input);
             }
             // SAFETY: k + j < whole, within dst.
             unsafe { _mm512_storeu_pd(dst.add(k + j).cast::<f64>(), input) };
@@ -286,10 +466,11 @@ unsafe fn cascade_columns_avx512<const S: usize>(
 
 /// [`sosfilt_lanes`] forward over `columns[l][k] − offset[l]`, laid out as
 /// [`super::interleave::interleave`] lays them out, the outputs appended to `dst`. With
-/// AVX-512 the samples go from the columns through the cascade in one pass
-/// ([`cascade_columns_avx512`]): they are read from memory while the cascade computes instead
+/// AVX-512 or AVX the samples go from the columns through the cascade in one pass
+/// ([`cascade_columns_avx512`], [`cascade_columns_avx`]): they are read from memory while the cascade computes instead
 /// of in a pass of their own, which mostly waited on memory (~20 % of the whole chain's time
-/// on 10-minute channels). Elsewhere, and for the last few samples, interleave then filter.
+/// on 10-minute channels with AVX-512, ~10 % with AVX). Elsewhere, and for the last few
+/// samples, interleave then filter.
 /// The same operations either way, so the same bits.
 pub(crate) fn sosfilt_columns(
     sos: &Sos,
@@ -306,6 +487,7 @@ pub(crate) fn sosfilt_columns(
         columns.iter().all(|c| c.len() == len),
         "columns of one length"
     );
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if Kernel::detect() == Kernel::Avx512 && sos.len() <= 8 {
@@ -326,6 +508,31 @@ pub(crate) fn sosfilt_columns(
                 6 => cascade_columns_avx512::<6>(sos, columns, offset, whole, out, z),
                 7 => cascade_columns_avx512::<7>(sos, columns, offset, whole, out, z),
                 _ => cascade_columns_avx512::<8>(sos, columns, offset, whole, out, z),
+            }
+            // SAFETY: the kernel wrote all `whole` samples.
+            dst.set_len(start + whole);
+        }
+        done = whole;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if Kernel::detect() == Kernel::Avx && sos.len() <= 8 {
+        let whole = len - len % 4;
+        dst.reserve(whole);
+        let start = dst.len();
+        // SAFETY: the spare capacity holds `whole` samples past `start`.
+        let out = unsafe { dst.as_mut_ptr().add(start) };
+        // SAFETY (each arm): the CPU supports AVX and FMA (detected), the columns hold `len`
+        // >= `whole` values and `out` has room for `whole` samples.
+        unsafe {
+            match sos.len() {
+                1 => cascade_columns_avx::<1>(sos, columns, offset, whole, out, z),
+                2 => cascade_columns_avx::<2>(sos, columns, offset, whole, out, z),
+                3 => cascade_columns_avx::<3>(sos, columns, offset, whole, out, z),
+                4 => cascade_columns_avx::<4>(sos, columns, offset, whole, out, z),
+                5 => cascade_columns_avx::<5>(sos, columns, offset, whole, out, z),
+                6 => cascade_columns_avx::<6>(sos, columns, offset, whole, out, z),
+                7 => cascade_columns_avx::<7>(sos, columns, offset, whole, out, z),
+                _ => cascade_columns_avx::<8>(sos, columns, offset, whole, out, z),
             }
             // SAFETY: the kernel wrote all `whole` samples.
             dst.set_len(start + whole);
@@ -509,6 +716,112 @@ mod tests {
     use super::*;
     use crate::filter::interleave::interleave;
     use crate::filter::{butter, Band};
+
+    type Kernel = unsafe fn(&Sos, Io, &mut [[Lane; 2]], bool, bool);
+
+    /// Every kernel this CPU can run, by name, for four-section cascades (the dispatch by
+    /// section count is the same for all): the portable one always, AVX and AVX-512 where the
+    /// CPU has them, whichever `Kernel::detect` would pick.
+    fn every_kernel() -> Vec<(&'static str, Kernel, Kernel)> {
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+        let mut kernels: Vec<(&'static str, Kernel, Kernel)> =
+            vec![("portable", cascade::<4, true>, cascade::<4, false>)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                kernels.push(("avx", cascade_avx::<4, true>, cascade_avx::<4, false>));
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                kernels.push((
+                    "avx512",
+                    cascade_avx512::<4, true>,
+                    cascade_avx512::<4, false>,
+                ));
+            }
+        }
+        kernels
+    }
+
+    #[test]
+    fn every_kernel_on_this_cpu_is_the_scalar_recursion_bit_for_bit() {
+        // A Butterworth band-pass (one general section, three with unit numerators, which take
+        // the kernels' shortcut), and the same with the unit sections' numerators nudged off
+        // one (all general): forward and backward, stored, rectified, and state only.
+        let band = butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap();
+        assert_eq!(band.iter().filter(|s| unit_numerator(s)).count(), 3);
+        let mut nudged = band.clone();
+        for s in nudged.iter_mut().skip(1) {
+            s[0] = 1.0 + f64::EPSILON;
+            s[2] = 1.0 - f64::EPSILON / 2.0;
+        }
+        let n = 777;
+        let x: Vec<Lane> = (0..n)
+            .map(|k| std::array::from_fn(|l| crate::test_noise(l as u64 + 1, n, |_| 1e-3)[k]))
+            .collect();
+        let z0: Vec<[Lane; 2]> = (0..4)
+            .map(|s| [[0.01 * s as f64; LANES], [-0.02; LANES]])
+            .collect();
+        for sos in [&band, &nudged] {
+            for (backward, rectify) in [(false, false), (true, false), (false, true)] {
+                // The scalar recursion, lane by lane.
+                let mut want = x.clone();
+                let mut want_z = z0.clone();
+                for l in 0..LANES {
+                    let mut state: Vec<[f64; 2]> = z0.iter().map(|z| [z[0][l], z[1][l]]).collect();
+                    let order: Vec<usize> = if backward {
+                        (0..n).rev().collect()
+                    } else {
+                        (0..n).collect()
+                    };
+                    for k in order {
+                        let mut v = x[k][l];
+                        for (section, z) in sos.iter().zip(state.iter_mut()) {
+                            v = super::super::apply::section_step(section, z, v);
+                        }
+                        want[k][l] = if rectify { v.abs() } else { v };
+                    }
+                    for (wz, z) in want_z.iter_mut().zip(&state) {
+                        wz[0][l] = z[0];
+                        wz[1][l] = z[1];
+                    }
+                }
+                let bits =
+                    |v: &[Lane]| -> Vec<u64> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+                for (name, stored, state_only) in every_kernel() {
+                    let mut got = x.clone();
+                    let mut z = z0.clone();
+                    let io = Io {
+                        src: got.as_ptr(),
+                        dst: got.as_mut_ptr(),
+                        len: n,
+                    };
+                    // SAFETY: src and dst are `got`, n samples; the kernel runs on this CPU.
+                    unsafe { stored(sos, io, &mut z, backward, rectify) };
+                    assert_eq!(
+                        bits(&got),
+                        bits(&want),
+                        "{name}, backward {backward}, rectify {rectify}"
+                    );
+                    assert_eq!(bits(&z.concat()), bits(&want_z.concat()), "{name}: states");
+                    let mut z = z0.clone();
+                    let io = Io {
+                        src: x.as_ptr(),
+                        dst: std::ptr::null_mut(),
+                        len: n,
+                    };
+                    // SAFETY: src is `x`, n samples; nothing is written.
+                    unsafe { state_only(sos, io, &mut z, backward, false) };
+                    assert_eq!(
+                        bits(&z.concat()),
+                        bits(&want_z.concat()),
+                        "{name}: state only"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn filtering_straight_from_columns_is_interleave_then_filter_bit_for_bit() {
