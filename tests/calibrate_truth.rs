@@ -425,9 +425,9 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
     config.prior.weight = 0.0; // noise-free data: plain least squares
     config.activation_dynamics = dynamics;
     config.selection = SettingsSelection {
-        folds: 4,
         prior_weights: vec![],
         activation_dynamics: vec![],
+        ..config.selection
     };
     config.starts = 1;
     let fit = calibrate_from_inputs("S", &[trial], &nominal, &config).unwrap();

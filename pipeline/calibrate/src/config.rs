@@ -129,9 +129,9 @@ pub struct PriorConfig {
 /// Settings chosen by cross-validation inside the calibration trials, never on held-out ones.
 /// The calibration samples are cut into `folds` contiguous blocks of equal duration (of the
 /// concatenated calibration trials); each candidate is calibrated on all blocks but one and
-/// scored by its NRMSE (Eq. 14) on the one left out, and the candidate with the lowest mean
-/// wins. The winner is then calibrated on all calibration samples. Empty lists: nothing is
-/// selected and the configured `prior` and `activation_dynamics` are used.
+/// scored by its NRMSE (Eq. 14) on the one left out, and `rule` picks the winner from the
+/// mean scores. The winner is then calibrated on all calibration samples. Empty lists: nothing
+/// is selected and the configured `prior` and `activation_dynamics` are used.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SettingsSelection {
@@ -140,6 +140,7 @@ pub struct SettingsSelection {
     pub prior_weights: Vec<f64>,
     /// Candidate activation dynamics.
     pub activation_dynamics: Vec<ActivationDynamics>,
+    pub rule: SelectionRule,
 }
 
 impl Default for SettingsSelection {
@@ -148,8 +149,25 @@ impl Default for SettingsSelection {
             folds: 4,
             prior_weights: Vec::new(),
             activation_dynamics: Vec::new(),
+            rule: SelectionRule::LowestMean,
         }
     }
+}
+
+/// How cross-validation picks a candidate from its mean held-out NRMSEs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectionRule {
+    /// The lowest mean; ties keep the earlier candidate.
+    LowestMean,
+    /// The one-standard-error rule (Hastie, Tibshirani & Friedman, *The Elements of Statistical
+    /// Learning*, 2nd ed., 2009, §7.10): among the candidates whose mean is within one standard
+    /// error of the best mean (the standard deviation of the best candidate's fold scores over
+    /// √folds), the one with the largest prior weight, the lowest mean among equals. Four folds
+    /// of one walk cannot tell candidates apart more finely than that, and of those it cannot
+    /// tell apart this keeps the most regularized: fewer parameters driven onto their bounds by
+    /// what the folds could not resolve.
+    OneStandardError,
 }
 
 impl SettingsSelection {
@@ -263,8 +281,9 @@ impl CalibrateConfig {
     /// - electromechanical delay searched over 0–150 ms in 10 ms steps, and on up to 300 ms
     ///   while the calibration cost still falls at the edge;
     /// - prior weight and activation dynamics chosen by 4-fold cross-validation inside the
-    ///   calibration trials, among λ ∈ {0.1, 1, 10} (N·m)² and none / the Lloyd & Besier filter
-    ///   with c1 = c2 = −0.5 at 100 Hz.
+    ///   calibration trials, among λ ∈ {0.01, 0.1, 1, 10} (N·m)² and none / the Lloyd & Besier
+    ///   filter with c1 = c2 = −0.5 at 100 Hz, by the one-standard-error rule
+    ///   ([`SelectionRule::OneStandardError`]).
     pub fn preset(name: &str) -> Result<Self, String> {
         match name {
             "karavas2015" => Ok(Self::default()),
@@ -283,7 +302,8 @@ impl CalibrateConfig {
                 },
                 selection: SettingsSelection {
                     folds: 4,
-                    prior_weights: vec![0.1, 1.0, 10.0],
+                    prior_weights: vec![0.01, 0.1, 1.0, 10.0],
+                    rule: SelectionRule::OneStandardError,
                     activation_dynamics: vec![
                         ActivationDynamics::None,
                         ActivationDynamics::SecondOrder {

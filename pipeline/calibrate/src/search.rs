@@ -8,16 +8,79 @@
 //! 6 Hz envelope are nearly copies of each other: a random split would score interpolation,
 //! not prediction). For each candidate and each block, the model is calibrated on the other
 //! blocks (delay searched there too) and scored by NRMSE (Eq. 14) on the block it did not see.
-//! The candidate with the lowest mean NRMSE wins and is calibrated on every block.
+//! The candidate with the lowest mean NRMSE, or by the one-standard-error rule the most
+//! regularized one within a standard error of it ([`select`]), is calibrated on every block.
 
 use emgpipe_model::{GeometryExtension, Muscle, ParameterSet};
 use nalgebra::DVector;
 
-use crate::config::{ActivationDynamics, CalibrateConfig};
+use crate::config::{ActivationDynamics, CalibrateConfig, SelectionRule};
 use crate::decimation;
 use crate::fit::{build_layout, run_start, set_prior, StartResult};
 use crate::problem::{CalibrationSamples, KneeCalibrationProblem, ParameterLayout};
 use crate::timing::{append_samples, model_excitations, TrialInputs};
+
+/// One cross-validated candidate: its settings and its held-out NRMSE on each fold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub prior_weight: f64,
+    pub dynamics: ActivationDynamics,
+    pub fold_nrmse: Vec<f64>,
+}
+
+impl Candidate {
+    fn mean(&self) -> f64 {
+        self.fold_nrmse.iter().sum::<f64>() / self.fold_nrmse.len() as f64
+    }
+
+    /// The standard error of the mean: the folds' sample standard deviation over √folds.
+    fn standard_error(&self) -> f64 {
+        let k = self.fold_nrmse.len() as f64;
+        if k < 2.0 {
+            return 0.0;
+        }
+        let mean = self.mean();
+        let variance = self
+            .fold_nrmse
+            .iter()
+            .map(|v| (v - mean) * (v - mean))
+            .sum::<f64>()
+            / (k - 1.0);
+        (variance / k).sqrt()
+    }
+}
+
+/// The index of the candidate that `rule` picks (see [`SelectionRule`]). `candidates` is not
+/// empty.
+pub fn select(candidates: &[Candidate], rule: SelectionRule) -> usize {
+    // Strictly better only: ties keep the earlier (simpler) candidate.
+    let lowest = (0..candidates.len()).fold(0, |best, i| {
+        if candidates[i].mean() < candidates[best].mean() {
+            i
+        } else {
+            best
+        }
+    });
+    match rule {
+        SelectionRule::LowestMean => lowest,
+        SelectionRule::OneStandardError => {
+            let limit = candidates[lowest].mean() + candidates[lowest].standard_error();
+            (0..candidates.len())
+                .filter(|&i| candidates[i].mean() <= limit)
+                .fold(lowest, |best, i| {
+                    let (c, b) = (&candidates[i], &candidates[best]);
+                    let heavier = c.prior_weight > b.prior_weight;
+                    let as_heavy_and_better =
+                        c.prior_weight == b.prior_weight && c.mean() < b.mean();
+                    if heavier || as_heavy_and_better {
+                        i
+                    } else {
+                        best
+                    }
+                })
+        }
+    }
+}
 
 /// The settings a subject was finally calibrated with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -239,15 +302,15 @@ impl SubjectInputs<'_> {
         let (mut prior_weight, mut dynamics) = (weights[0], dynamics_list[0]);
         if weights.len() * dynamics_list.len() > 1 {
             let k = config.selection.folds;
-            let mut best = f64::INFINITY;
+            let mut candidates = Vec::new();
             for d in &dynamics_list {
                 for &w in &weights {
-                    let mut sum = 0.0;
+                    let mut folds = Vec::with_capacity(k);
                     for f in 0..k {
                         let (delay_s, fit, _) = self.delay_search(d, w, Rows::AllBut(f, k))?;
                         let held_out =
                             self.nrmse(&fit.normalized, delay_s, d, w, Rows::Fold(f, k))?;
-                        sum += held_out;
+                        folds.push(held_out);
                         scores.push(FoldScore {
                             prior_weight: w,
                             dynamics: *d,
@@ -256,13 +319,15 @@ impl SubjectInputs<'_> {
                             held_out_nrmse: held_out,
                         });
                     }
-                    // Strictly better only: ties keep the earlier (simpler) candidate.
-                    if sum / (k as f64) < best {
-                        best = sum / k as f64;
-                        (prior_weight, dynamics) = (w, *d);
-                    }
+                    candidates.push(Candidate {
+                        prior_weight: w,
+                        dynamics: *d,
+                        fold_nrmse: folds,
+                    });
                 }
             }
+            let chosen = &candidates[select(&candidates, config.selection.rule)];
+            (prior_weight, dynamics) = (chosen.prior_weight, chosen.dynamics);
         }
         let (delay_s, _, profile) = self.delay_search(&dynamics, prior_weight, Rows::All)?;
         Ok((
@@ -284,5 +349,48 @@ impl SubjectInputs<'_> {
         let samples = self.samples(timing.delay_s, &timing.dynamics, Rows::All);
         let layout = self.layout(&samples, timing.prior_weight)?;
         Ok((samples, layout))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn candidate(prior_weight: f64, fold_nrmse: [f64; 4]) -> Candidate {
+        Candidate {
+            prior_weight,
+            dynamics: ActivationDynamics::None,
+            fold_nrmse: fold_nrmse.to_vec(),
+        }
+    }
+
+    #[test]
+    fn the_one_standard_error_rule_keeps_the_heaviest_prior_within_reach_of_the_best() {
+        // Means 0.1125, 0.115, 0.125, 0.15; the best's folds have a sample standard deviation
+        // of 0.0155, so its standard error over four folds is 0.0078: λ = 0.1 is within
+        // 0.1203, λ = 1 and 10 are not.
+        let candidates = [
+            candidate(0.01, [0.095, 0.105, 0.12, 0.13]),
+            candidate(0.1, [0.10, 0.11, 0.12, 0.13]),
+            candidate(1.0, [0.11, 0.12, 0.13, 0.14]),
+            candidate(10.0, [0.14, 0.15, 0.15, 0.16]),
+        ];
+        assert_eq!(select(&candidates, SelectionRule::LowestMean), 0);
+        assert_eq!(select(&candidates, SelectionRule::OneStandardError), 1);
+        // A tighter best (standard error 0.0010) leaves only itself.
+        let tight = [
+            candidate(0.01, [0.110, 0.112, 0.113, 0.115]),
+            candidate(0.1, [0.10, 0.11, 0.12, 0.13]),
+        ];
+        assert_eq!(select(&tight, SelectionRule::OneStandardError), 0);
+        // Equal weights (two dynamics), both within 0.1191 of the best (0.11): the lower mean.
+        let mut twins = [
+            candidate(1.0, [0.115, 0.118, 0.118, 0.117]),
+            candidate(1.0, [0.10, 0.11, 0.12, 0.13]),
+            candidate(0.1, [0.09, 0.10, 0.12, 0.13]),
+        ];
+        assert_eq!(select(&twins, SelectionRule::OneStandardError), 1);
+        twins[1].dynamics = ActivationDynamics::None;
+        assert_eq!(select(&twins, SelectionRule::LowestMean), 2);
     }
 }
