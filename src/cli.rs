@@ -87,6 +87,40 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write a calibrated subject back out as a CEINMS subject XML.
+    ///
+    /// The subject's own CEINMS file (the one `emgpipe nominal` read) is the template: every
+    /// byte stays as it is except, for each calibrated unit, strengthCoefficient (calibrated
+    /// Fmax ÷ the template's maxIsometricForce: CEINMS multiplies the two), pennationAngle [deg],
+    /// optimalFiberLength and tendonSlackLength. The last carries Eq. 6's calibrated C0: with a
+    /// rigid tendon the fiber path is l_mt − l_s, so raising C0 by Δ from nominal is lowering
+    /// l_s by Δ. Not representable in the subject file, and listed: C1, C2 of Eq. 6 (CEINMS
+    /// takes the moment arms from OpenSim), A of Eq. 1 (CEINMS's shapeFactor is another
+    /// convention), the electromechanical delay and the activation dynamics.
+    /// Example, after `emgpipe run` on the CEINMS-RT data:
+    ///   emgpipe ceinms-subject --calibration outputs/calibrate/calibration_parameters.parquet \
+    ///     --subject S06 --nominal datasets/ceinmsrt-nominal.toml \
+    ///     --template ../shared/datasets/ceinmsrt-lowerlimb/data/gait2392_simbody_marker_ankle_knee_hip_r.xml \
+    ///     --out outputs/S06_ceinms_subject.xml
+    #[command(verbatim_doc_comment)]
+    CeinmsSubject {
+        /// calibration_parameters.parquet of a calibration run.
+        #[arg(long)]
+        calibration: PathBuf,
+        #[arg(long)]
+        subject: String,
+        /// The nominal set the calibration started from (for C0's shift).
+        #[arg(long)]
+        nominal: PathBuf,
+        /// The subject's CEINMS XML.
+        #[arg(long)]
+        template: PathBuf,
+        /// Side suffix of the subject's muscle names.
+        #[arg(long, default_value = "_r")]
+        side: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Generate a synthetic cohort in the protocol of paper 000 Table 1, with ground truth.
     ///
     /// Each subject gets true model parameters within ±spread of nominal, 40 quasi-static trials
@@ -399,6 +433,14 @@ pub fn main() -> ExitCode {
             &name,
             &out,
         ),
+        Command::CeinmsSubject {
+            calibration,
+            subject,
+            nominal,
+            template,
+            side,
+            out,
+        } => ceinms_subject_command(&calibration, &subject, &nominal, &template, &side, &out),
         Command::Simulate {
             subjects,
             seed,
@@ -812,6 +854,79 @@ fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
         summary.index.display(),
         summary.markdown.display()
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn ceinms_subject_command(
+    calibration: &std::path::Path,
+    subject: &str,
+    nominal: &std::path::Path,
+    template: &std::path::Path,
+    side: &str,
+    out: &std::path::Path,
+) -> Result<ExitCode> {
+    use emgpipe_model::nominal::{write_ceinms_subject, CeinmsUpdate};
+    let read = |p: &std::path::Path| {
+        std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
+    };
+    let fitted =
+        emgpipe_calibrate::read_fitted_parameters(calibration).map_err(anyhow::Error::msg)?;
+    let fit = fitted.get(subject).ok_or_else(|| {
+        let mut known: Vec<&String> = fitted.keys().collect();
+        known.sort();
+        anyhow::anyhow!(
+            "{}: no subject {subject:?} (it has {known:?})",
+            calibration.display()
+        )
+    })?;
+    let set =
+        emgpipe_model::ParameterSet::from_toml(&read(nominal)?, &nominal.display().to_string())
+            .map_err(anyhow::Error::msg)?;
+    let mut updates = Vec::new();
+    let mut not_written = Vec::new();
+    for (&muscle, p) in fit.muscles.iter().zip(&fit.parameters) {
+        let record = set.record(muscle).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no unit {} (the calibration has it)",
+                nominal.display(),
+                muscle.name()
+            )
+        })?;
+        let unit = record
+            .source_name
+            .clone()
+            .unwrap_or_else(|| format!("{}{side}", muscle.gait2392_name()));
+        let c0_shift_m = p.length.c0_m - record.length_c0_m;
+        updates.push(CeinmsUpdate {
+            unit: unit.clone(),
+            max_force_n: p.max_isometric_force_n,
+            pennation_deg: p.pennation_at_optimal_rad.to_degrees(),
+            optimal_fiber_length_m: p.optimal_fiber_length_m,
+            tendon_slack_length_m: record.tendon_slack_length_m - c0_shift_m,
+        });
+        not_written.push(format!(
+            "{unit}: C1 {:+.2} mm/rad, C2 {:+.2} mm/rad² from nominal, A {:.3}",
+            1e3 * (p.length.c1_m_per_rad - record.length_c1_m_per_rad),
+            1e3 * (p.length.c2_m_per_rad2 - record.length_c2_m_per_rad2),
+            p.activation_shape
+        ));
+    }
+    let text = write_ceinms_subject(&read(template)?, &template.display().to_string(), &updates)
+        .map_err(anyhow::Error::msg)?;
+    emgpipe_io::parquet_io::write_bytes_atomic(out, text.as_bytes()).map_err(anyhow::Error::msg)?;
+    println!(
+        "CEINMS subject with {} calibrated units: {}",
+        updates.len(),
+        out.display()
+    );
+    println!(
+        "not representable in a CEINMS subject file (kept out): delay {:.0} ms, activation dynamics {:?}, and per unit:",
+        1e3 * fit.timing.delay_s,
+        fit.timing.dynamics
+    );
+    for line in not_written {
+        println!("  {line}");
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -387,6 +387,57 @@ fn gait_model_beats_the_linear_baseline_on_both_splits() {
         assert!(nrmse < 0.135, "{calibrated} → {held_out}: {nrmse}");
         if calibrated == "walk36" {
             assert!(at_bound <= 5, "{at_bound} free parameters at a bound");
+            calibrated_subject_goes_back_into_its_ceinms_file(&data, root);
+        }
+    }
+}
+
+/// `emgpipe ceinms-subject` on a real calibration: the subject's CEINMS file read back gives
+/// CEINMS's force (maxIsometricForce × strengthCoefficient) equal to every calibrated Fmax,
+/// the calibrated pennation, and the muscles that were not calibrated as they were.
+fn calibrated_subject_goes_back_into_its_ceinms_file(data: &Path, root: &Path) {
+    use emgpipe_model::nominal::read_ceinms_subject;
+    let template = data.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml");
+    let out = root.join("S06_ceinms_subject.xml");
+    let calibration = root.join("calibrate/calibration_parameters.parquet");
+    let stdout = run_ok(&[
+        "ceinms-subject",
+        "--calibration",
+        calibration.to_str().unwrap(),
+        "--subject",
+        "S06",
+        "--nominal",
+        "datasets/ceinmsrt-nominal.toml",
+        "--template",
+        template.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("10 calibrated units"), "{stdout}");
+    let before = read_ceinms_subject(&std::fs::read_to_string(&template).unwrap(), "t").unwrap();
+    let after = read_ceinms_subject(&std::fs::read_to_string(&out).unwrap(), "o").unwrap();
+    assert_eq!(before.len(), after.len());
+    let fitted = emgpipe_calibrate::read_fitted_parameters(&calibration).unwrap();
+    let fit = &fitted["S06"];
+    for (muscle, p) in fit.muscles.iter().zip(&fit.parameters) {
+        let unit = format!("{}_r", muscle.gait2392_name());
+        let written = after.iter().find(|m| m.name == unit).unwrap();
+        let force = written.max_isometric_force_n * written.strength_coefficient;
+        assert!(
+            (force - p.max_isometric_force_n).abs() <= 1e-9 * force,
+            "{unit}: {force} vs {}",
+            p.max_isometric_force_n
+        );
+        assert!((written.pennation_deg.to_radians() - p.pennation_at_optimal_rad).abs() < 1e-12);
+    }
+    let calibrated: Vec<String> = fit
+        .muscles
+        .iter()
+        .map(|m| format!("{}_r", m.gait2392_name()))
+        .collect();
+    for (b, a) in before.iter().zip(&after) {
+        if !calibrated.contains(&b.name) {
+            assert_eq!(b, a, "{} was not calibrated", b.name);
         }
     }
 }

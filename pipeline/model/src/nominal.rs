@@ -68,6 +68,82 @@ pub fn read_ceinms_subject(text: &str, origin: &str) -> Result<Vec<CeinmsMuscle>
     Ok(out)
 }
 
+/// A calibrated unit's properties in a CEINMS subject file's terms (see
+/// [`write_ceinms_subject`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CeinmsUpdate {
+    /// The unit's name in the subject file, e.g. `vas_lat_r`.
+    pub unit: String,
+    /// Fmax [N], calibrated: written as `strengthCoefficient` = Fmax / `maxIsometricForce`.
+    pub max_force_n: f64,
+    pub pennation_deg: f64,
+    pub optimal_fiber_length_m: f64,
+    pub tendon_slack_length_m: f64,
+}
+
+/// A CEINMS subject XML with calibrated values: `template` (the subject's own file, the one its
+/// nominal set came from) with, for each unit of `updates`, the text of `strengthCoefficient`,
+/// `pennationAngle`, `optimalFiberLength` and `tendonSlackLength` replaced. Every other byte
+/// stays as it was (comments, curves, other muscles, the DoF list), so CEINMS reads the file as
+/// before. `maxIsometricForce` is kept: CEINMS multiplies it by the strength coefficient, as
+/// its own calibration does, so the calibrated Fmax goes into the coefficient. Errors name the
+/// unit and the missing element.
+pub fn write_ceinms_subject(
+    template: &str,
+    origin: &str,
+    updates: &[CeinmsUpdate],
+) -> Result<String, String> {
+    let doc = roxmltree::Document::parse(template).map_err(|e| format!("{origin}: {e}"))?;
+    let mut edits: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    for update in updates {
+        let unit = &update.unit;
+        let node = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("muscle") || n.has_tag_name("mtu"))
+            .find(|n| {
+                n.children()
+                    .find(|c| c.has_tag_name("name"))
+                    .and_then(|c| c.text())
+                    .is_some_and(|t| t.trim() == unit)
+            })
+            .ok_or_else(|| format!("{origin}: no muscle {unit}"))?;
+        let text_of = |tag: &str| {
+            node.children()
+                .find(|c| c.has_tag_name(tag))
+                .and_then(|c| c.first_child().filter(|t| t.is_text()))
+                .ok_or_else(|| format!("{origin}: muscle {unit}: no <{tag}> with a value"))
+        };
+        let max_isometric: f64 = text_of("maxIsometricForce")?
+            .text()
+            .unwrap_or_default()
+            .trim()
+            .parse()
+            .map_err(|_| format!("{origin}: muscle {unit}: <maxIsometricForce> is not a number"))?;
+        if max_isometric.is_nan() || max_isometric <= 0.0 {
+            return Err(format!(
+                "{origin}: muscle {unit}: <maxIsometricForce> must be > 0, not {max_isometric}"
+            ));
+        }
+        for (tag, value) in [
+            ("strengthCoefficient", update.max_force_n / max_isometric),
+            ("pennationAngle", update.pennation_deg),
+            ("optimalFiberLength", update.optimal_fiber_length_m),
+            ("tendonSlackLength", update.tendon_slack_length_m),
+        ] {
+            if !value.is_finite() {
+                return Err(format!("muscle {unit}: {tag} would be {value}"));
+            }
+            edits.push((text_of(tag)?.range(), format!("{value}")));
+        }
+    }
+    edits.sort_by_key(|(range, _)| std::cmp::Reverse(range.start));
+    let mut out = template.to_string();
+    for (range, text) in edits {
+        out.replace_range(range, &text);
+    }
+    Ok(out)
+}
+
 /// A CSV table of numbers with a header row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepTable {
@@ -223,4 +299,98 @@ pub fn nominal_from_ceinms(
     };
     set.validate(name).map_err(|e| e.to_string())?;
     Ok((set, reports))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TEMPLATE: &str = r#"<?xml version="1.0"?>
+<!-- a lab's subject -->
+<subject>
+  <muscles>
+    <muscle>
+      <name>vas_lat_r</name>
+      <C1>-0.5</C1>
+      <pennationAngle>5.0</pennationAngle>
+      <optimalFiberLength>0.084</optimalFiberLength>
+      <tendonSlackLength>0.157</tendonSlackLength>
+      <maxIsometricForce>1871</maxIsometricForce>
+      <strengthCoefficient>0.25</strengthCoefficient>
+    </muscle>
+    <muscle>
+      <name>glut_med1_r</name>
+      <pennationAngle>8</pennationAngle>
+      <optimalFiberLength>0.0535</optimalFiberLength>
+      <tendonSlackLength>0.078</tendonSlackLength>
+      <maxIsometricForce>819</maxIsometricForce>
+      <strengthCoefficient>0.29</strengthCoefficient>
+    </muscle>
+  </muscles>
+</subject>
+"#;
+
+    #[test]
+    fn a_calibrated_subject_reads_back_with_its_values_and_nothing_else_changes() {
+        let update = CeinmsUpdate {
+            unit: "vas_lat_r".into(),
+            max_force_n: 935.5,
+            pennation_deg: 4.5,
+            optimal_fiber_length_m: 0.084,
+            tendon_slack_length_m: 0.1523,
+        };
+        let out = write_ceinms_subject(TEMPLATE, "t.xml", std::slice::from_ref(&update)).unwrap();
+        let back = read_ceinms_subject(&out, "out.xml").unwrap();
+        let vas = &back[0];
+        assert_eq!(vas.name, "vas_lat_r");
+        // CEINMS's force is maxIsometricForce × strengthCoefficient: the calibrated Fmax.
+        assert!((vas.max_isometric_force_n * vas.strength_coefficient - 935.5).abs() < 1e-9);
+        assert_eq!(vas.max_isometric_force_n, 1871.0);
+        assert_eq!(vas.pennation_deg, 4.5);
+        assert_eq!(vas.tendon_slack_length_m, 0.1523);
+        assert_eq!(vas.activation_c1, Some(-0.5));
+        // The other muscle, the comment and the layout are untouched.
+        assert_eq!(back[1], read_ceinms_subject(TEMPLATE, "t.xml").unwrap()[1]);
+        let changed: Vec<&str> = TEMPLATE
+            .lines()
+            .zip(out.lines())
+            .filter(|(a, b)| a != b)
+            .map(|(_, b)| b.trim())
+            .collect();
+        assert_eq!(
+            changed,
+            [
+                "<pennationAngle>4.5</pennationAngle>",
+                "<tendonSlackLength>0.1523</tendonSlackLength>",
+                "<strengthCoefficient>0.5</strengthCoefficient>",
+            ]
+        );
+        assert_eq!(TEMPLATE.lines().count(), out.lines().count());
+    }
+
+    #[test]
+    fn a_unit_the_template_lacks_is_named() {
+        let update = CeinmsUpdate {
+            unit: "gaslat_r".into(),
+            max_force_n: 1.0,
+            pennation_deg: 1.0,
+            optimal_fiber_length_m: 0.1,
+            tendon_slack_length_m: 0.1,
+        };
+        let error = write_ceinms_subject(TEMPLATE, "t.xml", &[update]).unwrap_err();
+        assert_eq!(error, "t.xml: no muscle gaslat_r");
+        let missing = TEMPLATE.replace("<strengthCoefficient>0.25</strengthCoefficient>", "");
+        let update = CeinmsUpdate {
+            unit: "vas_lat_r".into(),
+            max_force_n: 1.0,
+            pennation_deg: 1.0,
+            optimal_fiber_length_m: 0.1,
+            tendon_slack_length_m: 0.1,
+        };
+        let error = write_ceinms_subject(&missing, "t.xml", &[update]).unwrap_err();
+        assert_eq!(
+            error,
+            "t.xml: muscle vas_lat_r: no <strengthCoefficient> with a value"
+        );
+    }
 }
