@@ -609,9 +609,21 @@ fn assemble_encoder(
     };
     let mut positions: BTreeMap<&str, &mut Vec<Option<f64>>> = BTreeMap::new();
     let (mut knee, mut motor, mut spring) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut hip, mut ankle) = (Vec::new(), Vec::new());
     positions.insert(layout.knee_joint.as_str(), &mut knee);
     positions.insert(layout.motor_joint.as_str(), &mut motor);
     positions.insert(layout.spring_joint.as_str(), &mut spring);
+    // The second joints of Eq. 6's multi-joint geometry, where the manifest names them.
+    let second = [&layout.hip_flexion_joint, &layout.ankle_angle_joint];
+    for (name, column) in second.iter().zip([&mut hip, &mut ankle]) {
+        if let Some(name) = name {
+            if positions.insert(name.as_str(), column).is_some() {
+                return Err(format!(
+                    "mcap: joint {name:?} is named twice among the manifest's joints"
+                ));
+            }
+        }
+    }
     for (k, (time_ns, state)) in joints.iter().enumerate() {
         if state.name.len() != state.position.len() {
             return Err(format!(
@@ -633,9 +645,35 @@ fn assemble_encoder(
             column.push(value);
         }
     }
+    for ((name, key), column) in second
+        .iter()
+        .zip(["hip_flexion_joint", "ankle_angle_joint"])
+        .zip([&hip, &ankle])
+    {
+        if let Some(name) = name {
+            if column.iter().all(Option::is_none) {
+                return Err(format!(
+                    "no joint state names {name:?} (mcap.{key}); the first message has {:?}",
+                    joints[0].1.name
+                ));
+            }
+        }
+    }
     encoder.knee_angle_rad = knee;
     encoder.motor_position_rad = motor;
     encoder.spring_deflection_rad = spring;
+    encoder.second_joint_rad = [
+        if layout.hip_flexion_joint.is_some() {
+            hip
+        } else {
+            Vec::new()
+        },
+        if layout.ankle_angle_joint.is_some() {
+            ankle
+        } else {
+            Vec::new()
+        },
+    ];
     encoder.knee_moment_nm = vec![None; encoder.time_s.len()];
     Ok(encoder)
 }

@@ -91,6 +91,14 @@ fn blocks() -> Vec<(u64, Vec<i16>)> {
         .collect()
 }
 
+fn hip(t: f64) -> f64 {
+    0.4 * (2.0 * std::f64::consts::PI * 0.8 * t).cos()
+}
+
+fn ankle(t: f64) -> f64 {
+    -0.1 + 0.05 * t
+}
+
 fn joint_states() -> Vec<(u64, JointState)> {
     (0..100)
         .map(|k| {
@@ -102,8 +110,16 @@ fn joint_states() -> Vec<(u64, JointState)> {
                 ns,
                 JointState {
                     header: stamp(ns),
-                    name: vec!["knee".into(), "exo_motor".into(), "exo_spring".into()],
-                    position: vec![knee, 100.0 * (knee - spring), spring],
+                    // Hip and ankle too, which only a manifest that names them reads (the
+                    // Python fixtures have none).
+                    name: vec![
+                        "knee".into(),
+                        "exo_motor".into(),
+                        "exo_spring".into(),
+                        "hip_flexion".into(),
+                        "ankle".into(),
+                    ],
+                    position: vec![knee, 100.0 * (knee - spring), spring, hip(t), ankle(t)],
                     velocity: vec![],
                     effort: vec![],
                 },
@@ -354,4 +370,32 @@ fn float64_arrays_carry_the_same_emg_in_both_encodings() {
             "{encoding:?}: Float64MultiArray volts differ from the EmgBatch reading"
         );
     }
+}
+
+#[test]
+fn hip_and_ankle_joints_named_by_the_manifest_become_the_second_joint_angles() {
+    let bytes = project_file(MessageEncoding::Cdr, EmgCarrier::Batch);
+    // Not named: no second-joint angles, whatever the messages carry.
+    assert!(ingest(&bytes, "header_stamp")
+        .encoder
+        .second_joint_rad
+        .iter()
+        .all(Vec::is_empty));
+    let named = manifest_with(
+        "header_stamp",
+        "hip_flexion_joint = \"hip_flexion\"\nankle_angle_joint = \"ankle\"",
+    );
+    let raw = read_mcap_trial(&bytes, &named, &named.trials[0]).unwrap();
+    let [hips, ankles] = &raw.encoder.second_joint_rad;
+    assert_eq!(hips.len(), 100);
+    assert_eq!(hips[37], Some(hip(0.37)));
+    assert_eq!(ankles[99], Some(ankle(0.99)));
+    // A name the messages lack is refused, naming the key.
+    let wrong = manifest_with("header_stamp", "ankle_angle_joint = \"ankle_r\"");
+    let error = read_mcap_trial(&bytes, &wrong, &wrong.trials[0]).unwrap_err();
+    let message = error.to_string();
+    assert!(
+        message.contains("\"ankle_r\" (mcap.ankle_angle_joint)"),
+        "{message}"
+    );
 }

@@ -106,6 +106,13 @@ pub struct McapLayout {
     pub knee_angle_sign: f64,
     #[serde(default, skip_serializing_if = "is_zero")]
     pub knee_angle_offset_deg: f64,
+    /// JointState names of the hip flexion and ankle angles [rad] (flexion and dorsiflexion
+    /// positive), for the multi-joint geometry of Eq. 6 (biarticular units); absent: the trial
+    /// has no second-joint angles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hip_flexion_joint: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ankle_angle_joint: Option<String>,
 }
 
 fn is_one(x: &f64) -> bool {

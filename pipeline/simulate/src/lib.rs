@@ -454,6 +454,8 @@ fn cohort_manifest(
             spring_joint: logger::SPRING_JOINT.into(),
             knee_angle_sign: 1.0,
             knee_angle_offset_deg: 0.0,
+            hip_flexion_joint: None,
+            ankle_angle_joint: None,
         }),
         opensim: None,
         delimited: None,

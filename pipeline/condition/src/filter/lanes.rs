@@ -63,8 +63,8 @@ struct Io {
 /// Runs `body` for each sample index `k` below `len`, in the pass's order. A macro, not a
 /// method taking a closure: a closure inside a `#[target_feature]` kernel was compiled as a
 /// function of its own, called once per sample, with the filter states behind a reference in
-/// memory instead of in registers (measured on AMD EPYC, AVX2: the four-section band-pass at
-/// half the multiply-add peak; written out as a loop, the whole chain 1.5× faster).
+/// memory instead of in registers (`perf annotate`: every state stored and reloaded each
+/// sample). Written out as a loop, the whole chain ran 1.3–1.4× faster on AMD EPYC (AVX2).
 macro_rules! each_sample {
     ($len:expr, $backward:expr, $k:ident, $body:block) => {
         if $backward {
@@ -490,51 +490,17 @@ pub(crate) fn sosfilt_columns(
     #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if Kernel::detect() == Kernel::Avx512 && sos.len() <= 8 {
-        let whole = len - len % 8;
+    if let Some((kernel, step)) = columns_kernel(Kernel::detect(), sos.len()) {
+        let whole = len - len % step;
         dst.reserve(whole);
         let start = dst.len();
         // SAFETY: the spare capacity holds `whole` samples past `start`.
         let out = unsafe { dst.as_mut_ptr().add(start) };
-        // SAFETY (each arm): the CPU supports AVX-512F (detected), the columns hold `len` >=
-        // `whole` values and `out` has room for `whole` samples.
+        // SAFETY: the kernel's CPU features were detected (`Kernel::detect`), the columns hold
+        // `len` >= `whole` values, `whole` is a multiple of the kernel's step and `out` has
+        // room for `whole` samples; the kernel writes all of them.
         unsafe {
-            match sos.len() {
-                1 => cascade_columns_avx512::<1>(sos, columns, offset, whole, out, z),
-                2 => cascade_columns_avx512::<2>(sos, columns, offset, whole, out, z),
-                3 => cascade_columns_avx512::<3>(sos, columns, offset, whole, out, z),
-                4 => cascade_columns_avx512::<4>(sos, columns, offset, whole, out, z),
-                5 => cascade_columns_avx512::<5>(sos, columns, offset, whole, out, z),
-                6 => cascade_columns_avx512::<6>(sos, columns, offset, whole, out, z),
-                7 => cascade_columns_avx512::<7>(sos, columns, offset, whole, out, z),
-                _ => cascade_columns_avx512::<8>(sos, columns, offset, whole, out, z),
-            }
-            // SAFETY: the kernel wrote all `whole` samples.
-            dst.set_len(start + whole);
-        }
-        done = whole;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if Kernel::detect() == Kernel::Avx && sos.len() <= 8 {
-        let whole = len - len % 4;
-        dst.reserve(whole);
-        let start = dst.len();
-        // SAFETY: the spare capacity holds `whole` samples past `start`.
-        let out = unsafe { dst.as_mut_ptr().add(start) };
-        // SAFETY (each arm): the CPU supports AVX and FMA (detected), the columns hold `len`
-        // >= `whole` values and `out` has room for `whole` samples.
-        unsafe {
-            match sos.len() {
-                1 => cascade_columns_avx::<1>(sos, columns, offset, whole, out, z),
-                2 => cascade_columns_avx::<2>(sos, columns, offset, whole, out, z),
-                3 => cascade_columns_avx::<3>(sos, columns, offset, whole, out, z),
-                4 => cascade_columns_avx::<4>(sos, columns, offset, whole, out, z),
-                5 => cascade_columns_avx::<5>(sos, columns, offset, whole, out, z),
-                6 => cascade_columns_avx::<6>(sos, columns, offset, whole, out, z),
-                7 => cascade_columns_avx::<7>(sos, columns, offset, whole, out, z),
-                _ => cascade_columns_avx::<8>(sos, columns, offset, whole, out, z),
-            }
-            // SAFETY: the kernel wrote all `whole` samples.
+            kernel(sos, columns, offset, whole, out, z);
             dst.set_len(start + whole);
         }
         done = whole;
@@ -543,6 +509,36 @@ pub(crate) fn sosfilt_columns(
     let start = dst.len();
     interleave(&rest, offset, dst);
     sosfilt_lanes(sos, &mut dst[start..], z, false, false);
+}
+
+/// A kernel that filters straight from the columns ([`cascade_columns_avx512`],
+/// [`cascade_columns_avx`]): `(sos, columns, offset, whole, dst, z)`.
+#[cfg(target_arch = "x86_64")]
+type ColumnsKernel = unsafe fn(&Sos, &[&[f64]], &Lane, usize, *mut Lane, &mut [[Lane; 2]]);
+
+/// The column kernel for `kernel` and a cascade of `sections`, with the number of samples it
+/// takes at a time; `None` where there is none (the portable kernel, long cascades).
+#[cfg(target_arch = "x86_64")]
+fn columns_kernel(kernel: Kernel, sections: usize) -> Option<(ColumnsKernel, usize)> {
+    macro_rules! by_sections {
+        ($f:ident) => {
+            match sections {
+                1 => $f::<1> as ColumnsKernel,
+                2 => $f::<2>,
+                3 => $f::<3>,
+                4 => $f::<4>,
+                5 => $f::<5>,
+                6 => $f::<6>,
+                7 => $f::<7>,
+                _ => $f::<8>,
+            }
+        };
+    }
+    match kernel {
+        Kernel::Avx512 if sections <= 8 => Some((by_sections!(cascade_columns_avx512), 8)),
+        Kernel::Avx if sections <= 8 => Some((by_sections!(cascade_columns_avx), 4)),
+        _ => None,
+    }
 }
 
 /// Which kernel runs; `EMGPIPE_LANES_KERNEL=avx|portable` forces a narrower one (benchmarks
