@@ -38,18 +38,17 @@ pub use parquet_io::{
 pub use schema::{arrow_schema, table_schema};
 pub use table::TableBuilder;
 
-/// Errors of the I/O layer; each names the file it concerns.
+/// Errors of the I/O layer; each names the file it concerns. The underlying error is part of
+/// the message and deliberately not a `source()`: a chain printer (anyhow's `{:#}`) would
+/// print it a second time.
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: Parquet: {source}")]
+    #[error("{path}: {error}")]
+    Io { path: String, error: std::io::Error },
+    #[error("{path}: Parquet: {error}")]
     Parquet {
         path: String,
-        source: parquet::errors::ParquetError,
+        error: parquet::errors::ParquetError,
     },
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
@@ -61,14 +60,14 @@ impl IoError {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         IoError::Io {
             path: path.display().to_string(),
-            source,
+            error: source,
         }
     }
 
     pub fn parquet(path: &Path, source: parquet::errors::ParquetError) -> Self {
         IoError::Parquet {
             path: path.display().to_string(),
-            source,
+            error: source,
         }
     }
 }
