@@ -70,15 +70,12 @@ impl SecondJoint {
 }
 
 impl Muscle {
-    /// The six muscles of paper 000, in the order of the Table 1 protocol's tables and arrays.
-    pub const PAPER: [Muscle; 6] = [
-        Muscle::RectusFemoris,
-        Muscle::VastusMedialis,
-        Muscle::VastusLateralis,
-        Muscle::BicepsFemoris,
-        Muscle::Semimembranosus,
-        Muscle::Semitendinosus,
-    ];
+    /// The six muscles of paper 000, in the order of the Table 1 protocol's tables and arrays:
+    /// the first six of [`Muscle::KNOWN`].
+    pub const PAPER: [Muscle; 6] = {
+        let k = Self::KNOWN;
+        [k[0], k[1], k[2], k[3], k[4], k[5]]
+    };
 
     /// Every unit the model knows, in [`Muscle::index`] order (the paper's six first).
     pub const KNOWN: [Muscle; 10] = [
