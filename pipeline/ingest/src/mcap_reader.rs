@@ -653,7 +653,7 @@ fn assemble_encoder(
         if let Some(name) = name {
             if column.iter().all(Option::is_none) {
                 return Err(format!(
-                    "no joint state names {name:?} (mcap.{key}); the first message has {:?}",
+                    "no joint state has a joint {name:?} (mcap.{key}); the first has {:?}",
                     joints[0].1.name
                 ));
             }

@@ -179,56 +179,22 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     backward: bool,
     rectify: bool,
 ) {
-    use std::arch::x86_64::{__m256d, _mm256_loadu_pd, _mm256_storeu_pd};
-    let (c, unit) = coefficients_avx::<S>(sos);
-    // SAFETY (loads and stores of the states): a `Lane` is eight contiguous f64; each half is
-    // the 32 bytes an unaligned 256-bit load or store touches.
-    let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
-    // state[s][h]: section s's two state registers for half h (lanes 4h..4h+4).
-    let mut state: [[[__m256d; 2]; 2]; S] =
-        std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
-    // SAFETY: the caller's contract.
-    unsafe { sections_avx::<S, STORE>(&c, &unit, &mut state, io, backward, rectify) };
-    for (zs, halves) in z.iter_mut().zip(&state) {
-        for (h, registers) in halves.iter().enumerate() {
-            for (zk, register) in zs.iter_mut().zip(registers) {
-                // SAFETY: zk is a Lane; half h is 32 bytes within it.
-                unsafe { _mm256_storeu_pd(zk.as_mut_ptr().add(4 * h), *register) };
-            }
-        }
-    }
-}
-
-/// The `P` sections of `c` over `io`, from and updating their states; with `STORE` the outputs
-/// (|y| when `rectify`) go to `io.dst`.
-///
-/// # Safety
-/// As [`cascade`], on a CPU with AVX and FMA; `c`, `unit` and `state` hold at least `P`
-/// sections.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx,fma")]
-unsafe fn sections_avx<const P: usize, const STORE: bool>(
-    c: &[[std::arch::x86_64::__m256d; 5]],
-    unit: &[bool],
-    state: &mut [[[std::arch::x86_64::__m256d; 2]; 2]],
-    io: Io,
-    backward: bool,
-    rectify: bool,
-) {
     use std::arch::x86_64::{
         __m256d, _mm256_andnot_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_storeu_pd,
     };
     // |y| by clearing the sign bit: exact, as f64::abs.
     let sign = _mm256_set1_pd(-0.0);
-    let c: [[__m256d; 5]; P] = std::array::from_fn(|s| c[s]);
-    let unit: [bool; P] = std::array::from_fn(|s| unit[s]);
-    let mut z: [[[__m256d; 2]; 2]; P] = std::array::from_fn(|s| state[s]);
-    // SAFETY (all loads and stores below): k < io.len (the caller's contract); each half of a
-    // `Lane` is the 32 bytes an unaligned 256-bit load or store touches.
+    let (c, unit) = coefficients_avx::<S>(sos);
+    // SAFETY (all loads and stores below): samples k < io.len (the caller's contract) and the
+    // states are `Lane`s; each half of a `Lane` is the 32 bytes an unaligned 256-bit load or
+    // store touches.
     let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
+    // state[s][h]: section s's two state registers for half h (lanes 4h..4h+4).
+    let mut state: [[[__m256d; 2]; 2]; S] =
+        std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
     each_sample!(io.len, backward, k, {
         let mut input: [__m256d; 2] = std::array::from_fn(|h| load(unsafe { io.src.add(k) }, h));
-        for ((c, unit), halves) in c.iter().zip(unit).zip(z.iter_mut()) {
+        for ((c, unit), halves) in c.iter().zip(unit).zip(state.iter_mut()) {
             for (x, z) in input.iter_mut().zip(halves.iter_mut()) {
                 *x = section_avx(c, unit, z, *x);
             }
@@ -242,7 +208,13 @@ unsafe fn sections_avx<const P: usize, const STORE: bool>(
             }
         }
     });
-    state[..P].copy_from_slice(&z);
+    for (zs, halves) in z.iter_mut().zip(&state) {
+        for (h, registers) in halves.iter().enumerate() {
+            for (zk, register) in zs.iter_mut().zip(registers) {
+                unsafe { _mm256_storeu_pd(zk.as_mut_ptr().add(4 * h), *register) };
+            }
+        }
+    }
 }
 
 /// [`cascade_avx`] forward over samples gathered from up to eight columns, as
@@ -753,8 +725,11 @@ mod tests {
             s[2] = 1.0 - f64::EPSILON / 2.0;
         }
         let n = 777;
+        let channels: Vec<Vec<f64>> = (0..LANES)
+            .map(|l| crate::test_noise(l as u64 + 1, n, |_| 1e-3))
+            .collect();
         let x: Vec<Lane> = (0..n)
-            .map(|k| std::array::from_fn(|l| crate::test_noise(l as u64 + 1, n, |_| 1e-3)[k]))
+            .map(|k| std::array::from_fn(|l| channels[l][k]))
             .collect();
         let z0: Vec<[Lane; 2]> = (0..4)
             .map(|s| [[0.01 * s as f64; LANES], [-0.02; LANES]])
