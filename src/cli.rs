@@ -51,10 +51,13 @@ enum Encoding {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Build a nominal parameter set from a CEINMS subject XML and OpenSim sweep tables.
+    /// Build a nominal parameter set from a CEINMS subject XML (or an OpenSim model) and OpenSim
+    /// sweep tables.
     ///
     /// Muscle properties come from the subject file (Fmax × strength coefficient, pennation,
-    /// optimal fiber and tendon slack lengths); Eq. 6's knee terms C0–C2 and its fixed
+    /// optimal fiber and tendon slack lengths) or, with --osim instead, from the model's muscles
+    /// (Thelen2003Muscle and the other OpenSim muscle classes: max_isometric_force,
+    /// pennation_angle_at_optimal, optimal_fiber_length, tendon_slack_length); Eq. 6's knee terms C0–C2 and its fixed
     /// multi-joint terms (hip flexion for rectus femoris and the long hamstrings, ankle angle for
     /// the gastrocnemii) are fitted by least squares to the sweeps' lengths and knee moment arms.
     /// Prints each unit's fit RMS. Example (the CEINMS-RT gait data):
@@ -64,8 +67,12 @@ enum Command {
     ///     --out datasets/ceinmsrt-nominal.toml
     #[command(verbatim_doc_comment)]
     Nominal {
+        /// CEINMS subject XML with the muscle properties.
+        #[arg(long, required_unless_present = "osim", conflicts_with = "osim")]
+        subject_xml: Option<PathBuf>,
+        /// OpenSim model (.osim) with the muscle properties, instead of --subject-xml.
         #[arg(long)]
-        subject_xml: PathBuf,
+        osim: Option<PathBuf>,
         /// Knee × hip sweep (CSV: knee_angle_r_deg, hip_flexion_r_deg, lmt_<unit>_r, ma_knee_<unit>_r).
         #[arg(long)]
         knee_hip_sweep: PathBuf,
@@ -416,6 +423,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Nominal {
             subject_xml,
+            osim,
             knee_hip_sweep,
             knee_ankle_sweep,
             muscles,
@@ -424,7 +432,11 @@ pub fn main() -> ExitCode {
             name,
             out,
         } => nominal_command(
-            &subject_xml,
+            match (&subject_xml, &osim) {
+                (Some(xml), _) => PropertySource::CeinmsSubject(xml),
+                (None, Some(osim)) => PropertySource::Osim(osim),
+                (None, None) => unreachable!("clap requires one of --subject-xml and --osim"),
+            },
             &knee_hip_sweep,
             &knee_ankle_sweep,
             &muscles,
@@ -930,9 +942,15 @@ fn ceinms_subject_command(
     Ok(ExitCode::SUCCESS)
 }
 
+/// Where `emgpipe nominal` takes the muscle properties from.
+enum PropertySource<'a> {
+    CeinmsSubject(&'a std::path::Path),
+    Osim(&'a std::path::Path),
+}
+
 #[allow(clippy::too_many_arguments)]
 fn nominal_command(
-    subject_xml: &std::path::Path,
+    properties: PropertySource<'_>,
     knee_hip: &std::path::Path,
     knee_ankle: &std::path::Path,
     muscles: &[String],
@@ -941,12 +959,22 @@ fn nominal_command(
     name: &str,
     out: &std::path::Path,
 ) -> Result<ExitCode> {
-    use emgpipe_model::nominal::{nominal_from_ceinms, read_ceinms_subject, SweepTable};
+    use emgpipe_model::nominal::{
+        nominal_from_ceinms, read_ceinms_subject, read_osim_muscles, SweepTable,
+    };
     let read = |p: &std::path::Path| {
         std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
     };
-    let subject = read_ceinms_subject(&read(subject_xml)?, &subject_xml.display().to_string())
-        .map_err(anyhow::Error::msg)?;
+    let (source_flag, source_path) = match properties {
+        PropertySource::CeinmsSubject(p) => ("--subject-xml", p),
+        PropertySource::Osim(p) => ("--osim", p),
+    };
+    let origin = source_path.display().to_string();
+    let subject = match properties {
+        PropertySource::CeinmsSubject(_) => read_ceinms_subject(&read(source_path)?, &origin),
+        PropertySource::Osim(_) => read_osim_muscles(&read(source_path)?, &origin),
+    }
+    .map_err(anyhow::Error::msg)?;
     let sweep = |p: &std::path::Path| {
         SweepTable::parse(&read(p)?, &p.display().to_string()).map_err(anyhow::Error::msg)
     };
@@ -972,8 +1000,8 @@ fn nominal_command(
     )
     .map_err(anyhow::Error::msg)?;
     let mut text = format!(
-        "# Made by: emgpipe nominal --subject-xml {} --knee-hip-sweep {} --knee-ankle-sweep {} --degree {degree} --out {}\n",
-        subject_xml.display(),
+        "# Made by: emgpipe nominal {source_flag} {} --knee-hip-sweep {} --knee-ankle-sweep {} --degree {degree} --out {}\n",
+        source_path.display(),
         knee_hip.display(),
         knee_ankle.display(),
         out.display()

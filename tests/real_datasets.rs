@@ -441,3 +441,67 @@ fn calibrated_subject_goes_back_into_its_ceinms_file(data: &Path, root: &Path) {
         }
     }
 }
+
+/// `emgpipe nominal --osim` on gait2392.osim: the OpenSim model holds the same muscle
+/// properties as the CEINMS subject file made from it (forces before CEINMS's strength
+/// coefficient), so the set differs from the subject-based one only in Fmax, by that
+/// coefficient, and its geometry (fitted to the same sweeps) is identical.
+#[test]
+fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
+    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let make = |flag: &str, source: &str, out: &str| {
+        let out = dir.path().join(out);
+        run_ok(&[
+            "nominal",
+            flag,
+            data.join(source).to_str().unwrap(),
+            "--knee-hip-sweep",
+            data.join("derived/sweep_knee_hip.csv").to_str().unwrap(),
+            "--knee-ankle-sweep",
+            data.join("derived/sweep_knee_ankle.csv").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        emgpipe_model::ParameterSet::from_path(&out).unwrap()
+    };
+    let osim = make("--osim", "model/gait2392.osim", "osim.toml");
+    let xml = make(
+        "--subject-xml",
+        "data/gait2392_simbody_marker_ankle_knee_hip_r.xml",
+        "xml.toml",
+    );
+    let subject = emgpipe_model::nominal::read_ceinms_subject(
+        &std::fs::read_to_string(data.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml"))
+            .unwrap(),
+        "xml",
+    )
+    .unwrap();
+    assert_eq!(osim.muscle.len(), 10);
+    for (o, x) in osim.muscle.iter().zip(&xml.muscle) {
+        assert_eq!(o.muscle, x.muscle);
+        let s = subject
+            .iter()
+            .find(|c| Some(&c.name) == x.source_name.as_ref())
+            .unwrap();
+        let name = o.muscle.name();
+        assert!(
+            (o.max_isometric_force_n * s.strength_coefficient - x.max_isometric_force_n).abs()
+                < 1e-9 * x.max_isometric_force_n,
+            "{name}: {} × {} vs {}",
+            o.max_isometric_force_n,
+            s.strength_coefficient,
+            x.max_isometric_force_n
+        );
+        assert!(
+            (o.pennation_at_optimal_deg - x.pennation_at_optimal_deg).abs() < 1e-6,
+            "{name}"
+        );
+        assert_eq!(o.optimal_fiber_length_m, x.optimal_fiber_length_m, "{name}");
+        assert_eq!(o.tendon_slack_length_m, x.tendon_slack_length_m, "{name}");
+        assert_eq!(o.length_c0_m, x.length_c0_m, "{name}");
+        assert_eq!(o.geometry, x.geometry, "{name}");
+    }
+}

@@ -5,6 +5,9 @@
 //!   times `strengthCoefficient` is Fmax (CEINMS scales the force by the coefficient, so the
 //!   product is the force the subject's model uses), `pennationAngle` [deg] is ψo,
 //!   `optimalFiberLength` lo_m, `tendonSlackLength` l_s^t, all in SI units.
+//! - OpenSim model (`.osim`, [`read_osim_muscles`]): the same four properties from each
+//!   muscle's `max_isometric_force`, `pennation_angle_at_optimal` [rad],
+//!   `optimal_fiber_length` and `tendon_slack_length`; strength coefficient 1.
 //! - Sweep tables (CSV with a header, as `tools/sweep_gait2392.py` of the CEINMS-RT data
 //!   writes them): `knee_angle_r_deg`, the second joint's column (`hip_flexion_r_deg` or
 //!   `ankle_angle_r_deg`), `lmt_<unit>_r` [m] and `ma_knee_<unit>_r` [m] (OpenSim's moment arm
@@ -64,6 +67,58 @@ pub fn read_ceinms_subject(text: &str, origin: &str) -> Result<Vec<CeinmsMuscle>
     }
     if out.is_empty() {
         return Err(format!("{origin}: no <muscle> or <mtu> elements"));
+    }
+    Ok(out)
+}
+
+/// Reads the muscle properties of an OpenSim model file (`.osim`) in the same terms as a CEINMS
+/// subject: every force element with `max_isometric_force`, `optimal_fiber_length`,
+/// `tendon_slack_length` and `pennation_angle_at_optimal` children. That is the property set
+/// of OpenSim's `Muscle` base class, so Thelen2003Muscle (gait2392), Millard2012Equilibrium-
+/// and DeGrooteFregly2016Muscle all read alike. OpenSim stores the pennation in radians; it is
+/// returned in degrees like CEINMS's. An OpenSim model has no strength coefficient (1.0) and
+/// no CEINMS activation coefficients (`None`). Muscles that are not `appliesForce` are skipped:
+/// OpenSim leaves them out of every analysis.
+pub fn read_osim_muscles(text: &str, origin: &str) -> Result<Vec<CeinmsMuscle>, String> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| format!("{origin}: {e}"))?;
+    let mut out = Vec::new();
+    for node in doc.descendants().filter(|n| {
+        n.is_element()
+            && n.attribute("name").is_some()
+            && n.children().any(|c| c.has_tag_name("max_isometric_force"))
+    }) {
+        let name = node.attribute("name").unwrap_or_default();
+        let child = |tag: &str| {
+            node.children()
+                .find(|c| c.has_tag_name(tag))
+                .and_then(|c| c.text())
+                .map(str::trim)
+        };
+        if child("appliesForce") == Some("false") {
+            continue;
+        }
+        let class = node.tag_name().name();
+        let number = |tag: &str| -> Result<f64, String> {
+            let text = child(tag).ok_or_else(|| format!("{origin}: {class} {name}: no <{tag}>"))?;
+            text.parse()
+                .map_err(|_| format!("{origin}: {class} {name}: <{tag}> is not a number: {text:?}"))
+        };
+        out.push(CeinmsMuscle {
+            name: name.to_string(),
+            max_isometric_force_n: number("max_isometric_force")?,
+            strength_coefficient: 1.0,
+            pennation_deg: number("pennation_angle_at_optimal")?.to_degrees(),
+            optimal_fiber_length_m: number("optimal_fiber_length")?,
+            tendon_slack_length_m: number("tendon_slack_length")?,
+            activation_c1: None,
+            activation_c2: None,
+            shape_factor: None,
+        });
+    }
+    if out.is_empty() {
+        return Err(format!(
+            "{origin}: no muscle elements (a force with <max_isometric_force>)"
+        ));
     }
     Ok(out)
 }
@@ -227,10 +282,12 @@ pub fn nominal_from_ceinms(
     let mut reports = Vec::new();
     for &m in muscles {
         let unit = format!("{}{side}", m.gait2392_name());
-        let c = subject
-            .iter()
-            .find(|c| c.name == unit)
-            .ok_or_else(|| format!("the CEINMS subject has no muscle {unit} (for {})", m.name()))?;
+        let c = subject.iter().find(|c| c.name == unit).ok_or_else(|| {
+            format!(
+                "the muscle properties have no muscle {unit} (for {})",
+                m.name()
+            )
+        })?;
         let joint = m.second_joint();
         let sweep = if joint == Some(SecondJoint::AnkleAngle) {
             knee_ankle
@@ -329,6 +386,67 @@ mod tests {
   </muscles>
 </subject>
 "#;
+
+    const OSIM: &str = r#"<?xml version="1.0"?>
+<OpenSimDocument Version="40000">
+  <Model name="m">
+    <ForceSet><objects>
+      <Thelen2003Muscle name="rect_fem_r">
+        <appliesForce>true</appliesForce>
+        <max_isometric_force>1169</max_isometric_force>
+        <optimal_fiber_length>0.114</optimal_fiber_length>
+        <tendon_slack_length>0.31</tendon_slack_length>
+        <pennation_angle_at_optimal>0.087266460000000004</pennation_angle_at_optimal>
+      </Thelen2003Muscle>
+      <Millard2012EquilibriumMuscle name="vas_lat_r">
+        <max_isometric_force>1871</max_isometric_force>
+        <optimal_fiber_length>0.084</optimal_fiber_length>
+        <tendon_slack_length>0.157</tendon_slack_length>
+        <pennation_angle_at_optimal>0.0872665</pennation_angle_at_optimal>
+      </Millard2012EquilibriumMuscle>
+      <Thelen2003Muscle name="off_r">
+        <appliesForce>false</appliesForce>
+        <max_isometric_force>1</max_isometric_force>
+      </Thelen2003Muscle>
+      <CoordinateActuator name="reserve"><optimal_force>1</optimal_force></CoordinateActuator>
+    </objects></ForceSet>
+  </Model>
+</OpenSimDocument>
+"#;
+
+    #[test]
+    fn an_osim_model_gives_each_force_applying_muscle_in_subject_terms() {
+        let m = read_osim_muscles(OSIM, "m.osim").unwrap();
+        let names: Vec<&str> = m.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["rect_fem_r", "vas_lat_r"]);
+        assert_eq!(m[0].max_isometric_force_n, 1169.0);
+        assert_eq!(m[0].optimal_fiber_length_m, 0.114);
+        assert_eq!(m[0].tendon_slack_length_m, 0.31);
+        assert!(
+            (m[0].pennation_deg - 5.0).abs() < 1e-6,
+            "{}",
+            m[0].pennation_deg
+        );
+        assert_eq!(m[0].strength_coefficient, 1.0);
+        assert_eq!(m[1].max_isometric_force_n, 1871.0);
+    }
+
+    #[test]
+    fn an_osim_muscle_with_a_bad_property_is_named() {
+        let bad = OSIM.replace("<tendon_slack_length>0.31<", "<tendon_slack_length>0,31<");
+        let e = read_osim_muscles(&bad, "m.osim").unwrap_err();
+        assert!(
+            e.contains("m.osim")
+                && e.contains("Thelen2003Muscle rect_fem_r")
+                && e.contains("tendon_slack_length"),
+            "{e}"
+        );
+        let none = read_osim_muscles("<OpenSimDocument/>", "e.osim").unwrap_err();
+        assert!(
+            none.contains("e.osim") && none.contains("no muscle"),
+            "{none}"
+        );
+    }
 
     #[test]
     fn a_calibrated_subject_reads_back_with_its_values_and_nothing_else_changes() {
