@@ -406,6 +406,7 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
         interpolated: vec![false; n],
         second_joint_rad: [Some(hip.clone()), Some(ankle.clone())],
         emg: envelopes,
+        measured_geometry: Vec::new(),
         weight: 1.0,
     };
     let driven = model_excitations(&trial, delay_s, &dynamics);

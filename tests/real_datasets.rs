@@ -91,6 +91,50 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
         assert_eq!(st[k], sm[k]);
         assert_eq!(rf[k], rect_fem[k].max(0.0));
     }
+    // The MuscleAnalysis geometry lands on the encoder clock unchanged; units the manifest
+    // does not map stay null.
+    let lmt = storage_column(&data.join("walk36_MuscleAnalysis_Length.sto"), "rect_fem_r");
+    let arm = storage_column(
+        &data.join("walk36_MuscleAnalysis_MomentArm_knee_angle_r.sto"),
+        "semiten_r",
+    );
+    assert_eq!(f64_column(&c, "mtu_length_rectus_femoris_m"), lmt);
+    assert_eq!(f64_column(&c, "knee_moment_arm_semitendinosus_m"), arm);
+    assert!(f64_column(&c, "mtu_length_vastus_intermedius_m")
+        .iter()
+        .all(|v| v.is_nan()));
+    // At nominal the model's length and moment arm are OpenSim's, frame by frame: the offset
+    // calibration adds to Eq. 6's nominal quadratic is the measurement minus that quadratic.
+    let nominal = emgpipe_model::ParameterSet::gait2392();
+    let muscles = nominal.muscles();
+    let inputs = emgpipe_calibrate::read_trial_inputs(
+        &trial_table(root, "condition", "conditioned", "S06", "walk36"),
+        "walk36",
+        &muscles,
+        1.0,
+    )
+    .unwrap();
+    let geometry = emgpipe_calibrate::timing::UnitGeometry::of(&nominal, &muscles);
+    let rf = muscles
+        .iter()
+        .position(|m| *m == emgpipe_model::Muscle::RectusFemoris)
+        .unwrap();
+    for k in (0..q.len()).step_by(37) {
+        let offsets = emgpipe_calibrate::timing::offsets_at(&inputs, &geometry, k);
+        let knee = &geometry[rf].nominal_knee;
+        let length = knee.length_m(q[k]) + offsets[rf].length_m;
+        let r = knee.moment_arm_m(q[k]) + offsets[rf].moment_arm_m;
+        assert!(
+            (length - lmt[k]).abs() < 1e-15,
+            "row {k}: {length} vs {}",
+            lmt[k]
+        );
+        let r_file = storage_column(
+            &data.join("walk36_MuscleAnalysis_MomentArm_knee_angle_r.sto"),
+            "rect_fem_r",
+        )[k];
+        assert!((r - r_file).abs() < 1e-15, "row {k}: {r} vs {r_file}");
+    }
     let norm = read_one(&root.join("condition/normalization.parquet"));
     let methods = str_column(&norm, "method");
     assert_eq!(methods.len(), 6);
@@ -504,4 +548,111 @@ fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
         assert_eq!(o.length_c0_m, x.length_c0_m, "{name}");
         assert_eq!(o.geometry, x.geometry, "{name}");
     }
+}
+
+/// The gait calibration with OpenSim's own per-frame geometry (MuscleAnalysis storage files,
+/// written here from the dataset's derived per-frame tables) instead of the fitted
+/// polynomials: the full chain reads them, and the held-out result is not worse than the
+/// polynomial run's (the polynomials are within 2.5 mm of these lengths) and is below the
+/// linear baseline. Measured: 12.7 % (baseline 13.3 %), as with the polynomials; the check is
+/// that it is no worse than the polynomials' 12.7 % by more than half a point.
+#[test]
+fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() {
+    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let units = [
+        ("rect_fem_r", "rectus_femoris"),
+        ("vas_med_r", "vastus_medialis"),
+        ("vas_lat_r", "vastus_lateralis"),
+        ("vas_int_r", "vastus_intermedius"),
+        ("bifemlh_r", "biceps_femoris"),
+        ("bifemsh_r", "biceps_femoris_short_head"),
+        ("semimem_r", "semimembranosus"),
+        ("semiten_r", "semitendinosus"),
+        ("med_gas_r", "gastrocnemius_medialis"),
+        ("lat_gas_r", "gastrocnemius_lateralis"),
+    ];
+    for trial in ["walk36", "walk45"] {
+        let folder = root.join("data").join(trial);
+        std::fs::create_dir_all(&folder).unwrap();
+        for file in ["emgFilt.sto", "ik.sto", "id.sto"] {
+            std::fs::copy(data.join("data").join(trial).join(file), folder.join(file)).unwrap();
+        }
+        let table = csv_columns(&data.join(format!("derived/{trial}_lmt_ma_knee.csv")));
+        for (kind, prefix) in [("Length", "lmt_"), ("MomentArm_knee_angle_r", "ma_knee_")] {
+            let time = &table["time"];
+            let mut text = format!(
+                "{kind}\nversion=1\nnRows={}\nnColumns={}\ninDegrees=no\nendheader\ntime",
+                time.len(),
+                units.len() + 1
+            );
+            for (unit, _) in units {
+                text.push_str(&format!("\t{unit}"));
+            }
+            for (k, t) in time.iter().enumerate() {
+                text.push_str(&format!("\n{t}"));
+                for (unit, _) in units {
+                    text.push_str(&format!("\t{}", table[&format!("{prefix}{unit}")][k]));
+                }
+            }
+            text.push('\n');
+            std::fs::write(
+                folder.join(format!("{trial}_MuscleAnalysis_{kind}.sto")),
+                text,
+            )
+            .unwrap();
+        }
+    }
+    let map: Vec<String> = units
+        .iter()
+        .map(|(unit, muscle)| format!("{unit} = \"{muscle}\""))
+        .collect();
+    let manifest = std::fs::read_to_string(repo_root().join("datasets/ceinmsrt-lowerlimb.toml"))
+        .unwrap()
+        .replace(
+            "knee_moment_sign = -1.0\n",
+            &format!(
+                "knee_moment_sign = -1.0\n[opensim.muscle_analysis]\nlength_file = \"{{trial}}_MuscleAnalysis_Length.sto\"\nknee_moment_arm_file = \"{{trial}}_MuscleAnalysis_MomentArm_knee_angle_r.sto\"\nunits = {{ {} }}\n",
+                map.join(", ")
+            ),
+        );
+    assert!(manifest.contains("[opensim.muscle_analysis]"));
+    let manifest_path = root.join("manifest.toml");
+    std::fs::write(&manifest_path, manifest).unwrap();
+    let out = root.join("out");
+    run_ok(&[
+        "run",
+        "--dataset",
+        manifest_path.to_str().unwrap(),
+        "--nominal",
+        "datasets/ceinmsrt-nominal.toml",
+        "--calibration-config",
+        "datasets/ceinmsrt-calibration.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let c = read_one(&trial_table(
+        &out,
+        "condition",
+        "conditioned",
+        "S06",
+        "walk45",
+    ));
+    assert_eq!(
+        f64_column(&c, "mtu_length_gastrocnemius_lateralis_m"),
+        csv_columns(&data.join("derived/walk45_lmt_ma_knee.csv"))["lmt_lat_gas_r"]
+    );
+    let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
+    let nrmse = f64_column(&metrics, "nrmse")[0];
+    let baseline = f64_column(&metrics, "baseline_nrmse")[0];
+    println!(
+        "walk36 → walk45 with MuscleAnalysis geometry: NRMSE {:.2} % (linear baseline {:.2} %)",
+        100.0 * nrmse,
+        100.0 * baseline
+    );
+    assert!(nrmse < baseline, "{nrmse} vs baseline {baseline}");
+    assert!(nrmse < 0.132, "{nrmse}");
 }

@@ -42,6 +42,7 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
             "raw_emg",
             "raw_encoder",
             "raw_envelope",
+            "raw_geometry",
             "conditioned",
             "ground_truth_signals",
             "calibration_parameters",

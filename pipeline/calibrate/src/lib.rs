@@ -128,12 +128,33 @@ pub fn read_trial_inputs(
         }
         emg.push(values);
     }
-    let second_joint_rad = timing::second_joint_columns().map(|(_, column)| {
-        batch.schema().column_with_name(&column)?;
-        f64_values(&batch, &column, &origin)
+    let optional = |column: &str| {
+        batch.schema().column_with_name(column)?;
+        f64_values(&batch, column, &origin)
             .ok()
             .filter(|v| v.iter().any(|x| x.is_finite()))
-    });
+    };
+    let second_joint_rad = timing::second_joint_columns().map(|(_, column)| optional(&column));
+    let measured_geometry = muscles
+        .iter()
+        .map(|m| {
+            let length = optional(&format!("mtu_length_{}_m", m.name()));
+            let arm = optional(&format!("knee_moment_arm_{}_m", m.name()));
+            match (length, arm) {
+                (Some(mtu_length_m), Some(knee_moment_arm_m)) => {
+                    Ok(Some(timing::MeasuredGeometry {
+                        mtu_length_m,
+                        knee_moment_arm_m,
+                    }))
+                }
+                (None, None) => Ok(None),
+                _ => Err(format!(
+                    "{origin}: {} has a measured length or knee moment arm but not both",
+                    m.name()
+                )),
+            }
+        })
+        .collect::<Result<Vec<_>, String>>()?;
     Ok(TrialInputs {
         trial_id: trial_id.to_string(),
         time_s: f64_values(&batch, "time_s", &origin)?,
@@ -143,6 +164,7 @@ pub fn read_trial_inputs(
         interpolated: bool_values(&batch, "interpolated", &origin)?,
         second_joint_rad,
         emg,
+        measured_geometry,
         weight,
     })
 }
@@ -156,15 +178,8 @@ pub fn calibrate_from_inputs(
     config: &CalibrateConfig,
 ) -> Result<SubjectCalibration, String> {
     let muscles = nominal.muscles();
-    let geometry: Vec<_> = muscles
-        .iter()
-        .map(|&m| {
-            nominal
-                .record(m)
-                .map(|r| r.geometry.clone())
-                .unwrap_or_default()
-        })
-        .collect();
+    let geometry = timing::UnitGeometry::of(nominal, &muscles);
+    timing::check_geometry_sources(trials, &muscles)?;
     for t in trials {
         timing::check_second_joints(t, &muscles, &geometry)?;
     }

@@ -11,7 +11,7 @@
 //! The candidate with the lowest mean NRMSE, or by the one-standard-error rule the most
 //! regularized one within a standard error of it ([`select`]), is calibrated on every block.
 
-use emgpipe_model::{GeometryExtension, Muscle, ParameterSet};
+use emgpipe_model::{Muscle, ParameterSet};
 use nalgebra::DVector;
 
 use crate::config::{ActivationDynamics, CalibrateConfig, SelectionRule};
@@ -135,7 +135,7 @@ enum Rows {
 pub struct SubjectInputs<'a> {
     pub trials: &'a [TrialInputs],
     pub muscles: &'a [Muscle],
-    pub geometry: Vec<GeometryExtension>,
+    pub geometry: Vec<crate::timing::UnitGeometry>,
     pub nominal: &'a ParameterSet,
     pub config: &'a CalibrateConfig,
 }

@@ -3,7 +3,7 @@
 //! full-rate columns. Validation builds its model inputs with the same functions, so a held-out
 //! trial sees exactly the delay and dynamics its subject was calibrated with.
 
-use emgpipe_model::{GeometryExtension, GeometryOffset, Muscle, SecondJoint};
+use emgpipe_model::{GeometryExtension, GeometryOffset, LengthPolynomial, Muscle, SecondJoint};
 
 use crate::config::ActivationDynamics;
 use crate::problem::CalibrationSamples;
@@ -21,7 +21,58 @@ pub struct TrialInputs {
     pub second_joint_rad: [Option<Vec<f64>>; 2],
     /// One envelope per unit, in the model's unit order.
     pub emg: Vec<Vec<f64>>,
+    /// Per unit (model order; empty for none): its length and knee moment arm where the
+    /// dataset provides them (OpenSim MuscleAnalysis through the conditioned table).
+    pub measured_geometry: Vec<Option<MeasuredGeometry>>,
     pub weight: f64,
+}
+
+/// A unit's musculotendon length l_mt [m] and knee moment arm r = ∂l_mt/∂θ [m], per sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MeasuredGeometry {
+    pub mtu_length_m: Vec<f64>,
+    pub knee_moment_arm_m: Vec<f64>,
+}
+
+/// How one unit's geometry goes beyond Eq. 6's calibrated quadratic C0 + C1·θ + C2·θ².
+///
+/// - Without measured geometry: the fixed multi-joint terms of `extension`.
+/// - With it (a trial that carries l_mt(t), r(t)): the offset is the measured value minus the
+///   nominal quadratic, so the model's length is `l_mt(t) + ΔC0 + ΔC1·θ + ΔC2·θ²` with Δ the
+///   calibrated change from nominal, and equals OpenSim's frame by frame at nominal. C0–C2
+///   keep their meaning as the calibrated parameters of §3.1; `extension` is not used (the
+///   measurement already holds the second joint's part).
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnitGeometry {
+    pub extension: GeometryExtension,
+    pub nominal_knee: LengthPolynomial,
+}
+
+impl UnitGeometry {
+    /// Each unit's geometry in `set` for `muscles` (the paper's form for a unit the set lacks).
+    pub fn of(set: &emgpipe_model::ParameterSet, muscles: &[Muscle]) -> Vec<UnitGeometry> {
+        muscles
+            .iter()
+            .map(|&m| match set.record(m) {
+                Some(r) => UnitGeometry {
+                    extension: r.geometry.clone(),
+                    nominal_knee: LengthPolynomial {
+                        c0_m: r.length_c0_m,
+                        c1_m_per_rad: r.length_c1_m_per_rad,
+                        c2_m_per_rad2: r.length_c2_m_per_rad2,
+                    },
+                },
+                None => UnitGeometry {
+                    extension: GeometryExtension::default(),
+                    nominal_knee: LengthPolynomial {
+                        c0_m: 0.0,
+                        c1_m_per_rad: 0.0,
+                        c2_m_per_rad2: 0.0,
+                    },
+                },
+            })
+            .collect()
+    }
 }
 
 impl TrialInputs {
@@ -125,36 +176,76 @@ pub fn model_excitations(
         .collect()
 }
 
+fn measured(trial: &TrialInputs, unit: usize) -> Option<&MeasuredGeometry> {
+    trial.measured_geometry.get(unit).and_then(Option::as_ref)
+}
+
 /// The geometry offsets of every unit at sample `i` (empty when no unit has multi-joint
-/// terms). A unit whose second joint the trial lacks is evaluated with that angle at 0.
-pub fn offsets_at(
-    trial: &TrialInputs,
-    geometry: &[GeometryExtension],
-    i: usize,
-) -> Vec<GeometryOffset> {
-    if geometry.iter().all(GeometryExtension::is_empty) {
+/// terms or measured geometry: the paper's form). A unit whose second joint the trial lacks is
+/// evaluated with that angle at 0.
+pub fn offsets_at(trial: &TrialInputs, geometry: &[UnitGeometry], i: usize) -> Vec<GeometryOffset> {
+    if geometry.iter().all(|g| g.extension.is_empty())
+        && trial.measured_geometry.iter().all(Option::is_none)
+    {
         return Vec::new();
     }
+    let theta = trial.knee_angle_rad[i];
     geometry
         .iter()
-        .map(|g| {
+        .enumerate()
+        .map(|(unit, g)| {
+            if let Some(m) = measured(trial, unit) {
+                return GeometryOffset {
+                    length_m: m.mtu_length_m[i] - g.nominal_knee.length_m(theta),
+                    moment_arm_m: m.knee_moment_arm_m[i] - g.nominal_knee.moment_arm_m(theta),
+                };
+            }
             let phi = g
+                .extension
                 .joint
                 .and_then(|j| trial.second_joint_rad[j.index()].as_ref())
                 .map_or(0.0, |angles| angles[i]);
-            g.offset(trial.knee_angle_rad[i], phi)
+            g.extension.offset(theta, phi)
         })
         .collect()
+}
+
+/// Whether each unit takes its geometry from one source in all of a subject's trials: measured
+/// (MuscleAnalysis) in every trial or in none. A mix would calibrate one unit against two
+/// different geometries.
+pub fn check_geometry_sources(trials: &[TrialInputs], muscles: &[Muscle]) -> Result<(), String> {
+    for (unit, m) in muscles.iter().enumerate() {
+        let with: Vec<&str> = trials
+            .iter()
+            .filter(|t| measured(t, unit).is_some())
+            .map(|t| t.trial_id.as_str())
+            .collect();
+        if !with.is_empty() && with.len() != trials.len() {
+            let without: Vec<&str> = trials
+                .iter()
+                .filter(|t| measured(t, unit).is_none())
+                .map(|t| t.trial_id.as_str())
+                .collect();
+            return Err(format!(
+                "{}: measured musculotendon geometry in trials {with:?} but not in {without:?}; give every trial of the subject its MuscleAnalysis files, or none",
+                m.name()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Whether every second joint that `geometry` needs is in the trial (else the error to report).
 pub fn check_second_joints(
     trial: &TrialInputs,
     muscles: &[Muscle],
-    geometry: &[GeometryExtension],
+    geometry: &[UnitGeometry],
 ) -> Result<(), String> {
-    for (m, g) in muscles.iter().zip(geometry) {
-        if let Some(joint) = g.joint {
+    for (unit, (m, g)) in muscles.iter().zip(geometry).enumerate() {
+        if measured(trial, unit).is_some() {
+            continue;
+        }
+        if let Some(joint) = g.extension.joint {
             if trial.second_joint_rad[joint.index()].is_none() {
                 return Err(format!(
                     "{}: {}'s geometry needs the {} angle ({}_rad is null); add it to the manifest, or use a nominal set without multi-joint terms",
@@ -177,7 +268,7 @@ pub fn append_samples(
     trial: &TrialInputs,
     trial_index: u32,
     excitations: &[Vec<f64>],
-    geometry: &[GeometryExtension],
+    geometry: &[UnitGeometry],
     decimate: usize,
     keep: Option<std::ops::Range<usize>>,
 ) -> usize {
@@ -196,13 +287,17 @@ pub fn append_samples(
             && trial.knee_velocity_rad_per_s[i].is_finite()
             && trial.human_torque_nm[i].is_finite()
             && u.iter().all(|v| v.is_finite())
-            && geometry.iter().all(|g| {
-                g.joint.is_none_or(|j| {
-                    trial.second_joint_rad[j.index()]
-                        .as_ref()
-                        .is_none_or(|a| a[i].is_finite())
-                })
-            });
+            && geometry
+                .iter()
+                .enumerate()
+                .all(|(unit, g)| match measured(trial, unit) {
+                    Some(m) => m.mtu_length_m[i].is_finite() && m.knee_moment_arm_m[i].is_finite(),
+                    None => g.extension.joint.is_none_or(|j| {
+                        trial.second_joint_rad[j.index()]
+                            .as_ref()
+                            .is_none_or(|a| a[i].is_finite())
+                    }),
+                });
         if !usable {
             dropped += 1;
             continue;
@@ -300,5 +395,67 @@ mod tests {
             );
         }
         assert_eq!(activation(&step, &ActivationDynamics::None, 100.0), step);
+    }
+
+    fn trial(id: &str, measured: bool) -> TrialInputs {
+        TrialInputs {
+            trial_id: id.into(),
+            time_s: vec![0.0, 0.01],
+            knee_angle_rad: vec![0.5, 0.6],
+            measured_geometry: vec![
+                None,
+                measured.then(|| MeasuredGeometry {
+                    mtu_length_m: vec![0.40, 0.41],
+                    knee_moment_arm_m: vec![0.045, 0.044],
+                }),
+            ],
+            ..TrialInputs::default()
+        }
+    }
+
+    #[test]
+    fn measured_geometry_replaces_the_extension_and_one_source_per_unit_is_enforced() {
+        let knee = LengthPolynomial {
+            c0_m: 0.38,
+            c1_m_per_rad: 0.05,
+            c2_m_per_rad2: -0.01,
+        };
+        let hip_term = GeometryExtension {
+            joint: Some(SecondJoint::HipFlexion),
+            terms: vec![emgpipe_model::PolynomialTerm {
+                knee_power: 1,
+                joint_power: 1,
+                coefficient: 0.02,
+            }],
+        };
+        let geometry = vec![
+            UnitGeometry {
+                extension: GeometryExtension::default(),
+                nominal_knee: knee,
+            },
+            UnitGeometry {
+                extension: hip_term,
+                nominal_knee: knee,
+            },
+        ];
+        let t = trial("a", true);
+        let o = offsets_at(&t, &geometry, 1);
+        assert_eq!(o[0], GeometryOffset::NONE);
+        // Measured minus the nominal quadratic; the hip term is not added (and the trial
+        // needs no hip angle).
+        assert_eq!(o[1].length_m, 0.41 - knee.length_m(0.6));
+        assert_eq!(o[1].moment_arm_m, 0.044 - knee.moment_arm_m(0.6));
+        let muscles = [Muscle::VastusLateralis, Muscle::RectusFemoris];
+        check_second_joints(&t, &muscles, &geometry).unwrap();
+        let without = trial("b", false);
+        assert!(check_second_joints(&without, &muscles, &geometry)
+            .unwrap_err()
+            .contains("hip_flexion"));
+        check_geometry_sources(&[t.clone(), trial("c", true)], &muscles).unwrap();
+        let e = check_geometry_sources(&[t, without], &muscles).unwrap_err();
+        assert!(
+            e.contains("rectus_femoris") && e.contains("[\"a\"]") && e.contains("[\"b\"]"),
+            "{e}"
+        );
     }
 }

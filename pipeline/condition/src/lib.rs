@@ -85,10 +85,12 @@ fn read_trial(
     let encoder_rate = manifest.sensors.encoder_rate_hz.unwrap_or(emg_rate);
     let emg = read("raw_emg")?;
     let envelope = read("raw_envelope")?;
+    let geometry = read("raw_geometry")?;
     let encoder = read("raw_encoder")?.ok_or("no raw_encoder table")?;
     let raw = RawTrial::from_tables(
         emg.as_ref(),
         envelope.as_ref(),
+        geometry.as_ref(),
         &encoder,
         emg_rate,
         encoder_rate,

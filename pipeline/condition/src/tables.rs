@@ -41,6 +41,18 @@ pub fn conditioned_table(
         };
         b = b.opt_f64(&format!("emg_{}", m.name()), column);
     }
+    for m in Muscle::KNOWN {
+        b = b.opt_f64(
+            &format!("mtu_length_{}_m", m.name()),
+            optional(&t.mtu_length_m[m.index()]),
+        );
+    }
+    for m in Muscle::KNOWN {
+        b = b.opt_f64(
+            &format!("knee_moment_arm_{}_m", m.name()),
+            optional(&t.knee_moment_arm_m[m.index()]),
+        );
+    }
     b.finish()
 }
 

@@ -35,6 +35,11 @@ pub struct ConditionedTrial {
     /// Hip flexion and ankle angles [rad] on the grid (indexed by `SecondJoint::index`), where
     /// the source has them: the second joints of Eq. 6's multi-joint form.
     pub second_joint_rad: [Option<Vec<f64>>; 2],
+    /// Musculotendon length [m] and knee moment arm r = ∂l_mt/∂θ [m] of each known muscle
+    /// (indexed by [`Muscle::index`]) where the dataset provides them per trial (OpenSim
+    /// MuscleAnalysis); `None` elsewhere, where Eq. 6–7's polynomial gives them.
+    pub mtu_length_m: [Option<Vec<f64>>; MUSCLES],
+    pub knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
     /// Envelope of each known muscle (indexed by [`Muscle::index`]) [V], `None` for muscles
     /// without a channel.
     pub envelope_v: [Option<Vec<f64>>; MUSCLES],
@@ -272,6 +277,43 @@ pub fn condition_trial(
         second_joint_rad[j] = Some(angles);
     }
 
+    let mut mtu_length_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
+    let mut knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
+    for unit in &enc.geometry {
+        let muscle = Muscle::from_name(&unit.muscle).ok_or_else(|| {
+            format!(
+                "muscle_analysis unit {}: unknown muscle {:?} (known: {})",
+                unit.unit,
+                unit.muscle,
+                Muscle::KNOWN.map(Muscle::name).join(", ")
+            )
+        })?;
+        if mtu_length_m[muscle.index()].is_some() {
+            return Err(format!(
+                "muscle_analysis: two units map to {} (one is {})",
+                muscle.name(),
+                unit.unit
+            ));
+        }
+        for (values, label, slot) in [
+            (&unit.mtu_length_m, "length", &mut mtu_length_m),
+            (
+                &unit.knee_moment_arm_m,
+                "knee moment arm",
+                &mut knee_moment_arm_m,
+            ),
+        ] {
+            let what = format!("{} {label}", unit.unit);
+            let series: Vec<Option<f64>> = values.iter().map(|v| Some(*v)).collect();
+            let (filled, gaps) = fill_grid(&enc.sample_index, &series, max_gap, &what, rate)?;
+            if filled.len() != n {
+                return Err(format!("{what} and knee angle cover different samples"));
+            }
+            interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
+            slot[muscle.index()] = Some(filled);
+        }
+    }
+
     let mut envelope_v: [Option<Vec<f64>>; MUSCLES] = Default::default();
     let mut envelope_channel: [Option<String>; MUSCLES] = Default::default();
     let mut declared_normalization: [Option<String>; MUSCLES] = Default::default();
@@ -423,6 +465,8 @@ pub fn condition_trial(
         gravity_torque_nm,
         human_torque_nm,
         second_joint_rad,
+        mtu_length_m,
+        knee_moment_arm_m,
         envelope_v,
         envelope_channel,
         declared_normalization,

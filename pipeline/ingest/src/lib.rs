@@ -134,10 +134,24 @@ fn load_trial(manifest: &Manifest, data_root: &Path, trial: &Trial) -> Loaded {
                     texts.push(utf8_text(read(file)?, file)?);
                 }
                 let pair = |i: usize| (files[i].as_str(), texts[i].as_str());
+                // The file order of `trial_files`: envelopes, kinematics, then the optional
+                // dynamics and the two MuscleAnalysis files.
+                let mut next = 2;
+                let mut optional = |present: bool| {
+                    present.then(|| {
+                        next += 1;
+                        pair(next - 1)
+                    })
+                };
+                let dynamics = optional(layout.dynamics_file.is_some());
+                let analysis = layout.muscle_analysis.is_some();
+                let muscle_lengths = optional(analysis);
+                let knee_moment_arms = optional(analysis);
                 let sources = opensim_reader::OpenSimTexts {
                     envelope: pair(0),
                     kinematics: pair(1),
-                    dynamics: (files.len() > 2).then(|| pair(2)),
+                    dynamics,
+                    muscle_analysis: muscle_lengths.zip(knee_moment_arms),
                 };
                 opensim_reader::read_opensim_trial(&sources, manifest, trial)
                     .map_err(|e| e.to_string())
@@ -210,6 +224,9 @@ pub fn ingest_dataset(
                 }
                 if let Some(table) = raw.envelope_table() {
                     write("raw_envelope", table)?;
+                }
+                if let Some(table) = raw.geometry_table() {
+                    write("raw_geometry", table)?;
                 }
                 write("raw_encoder", raw.encoder_table())?;
                 let (channels, samples) = match &raw.envelope {

@@ -1,26 +1,44 @@
 //! Reading one trial from OpenSim storage files: processed EMG envelopes, the knee angle of an
 //! inverse-kinematics file and, when there is one, the knee moment of an inverse-dynamics file
-//! (the layout of the CEINMS-RT data: `emgFilt.sto`, `ik.sto`, `id.sto`).
+//! (the layout of the CEINMS-RT data: `emgFilt.sto`, `ik.sto`, `id.sto`), and optionally the
+//! musculotendon lengths and knee moment arms of OpenSim's MuscleAnalysis.
 
 use emgpipe_io::manifest::{AngleUnit, Manifest, OpenSimLayout, Trial};
 
 use crate::checks::{check_clock, require_finite};
 use crate::text::storage::{parse_storage, Storage};
-use crate::trial::{Findings, RawEncoder, RawEnvelope, RawTrial};
+use crate::trial::{Findings, MeasuredGeometry, RawEncoder, RawEnvelope, RawTrial};
 use crate::IngestError;
 
-/// The texts of one trial's files, with the paths (relative to the data root) errors name.
+/// A file's path (relative to the data root, as errors name it) and its text.
+pub type NamedText<'a> = (&'a str, &'a str);
+
+/// The texts of one trial's files.
 pub struct OpenSimTexts<'a> {
-    pub envelope: (&'a str, &'a str),
-    pub kinematics: (&'a str, &'a str),
-    pub dynamics: Option<(&'a str, &'a str)>,
+    pub envelope: NamedText<'a>,
+    pub kinematics: NamedText<'a>,
+    pub dynamics: Option<NamedText<'a>>,
+    /// MuscleAnalysis lengths and knee moment arms.
+    pub muscle_analysis: Option<(NamedText<'a>, NamedText<'a>)>,
 }
 
-/// The files of a trial, relative to the data root: envelopes, kinematics, dynamics.
+/// The files of a trial, relative to the data root: envelopes, kinematics, dynamics, then
+/// the MuscleAnalysis lengths and moment arms. `{trial}` in a file name is the trial's id
+/// (MuscleAnalysis names its outputs after the analysis, e.g. `walk36_MuscleAnalysis_Length.sto`).
 pub fn trial_files(layout: &OpenSimLayout, trial: &Trial) -> Vec<String> {
-    let join = |file: &str| format!("{}/{file}", trial.path.trim_end_matches('/'));
+    let join = |file: &str| {
+        format!(
+            "{}/{}",
+            trial.path.trim_end_matches('/'),
+            file.replace("{trial}", &trial.id)
+        )
+    };
     let mut files = vec![join(&layout.envelope_file), join(&layout.kinematics_file)];
     files.extend(layout.dynamics_file.as_deref().map(join));
+    if let Some(analysis) = &layout.muscle_analysis {
+        files.push(join(&analysis.length_file));
+        files.push(join(&analysis.knee_moment_arm_file));
+    }
     files
 }
 
@@ -41,6 +59,34 @@ fn column<'s>(storage: &'s Storage, label: &str) -> Result<&'s [f64], String> {
             storage.labels[1..].join(", ")
         )
     })
+}
+
+/// Whether `other` (dynamics, MuscleAnalysis) is on the kinematics file's clock, row for row
+/// (to a quarter sample).
+fn same_clock(
+    other: &Storage,
+    ik: &Storage,
+    kinematics_file: &str,
+    kinematics_rate: f64,
+) -> Result<(), String> {
+    if other.rows() != ik.rows() {
+        return Err(format!(
+            "{} rows, {kinematics_file} has {}: the files are not on one clock",
+            other.rows(),
+            ik.rows()
+        ));
+    }
+    if let Some(k) = (0..other.rows())
+        .find(|&k| (other.time_s()[k] - ik.time_s()[k]).abs() > 0.25 / kinematics_rate)
+    {
+        return Err(format!(
+            "time {} s at line {} differs from {kinematics_file}'s {} s on the same row",
+            other.time_s()[k],
+            other.row_lines[k],
+            ik.time_s()[k]
+        ));
+    }
+    Ok(())
 }
 
 /// Decodes one OpenSim trial.
@@ -171,29 +217,8 @@ pub fn read_opensim_trial(
             findings
                 .warnings
                 .extend(prefix(dynamics_file, &id.warnings));
-            if id.rows() != ik.rows() {
-                return Err(at(
-                    dynamics_file,
-                    format!(
-                        "{} rows, {kinematics_file} has {}: the files are not on one clock",
-                        id.rows(),
-                        ik.rows()
-                    ),
-                ));
-            }
-            if let Some(k) = (0..id.rows())
-                .find(|&k| (id.time_s()[k] - ik.time_s()[k]).abs() > 0.25 / kinematics_rate)
-            {
-                return Err(at(
-                    dynamics_file,
-                    format!(
-                        "time {} s at line {} differs from {kinematics_file}'s {} s on the same row",
-                        id.time_s()[k],
-                        id.row_lines[k],
-                        ik.time_s()[k]
-                    ),
-                ));
-            }
+            same_clock(&id, &ik, kinematics_file, kinematics_rate)
+                .map_err(|e| at(dynamics_file, e))?;
             let moment = column(&id, label).map_err(|e| at(dynamics_file, e))?;
             require_finite(moment, label, &locate(&id)).map_err(|e| at(dynamics_file, e))?;
             moment
@@ -209,6 +234,47 @@ pub fn read_opensim_trial(
         _ => vec![None; ik.rows()],
     };
 
+    let mut geometry = Vec::new();
+    if let (Some(analysis), Some((lengths, arms))) =
+        (&layout.muscle_analysis, texts.muscle_analysis)
+    {
+        let lengths_file = lengths.0;
+        let arms_file = arms.0;
+        let lengths = parse(lengths)?;
+        let arms = parse(arms)?;
+        for (file, storage) in [(lengths_file, &lengths), (arms_file, &arms)] {
+            findings.warnings.extend(prefix(file, &storage.warnings));
+            same_clock(storage, &ik, kinematics_file, kinematics_rate).map_err(|e| at(file, e))?;
+        }
+        for (unit, muscle) in &analysis.units {
+            let read = |file: &str, storage: &Storage| {
+                let values = column(storage, unit).map_err(|e| at(file, e))?;
+                require_finite(values, unit, &locate(storage)).map_err(|e| at(file, e))?;
+                Ok::<_, IngestError>(values.to_vec())
+            };
+            let length_m = read(lengths_file, &lengths)?;
+            if let Some(k) = length_m.iter().position(|l| *l <= 0.0) {
+                return Err(at(
+                    lengths_file,
+                    format!(
+                        "unit {unit}: musculotendon length {} m at {} (a length is > 0)",
+                        length_m[k],
+                        locate(&lengths)(k)
+                    ),
+                ));
+            }
+            geometry.push(MeasuredGeometry {
+                unit: unit.clone(),
+                muscle: muscle.clone(),
+                mtu_length_m: length_m,
+                knee_moment_arm_m: read(arms_file, &arms)?
+                    .iter()
+                    .map(|r| analysis.moment_arm_sign * r)
+                    .collect(),
+            });
+        }
+    }
+
     let origin = env.time_s()[0].min(ik.time_s()[0]);
     envelope.time_s = env.time_s().iter().map(|t| t - origin).collect();
     let encoder = RawEncoder {
@@ -220,6 +286,7 @@ pub fn read_opensim_trial(
         spring_deflection_rad: vec![None; ik.rows()],
         knee_moment_nm,
         second_joint_rad,
+        geometry,
     };
     Ok(RawTrial {
         subject_id: trial.subject.clone(),

@@ -30,6 +30,21 @@ pub struct RawEncoder {
     /// Hip flexion and ankle angles [rad] where the source has them (empty otherwise), indexed
     /// by `emgpipe_model::SecondJoint::index`.
     pub second_joint_rad: [Vec<Option<f64>>; 2],
+    /// Per-unit musculotendon geometry on this clock (OpenSim MuscleAnalysis), where the
+    /// source has it.
+    pub geometry: Vec<MeasuredGeometry>,
+}
+
+/// One unit's musculotendon length and knee moment arm, sample by sample on the encoder clock.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MeasuredGeometry {
+    /// The unit's column in the source files, e.g. `rect_fem_r`.
+    pub unit: String,
+    /// The model muscle the manifest maps it to.
+    pub muscle: String,
+    pub mtu_length_m: Vec<f64>,
+    /// r = ∂l_mt/∂θ with θ knee flexion (this project's sign).
+    pub knee_moment_arm_m: Vec<f64>,
 }
 
 impl RawEncoder {
@@ -164,6 +179,35 @@ impl RawTrial {
             .finish()
     }
 
+    /// The long `raw_geometry` table, unit-major; `None` when the trial has no measured
+    /// geometry.
+    pub fn geometry_table(&self) -> Option<Result<RecordBatch, IoError>> {
+        let g = &self.encoder.geometry;
+        if g.is_empty() {
+            return None;
+        }
+        let units: Vec<String> = g.iter().map(|u| u.unit.clone()).collect();
+        let muscles: Vec<Option<String>> = g.iter().map(|u| Some(u.muscle.clone())).collect();
+        let lengths: Vec<Vec<f64>> = g.iter().map(|u| u.mtu_length_m.clone()).collect();
+        let arms: Vec<f64> = g
+            .iter()
+            .flat_map(|u| u.knee_moment_arm_m.iter().copied())
+            .collect();
+        Some(
+            self.long_table(
+                TableBuilder::new("raw_geometry"),
+                &units,
+                &muscles,
+                &self.encoder.sample_index,
+                &self.encoder.time_s,
+                &lengths,
+                "mtu_length_m",
+            )
+            .f64("knee_moment_arm_m", arms)
+            .finish(),
+        )
+    }
+
     /// The long `raw_envelope` table, channel-major; `None` when the trial has no envelopes.
     pub fn envelope_table(&self) -> Option<Result<RecordBatch, IoError>> {
         let env = self.envelope.as_ref()?;
@@ -194,11 +238,12 @@ fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, S
 }
 
 impl RawTrial {
-    /// Rebuilds a trial from its `raw_emg` and `raw_encoder` tables (as [`Self::emg_table`] and
-    /// [`Self::encoder_table`] write them: channel-major EMG).
+    /// Rebuilds a trial from its `raw_emg`, `raw_envelope`, `raw_geometry` and `raw_encoder`
+    /// tables (as [`Self::emg_table`] and the other writers write them: channel-major).
     pub fn from_tables(
         emg: Option<&RecordBatch>,
         envelope: Option<&RecordBatch>,
+        geometry: Option<&RecordBatch>,
         encoder: &RecordBatch,
         emg_rate_hz: f64,
         encoder_rate_hz: f64,
@@ -234,6 +279,7 @@ impl RawTrial {
                     v
                 }
             }),
+            geometry: Vec::new(),
         };
         raw.emg.rate_hz = emg_rate_hz;
         if let Some(emg) = emg {
@@ -260,6 +306,27 @@ impl RawTrial {
                 time_s: long.time_s,
                 values: long.values,
             });
+        }
+        if let Some(geometry) = geometry {
+            let lengths = LongChannels::read(geometry, "mtu_length_m")?;
+            let arms = LongChannels::read(geometry, "knee_moment_arm_m")?;
+            if lengths.sample_index != raw.encoder.sample_index {
+                return Err("raw_geometry is not on the raw_encoder clock".into());
+            }
+            raw.encoder.geometry = lengths
+                .channels
+                .into_iter()
+                .zip(lengths.muscles)
+                .zip(lengths.values.into_iter().zip(arms.values))
+                .map(
+                    |((unit, muscle), (mtu_length_m, knee_moment_arm_m))| MeasuredGeometry {
+                        unit,
+                        muscle: muscle.unwrap_or_default(),
+                        mtu_length_m,
+                        knee_moment_arm_m,
+                    },
+                )
+                .collect();
         }
         Ok(raw)
     }

@@ -114,6 +114,7 @@ fn read_osim(files: &OsimFiles) -> Result<RawTrial, String> {
             envelope: ("walk/emg.sto", &files.emg),
             kinematics: ("walk/ik.sto", &files.ik),
             dynamics: Some(("walk/id.sto", &files.id)),
+            muscle_analysis: None,
         },
         &m,
         &m.trials[0],
@@ -134,6 +135,105 @@ fn with_line(text: &str, line: usize, replacement: &str) -> String {
         .map(|(i, l)| if i + 1 == line { replacement } else { l })
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+/// The OpenSim manifest with MuscleAnalysis files for two units.
+fn analysis_manifest() -> Manifest {
+    manifest(&OPENSIM_MANIFEST.replace(
+        "knee_moment_sign = -1.0\n",
+        "knee_moment_sign = -1.0\n[opensim.muscle_analysis]\nlength_file = \"walk_MuscleAnalysis_Length.sto\"\nknee_moment_arm_file = \"walk_MuscleAnalysis_MomentArm_knee_angle_r.sto\"\nunits = { rect_fem_r = \"rectus_femoris\", bifemlh_r = \"biceps_femoris\" }\n",
+    ))
+}
+
+fn analysis_files(rows: usize) -> (String, String) {
+    (
+        storage(
+            "Length",
+            "inDegrees=no\n",
+            &[
+                ("rect_fem_r", |k| 0.40 + 0.0005 * k as f64),
+                ("bifemlh_r", |k| 0.42 - 0.0004 * k as f64),
+            ],
+            rows,
+        ),
+        storage(
+            "MomentArm_knee_angle_r",
+            "inDegrees=no\n",
+            &[("rect_fem_r", |_| 0.045), ("bifemlh_r", |_| -0.03)],
+            rows,
+        ),
+    )
+}
+
+fn read_with_analysis(lengths: &str, arms: &str) -> Result<RawTrial, String> {
+    let m = analysis_manifest();
+    let files = good_osim();
+    read_opensim_trial(
+        &OpenSimTexts {
+            envelope: ("walk/emg.sto", &files.emg),
+            kinematics: ("walk/ik.sto", &files.ik),
+            dynamics: Some(("walk/id.sto", &files.id)),
+            muscle_analysis: Some((
+                ("walk/walk_MuscleAnalysis_Length.sto", lengths),
+                ("walk/walk_MuscleAnalysis_MomentArm_knee_angle_r.sto", arms),
+            )),
+        },
+        &m,
+        &m.trials[0],
+    )
+    .map_err(|e| e.to_string())
+}
+
+#[test]
+fn muscle_analysis_lengths_and_moment_arms_read_per_unit_on_the_kinematics_clock() {
+    let (lengths, arms) = analysis_files(50);
+    let raw = read_with_analysis(&lengths, &arms).unwrap();
+    let g = &raw.encoder.geometry;
+    // The manifest's map is ordered by column name.
+    assert_eq!(g.len(), 2);
+    assert_eq!(
+        (g[0].unit.as_str(), g[0].muscle.as_str()),
+        ("bifemlh_r", "biceps_femoris")
+    );
+    assert_eq!(
+        (g[1].unit.as_str(), g[1].muscle.as_str()),
+        ("rect_fem_r", "rectus_femoris")
+    );
+    assert_eq!(g[1].mtu_length_m.len(), 50);
+    assert_eq!(g[1].mtu_length_m[10], 0.405);
+    assert_eq!(g[0].knee_moment_arm_m[3], -0.03);
+    // The table round trip keeps them.
+    let table = raw.geometry_table().unwrap().unwrap();
+    let encoder = raw.encoder_table().unwrap();
+    let back = RawTrial::from_tables(None, None, Some(&table), &encoder, 100.0, 100.0).unwrap();
+    assert_eq!(back.encoder.geometry, raw.encoder.geometry);
+}
+
+#[test]
+fn muscle_analysis_faults_name_the_file_unit_and_line() {
+    let (lengths, arms) = analysis_files(50);
+    let e = read_with_analysis(&lengths.replace("bifemlh_r", "semimem_r"), &arms).unwrap_err();
+    assert!(
+        e.contains("walk_MuscleAnalysis_Length.sto") && e.contains("missing column bifemlh_r"),
+        "{e}"
+    );
+    let e = read_with_analysis(&lengths, &arms.replace("rect_fem_r", "vas_lat_r")).unwrap_err();
+    assert!(
+        e.contains("MomentArm_knee_angle_r.sto") && e.contains("rect_fem_r"),
+        "{e}"
+    );
+    let bad = with_line(&lengths, 8 + 5, "0.05\t-0.1\t0.42");
+    let e = read_with_analysis(&bad, &arms).unwrap_err();
+    assert!(
+        e.contains("Length.sto") && e.contains("unit rect_fem_r") && e.contains("line 13"),
+        "{e}"
+    );
+    let (short, short_arms) = analysis_files(40);
+    let e = read_with_analysis(&short, &short_arms).unwrap_err();
+    assert!(
+        e.contains("Length.sto") && e.contains("40 rows") && e.contains("not on one clock"),
+        "{e}"
+    );
 }
 
 // Line numbers in the generated files: 1 name, 2 version, 3 nRows, 4 nColumns, (5 extra header),

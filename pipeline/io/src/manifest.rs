@@ -211,6 +211,10 @@ pub struct OpenSimLayout {
     /// The ankle angle (dorsiflexion positive, OpenSim's `ankle_angle_r`), for the gastrocnemii.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ankle_angle: Option<KneeAngleColumn>,
+    /// Per-trial musculotendon geometry from OpenSim's MuscleAnalysis (the files CEINMS users
+    /// hand their trials over with), an alternative to the polynomial of Eq. 6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub muscle_analysis: Option<MuscleAnalysisFiles>,
     /// Inverse-dynamics file holding the knee moment, if any.
     #[serde(default)]
     pub dynamics_file: Option<String>,
@@ -223,6 +227,25 @@ pub struct OpenSimLayout {
     /// Largest relative difference between the files' sample rate and `sensors.emg_rate_hz`.
     #[serde(default = "default_rate_tolerance")]
     pub rate_tolerance: f64,
+}
+
+/// The storage files OpenSim's MuscleAnalysis writes for a trial, on the kinematics file's
+/// clock: `<name>_MuscleAnalysis_Length.sto` (musculotendon length l_mt [m] per unit) and
+/// `<name>_MuscleAnalysis_MomentArm_<knee coordinate>.sto` (moment arm about the knee [m]).
+/// With them a unit's l_mt(t) and r(t) are OpenSim's own values frame by frame; Eq. 6's
+/// calibrated C0–C2 then act as shifts from the nominal polynomial (see the calibrate crate).
+/// `{trial}` in a file name stands for the trial's id (`"{trial}_MuscleAnalysis_Length.sto"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MuscleAnalysisFiles {
+    pub length_file: String,
+    pub knee_moment_arm_file: String,
+    /// Turns the file's moment arm into this project's r = ∂l_mt/∂θ (θ knee flexion). +1 for
+    /// OpenSim's `knee_angle_r`: OpenSim's moment arm is −∂l_mt/∂q and q = −θ there.
+    #[serde(default = "one")]
+    pub moment_arm_sign: f64,
+    /// Unit column of both files → model muscle, e.g. `rect_fem_r = "rectus_femoris"`.
+    pub units: std::collections::BTreeMap<String, String>,
 }
 
 /// What to do with a field that is not a number (e.g. `7.5V` in one UCI file).

@@ -44,6 +44,7 @@ schema_files!(
     "raw_emg",
     "raw_encoder",
     "raw_envelope",
+    "raw_geometry",
     "ingest_report",
     "ground_truth_parameters",
     "ground_truth_subjects",

@@ -1,5 +1,6 @@
 //! The knee joint: torque (paper 000 Eq. 9), stiffness trend index (Eq. 10) and stiffness (Eq. 11).
 
+use crate::geometry::GeometryOffset;
 use crate::muscle::{ModelOptions, Muscle, MuscleGroup, MuscleState, MuscleTendonUnit};
 
 /// The EMG-driven knee model of paper 000 §2: one unit per muscle of its parameter set (the
@@ -52,19 +53,45 @@ impl KneeModel {
         knee_velocity_rad_per_s: f64,
         second_joint_rad: [f64; 2],
     ) -> KneeState {
+        let offsets: Vec<GeometryOffset> = self
+            .units
+            .iter()
+            .map(|unit| {
+                let phi = unit
+                    .geometry
+                    .joint
+                    .map_or(0.0, |j| second_joint_rad[j.index()]);
+                unit.geometry.offset(knee_angle_rad, phi)
+            })
+            .collect();
+        self.evaluate_with_offsets(
+            excitations,
+            knee_angle_rad,
+            knee_velocity_rad_per_s,
+            &offsets,
+        )
+    }
+
+    /// [`KneeModel::evaluate`] with each unit's geometry offset given (one per unit, or none
+    /// for the paper's form): what Eq. 6–7 add beyond C0 + C1·θ + C2·θ², from the multi-joint
+    /// terms or from a measured length and moment arm (see the calibrate crate's
+    /// `timing::UnitGeometry`). The units' own `geometry` terms are not added again.
+    pub fn evaluate_with_offsets(
+        &self,
+        excitations: &[f64],
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+        offsets: &[GeometryOffset],
+    ) -> KneeState {
         let mut muscles = Vec::with_capacity(self.units.len());
         let (mut flexor, mut extensor) = (0.0, 0.0);
         for (i, unit) in self.units.iter().enumerate() {
-            let phi = unit
-                .geometry
-                .joint
-                .map_or(0.0, |j| second_joint_rad[j.index()]);
             let state = unit.evaluate_at(
                 &self.options,
                 excitations[i],
                 knee_angle_rad,
                 knee_velocity_rad_per_s,
-                unit.geometry.offset(knee_angle_rad, phi),
+                offsets.get(i).copied().unwrap_or(GeometryOffset::NONE),
             );
             match unit.muscle.group() {
                 MuscleGroup::Flexor => flexor += state.flexion_torque_nm,

@@ -225,6 +225,7 @@ mod tests {
             interpolated: vec![false; n],
             second_joint_rad: [None, None],
             emg: vec![extensor, flexor.clone(), flexor],
+            measured_geometry: Vec::new(),
             weight: 1.0,
         }
     }

@@ -1,6 +1,6 @@
 //! One held-out trial: the calibrated and nominal models evaluated on its conditioned inputs.
 
-use emgpipe_calibrate::timing::model_excitations;
+use emgpipe_calibrate::timing::{model_excitations, offsets_at, UnitGeometry};
 use emgpipe_calibrate::Timing;
 use emgpipe_model::{KneeModel, Muscle};
 use std::path::Path;
@@ -55,9 +55,23 @@ impl TrialInputs {
 }
 
 /// The model's torque and STI over a trial; NaN where an input is missing. `model`'s units
-/// must be `inputs.muscles`, in order; its multi-joint geometry uses the trial's second-joint
-/// angles.
-pub fn model_series(model: &KneeModel, inputs: &TrialInputs) -> (Vec<f64>, Vec<f64>) {
+/// must be `inputs.muscles`, in order. `nominal` is the nominal model the calibration started
+/// from: its C0–C2 and multi-joint terms give each unit's geometry beyond the calibrated
+/// quadratic, from the trial's second-joint angles or its measured lengths and moment arms
+/// (`emgpipe_calibrate::timing::offsets_at`, the function calibration uses).
+pub fn model_series(
+    model: &KneeModel,
+    nominal: &KneeModel,
+    inputs: &TrialInputs,
+) -> (Vec<f64>, Vec<f64>) {
+    let geometry: Vec<UnitGeometry> = nominal
+        .units
+        .iter()
+        .map(|unit| UnitGeometry {
+            extension: unit.geometry.clone(),
+            nominal_knee: unit.parameters.length,
+        })
+        .collect();
     let mut u = vec![0.0; inputs.emg.len()];
     (0..inputs.time_s.len())
         .map(|i| {
@@ -70,13 +84,9 @@ pub fn model_series(model: &KneeModel, inputs: &TrialInputs) -> (Vec<f64>, Vec<f
             }
             // A joint the trial lacks reads 0, as in calibration; a unit that needs it was
             // refused before (`check_second_joints`), so only units without it see the 0.
-            let angles = inputs
-                .raw
-                .second_joint_rad
-                .each_ref()
-                .map(|a| a.as_ref().map_or(0.0, |a| a[i]));
+            let offsets = offsets_at(&inputs.raw, &geometry, i);
             // Eq. 9 and Eq. 10.
-            let state = model.evaluate_with(&u, q, qd, angles);
+            let state = model.evaluate_with_offsets(&u, q, qd, &offsets);
             (state.torque_nm, state.stiffness_trend_index_nm)
         })
         .unzip()
@@ -115,8 +125,8 @@ pub fn validate_trial(
     baseline: &crate::baseline::LinearBaseline,
     max_lag_s: f64,
 ) -> TrialValidation {
-    let (model_torque_nm, stiffness_trend_index_nm) = model_series(model, &inputs);
-    let (nominal_model_torque_nm, _) = model_series(nominal, nominal_inputs);
+    let (model_torque_nm, stiffness_trend_index_nm) = model_series(model, nominal, &inputs);
+    let (nominal_model_torque_nm, _) = model_series(nominal, nominal, nominal_inputs);
     let baseline_torque_nm = baseline.predict(&inputs.raw);
     let rate = inputs.rate_hz();
     let metrics = metrics(
