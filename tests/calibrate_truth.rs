@@ -357,7 +357,8 @@ fn consistency(
 
 /// Recovery with the gait model: ten units with two-joint geometry (the committed
 /// `datasets/ceinmsrt-nominal.toml`), true group strengths off nominal, envelopes driving the
-/// model 80 ms late through the Lloyd & Besier filter, noise-free torque. The delay search finds
+/// model 80 ms late through the Lloyd & Besier filter, hip and ankle moving (their part of the
+/// fiber velocity included), noise-free torque. The delay search finds
 /// the delay exactly and the fit the strength factors.
 #[test]
 fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
@@ -388,7 +389,15 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
         .iter()
         .map(|t| 0.2 + 0.35 * (w * t + 1.0).sin())
         .collect();
+    let hip_velocity: Vec<f64> = time
+        .iter()
+        .map(|t| 0.35 * w * (w * t + 1.0).cos())
+        .collect();
     let ankle: Vec<f64> = time.iter().map(|t| 0.15 * (w * t - 0.7).sin()).collect();
+    let ankle_velocity: Vec<f64> = time
+        .iter()
+        .map(|t| 0.15 * w * (w * t - 0.7).cos())
+        .collect();
     let envelopes: Vec<Vec<f64>> = (0..10)
         .map(|u| {
             let (a, b) = (0.37 + 0.11 * u as f64, 1.3 + 0.07 * u as f64);
@@ -405,6 +414,7 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
         human_torque_nm: vec![0.0; n],
         interpolated: vec![false; n],
         second_joint_rad: [Some(hip.clone()), Some(ankle.clone())],
+        second_joint_velocity_rad_per_s: [Some(hip_velocity.clone()), Some(ankle_velocity.clone())],
         emg: envelopes,
         measured_geometry: Vec::new(),
         weight: 1.0,
@@ -417,8 +427,23 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
             if u.iter().any(|v| !v.is_finite()) {
                 return f64::NAN; // before the delay: no input yet
             }
+            // The second joints move too: their part of each unit's dl_mt/dt enters f(v).
+            let offsets: Vec<_> = model
+                .units
+                .iter()
+                .map(|unit| {
+                    let (phi, phi_dot) = match unit.geometry.joint {
+                        Some(emgpipe_model::SecondJoint::HipFlexion) => (hip[i], hip_velocity[i]),
+                        Some(emgpipe_model::SecondJoint::AnkleAngle) => {
+                            (ankle[i], ankle_velocity[i])
+                        }
+                        None => (0.0, 0.0),
+                    };
+                    unit.geometry.offset_moving(knee[i], phi, phi_dot)
+                })
+                .collect();
             model
-                .evaluate_with(&u, knee[i], knee_velocity[i], [hip[i], ankle[i]])
+                .evaluate_with_offsets(&u, knee[i], knee_velocity[i], &offsets)
                 .torque_nm
         })
         .collect();

@@ -374,20 +374,26 @@ fn gait_geometry_matches_opensim_frame_by_frame_on_both_walks() {
 }
 
 /// The gait model (ten units, two-joint geometry, delay, the `gait` preset) on both splits:
-/// below the linear baseline and below 13.5 % NRMSE on the held-out walk (measured: 12.7 % on
-/// walk45, 10.5 % on walk36); on walk36 → walk45 at most 5 free parameters (solver columns)
-/// on a bound. The numbers are printed.
+/// below the linear baseline and below 11.5 % NRMSE on walk45, 9.5 % on walk36 (measured:
+/// 11.1 % and 9.2 %; 12.7 % and 10.5 % without the second joints' part of the fiber velocity);
+/// at most 5 free parameters (solver columns) on a bound. The numbers are printed.
 #[test]
 fn gait_model_beats_the_linear_baseline_on_both_splits() {
     let Some(data) = shared("ceinmsrt-lowerlimb") else {
         return;
     };
-    for (manifest, calibrated, held_out) in [
-        ("datasets/ceinmsrt-lowerlimb.toml", "walk36", "walk45"),
+    for (manifest, calibrated, held_out, limit) in [
+        (
+            "datasets/ceinmsrt-lowerlimb.toml",
+            "walk36",
+            "walk45",
+            0.115,
+        ),
         (
             "datasets/ceinmsrt-lowerlimb-reverse.toml",
             "walk45",
             "walk36",
+            0.095,
         ),
     ] {
         let out = tempfile::tempdir().unwrap();
@@ -428,9 +434,9 @@ fn gait_model_beats_the_linear_baseline_on_both_splits() {
             nrmse < baseline,
             "{calibrated} → {held_out}: {nrmse} vs baseline {baseline}"
         );
-        assert!(nrmse < 0.135, "{calibrated} → {held_out}: {nrmse}");
+        assert!(nrmse < limit, "{calibrated} → {held_out}: {nrmse}");
+        assert!(at_bound <= 5, "{at_bound} free parameters at a bound");
         if calibrated == "walk36" {
-            assert!(at_bound <= 5, "{at_bound} free parameters at a bound");
             calibrated_subject_goes_back_into_its_ceinms_file(&data, root);
         }
     }
@@ -554,8 +560,8 @@ fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
 /// written here from the dataset's derived per-frame tables) instead of the fitted
 /// polynomials: the full chain reads them, and the held-out result is not worse than the
 /// polynomial run's (the polynomials are within 2.5 mm of these lengths) and is below the
-/// linear baseline. Measured: 12.7 % (baseline 13.3 %), as with the polynomials; the check is
-/// that it is no worse than the polynomials' 12.7 % by more than half a point.
+/// linear baseline. Measured: 11.3 % (baseline 13.3 %; the polynomials give 11.1 %); the check
+/// is that it is no worse than the polynomials' result by more than half a point.
 #[test]
 fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() {
     let Some(data) = shared("ceinmsrt-lowerlimb") else {
@@ -645,6 +651,30 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
         f64_column(&c, "mtu_length_gastrocnemius_lateralis_m"),
         csv_columns(&data.join("derived/walk45_lmt_ma_knee.csv"))["lmt_lat_gas_r"]
     );
+    // The velocities the fiber velocity needs: the hip's and each measured length's, by the
+    // knee's differentiator (a 6 Hz zero-phase low-pass, then central differences), close to
+    // plain central differences of these smooth 100 Hz series.
+    for (series, rate) in [
+        ("hip_flexion_rad", "hip_flexion_velocity_rad_per_s"),
+        (
+            "mtu_length_semitendinosus_m",
+            "mtu_velocity_semitendinosus_m_per_s",
+        ),
+    ] {
+        let x = f64_column(&c, series);
+        let v = f64_column(&c, rate);
+        let central: Vec<f64> = (1..x.len() - 1)
+            .map(|k| (x[k + 1] - x[k - 1]) * 50.0)
+            .collect();
+        let rms = |a: &[f64]| (a.iter().map(|v| v * v).sum::<f64>() / a.len() as f64).sqrt();
+        let difference: Vec<f64> = central.iter().zip(&v[1..]).map(|(a, b)| a - b).collect();
+        assert!(
+            rms(&difference) < 0.1 * rms(&central),
+            "{rate}: RMS difference {} of {}",
+            rms(&difference),
+            rms(&central)
+        );
+    }
     let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
     let nrmse = f64_column(&metrics, "nrmse")[0];
     let baseline = f64_column(&metrics, "baseline_nrmse")[0];
@@ -654,5 +684,5 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
         100.0 * baseline
     );
     assert!(nrmse < baseline, "{nrmse} vs baseline {baseline}");
-    assert!(nrmse < 0.132, "{nrmse}");
+    assert!(nrmse < 0.116, "{nrmse}");
 }

@@ -135,15 +135,19 @@ pub fn read_trial_inputs(
             .filter(|v| v.iter().any(|x| x.is_finite()))
     };
     let second_joint_rad = timing::second_joint_columns().map(|(_, column)| optional(&column));
+    let second_joint_velocity_rad_per_s =
+        timing::second_joint_velocity_columns().map(|(_, column)| optional(&column));
     let measured_geometry = muscles
         .iter()
         .map(|m| {
             let length = optional(&format!("mtu_length_{}_m", m.name()));
             let arm = optional(&format!("knee_moment_arm_{}_m", m.name()));
+            let velocity = optional(&format!("mtu_velocity_{}_m_per_s", m.name()));
             match (length, arm) {
                 (Some(mtu_length_m), Some(knee_moment_arm_m)) => {
                     Ok(Some(timing::MeasuredGeometry {
                         mtu_length_m,
+                        mtu_velocity_m_per_s: velocity.unwrap_or_default(),
                         knee_moment_arm_m,
                     }))
                 }
@@ -163,6 +167,7 @@ pub fn read_trial_inputs(
         human_torque_nm: torque,
         interpolated: bool_values(&batch, "interpolated", &origin)?,
         second_joint_rad,
+        second_joint_velocity_rad_per_s,
         emg,
         measured_geometry,
         weight,

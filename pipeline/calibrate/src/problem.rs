@@ -632,6 +632,7 @@ mod tests {
                     .map(|m| GeometryOffset {
                         length_m: 0.01 * (t + m as f64).sin(),
                         moment_arm_m: 0.004 * (2.0 * t + m as f64).cos(),
+                        length_rate_m_per_s: 0.05 * (3.0 * t + m as f64).sin(),
                     })
                     .collect()
             } else {

@@ -19,6 +19,9 @@ pub struct TrialInputs {
     pub interpolated: Vec<bool>,
     /// Second-joint angles, indexed by [`SecondJoint::index`]; `None` where the trial has none.
     pub second_joint_rad: [Option<Vec<f64>>; 2],
+    /// Their angular velocities; `None` where the trial has none (the second joint's part of
+    /// the fiber velocity is then 0).
+    pub second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2],
     /// One envelope per unit, in the model's unit order.
     pub emg: Vec<Vec<f64>>,
     /// Per unit (model order; empty for none): its length and knee moment arm where the
@@ -31,6 +34,8 @@ pub struct TrialInputs {
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct MeasuredGeometry {
     pub mtu_length_m: Vec<f64>,
+    /// dl_mt/dt [m/s]; empty when unknown (then the velocity is the knee's part alone).
+    pub mtu_velocity_m_per_s: Vec<f64>,
     pub knee_moment_arm_m: Vec<f64>,
 }
 
@@ -42,6 +47,10 @@ pub struct MeasuredGeometry {
 ///   calibrated change from nominal, and equals OpenSim's frame by frame at nominal. C0–C2
 ///   keep their meaning as the calibrated parameters of §3.1; `extension` is not used (the
 ///   measurement already holds the second joint's part).
+///
+/// The velocity follows the length: the fiber velocity of Eq. 2 uses dl_mt/dt = r·dθ/dt plus
+/// the part the knee does not explain, ∂l_mt/∂φ·dφ/dt from the extension's terms, or the
+/// measured dl_mt/dt − r_measured·dθ/dt.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UnitGeometry {
     pub extension: GeometryExtension,
@@ -190,22 +199,33 @@ pub fn offsets_at(trial: &TrialInputs, geometry: &[UnitGeometry], i: usize) -> V
         return Vec::new();
     }
     let theta = trial.knee_angle_rad[i];
+    let theta_dot = trial.knee_velocity_rad_per_s.get(i).copied().unwrap_or(0.0);
     geometry
         .iter()
         .enumerate()
         .map(|(unit, g)| {
             if let Some(m) = measured(trial, unit) {
+                let moment_arm = m.knee_moment_arm_m[i];
                 return GeometryOffset {
                     length_m: m.mtu_length_m[i] - g.nominal_knee.length_m(theta),
-                    moment_arm_m: m.knee_moment_arm_m[i] - g.nominal_knee.moment_arm_m(theta),
+                    moment_arm_m: moment_arm - g.nominal_knee.moment_arm_m(theta),
+                    length_rate_m_per_s: m
+                        .mtu_velocity_m_per_s
+                        .get(i)
+                        .map_or(0.0, |v| v - moment_arm * theta_dot),
                 };
             }
-            let phi = g
-                .extension
-                .joint
-                .and_then(|j| trial.second_joint_rad[j.index()].as_ref())
-                .map_or(0.0, |angles| angles[i]);
-            g.extension.offset(theta, phi)
+            let at = |series: &[Option<Vec<f64>>; 2]| {
+                g.extension
+                    .joint
+                    .and_then(|j| series[j.index()].as_ref())
+                    .map_or(0.0, |values| values[i])
+            };
+            g.extension.offset_moving(
+                theta,
+                at(&trial.second_joint_rad),
+                at(&trial.second_joint_velocity_rad_per_s),
+            )
         })
         .collect()
 }
@@ -291,11 +311,18 @@ pub fn append_samples(
                 .iter()
                 .enumerate()
                 .all(|(unit, g)| match measured(trial, unit) {
-                    Some(m) => m.mtu_length_m[i].is_finite() && m.knee_moment_arm_m[i].is_finite(),
+                    Some(m) => {
+                        m.mtu_length_m[i].is_finite()
+                            && m.knee_moment_arm_m[i].is_finite()
+                            && m.mtu_velocity_m_per_s.get(i).is_none_or(|v| v.is_finite())
+                    }
                     None => g.extension.joint.is_none_or(|j| {
-                        trial.second_joint_rad[j.index()]
-                            .as_ref()
-                            .is_none_or(|a| a[i].is_finite())
+                        [
+                            &trial.second_joint_rad,
+                            &trial.second_joint_velocity_rad_per_s,
+                        ]
+                        .iter()
+                        .all(|series| series[j.index()].as_ref().is_none_or(|a| a[i].is_finite()))
                     }),
                 });
         if !usable {
@@ -318,6 +345,11 @@ pub fn append_samples(
 /// The second joints in a fixed order, for table columns `<name>_rad`.
 pub fn second_joint_columns() -> [(SecondJoint, String); 2] {
     SecondJoint::ALL.map(|j| (j, format!("{}_rad", j.name())))
+}
+
+/// Their velocity columns, `<name>_velocity_rad_per_s`.
+pub fn second_joint_velocity_columns() -> [(SecondJoint, String); 2] {
+    SecondJoint::ALL.map(|j| (j, format!("{}_velocity_rad_per_s", j.name())))
 }
 
 #[cfg(test)]
@@ -402,10 +434,12 @@ mod tests {
             trial_id: id.into(),
             time_s: vec![0.0, 0.01],
             knee_angle_rad: vec![0.5, 0.6],
+            knee_velocity_rad_per_s: vec![1.0, 2.0],
             measured_geometry: vec![
                 None,
                 measured.then(|| MeasuredGeometry {
                     mtu_length_m: vec![0.40, 0.41],
+                    mtu_velocity_m_per_s: vec![0.2, 0.3],
                     knee_moment_arm_m: vec![0.045, 0.044],
                 }),
             ],
@@ -445,6 +479,8 @@ mod tests {
         // needs no hip angle).
         assert_eq!(o[1].length_m, 0.41 - knee.length_m(0.6));
         assert_eq!(o[1].moment_arm_m, 0.044 - knee.moment_arm_m(0.6));
+        // What the knee's motion does not explain of the measured dl_mt/dt.
+        assert_eq!(o[1].length_rate_m_per_s, 0.3 - 0.044 * 2.0);
         let muscles = [Muscle::VastusLateralis, Muscle::RectusFemoris];
         check_second_joints(&t, &muscles, &geometry).unwrap();
         let without = trial("b", false);

@@ -32,7 +32,15 @@ pub fn conditioned_table(
         .opt_f64("gravity_torque_nm", optional(&t.gravity_torque_nm))
         .opt_f64("human_torque_nm", optional(&t.human_torque_nm))
         .opt_f64("hip_flexion_rad", optional(&t.second_joint_rad[0]))
-        .opt_f64("ankle_angle_rad", optional(&t.second_joint_rad[1]));
+        .opt_f64("ankle_angle_rad", optional(&t.second_joint_rad[1]))
+        .opt_f64(
+            "hip_flexion_velocity_rad_per_s",
+            optional(&t.second_joint_velocity_rad_per_s[0]),
+        )
+        .opt_f64(
+            "ankle_angle_velocity_rad_per_s",
+            optional(&t.second_joint_velocity_rad_per_s[1]),
+        );
     for m in Muscle::KNOWN {
         let divisor = divisors.iter().find(|d| d.muscle == m).map(|d| d.divisor_v);
         let column = match (&t.envelope_v[m.index()], divisor) {
@@ -45,6 +53,12 @@ pub fn conditioned_table(
         b = b.opt_f64(
             &format!("mtu_length_{}_m", m.name()),
             optional(&t.mtu_length_m[m.index()]),
+        );
+    }
+    for m in Muscle::KNOWN {
+        b = b.opt_f64(
+            &format!("mtu_velocity_{}_m_per_s", m.name()),
+            optional(&t.mtu_velocity_m_per_s[m.index()]),
         );
     }
     for m in Muscle::KNOWN {

@@ -35,10 +35,14 @@ pub struct ConditionedTrial {
     /// Hip flexion and ankle angles [rad] on the grid (indexed by `SecondJoint::index`), where
     /// the source has them: the second joints of Eq. 6's multi-joint form.
     pub second_joint_rad: [Option<Vec<f64>>; 2],
-    /// Musculotendon length [m] and knee moment arm r = ∂l_mt/∂θ [m] of each known muscle
-    /// (indexed by [`Muscle::index`]) where the dataset provides them per trial (OpenSim
-    /// MuscleAnalysis); `None` elsewhere, where Eq. 6–7's polynomial gives them.
+    /// The second joints' angular velocities [rad/s], by the knee's differentiator.
+    pub second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2],
+    /// Musculotendon length [m], its rate dl_mt/dt [m/s] (by the knee's differentiator) and
+    /// knee moment arm r = ∂l_mt/∂θ [m] of each known muscle (indexed by [`Muscle::index`])
+    /// where the dataset provides them per trial (OpenSim MuscleAnalysis); `None` elsewhere,
+    /// where Eq. 6–7's polynomial gives them.
     pub mtu_length_m: [Option<Vec<f64>>; MUSCLES],
+    pub mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES],
     pub knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
     /// Envelope of each known muscle (indexed by [`Muscle::index`]) [V], `None` for muscles
     /// without a channel.
@@ -119,12 +123,25 @@ pub fn knee_derivatives(
     rate: f64,
     config: &ConditionConfig,
 ) -> Result<(Vec<f64>, Vec<f64>), String> {
+    derivatives(knee, "knee angle", rate, config)
+}
+
+/// The first and second time derivatives of any kinematic series (`what` names it in errors)
+/// by the configured method, as for the knee: the second joints' angles and measured
+/// musculotendon lengths go through the same differentiator, so that their velocities and the
+/// knee's have the same delay and bandwidth.
+pub fn derivatives(
+    knee: &[f64],
+    what: &str,
+    rate: f64,
+    config: &ConditionConfig,
+) -> Result<(Vec<f64>, Vec<f64>), String> {
     match config.kinematics_derivative {
         Differentiation::LowPassCentral => {
             let smoother = butter(2, Band::Lowpass(config.kinematics_cutoff_hz), rate)
                 .map_err(|e| e.to_string())?;
             let smoothed =
-                sosfiltfilt(&smoother, knee, None).map_err(|e| format!("knee angle: {e}"))?;
+                sosfiltfilt(&smoother, knee, None).map_err(|e| format!("{what}: {e}"))?;
             let velocity = gradient(&smoothed, 1.0 / rate);
             let acceleration = gradient(&velocity, 1.0 / rate);
             Ok((velocity, acceleration))
@@ -142,7 +159,7 @@ pub fn knee_derivatives(
             let derivative = |d: usize| -> Result<Vec<f64>, String> {
                 SavitzkyGolay::new(window, polyorder, d, 1.0 / rate)
                     .and_then(|f| f.apply(knee))
-                    .map_err(|e| format!("knee angle: {e}"))
+                    .map_err(|e| format!("{what}: {e}"))
             };
             Ok((derivative(1)?, derivative(2)?))
         }
@@ -155,7 +172,7 @@ pub fn knee_derivatives(
                 .with_gamma(gamma)
                 .and_then(|o| o.with_epsilon(epsilon))
                 .and_then(|o| o.differentiate(knee, rate, substeps))
-                .map_err(|e| format!("knee angle: {e}"))?;
+                .map_err(|e| format!("{what}: {e}"))?;
             let acceleration = gradient(&velocity, 1.0 / rate);
             Ok((velocity, acceleration))
         }
@@ -276,6 +293,13 @@ pub fn condition_trial(
         interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
         second_joint_rad[j] = Some(angles);
     }
+    let mut second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2] = Default::default();
+    for (j, angles) in second_joint_rad.iter().enumerate() {
+        if let Some(angles) = angles {
+            let label = ["hip flexion angle", "ankle angle"][j];
+            second_joint_velocity_rad_per_s[j] = Some(derivatives(angles, label, rate, config)?.0);
+        }
+    }
 
     let mut mtu_length_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
     let mut knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
@@ -311,6 +335,13 @@ pub fn condition_trial(
             }
             interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
             slot[muscle.index()] = Some(filled);
+        }
+    }
+    let mut mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES] = Default::default();
+    for (m, length) in mtu_length_m.iter().enumerate() {
+        if let Some(length) = length {
+            let what = format!("{} musculotendon length", Muscle::KNOWN[m].name());
+            mtu_velocity_m_per_s[m] = Some(derivatives(length, &what, rate, config)?.0);
         }
     }
 
@@ -465,7 +496,9 @@ pub fn condition_trial(
         gravity_torque_nm,
         human_torque_nm,
         second_joint_rad,
+        second_joint_velocity_rad_per_s,
         mtu_length_m,
+        mtu_velocity_m_per_s,
         knee_moment_arm_m,
         envelope_v,
         envelope_channel,

@@ -83,11 +83,17 @@ pub struct GeometryExtension {
     pub terms: Vec<PolynomialTerm>,
 }
 
-/// What the fixed terms add, at one instant, to Eq. 6's length and Eq. 7's moment arm.
+/// What the fixed terms add, at one instant, to Eq. 6's length and Eq. 7's moment arm, and
+/// to the musculotendon velocity: `length_rate_m_per_s` is the part of dl_mt/dt that does not
+/// come from the knee, ∂l_mt/∂φ·dφ/dt for a second joint φ (the knee's part stays r·dθ/dt).
+/// For a biarticular unit in gait it is of the knee part's size: over the CEINMS-RT walks the
+/// hamstrings' and gastrocnemii's dl_mt/dt differ from r·dθ/dt by 0.05–0.10 of their maximum
+/// contraction velocity (RMS), which moves f(v) of Eq. 2 by tens of percent.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GeometryOffset {
     pub length_m: f64,
     pub moment_arm_m: f64,
+    pub length_rate_m_per_s: f64,
 }
 
 impl GeometryOffset {
@@ -95,6 +101,7 @@ impl GeometryOffset {
     pub const NONE: GeometryOffset = GeometryOffset {
         length_m: 0.0,
         moment_arm_m: 0.0,
+        length_rate_m_per_s: 0.0,
     };
 }
 
@@ -103,22 +110,42 @@ impl GeometryExtension {
         self.terms.is_empty()
     }
 
-    /// The offsets at knee angle θ and second-joint angle φ (ignored without a second joint).
+    /// The offsets at knee angle θ and second-joint angle φ (ignored without a second joint),
+    /// without the second joint's velocity (see [`GeometryExtension::offset_moving`]).
     pub fn offset(&self, knee_angle_rad: f64, second_joint_rad: f64) -> GeometryOffset {
+        self.offset_moving(knee_angle_rad, second_joint_rad, 0.0)
+    }
+
+    /// The offsets at θ and φ with the second joint moving at dφ/dt: `length_rate_m_per_s` is
+    /// `Σ b·c_ab·θ^a·φ^(b−1) · dφ/dt`.
+    pub fn offset_moving(
+        &self,
+        knee_angle_rad: f64,
+        second_joint_rad: f64,
+        second_joint_velocity_rad_per_s: f64,
+    ) -> GeometryOffset {
         let mut out = GeometryOffset::NONE;
-        let phi = if self.joint.is_some() {
-            second_joint_rad
+        let (phi, phi_dot) = if self.joint.is_some() {
+            (second_joint_rad, second_joint_velocity_rad_per_s)
         } else {
-            0.0
+            (0.0, 0.0)
         };
         for t in &self.terms {
+            let knee = knee_angle_rad.powi(i32::from(t.knee_power));
             let joint = phi.powi(i32::from(t.joint_power));
-            out.length_m += t.coefficient * knee_angle_rad.powi(i32::from(t.knee_power)) * joint;
+            out.length_m += t.coefficient * knee * joint;
             if t.knee_power > 0 {
                 out.moment_arm_m += t.coefficient
                     * f64::from(t.knee_power)
                     * knee_angle_rad.powi(i32::from(t.knee_power) - 1)
                     * joint;
+            }
+            if t.joint_power > 0 {
+                out.length_rate_m_per_s += t.coefficient
+                    * f64::from(t.joint_power)
+                    * knee
+                    * phi.powi(i32::from(t.joint_power) - 1)
+                    * phi_dot;
             }
         }
         out
@@ -313,6 +340,14 @@ mod tests {
             let fd =
                 (ext.offset(q + h, phi).length_m - ext.offset(q - h, phi).length_m) / (2.0 * h);
             assert!((ext.offset(q, phi).moment_arm_m - fd).abs() < 1e-10);
+            // The second joint's part of dl_mt/dt: ∂l/∂φ · dφ/dt, and nothing at rest.
+            let phi_dot = 1.7 - 0.2 * k as f64;
+            let fd_phi =
+                (ext.offset(q, phi + h).length_m - ext.offset(q, phi - h).length_m) / (2.0 * h);
+            let moving = ext.offset_moving(q, phi, phi_dot);
+            assert!((moving.length_rate_m_per_s - fd_phi * phi_dot).abs() < 1e-10);
+            assert_eq!(moving.length_m, ext.offset(q, phi).length_m);
+            assert_eq!(ext.offset(q, phi).length_rate_m_per_s, 0.0);
         }
     }
 

@@ -386,8 +386,11 @@ impl MuscleTendonUnit {
         let normalized_fiber_length = fiber_length_m / optimal_now;
         let normalized_fiber_velocity =
             if options.use_force_velocity && options.tendon == TendonModel::Rigid {
-                // Rigid tendon: dl_m/dt = cos ψ · dl_mt/dt = cos ψ · r · dθ/dt.
-                cos_pennation * moment_arm_m * knee_velocity_rad_per_s
+                // Rigid tendon: dl_m/dt = cos ψ · dl_mt/dt = cos ψ · (r · dθ/dt + the second
+                // joint's part). Added as a separate product so that without a second joint
+                // (+ 0.0) the value is the knee-only one bit for bit.
+                (cos_pennation * moment_arm_m * knee_velocity_rad_per_s
+                    + cos_pennation * offset.length_rate_m_per_s)
                     / (options.curves.max_contraction_velocity_per_s * p.optimal_fiber_length_m)
             } else {
                 0.0
@@ -514,7 +517,8 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
         optimal_length * ((-activation + 1.0) * options.optimal_length_activation_gain + 1.0);
     let normalized_length = fiber_length / optimal_now;
     let normalized_velocity = if options.use_force_velocity {
-        cos_pennation * moment_arm * knee_velocity_rad_per_s
+        (cos_pennation * moment_arm * knee_velocity_rad_per_s
+            + cos_pennation * offset.length_rate_m_per_s)
             / (optimal_length * options.curves.max_contraction_velocity_per_s)
     } else {
         T::from(0.0)
@@ -661,9 +665,12 @@ pub fn rigid_tendon_flexion_torque_gradient_with(
     let c = &options.curves;
     let (normalized_velocity, d_velocity) = if options.use_force_velocity {
         let scale = knee_velocity_rad_per_s / (optimal_length * c.max_contraction_velocity_per_s);
-        let v = cos_pennation * moment_arm * scale;
+        // The second joint's part of dl_mt/dt (0 without one: then v and dv are the
+        // knee-only values bit for bit).
+        let rate = offset.length_rate_m_per_s / (optimal_length * c.max_contraction_velocity_per_s);
+        let v = cos_pennation * moment_arm * scale + cos_pennation * rate;
         let mut dv: [f64; 7] = std::array::from_fn(|k| {
-            (d_cos[k] * moment_arm + cos_pennation * d_moment_arm[k]) * scale
+            (d_cos[k] * moment_arm + cos_pennation * d_moment_arm[k]) * scale + d_cos[k] * rate
         });
         dv[LO] -= v / optimal_length;
         (v, dv)
@@ -767,6 +774,7 @@ mod tests {
                         GeometryOffset {
                             length_m: 0.011,
                             moment_arm_m: -0.003,
+                            length_rate_m_per_s: 0.04,
                         }
                     };
                     points.push((u, deg.to_radians(), qd, offset));

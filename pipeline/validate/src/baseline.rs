@@ -224,6 +224,7 @@ mod tests {
             human_torque_nm: torque,
             interpolated: vec![false; n],
             second_joint_rad: [None, None],
+            second_joint_velocity_rad_per_s: [None, None],
             emg: vec![extensor, flexor.clone(), flexor],
             measured_geometry: Vec::new(),
             weight: 1.0,
