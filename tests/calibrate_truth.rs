@@ -453,6 +453,7 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
     config.selection = SettingsSelection {
         prior_weights: vec![],
         activation_dynamics: vec![],
+        c0_slack_fractions: vec![],
         ..config.selection
     };
     config.starts = 1;

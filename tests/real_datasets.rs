@@ -374,26 +374,20 @@ fn gait_geometry_matches_opensim_frame_by_frame_on_both_walks() {
 }
 
 /// The gait model (ten units, two-joint geometry, delay, the `gait` preset) on both splits:
-/// below the linear baseline and below 11.5 % NRMSE on walk45, 9.5 % on walk36 (measured:
-/// 11.1 % and 9.2 %; 12.7 % and 10.5 % without the second joints' part of the fiber velocity);
-/// at most 5 free parameters (solver columns) on a bound. The numbers are printed.
+/// below the linear baseline and at most 9.5 % NRMSE on walk45, 9 % on walk36 (measured: 9.2 %
+/// and 8.5 %); at most 5 free parameters (solver columns) on a bound. The numbers are printed.
 #[test]
 fn gait_model_beats_the_linear_baseline_on_both_splits() {
     let Some(data) = shared("ceinmsrt-lowerlimb") else {
         return;
     };
     for (manifest, calibrated, held_out, limit) in [
-        (
-            "datasets/ceinmsrt-lowerlimb.toml",
-            "walk36",
-            "walk45",
-            0.115,
-        ),
+        ("datasets/ceinmsrt-lowerlimb.toml", "walk36", "walk45", 0.095),
         (
             "datasets/ceinmsrt-lowerlimb-reverse.toml",
             "walk45",
             "walk36",
-            0.095,
+            0.09,
         ),
     ] {
         let out = tempfile::tempdir().unwrap();
@@ -560,8 +554,9 @@ fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
 /// written here from the dataset's derived per-frame tables) instead of the fitted
 /// polynomials: the full chain reads them, and the held-out result is not worse than the
 /// polynomial run's (the polynomials are within 2.5 mm of these lengths) and is below the
-/// linear baseline. Measured: 11.3 % (baseline 13.3 %; the polynomials give 11.1 %); the check
-/// is that it is no worse than the polynomials' result by more than half a point.
+/// linear baseline. Both run with the settings the gait preset's cross-validation chooses on
+/// walk36, fixed; the check is that the measured geometry is no worse than the polynomials by
+/// more than half a point (the numbers are printed).
 #[test]
 fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() {
     let Some(data) = shared("ceinmsrt-lowerlimb") else {
@@ -628,18 +623,41 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
     assert!(manifest.contains("[opensim.muscle_analysis]"));
     let manifest_path = root.join("manifest.toml");
     std::fs::write(&manifest_path, manifest).unwrap();
+    // The settings the gait preset's cross-validation chooses on walk36, fixed, so that both
+    // geometries are calibrated alike (and without the search's cost).
+    let config = root.join("fixed.toml");
+    std::fs::write(
+        &config,
+        "preset = \"gait\"\nc0_slack_fraction = 0.15\nactivation_dynamics = { kind = \"second_order\", c1 = -0.5, c2 = -0.5, rate_hz = 100.0 }\n[prior]\nweight = 0.1\n[selection]\nprior_weights = []\nactivation_dynamics = []\nc0_slack_fractions = []\n",
+    )
+    .unwrap();
+    let run = |manifest: &Path, data_root: &Path, out: &Path| {
+        run_ok(&[
+            "run",
+            "--dataset",
+            manifest.to_str().unwrap(),
+            "--data-root",
+            data_root.to_str().unwrap(),
+            "--nominal",
+            "datasets/ceinmsrt-nominal.toml",
+            "--calibration-config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
+        (
+            f64_column(&metrics, "nrmse")[0],
+            f64_column(&metrics, "baseline_nrmse")[0],
+        )
+    };
     let out = root.join("out");
-    run_ok(&[
-        "run",
-        "--dataset",
-        manifest_path.to_str().unwrap(),
-        "--nominal",
-        "datasets/ceinmsrt-nominal.toml",
-        "--calibration-config",
-        "datasets/ceinmsrt-calibration.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (nrmse, baseline) = run(&manifest_path, root, &out);
+    let (polynomial, _) = run(
+        &repo_root().join("datasets/ceinmsrt-lowerlimb.toml"),
+        &data,
+        &root.join("polynomial"),
+    );
     let c = read_one(&trial_table(
         &out,
         "condition",
@@ -675,14 +693,12 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
             rms(&central)
         );
     }
-    let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
-    let nrmse = f64_column(&metrics, "nrmse")[0];
-    let baseline = f64_column(&metrics, "baseline_nrmse")[0];
     println!(
-        "walk36 → walk45 with MuscleAnalysis geometry: NRMSE {:.2} % (linear baseline {:.2} %)",
+        "walk36 → walk45 with MuscleAnalysis geometry: NRMSE {:.2} % (polynomials {:.2} %, linear baseline {:.2} %)",
         100.0 * nrmse,
+        100.0 * polynomial,
         100.0 * baseline
     );
     assert!(nrmse < baseline, "{nrmse} vs baseline {baseline}");
-    assert!(nrmse < 0.116, "{nrmse}");
+    assert!(nrmse < polynomial + 0.005, "{nrmse} vs {polynomial}");
 }

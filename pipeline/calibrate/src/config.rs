@@ -140,6 +140,10 @@ pub struct SettingsSelection {
     pub prior_weights: Vec<f64>,
     /// Candidate activation dynamics.
     pub activation_dynamics: Vec<ActivationDynamics>,
+    /// Candidate half-widths of C0's box as a share of the tendon slack length (see
+    /// `c0_slack_fraction`); empty: `c0_slack_fraction` as configured.
+    #[serde(default)]
+    pub c0_slack_fractions: Vec<f64>,
     pub rule: SelectionRule,
 }
 
@@ -149,6 +153,7 @@ impl Default for SettingsSelection {
             folds: 4,
             prior_weights: Vec::new(),
             activation_dynamics: Vec::new(),
+            c0_slack_fractions: Vec::new(),
             rule: SelectionRule::LowestMean,
         }
     }
@@ -163,7 +168,8 @@ pub enum SelectionRule {
     /// The one-standard-error rule (Hastie, Tibshirani & Friedman, *The Elements of Statistical
     /// Learning*, 2nd ed., 2009, §7.10): among the candidates whose mean is within one standard
     /// error of the best mean (the standard deviation of the best candidate's fold scores over
-    /// √folds), the one with the largest prior weight, the lowest mean among equals. Four folds
+    /// √folds), the one with the largest prior weight, then the narrowest C0 box, then the
+    /// lowest mean among equals. Four folds
     /// of one walk cannot tell candidates apart more finely than that, and of those it cannot
     /// tell apart this keeps the most regularized: fewer parameters driven onto their bounds by
     /// what the folds could not resolve.
@@ -172,7 +178,9 @@ pub enum SelectionRule {
 
 impl SettingsSelection {
     pub fn is_active(&self) -> bool {
-        self.prior_weights.len() > 1 || self.activation_dynamics.len() > 1
+        self.prior_weights.len() > 1
+            || self.activation_dynamics.len() > 1
+            || self.c0_slack_fractions.len() > 1
     }
 }
 
@@ -276,14 +284,18 @@ impl CalibrateConfig {
     /// - strength: one factor per muscle group, in [0.5, 2.5] × nominal Fmax (CEINMS's range
     ///   for strength coefficients);
     /// - A in (−3, 0), the whole range of paper 000 Eq. 1;
-    /// - C0 ± 5 % of the tendon slack length (CEINMS's tendon slack length range);
+    /// - C0 within ±5, ±10 or ±15 % of the tendon slack length, chosen by cross-validation
+    ///   (below). ±5 % is CEINMS's usual tendon slack length range; wider boxes let the rigid
+    ///   tendon stand in for the stretch of a compliant one under load: Thelen 2003's tendon
+    ///   strains 3.3 % at Fmax, 13 mm of a gastrocnemius's 0.39 m slack length, a fifth of its
+    ///   optimal fiber length;
     /// - ψo, C1, C2 ± 10 % (paper 000 §3.1); lo_m fixed (the scaling symmetry);
     /// - electromechanical delay searched over 0–150 ms in 10 ms steps, and on up to 300 ms
     ///   while the calibration cost still falls at the edge;
-    /// - prior weight and activation dynamics chosen by 4-fold cross-validation inside the
-    ///   calibration trials, among λ ∈ {0.01, 0.1, 1, 10} (N·m)² and none / the Lloyd & Besier
-    ///   filter with c1 = c2 = −0.5 at 100 Hz, by the one-standard-error rule
-    ///   ([`SelectionRule::OneStandardError`]).
+    /// - prior weight, activation dynamics and C0's box chosen by 4-fold cross-validation
+    ///   inside the calibration trials, among λ ∈ {0.01, 0.1, 1, 10} (N·m)², none / the Lloyd &
+    ///   Besier filter with c1 = c2 = −0.5 at 100 Hz, and the three boxes, by the
+    ///   one-standard-error rule ([`SelectionRule::OneStandardError`]).
     pub fn preset(name: &str) -> Result<Self, String> {
         match name {
             "karavas2015" => Ok(Self::default()),
@@ -304,6 +316,7 @@ impl CalibrateConfig {
                     folds: 4,
                     prior_weights: vec![0.01, 0.1, 1.0, 10.0],
                     rule: SelectionRule::OneStandardError,
+                    c0_slack_fractions: vec![0.05, 0.10, 0.15],
                     activation_dynamics: vec![
                         ActivationDynamics::None,
                         ActivationDynamics::SecondOrder {
@@ -409,6 +422,13 @@ impl CalibrateConfig {
         if let Some(f) = self.c0_slack_fraction {
             if !(f > 0.0 && f < 1.0) {
                 return Err(format!("c0_slack_fraction must be in (0, 1), got {f}"));
+            }
+        }
+        for &f in &self.selection.c0_slack_fractions {
+            if !(f > 0.0 && f < 1.0) {
+                return Err(format!(
+                    "selection.c0_slack_fractions: each must be in (0, 1), got {f}"
+                ));
             }
         }
         if !(self.prior.weight.is_finite() && self.prior.weight >= 0.0) {

@@ -335,6 +335,7 @@ pub fn calibrate_subject(
             delay_s: 0.0,
             dynamics: config.activation_dynamics,
             prior_weight: config.prior.weight,
+            c0_slack_fraction: config.c0_slack_fraction,
         },
         cross_validation: Vec::new(),
         delay_profile: Vec::new(),

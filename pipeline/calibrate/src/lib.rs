@@ -392,6 +392,7 @@ fn read_timings(path: &Path) -> Result<HashMap<String, (Timing, Vec<String>)>, S
     let selected = bool_values(&batch, "selected", &origin)?;
     let delay = f64_values(&batch, "delay_s", &origin)?;
     let weight = f64_values(&batch, "prior_weight", &origin)?;
+    let c0_box = f64_values(&batch, "c0_slack_fraction", &origin)?;
     let dynamics = str_values(&batch, "activation_dynamics_json", &origin)?;
     let trials = str_values(&batch, "trials", &origin)?;
     let mut out = HashMap::new();
@@ -418,6 +419,7 @@ fn read_timings(path: &Path) -> Result<HashMap<String, (Timing, Vec<String>)>, S
                     delay_s: delay[i],
                     dynamics,
                     prior_weight: weight[i],
+                    c0_slack_fraction: Some(c0_box[i]).filter(|f| !f.is_nan()),
                 },
                 ids,
             ),

@@ -25,6 +25,8 @@ use crate::timing::{append_samples, model_excitations, TrialInputs};
 pub struct Candidate {
     pub prior_weight: f64,
     pub dynamics: ActivationDynamics,
+    /// C0's box as a share of the tendon slack length (`None`: the configured bounds).
+    pub c0_slack_fraction: Option<f64>,
     pub fold_nrmse: Vec<f64>,
 }
 
@@ -69,13 +71,16 @@ pub fn select(candidates: &[Candidate], rule: SelectionRule) -> usize {
                 .filter(|&i| candidates[i].mean() <= limit)
                 .fold(lowest, |best, i| {
                     let (c, b) = (&candidates[i], &candidates[best]);
-                    let heavier = c.prior_weight > b.prior_weight;
-                    let as_heavy_and_better =
-                        c.prior_weight == b.prior_weight && c.mean() < b.mean();
-                    if heavier || as_heavy_and_better {
-                        i
-                    } else {
-                        best
+                    // More regularized first: a heavier prior, then a narrower box.
+                    let box_of = |x: &Candidate| x.c0_slack_fraction.unwrap_or(f64::INFINITY);
+                    let simpler = c
+                        .prior_weight
+                        .total_cmp(&b.prior_weight)
+                        .then(box_of(b).total_cmp(&box_of(c)));
+                    match simpler {
+                        std::cmp::Ordering::Greater => i,
+                        std::cmp::Ordering::Equal if c.mean() < b.mean() => i,
+                        _ => best,
                     }
                 })
         }
@@ -88,6 +93,9 @@ pub struct Timing {
     pub delay_s: f64,
     pub dynamics: ActivationDynamics,
     pub prior_weight: f64,
+    /// C0's box as a share of the tendon slack length, as calibrated (`None`: the configured
+    /// bounds of C0 apply).
+    pub c0_slack_fraction: Option<f64>,
 }
 
 /// One cross-validation score: a candidate, a fold, the delay chosen on the other folds, and
@@ -96,6 +104,7 @@ pub struct Timing {
 pub struct FoldScore {
     pub prior_weight: f64,
     pub dynamics: ActivationDynamics,
+    pub c0_slack_fraction: Option<f64>,
     pub fold: usize,
     pub delay_s: f64,
     pub held_out_nrmse: f64,
@@ -284,10 +293,41 @@ impl SubjectInputs<'_> {
         Ok((squares / measured.len() as f64).sqrt() / (hi - lo))
     }
 
-    /// Chooses the prior weight and the activation dynamics by cross-validation (when the
-    /// configuration lists more than one candidate), then the delay on all calibration rows.
+    /// These inputs under another configuration (a candidate C0 box).
+    fn with_config<'c>(&'c self, config: &'c CalibrateConfig) -> SubjectInputs<'c> {
+        SubjectInputs {
+            trials: self.trials,
+            muscles: self.muscles,
+            geometry: self.geometry.clone(),
+            nominal: self.nominal,
+            config,
+        }
+    }
+
+    /// The configuration with C0's box at `fraction` of the slack length (`None`: as is).
+    fn boxed(&self, fraction: Option<f64>) -> CalibrateConfig {
+        let mut config = self.config.clone();
+        if fraction.is_some() {
+            config.c0_slack_fraction = fraction;
+        }
+        config
+    }
+
+    /// Chooses the prior weight, the activation dynamics and C0's box by cross-validation
+    /// (when the configuration lists more than one candidate), then the delay on all
+    /// calibration rows.
     pub fn choose(&self) -> Result<(Timing, Vec<FoldScore>, Vec<DelayPoint>), String> {
         let config = self.config;
+        let boxes: Vec<Option<f64>> = if config.selection.c0_slack_fractions.is_empty() {
+            vec![config.c0_slack_fraction]
+        } else {
+            config
+                .selection
+                .c0_slack_fractions
+                .iter()
+                .map(|&f| Some(f))
+                .collect()
+        };
         let weights = if config.selection.prior_weights.is_empty() {
             vec![config.prior.weight]
         } else {
@@ -299,42 +339,57 @@ impl SubjectInputs<'_> {
             config.selection.activation_dynamics.clone()
         };
         let mut scores = Vec::new();
-        let (mut prior_weight, mut dynamics) = (weights[0], dynamics_list[0]);
-        if weights.len() * dynamics_list.len() > 1 {
+        let (mut prior_weight, mut dynamics, mut c0_box) = (weights[0], dynamics_list[0], boxes[0]);
+        if weights.len() * dynamics_list.len() * boxes.len() > 1 {
             let k = config.selection.folds;
             let mut candidates = Vec::new();
-            for d in &dynamics_list {
-                for &w in &weights {
-                    let mut folds = Vec::with_capacity(k);
-                    for f in 0..k {
-                        let (delay_s, fit, _) = self.delay_search(d, w, Rows::AllBut(f, k))?;
-                        let held_out =
-                            self.nrmse(&fit.normalized, delay_s, d, w, Rows::Fold(f, k))?;
-                        folds.push(held_out);
-                        scores.push(FoldScore {
+            for &c0_slack_fraction in &boxes {
+                let boxed = self.boxed(c0_slack_fraction);
+                let inputs = self.with_config(&boxed);
+                for d in &dynamics_list {
+                    for &w in &weights {
+                        let mut folds = Vec::with_capacity(k);
+                        for f in 0..k {
+                            let (delay_s, fit, _) =
+                                inputs.delay_search(d, w, Rows::AllBut(f, k))?;
+                            let held_out =
+                                inputs.nrmse(&fit.normalized, delay_s, d, w, Rows::Fold(f, k))?;
+                            folds.push(held_out);
+                            scores.push(FoldScore {
+                                prior_weight: w,
+                                dynamics: *d,
+                                c0_slack_fraction,
+                                fold: f,
+                                delay_s,
+                                held_out_nrmse: held_out,
+                            });
+                        }
+                        candidates.push(Candidate {
                             prior_weight: w,
                             dynamics: *d,
-                            fold: f,
-                            delay_s,
-                            held_out_nrmse: held_out,
+                            c0_slack_fraction,
+                            fold_nrmse: folds,
                         });
                     }
-                    candidates.push(Candidate {
-                        prior_weight: w,
-                        dynamics: *d,
-                        fold_nrmse: folds,
-                    });
                 }
             }
             let chosen = &candidates[select(&candidates, config.selection.rule)];
-            (prior_weight, dynamics) = (chosen.prior_weight, chosen.dynamics);
+            (prior_weight, dynamics, c0_box) = (
+                chosen.prior_weight,
+                chosen.dynamics,
+                chosen.c0_slack_fraction,
+            );
         }
-        let (delay_s, _, profile) = self.delay_search(&dynamics, prior_weight, Rows::All)?;
+        let boxed = self.boxed(c0_box);
+        let (delay_s, _, profile) =
+            self.with_config(&boxed)
+                .delay_search(&dynamics, prior_weight, Rows::All)?;
         Ok((
             Timing {
                 delay_s,
                 dynamics,
                 prior_weight,
+                c0_slack_fraction: boxed.c0_slack_fraction,
             },
             scores,
             profile,
@@ -346,8 +401,10 @@ impl SubjectInputs<'_> {
         &self,
         timing: &Timing,
     ) -> Result<(CalibrationSamples, ParameterLayout), String> {
-        let samples = self.samples(timing.delay_s, &timing.dynamics, Rows::All);
-        let layout = self.layout(&samples, timing.prior_weight)?;
+        let boxed = self.boxed(timing.c0_slack_fraction);
+        let inputs = self.with_config(&boxed);
+        let samples = inputs.samples(timing.delay_s, &timing.dynamics, Rows::All);
+        let layout = inputs.layout(&samples, timing.prior_weight)?;
         Ok((samples, layout))
     }
 }
@@ -360,6 +417,7 @@ mod tests {
         Candidate {
             prior_weight,
             dynamics: ActivationDynamics::None,
+            c0_slack_fraction: None,
             fold_nrmse: fold_nrmse.to_vec(),
         }
     }
@@ -392,5 +450,25 @@ mod tests {
         assert_eq!(select(&twins, SelectionRule::OneStandardError), 1);
         twins[1].dynamics = ActivationDynamics::None;
         assert_eq!(select(&twins, SelectionRule::LowestMean), 2);
+    }
+
+    #[test]
+    fn within_one_standard_error_a_heavier_prior_then_a_narrower_box_wins() {
+        let boxed = |w: f64, b: f64, folds: [f64; 4]| Candidate {
+            c0_slack_fraction: Some(b),
+            ..candidate(w, folds)
+        };
+        // Best: 0.15 at λ = 0.01 (mean 0.09, SE 0.0065). Within reach: 0.10 at λ = 0.01 and
+        // 0.15 at λ = 0.1; the heavier prior wins over the narrower box.
+        let candidates = [
+            boxed(0.01, 0.05, [0.10, 0.11, 0.12, 0.13]),
+            boxed(0.01, 0.10, [0.085, 0.09, 0.095, 0.10]),
+            boxed(0.01, 0.15, [0.08, 0.085, 0.095, 0.10]),
+            boxed(0.1, 0.15, [0.085, 0.09, 0.095, 0.10]),
+        ];
+        assert_eq!(select(&candidates, SelectionRule::LowestMean), 2);
+        assert_eq!(select(&candidates, SelectionRule::OneStandardError), 3);
+        // At equal priors the narrower of two boxes within reach.
+        assert_eq!(select(&candidates[..3], SelectionRule::OneStandardError), 1);
     }
 }

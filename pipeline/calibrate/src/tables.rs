@@ -196,6 +196,12 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
             rows.iter().map(|(f, _)| f.timing.prior_weight).collect(),
         )
         .opt_f64(
+            "c0_slack_fraction",
+            rows.iter()
+                .map(|(f, _)| f.timing.c0_slack_fraction)
+                .collect(),
+        )
+        .opt_f64(
             "prior_cost",
             rows.iter()
                 .map(|(f, s)| (s.start == f.selected).then_some(f.prior_cost))
@@ -211,6 +217,7 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
         stage: &'static str,
         weight: f64,
         dynamics: String,
+        c0_box: Option<f64>,
         fold: Option<i64>,
         delay: f64,
         nrmse: Option<f64>,
@@ -226,11 +233,14 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
                 stage: "cross_validation",
                 weight: s.prior_weight,
                 dynamics: dynamics_label(&s.dynamics),
+                c0_box: s.c0_slack_fraction,
                 fold: Some(s.fold as i64),
                 delay: s.delay_s,
                 nrmse: Some(s.held_out_nrmse),
                 mse: None,
-                chosen: s.prior_weight == t.prior_weight && s.dynamics == t.dynamics,
+                chosen: s.prior_weight == t.prior_weight
+                    && s.dynamics == t.dynamics
+                    && s.c0_slack_fraction == t.c0_slack_fraction,
             });
         }
         for p in &f.delay_profile {
@@ -239,6 +249,7 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
                 stage: "delay_search",
                 weight: t.prior_weight,
                 dynamics: dynamics_label(&t.dynamics),
+                c0_box: t.c0_slack_fraction,
                 fold: None,
                 delay: p.delay_s,
                 nrmse: None,
@@ -255,6 +266,7 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
             "activation_dynamics",
             rows.iter().map(|r| r.dynamics.as_str()),
         )
+        .opt_f64("c0_slack_fraction", rows.iter().map(|r| r.c0_box).collect())
         .opt_i64("fold", rows.iter().map(|r| r.fold).collect())
         .f64("delay_s", rows.iter().map(|r| r.delay).collect())
         .opt_f64("held_out_nrmse", rows.iter().map(|r| r.nrmse).collect())

@@ -416,6 +416,7 @@ fn calibration_section(
     let delay = summary.float("delay_s")?;
     let dynamics = summary.text("activation_dynamics")?;
     let prior = summary.float("prior_weight")?;
+    let c0_box = summary.float("c0_slack_fraction")?;
     s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>time [s]</th></tr>";
     let mut info = String::new();
     for i in (0..subjects.len()).filter(|&i| subjects[i] == subject) {
@@ -439,12 +440,17 @@ fn calibration_section(
                 rank[i],
                 inflation[i]
             ) + &format!(
-                "<p>Preset <code>{}</code>; units {}; electromechanical delay {:.0} ms; activation dynamics {}; prior weight λ = {} (N·m)² (settings chosen inside the calibration trials: <code>calibration_selection.parquet</code>).</p>",
+                "<p>Preset <code>{}</code>; units {}; electromechanical delay {:.0} ms; activation dynamics {}; prior weight λ = {} (N·m)²; C0 box {} (settings chosen inside the calibration trials: <code>calibration_selection.parquet</code>).</p>",
                 escape(&preset[i]),
                 escape(&units[i].replace(',', ", ")),
                 1000.0 * delay[i],
                 escape(&dynamics[i]),
-                number(prior[i])
+                number(prior[i]),
+                if c0_box[i].is_nan() {
+                    "as configured".to_string()
+                } else {
+                    format!("±{:.0} % of the tendon slack length", 100.0 * c0_box[i])
+                }
             );
         }
     }

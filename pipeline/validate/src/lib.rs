@@ -184,6 +184,7 @@ pub fn validate_dataset(
                         delay_s: 0.0,
                         dynamics: emgpipe_calibrate::ActivationDynamics::None,
                         prior_weight: 0.0,
+                        c0_slack_fraction: None,
                     };
                     let nominal_inputs = trial::TrialInputs::read(&path, &fit.muscles, &paper)?;
                     Ok((inputs, nominal_inputs, sha))
