@@ -3,6 +3,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+
+use crate::run_config;
 use emgpipe_calibrate::fit::distinct_columns;
 
 /// `println!` that tolerates a closed stdout (`emgpipe run | head`): the summary is a courtesy,
@@ -32,8 +34,29 @@ use emgpipe_simulate::{EncodingChoice, Progress, SimulateConfig};
 /// or make a new one with known true parameters:
 ///
 ///   emgpipe simulate --subjects 10 --out outputs/cohort10
+/// What `--help` says after the commands: the output root and the exit codes.
+const AFTER_HELP: &str = "\
+Every stage command takes the same --out: the output root (default outputs/<dataset name>),
+which holds one folder per stage (ingest/, condition/, calibrate/, validate/, replay/, report/).
+A stage reads its upstream's folder there; if it is missing, the command says which command
+makes it.
+
+Exit status:
+  0  every trial and subject went through
+  2  some trials or subjects were rejected (each is listed with its reason; the others'
+     outputs are written)
+  1  an error: a bad command line, configuration or manifest, missing inputs, a write
+     that failed (the message names the file, field or folder)";
+
 #[derive(Parser)]
-#[command(name = "emgpipe", version, about, long_about, verbatim_doc_comment)]
+#[command(
+    name = "emgpipe",
+    version,
+    about,
+    long_about,
+    verbatim_doc_comment,
+    after_help = AFTER_HELP
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -165,8 +188,8 @@ enum Command {
     ///   emgpipe ingest --dataset datasets/sample
     ///   emgpipe ingest --dataset datasets/ceinmsrt-lowerlimb.toml --data-root ../shared/datasets/ceinmsrt-lowerlimb
     ///   emgpipe ingest --dataset datasets/uci-lowerlimb.toml --data-root ../shared/datasets/uci-lowerlimb-semg
-    /// Output: <out>/{raw_emg,raw_envelope,raw_encoder}/subject=<id>/trial=<id>.parquet,
-    /// <out>/trial_manifest.parquet and <out>/ingest_report.parquet (per trial: rows, rates,
+    /// Output: <out>/ingest/{raw_emg,raw_envelope,raw_geometry,raw_encoder}/subject=<id>/trial=<id>.parquet,
+    /// <out>/ingest/trial_manifest.parquet and <out>/ingest/ingest_report.parquet (per trial: rows, rates,
     /// gaps, warnings, accepted or rejected with the reason). Validation rejects a trial for
     /// non-monotonic or duplicate time, a rate off the manifest, NaN/Inf, missing topics,
     /// columns or channels, unit mismatch, undecodable fields or messages; it warns for gaps,
@@ -176,7 +199,7 @@ enum Command {
     Ingest {
         #[command(flatten)]
         dataset: DatasetArgs,
-        /// Output folder (default: outputs/<dataset name>/ingest).
+        /// Output root; the tables go to <out>/ingest (default: outputs/<dataset name>).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -285,7 +308,10 @@ enum Command {
     },
     /// The main job: ingest → condition → calibrate → validate → replay → report on one dataset.
     ///
-    /// Outputs go to <out>/<stage>/; the report's path is printed at the end.
+    /// Outputs go to <out>/<stage>/; the report's path is printed at the end. Every stage's
+    /// configuration is read and checked before the first stage starts. Settings come from
+    /// one run file (--config, sections [condition], [calibration], [replay]; print the
+    /// defaults with `emgpipe config --defaults`) or from the per-stage files.
     #[command(verbatim_doc_comment)]
     Run {
         #[command(flatten)]
@@ -293,12 +319,27 @@ enum Command {
         /// Output root (default: outputs/<dataset name>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Run configuration (TOML with [condition], [calibration], [replay]); instead of
+        /// --condition-config, --calibration-config and --replay-config.
+        #[arg(
+            long,
+            conflicts_with_all = ["condition_config", "calibration_config", "replay_config"]
+        )]
+        config: Option<PathBuf>,
         #[command(flatten)]
         conditioning: ConditionArgs,
         #[command(flatten)]
         calibration: CalibrationArgs,
         #[command(flatten)]
         replay: ReplayArgs,
+    },
+    /// Print configuration: `emgpipe config --defaults` writes the complete default run
+    /// configuration as commented TOML (the file format of `emgpipe run --config`).
+    #[command(verbatim_doc_comment)]
+    Config {
+        /// Print the defaults.
+        #[arg(long)]
+        defaults: bool,
     },
 }
 
@@ -315,7 +356,18 @@ struct ReplayArgs {
 
 impl ReplayArgs {
     fn load(&self) -> Result<emgpipe_replay::ReplayConfig> {
-        toml_or_default(self.replay_config.as_deref())
+        let config: emgpipe_replay::ReplayConfig = toml_or_default(self.replay_config.as_deref())?;
+        config.validate().map_err(|e| {
+            anyhow::anyhow!(
+                "{}: {e}",
+                self.replay_config
+                    .as_deref()
+                    .map_or("the default replay configuration".into(), |p| p
+                        .display()
+                        .to_string())
+            )
+        })?;
+        Ok(config)
     }
 }
 
@@ -343,8 +395,21 @@ struct ConditionArgs {
 }
 
 impl ConditionArgs {
-    fn load(&self) -> Result<emgpipe_condition::ConditionConfig> {
-        toml_or_default(self.condition_config.as_deref())
+    /// The configuration, checked against the dataset's rates (Nyquist) before any work.
+    fn load(&self, manifest: &emgpipe_io::Manifest) -> Result<emgpipe_condition::ConditionConfig> {
+        let config: emgpipe_condition::ConditionConfig =
+            toml_or_default(self.condition_config.as_deref())?;
+        config.validate_for(manifest).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: {e}",
+                self.condition_config
+                    .as_deref()
+                    .map_or("the default conditioning configuration".into(), |p| p
+                        .display()
+                        .to_string())
+            )
+        })?;
+        Ok(config)
     }
 }
 
@@ -380,11 +445,14 @@ impl CalibrationArgs {
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
             }
         };
-        let nominal = match &self.nominal {
+        Ok((config, self.load_nominal()?))
+    }
+
+    fn load_nominal(&self) -> Result<emgpipe_model::ParameterSet> {
+        Ok(match &self.nominal {
             Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
             None => emgpipe_model::ParameterSet::gait2392(),
-        };
-        Ok((config, nominal))
+        })
     }
 }
 
@@ -419,7 +487,19 @@ impl DatasetArgs {
 }
 
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // Usage errors exit 1 like every other error (clap's own default, 2, means "some trials
+    // were rejected" here); --help and --version exit 0.
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
     let result = match cli.command {
         Command::Nominal {
             subject_xml,
@@ -461,12 +541,15 @@ pub fn main() -> ExitCode {
             out,
             no_truth_signals,
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
-        Command::Ingest { dataset, out } => ingest_command(&dataset, out, None),
+        Command::Ingest { dataset, out } => ingest_command(&dataset, out),
         Command::Condition {
             dataset,
             out,
             conditioning,
-        } => condition_command(&dataset, out, &conditioning),
+        } => dataset
+            .resolve()
+            .and_then(|(manifest, _, _)| conditioning.load(&manifest))
+            .and_then(|config| condition_command(&dataset, out, &config)),
         Command::Calibrate {
             dataset,
             out,
@@ -482,14 +565,25 @@ pub fn main() -> ExitCode {
             dataset,
             out,
             replay,
-        } => replay_command(&dataset, out, &replay),
+        } => replay
+            .load()
+            .and_then(|config| replay_command(&dataset, out, &config)),
         Command::Run {
             dataset,
             out,
+            config,
             conditioning,
             calibration,
             replay,
-        } => run(&dataset, out, &conditioning, &calibration, &replay),
+        } => run(
+            &dataset,
+            out,
+            config.as_deref(),
+            &conditioning,
+            &calibration,
+            &replay,
+        ),
+        Command::Config { defaults } => config_command(defaults),
     };
     match result {
         Ok(code) => code,
@@ -563,17 +657,38 @@ fn default_root(manifest: &emgpipe_io::Manifest) -> PathBuf {
     PathBuf::from("outputs").join(&manifest.dataset.name)
 }
 
-fn ingest_command(
+/// The upstream outputs a stage reads: each a file under the root and the command that
+/// writes it. A missing one is an error (exit 1) that names the file and that command.
+fn require_upstream(
+    stage: &str,
+    root: &std::path::Path,
     dataset: &DatasetArgs,
-    out: Option<PathBuf>,
-    root: Option<&std::path::Path>,
-) -> Result<ExitCode> {
+    needs: &[(&str, &str)],
+) -> Result<()> {
+    for (file, command) in needs {
+        let path = root.join(file);
+        if !path.exists() {
+            anyhow::bail!(
+                "{stage} reads {}, which is missing: run `emgpipe {command} --dataset {}{} --out {}` first, or `emgpipe run`, which runs every stage",
+                path.display(),
+                dataset.dataset.display(),
+                dataset
+                    .data_root
+                    .as_ref()
+                    .map(|d| format!(" --data-root {}", d.display()))
+                    .unwrap_or_default(),
+                root.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn ingest_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     let (manifest, manifest_path, data_root) = dataset.resolve()?;
-    let out = out.unwrap_or_else(|| {
-        root.map(PathBuf::from)
-            .unwrap_or_else(|| default_root(&manifest))
-            .join("ingest")
-    });
+    let out = out
+        .unwrap_or_else(|| default_root(&manifest))
+        .join("ingest");
     let started = Instant::now();
     let progress = bar(0, "ingest");
     let summary =
@@ -599,15 +714,45 @@ fn ingest_command(
     Ok(report_rejected(&summary.rejected))
 }
 
+fn config_command(defaults: bool) -> Result<ExitCode> {
+    if !defaults {
+        anyhow::bail!("config: nothing to do; `emgpipe config --defaults` prints the defaults");
+    }
+    say!("{}", run_config::RunConfig::default().to_commented_toml()?);
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
+    config_file: Option<&std::path::Path>,
     conditioning: &ConditionArgs,
     calibration: &CalibrationArgs,
     replay: &ReplayArgs,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
+    // Every stage's configuration is read and checked before the first stage starts.
+    let config = match config_file {
+        Some(path) => {
+            let config = run_config::RunConfig::from_path(path)?;
+            config
+                .condition
+                .validate_for(&manifest)
+                .map_err(|e| anyhow::anyhow!("{}: [condition] {e}", path.display()))?;
+            config
+                .replay
+                .validate()
+                .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
+            config
+        }
+        None => run_config::RunConfig {
+            condition: conditioning.load(&manifest)?,
+            calibration: calibration.load()?.0,
+            replay: replay.load()?,
+        },
+    };
+    let nominal = calibration.load_nominal()?;
     say!(
         "emgpipe run: dataset {} ({} subjects, {} trials) -> {}",
         manifest.dataset.name,
@@ -615,9 +760,10 @@ fn run(
         manifest.trials.len(),
         root.display()
     );
-    let ingest = ingest_command(dataset, None, Some(&root))?;
-    let condition = condition_command(dataset, Some(root.clone()), conditioning)?;
-    let (calibrate, fitted) = calibrate_stage(dataset, Some(root.clone()), calibration)?;
+    let ingest = ingest_command(dataset, Some(root.clone()))?;
+    let condition = condition_command(dataset, Some(root.clone()), &config.condition)?;
+    let (calibrate, fitted) =
+        calibrate_stage(dataset, Some(root.clone()), &config.calibration, &nominal)?;
     if fitted == 0 {
         // Nothing to score: a dataset without measured torque (e.g. UCI) ends at conditioning.
         say!(
@@ -630,7 +776,7 @@ fn run(
             .unwrap_or(ExitCode::SUCCESS));
     }
     let validate = validate_command(dataset, Some(root.clone()), calibration.nominal.as_deref())?;
-    let replayed = replay_command(dataset, Some(root.clone()), replay)?;
+    let replayed = replay_command(dataset, Some(root.clone()), &config.replay)?;
     let report = report_command(dataset, Some(root.clone()))?;
     say!("done: outputs in {}", root.display());
     Ok([ingest, condition, calibrate, validate, replayed, report]
@@ -644,18 +790,25 @@ fn calibrate_command(
     out: Option<PathBuf>,
     calibration: &CalibrationArgs,
 ) -> Result<ExitCode> {
-    calibrate_stage(dataset, out, calibration).map(|(code, _)| code)
+    let (config, nominal) = calibration.load()?;
+    calibrate_stage(dataset, out, &config, &nominal).map(|(code, _)| code)
 }
 
 /// Calibrates and says how many subjects were fitted.
 fn calibrate_stage(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
-    calibration: &CalibrationArgs,
+    config: &emgpipe_calibrate::CalibrateConfig,
+    nominal: &emgpipe_model::ParameterSet,
 ) -> Result<(ExitCode, usize)> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    let (config, nominal) = calibration.load()?;
+    require_upstream(
+        "calibrate",
+        &root,
+        dataset,
+        &[("condition/normalization.parquet", "condition")],
+    )?;
     let started = Instant::now();
     let progress = bar(manifest.subjects.len() as u64, "calibrate");
     progress.enable_steady_tick(std::time::Duration::from_millis(200));
@@ -663,8 +816,8 @@ fn calibrate_stage(
         &manifest,
         &root.join("condition"),
         &root.join("calibrate"),
-        &nominal,
-        &config,
+        nominal,
+        config,
         &|subject| {
             progress.set_message(subject.to_string());
             progress.inc(1);
@@ -701,18 +854,23 @@ fn calibrate_stage(
 fn condition_command(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
-    conditioning: &ConditionArgs,
+    config: &emgpipe_condition::ConditionConfig,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    let config = conditioning.load()?;
+    require_upstream(
+        "condition",
+        &root,
+        dataset,
+        &[("ingest/trial_manifest.parquet", "ingest")],
+    )?;
     let started = Instant::now();
     let progress = bar(manifest.trials.len() as u64, "condition");
     let summary = emgpipe_condition::condition_dataset(
         &manifest,
         &root.join("ingest"),
         &root.join("condition"),
-        &config,
+        config,
         &|| progress.inc(1),
     )
     .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
@@ -745,6 +903,15 @@ fn validate_command(
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
+    require_upstream(
+        "validate",
+        &root,
+        dataset,
+        &[
+            ("condition/normalization.parquet", "condition"),
+            ("calibrate/calibration_parameters.parquet", "calibrate"),
+        ],
+    )?;
     let nominal = match nominal {
         Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
         None => emgpipe_model::ParameterSet::gait2392(),
@@ -788,14 +955,19 @@ fn validate_command(
 fn replay_command(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
-    replay: &ReplayArgs,
+    config: &emgpipe_replay::ReplayConfig,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    let config = replay.load()?;
+    require_upstream(
+        "replay",
+        &root,
+        dataset,
+        &[("validate/validation_metrics.parquet", "validate")],
+    )?;
     let started = Instant::now();
     let progress = bar(0, "replay");
-    let summary = emgpipe_replay::replay_dataset(&root, &config, &|done, total| {
+    let summary = emgpipe_replay::replay_dataset(&root, config, &|done, total| {
         progress.set_length(total as u64);
         progress.set_position(done as u64);
     })
@@ -854,6 +1026,15 @@ fn replay_command(
 fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
+    require_upstream(
+        "report",
+        &root,
+        dataset,
+        &[
+            ("calibrate/calibration_summary.parquet", "calibrate"),
+            ("validate/validation_summary.parquet", "validate"),
+        ],
+    )?;
     let started = Instant::now();
     let summary = emgpipe_report::report_dataset(&root, &manifest.dataset.name)
         .map_err(anyhow::Error::msg)

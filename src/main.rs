@@ -1,6 +1,7 @@
 //! `emgpipe`: the command line. It only composes the stage crates under `pipeline/`.
 
 mod cli;
+mod run_config;
 
 fn main() -> std::process::ExitCode {
     cli::main()

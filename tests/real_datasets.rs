@@ -246,13 +246,9 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
             "datasets/uci-lowerlimb.toml",
             "--data-root",
             data,
+            // One output root for every stage.
             "--out",
-            if stage == "ingest" {
-                root.join("ingest").to_str().unwrap().to_owned()
-            } else {
-                root_s.to_owned()
-            }
-            .as_str(),
+            root_s,
         ]);
     }
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
@@ -286,7 +282,7 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
             "--data-root",
             data,
             "--out",
-            strict.path().join("ingest").to_str().unwrap(),
+            strict.path().to_str().unwrap(),
         ],
         2,
     );
@@ -382,7 +378,12 @@ fn gait_model_beats_the_linear_baseline_on_both_splits() {
         return;
     };
     for (manifest, calibrated, held_out, limit) in [
-        ("datasets/ceinmsrt-lowerlimb.toml", "walk36", "walk45", 0.095),
+        (
+            "datasets/ceinmsrt-lowerlimb.toml",
+            "walk36",
+            "walk45",
+            0.095,
+        ),
         (
             "datasets/ceinmsrt-lowerlimb-reverse.toml",
             "walk45",

@@ -7,7 +7,8 @@ script on it:
     python3 pipeline/calibrate/benches/calibrate_scipy.py <export dir>
 
 The model is written here independently of the Rust code, from the equations (paper 000
-Eq. 1-9, Thelen 2003 curves, rigid tendon), with forward-mode derivatives so `jac` is exact (an analytic
+Eq. 1-9, Thelen 2003 curves, rigid tendon; the exported per-sample offsets of the multi-joint
+geometry, tied columns and the Gaussian prior as residual rows when the problem has them), with forward-mode derivatives so `jac` is exact (an analytic
 Jacobian, as the Rust side has): by default the lean sparse class S (only each intermediate's
 non-zero derivative columns, as 1-D arrays), or with a second argument "dense" the class D,
 which carries (m, 7) arrays through every operation (several times slower). Prints one JSON line: cost, nfev, njev, time, status, and the Jacobian check against the
@@ -167,15 +168,18 @@ class S:
         return S(np.where(mask, a.v, b.v), d)
 
 
-def muscle_torque(p, slack, c, u, q, qd):
-    """-F*r of one muscle for parameters p (list of 7 D) over all samples."""
+def muscle_torque(p, slack, c, u, q, qd, offset=(0.0, 0.0, 0.0)):
+    """-F*r of one muscle for parameters p (list of 7 D) over all samples. `offset`: what the
+    fixed multi-joint terms add to the length, the moment arm and the musculotendon velocity
+    (the second joint's part), per sample."""
     fmax, psi, lo, shape, c0, c1, c2 = p
+    off_length, off_arm, off_rate = offset
     Dual = type(fmax)
     # Eq. 1
     act = (shape * u).expm1() / shape.expm1()
-    # Eq. 6-8
-    lmt = c0 + (c1 + c2 * q) * q
-    r = c1 + c2 * (2.0 * q)
+    # Eq. 6-8 with the fixed terms
+    lmt = c0 + (c1 + c2 * q) * q + off_length
+    r = c1 + c2 * (2.0 * q) + off_arm
     along = lmt - slack
     width = lo * psi.sin()
     fiber = (along * along + width * width).sqrt()
@@ -183,7 +187,8 @@ def muscle_torque(p, slack, c, u, q, qd):
     # Eq. 4
     lo_now = lo * ((1.0 - act) * c["gamma"] + 1.0)
     lt = fiber / lo_now
-    vt = cos * r * qd / (lo * c["vmax"])
+    # Rigid tendon: dl_m/dt = cos(psi) * (r * dtheta/dt + the second joint's part)
+    vt = (cos * r * qd + cos * off_rate) / (lo * c["vmax"])
     # Thelen 2003 curves
     dl = lt - 1.0
     fl = (-(dl * dl) / c["width"]).exp()
@@ -207,27 +212,43 @@ def muscle_torque(p, slack, c, u, q, qd):
 def main(folder, jacobian="lean"):
     meta = json.load(open(f"{folder}/problem.json"))
     m = meta["samples"]
-    arrays = np.fromfile(f"{folder}/samples.f64", dtype="<f8").reshape(10, m)
-    u = arrays[0:6]
-    q, qd, tau_measured, weight = arrays[6], arrays[7], arrays[8], arrays[9]
+    units = meta["units"]
+    rows_in_file = units + 4 + (3 * units if meta["offsets"] else 0)
+    arrays = np.fromfile(f"{folder}/samples.f64", dtype="<f8").reshape(rows_in_file, m)
+    u = arrays[0:units]
+    q, qd, tau_measured, weight = arrays[units : units + 4]
+    if meta["offsets"]:
+        base = units + 4
+        offsets = [
+            (arrays[base + k], arrays[base + units + k], arrays[base + 2 * units + k])
+            for k in range(units)
+        ]
+    else:
+        offsets = [(0.0, 0.0, 0.0)] * units
     root_w = np.sqrt(weight)
     nominal = np.array(meta["nominal"])
-    free = meta["free"]
+    # Each solver column scales its member parameters by one factor of their nominal values
+    # (a muscle group's Fmax tied into one strength factor).
+    columns = meta["columns"]
     lower, upper, x0 = np.array(meta["lower"]), np.array(meta["upper"]), np.array(meta["x0"])
     c = meta["curves"]
-    groups = meta["extensor"]  # 6 booleans
+    groups = meta["extensor"]
     slack = meta["tendon_slack_lengths_m"]
-    n = len(free)
-    column = {j: i for i, j in enumerate(free)}
+    # The Gaussian prior: 0.5 * sum(precision * (x - 1)^2), as residual rows.
+    root_precision = np.sqrt(np.array(meta["prior_precision"]))
+    prior_rows = np.flatnonzero(root_precision > 0)
+    n = len(columns)
+    column = {j: i for i, members in enumerate(columns) for j in members}
 
-    def evaluate(x, want_jac, mode=jacobian):
+    def evaluate(x, want_jac, mode=jacobian, with_prior=True):
         full = nominal.copy()
-        for i, j in enumerate(free):
-            full[j] = nominal[j] * x[i]
+        for i, members in enumerate(columns):
+            for j in members:
+                full[j] = nominal[j] * x[i]
         flex = np.zeros(m)
         ext = np.zeros(m)
         grads = []
-        for mu in range(6):
+        for mu in range(units):
             params = []
             for k in range(7):
                 j = 7 * mu + k
@@ -237,7 +258,7 @@ def main(folder, jacobian="lean"):
                     params.append(D(np.full(m, full[j]), d))
                 else:
                     params.append(S(np.full(m, full[j]), {k: np.ones(m)}))
-            t = muscle_torque(params, slack[mu], c, u[mu], q, qd)
+            t = muscle_torque(params, slack[mu], c, u[mu], q, qd, offsets[mu])
             (ext if groups[mu] else flex)[:] += t.v
             if mode == "dense":
                 grads.append(t.d)
@@ -248,23 +269,29 @@ def main(folder, jacobian="lean"):
                 grads.append(g)
         tau = np.abs(flex) - np.abs(ext)
         r = root_w * (tau - tau_measured)
+        if with_prior and len(prior_rows):
+            r = np.concatenate([r, root_precision[prior_rows] * (x[prior_rows] - 1.0)])
         if not want_jac:
             return r
         jac = np.zeros((m, n))
         flex_sign = np.where(flex >= 0, 1.0, -1.0)
         ext_sign = np.where(ext > 0, -1.0, 1.0)
-        for mu in range(6):
+        for mu in range(units):
             sign = ext_sign if groups[mu] else flex_sign
             for k in range(7):
                 j = 7 * mu + k
                 if j in column:
-                    jac[:, column[j]] = root_w * sign * grads[mu][:, k] * nominal[j]
+                    jac[:, column[j]] += root_w * sign * grads[mu][:, k] * nominal[j]
+        if with_prior and len(prior_rows):
+            prior_jac = np.zeros((len(prior_rows), n))
+            prior_jac[np.arange(len(prior_rows)), prior_rows] = root_precision[prior_rows]
+            jac = np.vstack([jac, prior_jac])
         return r, jac
 
     # Independent check of the Rust Jacobian at the start.
     rust_jac = np.fromfile(f"{folder}/jacobian_at_start.f64", dtype="<f8").reshape(-1, n)
     rows = rust_jac.shape[0]
-    _, jac0 = evaluate(x0, True)
+    _, jac0 = evaluate(x0, True, with_prior=False)
     scale = np.abs(jac0[:rows]).max()
     jac_error = float(np.abs(jac0[:rows] - rust_jac).max() / scale)
 
@@ -279,7 +306,7 @@ def main(folder, jacobian="lean"):
     # The other Jacobian code, once, for comparison (and as a second check of the first).
     other = "dense" if jacobian == "lean" else "lean"
     t = time.perf_counter()
-    _, jac_other = evaluate(x0, True, other)
+    _, jac_other = evaluate(x0, True, other, with_prior=False)
     other_eval_s = time.perf_counter() - t
     other_difference = float(np.abs(jac_other - jac0).max() / np.abs(jac0).max())
 

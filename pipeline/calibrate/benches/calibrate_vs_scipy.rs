@@ -1,10 +1,18 @@
 //! Benchmark: the calibration problem solved by emgpipe's trust-region reflective solver and by
 //! `scipy.optimize.least_squares(method='trf')` on the identical exported problem (samples,
-//! model, start, bounds, tolerances), in one run, printing both costs and the time ratio.
+//! model, start, bounds, tolerances), in one run, printing both costs and the time ratio. Two
+//! cases:
+//! - `paper`: paper 000's six units, knee-only Eq. 6, ±10 % boxes (the `karavas2015` preset);
+//! - `gait`: the ten units of `datasets/ceinmsrt-nominal.toml` with their two-joint geometry
+//!   (each sample's offsets of length, moment arm and the second joint's part of the velocity),
+//!   envelopes 80 ms late through the Lloyd & Besier filter, the `gait` preset's boxes with one
+//!   strength factor per muscle group (tied columns) and its Gaussian prior (λ = 0.1, rows
+//!   appended for scipy): the final problem of a gait calibration at its chosen delay.
 //!
 //! ```sh
 //! cargo bench -p emgpipe-calibrate --bench calibrate_vs_scipy            # 100 000 residuals
 //! EMGPIPE_BENCH_SAMPLES=20000 cargo bench -p emgpipe-calibrate --bench calibrate_vs_scipy
+//! EMGPIPE_BENCH_CASES=gait cargo bench -p emgpipe-calibrate --bench calibrate_vs_scipy
 //! ```
 //! Needs python3 with numpy and scipy (`pip install numpy scipy`); without them only the Rust
 //! side runs and the ratio is not printed.
@@ -15,11 +23,15 @@ use std::process::Command;
 use std::time::Instant;
 
 use argmin::core::{Executor, State};
-use emgpipe_calibrate::fit::build_layout;
-use emgpipe_calibrate::problem::{CalibrationSamples, KneeCalibrationProblem};
+use emgpipe_calibrate::fit::{build_layout, set_prior};
+use emgpipe_calibrate::problem::{CalibrationSamples, KneeCalibrationProblem, ParameterLayout};
 use emgpipe_calibrate::solver::TrustRegionReflective;
+use emgpipe_calibrate::timing::{model_excitations, TrialInputs};
+use emgpipe_calibrate::ActivationDynamics;
 use emgpipe_calibrate::CalibrateConfig;
-use emgpipe_model::{model_with_parameters, Muscle, MuscleGroup, MuscleParameters, ParameterSet};
+use emgpipe_model::{
+    model_with_parameters, Muscle, MuscleGroup, MuscleParameters, ParameterSet, SecondJoint,
+};
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -67,6 +79,82 @@ fn samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
     s
 }
 
+/// Gait-like samples for the ten-unit set: a 1 Hz stride of knee, hip and ankle, envelopes in
+/// bursts, delayed 80 ms and filtered (Lloyd & Besier), torque from a "true" model with group
+/// strengths off nominal, plus 0.5 N·m noise. Rows without input yet (the delay) are dropped.
+fn gait_samples(m: usize, set: &ParameterSet) -> CalibrationSamples {
+    let mut rng = ChaCha8Rng::seed_from_u64(2016);
+    let mut truth = set.clone();
+    for r in &mut truth.muscle {
+        r.max_isometric_force_n *= match r.muscle.strength_group() {
+            "quadriceps" => 1.3,
+            "hamstrings" => 0.8,
+            _ => 1.15,
+        };
+    }
+    let model = truth.model(Default::default());
+    let rate = 100.0;
+    let n = m + 8;
+    let w = 2.0 * std::f64::consts::PI;
+    let time: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
+    let wave = |a: f64, b: f64, phase: f64| -> (Vec<f64>, Vec<f64>) {
+        time.iter()
+            .map(|t| (a + b * (w * t + phase).sin(), b * w * (w * t + phase).cos()))
+            .unzip()
+    };
+    let (knee, knee_velocity) = wave(0.6, 0.5, 0.0);
+    let (hip, hip_velocity) = wave(0.15, 0.35, 1.0);
+    let (ankle, ankle_velocity) = wave(0.0, 0.2, -0.7);
+    let units = set.muscles();
+    let envelopes: Vec<Vec<f64>> = (0..units.len())
+        .map(|u| {
+            let phase = 0.6 * u as f64;
+            time.iter()
+                .map(|t| 0.05 + 0.3 * (0.5 + 0.5 * (w * t + phase).sin()).powi(3))
+                .collect()
+        })
+        .collect();
+    let trial = TrialInputs {
+        trial_id: "bench".into(),
+        time_s: time.clone(),
+        knee_angle_rad: knee.clone(),
+        knee_velocity_rad_per_s: knee_velocity.clone(),
+        emg: envelopes,
+        ..TrialInputs::default()
+    };
+    let dynamics = ActivationDynamics::SecondOrder {
+        c1: -0.5,
+        c2: -0.5,
+        rate_hz: 100.0,
+    };
+    let driven = model_excitations(&trial, 0.08, &dynamics);
+    let mut s = CalibrationSamples::new(units.len());
+    for i in 0..n {
+        let u: Vec<f64> = driven.iter().map(|e| e[i]).collect();
+        if u.iter().any(|v| !v.is_finite()) || s.len() == m {
+            continue;
+        }
+        let offsets: Vec<_> = model
+            .units
+            .iter()
+            .map(|unit| {
+                let (phi, phi_dot) = match unit.geometry.joint {
+                    Some(SecondJoint::HipFlexion) => (hip[i], hip_velocity[i]),
+                    Some(SecondJoint::AnkleAngle) => (ankle[i], ankle_velocity[i]),
+                    None => (0.0, 0.0),
+                };
+                unit.geometry.offset_moving(knee[i], phi, phi_dot)
+            })
+            .collect();
+        let torque = model
+            .evaluate_with_offsets(&u, knee[i], knee_velocity[i], &offsets)
+            .torque_nm
+            + 0.5 * (rng.random::<f64>() - 0.5) * 3.46;
+        s.push(&u, &offsets, knee[i], knee_velocity[i], torque, 1.0, 0);
+    }
+    s
+}
+
 fn write_f64(path: &Path, values: impl IntoIterator<Item = f64>) {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     for v in values {
@@ -80,10 +168,53 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100_000);
-    let set = ParameterSet::gait2392();
-    let config = CalibrateConfig::default();
-    let layout = build_layout(&set, &Muscle::PAPER, &config, 0.0).unwrap();
-    let s = samples(m, &set);
+    let cases = std::env::var("EMGPIPE_BENCH_CASES").unwrap_or_else(|_| "paper,gait".into());
+    for case in cases.split(',') {
+        match case {
+            "paper" => {
+                let set = ParameterSet::gait2392();
+                let config = CalibrateConfig::default();
+                let layout = build_layout(&set, &Muscle::PAPER, &config, 0.0).unwrap();
+                run_case(
+                    "paper",
+                    "six units, knee-only Eq. 6, start = nominal, ±10 % boxes",
+                    &samples(m, &set),
+                    &layout,
+                    &config,
+                );
+            }
+            "gait" => {
+                let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../../datasets/ceinmsrt-nominal.toml");
+                let set = ParameterSet::from_path(&path).unwrap();
+                let mut config = CalibrateConfig::preset("gait").unwrap();
+                config.c0_slack_fraction = Some(0.15);
+                let s = gait_samples(m, &set);
+                let mut layout = build_layout(&set, &set.muscles(), &config, 0.0).unwrap();
+                set_prior(&mut layout, 0.1, s.weight.iter().sum());
+                run_case(
+                    "gait",
+                    "ten units, two-joint Eq. 6 with the second joints' velocity, delay 80 ms, Lloyd & Besier filter, group strengths tied, prior λ = 0.1, C0 ±15 % of the slack length",
+                    &s,
+                    &layout,
+                    &config,
+                );
+            }
+            other => println!("unknown case {other:?} (known: paper, gait)"),
+        }
+    }
+}
+
+/// Exports one problem, solves it with emgpipe (all cores, one) and scipy, prints the ratio.
+fn run_case(
+    name: &str,
+    what: &str,
+    s: &CalibrationSamples,
+    layout: &ParameterLayout,
+    config: &CalibrateConfig,
+) {
+    let m = s.len();
+    let units = layout.units();
     let n = layout.columns.len();
     let (lower, upper) = layout.normalized_bounds();
     let x0 = DVector::from_element(n, 1.0);
@@ -92,7 +223,7 @@ fn main() {
 
     // Export.
     let dir = tempfile::tempdir().unwrap();
-    let problem = KneeCalibrationProblem::new(&s, &layout, config.model);
+    let problem = KneeCalibrationProblem::new(s, layout, config.model);
     let rows = m.min(2000);
     let (jacobian, _) = problem.jacobian_rows(&x0, 0, rows);
     write_f64(
@@ -101,13 +232,27 @@ fn main() {
             .flat_map(|r| (0..n).map(move |c| (r, c)))
             .map(|(r, c)| jacobian[(r, c)]),
     );
-    let mut columns: Vec<Vec<f64>> = (0..6)
+    let mut columns: Vec<Vec<f64>> = (0..units)
         .map(|k| (0..s.len()).map(|i| s.excitations_at(i)[k]).collect())
         .collect();
     columns.push(s.knee_angle_rad.clone());
     columns.push(s.knee_velocity_rad_per_s.clone());
     columns.push(s.measured_torque_nm.clone());
     columns.push(s.weight.clone());
+    if !s.offsets.is_empty() {
+        for part in 0..3 {
+            for k in 0..units {
+                columns.push(
+                    (0..m)
+                        .map(|i| {
+                            let o = s.offset(i, k);
+                            [o.length_m, o.moment_arm_m, o.length_rate_m_per_s][part]
+                        })
+                        .collect(),
+                );
+            }
+        }
+    }
     write_f64(
         &dir.path().join("samples.f64"),
         columns.into_iter().flatten(),
@@ -115,13 +260,16 @@ fn main() {
     let curves = config.model.curves;
     let meta = serde_json::json!({
         "samples": m,
+        "units": units,
+        "offsets": !s.offsets.is_empty(),
         "nominal": layout.nominal.to_vec(),
-        "free": layout.columns.iter().map(|c| c[0]).collect::<Vec<_>>(),
+        "columns": layout.columns,
+        "prior_precision": layout.prior_precision,
         "lower": lower.as_slice(),
         "upper": upper.as_slice(),
         "x0": x0.as_slice(),
         "tendon_slack_lengths_m": layout.tendon_slack_lengths_m.to_vec(),
-        "extensor": Muscle::PAPER.iter().map(|m| m.group() == MuscleGroup::Extensor).collect::<Vec<_>>(),
+        "extensor": layout.muscles.iter().map(|m| m.group() == MuscleGroup::Extensor).collect::<Vec<_>>(),
         "curves": {
             "gamma": config.model.optimal_length_activation_gain,
             "vmax": curves.max_contraction_velocity_per_s,
@@ -152,13 +300,11 @@ fn main() {
                 .with_max_evaluations(max_evaluations)
                 .unwrap();
             let started = Instant::now();
-            let result = Executor::new(
-                KneeCalibrationProblem::new(&s, &layout, config.model),
-                solver,
-            )
-            .configure(|state| state.param(x0.clone()).max_iters(10_000))
-            .run()
-            .unwrap();
+            let result =
+                Executor::new(KneeCalibrationProblem::new(s, layout, config.model), solver)
+                    .configure(|state| state.param(x0.clone()).max_iters(10_000))
+                    .run()
+                    .unwrap();
             let elapsed = started.elapsed().as_secs_f64();
             let reason = result.state.get_termination_reason().cloned();
             (
@@ -174,9 +320,7 @@ fn main() {
         })
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!(
-        "calibration problem: {m} residuals, {n} free parameters, start = nominal, ±10 % boxes"
-    );
+    println!("\n== case {name}: {m} residuals, {n} free parameters; {what}");
     let (cost_all, iterations, evaluations, time_all, reason) = run(cores);
     println!(
         "emgpipe trf ({cores} threads): cost {cost_all:.10e}, {iterations} iterations, {} cost evaluations, {} Jacobians (at every trial point), {time_all:.3} s ({reason:?})",
@@ -247,7 +391,7 @@ fn main() {
         }
     );
     println!(
-        "time ratio scipy / emgpipe: {:.1}x ({cores} threads), {:.1}x (1 thread)",
+        "case {name}: time ratio scipy / emgpipe: {:.1}x ({cores} threads), {:.1}x (1 thread)",
         time_scipy / time_all,
         time_scipy / time_one
     );

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use emgpipe_io::Manifest;
+
 pub use crate::filter::PadType;
 
 /// EMG band-pass, applied zero-phase (so the effective order doubles).
@@ -134,5 +136,142 @@ impl Default for ConditionConfig {
             inertia_kg_m2: None,
             damping_nm_s_per_rad: None,
         }
+    }
+}
+
+/// The largest Butterworth order the design accepts here: zero-phase filtering doubles it, and
+/// beyond about 8 the sections' poles crowd the unit circle at low cutoffs.
+pub const MAX_FILTER_ORDER: usize = 8;
+
+impl ConditionConfig {
+    /// Checks every field against its allowed range and the dataset's rates, once, before any
+    /// work: an error names the field, its value and the range. The EMG chain (band-pass,
+    /// notch, envelope) is checked only for datasets with raw EMG (every format but `opensim`,
+    /// whose envelopes pass through); every cutoff must lie strictly below the Nyquist
+    /// frequency of its signal's rate, so a band-pass cannot silently become a high-pass.
+    pub fn validate_for(&self, manifest: &Manifest) -> Result<(), String> {
+        let sensors = &manifest.sensors;
+        let emg_rate = sensors.emg_rate_hz;
+        let encoder_rate = sensors.encoder_rate_hz.unwrap_or(emg_rate);
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be a finite number > 0"))
+            }
+        };
+        let order = |name: &str, n: usize| {
+            if (1..=MAX_FILTER_ORDER).contains(&n) {
+                Ok(())
+            } else {
+                Err(format!("{name} = {n}: must be in 1..={MAX_FILTER_ORDER}"))
+            }
+        };
+        let below_nyquist = |name: &str, hz: f64, rate: f64, signal: &str| {
+            positive(name, hz)?;
+            if hz < rate / 2.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{name} = {hz} Hz: must be below the Nyquist frequency {} Hz of the {signal} rate {rate} Hz",
+                    rate / 2.0
+                ))
+            }
+        };
+        if manifest.dataset.format != "opensim" {
+            let b = &self.band_pass;
+            below_nyquist("band_pass.low_hz", b.low_hz, emg_rate, "EMG")?;
+            below_nyquist("band_pass.high_hz", b.high_hz, emg_rate, "EMG")?;
+            if b.low_hz >= b.high_hz {
+                return Err(format!(
+                    "band_pass: low_hz = {} must be below high_hz = {}",
+                    b.low_hz, b.high_hz
+                ));
+            }
+            order("band_pass.order", b.order)?;
+            if let Some(n) = &self.notch {
+                positive("notch.quality", n.quality)?;
+                if let Some(mains) = sensors.mains_hz {
+                    for &h in &n.harmonics {
+                        if h == 0 {
+                            return Err(
+                                "notch.harmonics: 0 is not a harmonic (1 = the mains frequency)"
+                                    .into(),
+                            );
+                        }
+                        below_nyquist(
+                            &format!("notch.harmonics ({h} × {mains} Hz mains)"),
+                            f64::from(h) * mains,
+                            emg_rate,
+                            "EMG",
+                        )?;
+                    }
+                }
+            }
+            match self.envelope {
+                Envelope::LowPass {
+                    cutoff_hz,
+                    order: n,
+                } => {
+                    below_nyquist("envelope.cutoff_hz", cutoff_hz, emg_rate, "EMG")?;
+                    order("envelope.order", n)?;
+                }
+                Envelope::MovingRms { window_samples } => {
+                    if window_samples == 0 {
+                        return Err("envelope.window_samples = 0: must be ≥ 1".into());
+                    }
+                }
+            }
+        }
+        positive("normalization_window_s", self.normalization_window_s)?;
+        if !(self.max_interpolated_gap_s.is_finite() && self.max_interpolated_gap_s >= 0.0) {
+            return Err(format!(
+                "max_interpolated_gap_s = {}: must be a finite number ≥ 0",
+                self.max_interpolated_gap_s
+            ));
+        }
+        below_nyquist(
+            "kinematics_cutoff_hz",
+            self.kinematics_cutoff_hz,
+            encoder_rate,
+            "kinematics",
+        )?;
+        match self.kinematics_derivative {
+            Differentiation::LowPassCentral => {}
+            Differentiation::SavitzkyGolay {
+                window_s,
+                polyorder,
+            } => {
+                positive("kinematics_derivative.window_s", window_s)?;
+                let window = ((window_s * encoder_rate / 2.0).round() as usize) * 2 + 1;
+                if polyorder < 2 || polyorder >= window {
+                    return Err(format!(
+                        "kinematics_derivative.polyorder = {polyorder}: must be ≥ 2 (acceleration) and below the window's {window} samples ({window_s} s at {encoder_rate} Hz)"
+                    ));
+                }
+            }
+            Differentiation::HighGainObserver {
+                gamma,
+                epsilon,
+                substeps,
+            } => {
+                positive("kinematics_derivative.gamma", gamma)?;
+                positive("kinematics_derivative.epsilon", epsilon)?;
+                if substeps == 0 {
+                    return Err("kinematics_derivative.substeps = 0: must be ≥ 1".into());
+                }
+            }
+        }
+        for (name, v) in [
+            ("inertia_kg_m2", self.inertia_kg_m2),
+            ("damping_nm_s_per_rad", self.damping_nm_s_per_rad),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(format!("{name} = {v}: must be a finite number ≥ 0"));
+                }
+            }
+        }
+        Ok(())
     }
 }

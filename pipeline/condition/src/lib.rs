@@ -106,6 +106,10 @@ pub fn condition_dataset(
     config: &ConditionConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<ConditionSummary, ConditionError> {
+    // Once, before any trial: a bad cutoff is one configuration error, not a rejection per trial.
+    config
+        .validate_for(manifest)
+        .map_err(ConditionError::Config)?;
     let trials: Vec<_> = manifest
         .trials
         .iter()

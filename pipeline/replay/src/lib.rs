@@ -131,6 +131,7 @@ pub fn replay_dataset(
     config: &ReplayConfig,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<ReplaySummary, ReplayError> {
+    config.validate().map_err(ReplayError::Config)?;
     let out_dir = root.join("replay");
     let files = if config.recorded.enabled {
         series_files(root)

@@ -211,6 +211,79 @@ impl Default for ReplayConfig {
     }
 }
 
+impl ReplayConfig {
+    /// Checks the rates, durations, gains and observer settings once, before any run: an
+    /// error names the field, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be a finite number > 0"))
+            }
+        };
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be a finite number ≥ 0"))
+            }
+        };
+        positive("controller_rate_hz", self.controller_rate_hz)?;
+        if self.substeps == 0 {
+            return Err("substeps = 0: must be ≥ 1 (RK4 steps per controller period)".into());
+        }
+        let s = &self.sit_to_stand;
+        if s.enabled {
+            positive("sit_to_stand.total_s", s.total_s)?;
+            positive("sit_to_stand.rise_duration_s", s.rise_duration_s)?;
+            non_negative("sit_to_stand.start_s", s.start_s)?;
+            non_negative("sit_to_stand.weight_transfer_s", s.weight_transfer_s)?;
+            if s.start_s + s.rise_duration_s > s.total_s {
+                return Err(format!(
+                    "sit_to_stand: start_s + rise_duration_s = {} s is past total_s = {} s",
+                    s.start_s + s.rise_duration_s,
+                    s.total_s
+                ));
+            }
+            non_negative(
+                "sit_to_stand.human_stiffness_nm_per_rad",
+                s.human_stiffness_nm_per_rad,
+            )?;
+            non_negative(
+                "sit_to_stand.human_damping_nm_s_per_rad",
+                s.human_damping_nm_s_per_rad,
+            )?;
+            positive("sit_to_stand.sti_torque_scale_nm", s.sti_torque_scale_nm)?;
+        }
+        let v = &self.vswing;
+        if v.enabled {
+            positive("vswing.periods", v.periods)?;
+            positive("vswing.observer_gamma", v.observer_gamma)?;
+            positive("vswing.observer_epsilon", v.observer_epsilon)?;
+            if !v.alpha.is_finite() {
+                return Err(format!("vswing.alpha = {}: must be finite", v.alpha));
+            }
+            non_negative("vswing.beta_s", v.beta_s)?;
+            if v.models.is_empty() {
+                return Err("vswing.models is empty: name at least one plant model, or set vswing.enabled = false".into());
+            }
+        }
+        let r = &self.recorded;
+        if r.enabled {
+            non_negative(
+                "recorded.tracking_stiffness_nm_per_rad",
+                r.tracking_stiffness_nm_per_rad,
+            )?;
+            non_negative(
+                "recorded.tracking_damping_nm_s_per_rad",
+                r.tracking_damping_nm_s_per_rad,
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// The swept values of one run (None where the parameter does not apply).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct RunParameters {
