@@ -203,6 +203,22 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Check a dataset before a batch: the manifest, every trial's files, and the configuration.
+    ///
+    /// Reads and validates every trial exactly as ingest would (files present, format, topics,
+    /// channels and columns, clocks and rates against the manifest, units, values), checks the
+    /// manifest's muscle names and the conditioning configuration against the dataset's rates,
+    /// and writes nothing. Lists every problem with its location (file, trial, channel, line or
+    /// time) and each trial's rates and warnings. Exit 0 when everything would go through, 2
+    /// when some trials would be rejected, 1 for a bad manifest or configuration.
+    ///   emgpipe check --dataset datasets/ceinmsrt-lowerlimb.toml --data-root ../shared/datasets/ceinmsrt-lowerlimb
+    #[command(verbatim_doc_comment)]
+    Check {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        #[command(flatten)]
+        conditioning: ConditionArgs,
+    },
     /// Filter, rectify, envelope and normalize EMG; knee kinematics and Eq. 12-13 torques.
     ///
     /// Everything lands on the encoder clock.
@@ -542,6 +558,10 @@ pub fn main() -> ExitCode {
             no_truth_signals,
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
         Command::Ingest { dataset, out } => ingest_command(&dataset, out),
+        Command::Check {
+            dataset,
+            conditioning,
+        } => check_command(&dataset, &conditioning),
         Command::Condition {
             dataset,
             out,
@@ -682,6 +702,90 @@ fn require_upstream(
         }
     }
     Ok(())
+}
+
+/// The manifest's model-muscle names (channels, `also_drives`, MuscleAnalysis units) that the
+/// model does not know.
+fn unknown_muscles(manifest: &emgpipe_io::Manifest) -> Vec<String> {
+    let known = |m: &str| emgpipe_model::Muscle::from_name(m).is_some();
+    let mut problems = Vec::new();
+    for c in &manifest.channels {
+        for m in c.muscle.iter().chain(&c.also_drives) {
+            if !known(m) {
+                problems.push(format!("channel {}: unknown muscle {m:?}", c.name));
+            }
+        }
+    }
+    if let Some(analysis) = manifest
+        .opensim
+        .as_ref()
+        .and_then(|o| o.muscle_analysis.as_ref())
+    {
+        for (unit, m) in &analysis.units {
+            if !known(m) {
+                problems.push(format!(
+                    "opensim.muscle_analysis.units.{unit}: unknown muscle {m:?}"
+                ));
+            }
+        }
+    }
+    problems
+}
+
+fn check_command(dataset: &DatasetArgs, conditioning: &ConditionArgs) -> Result<ExitCode> {
+    let (manifest, manifest_path, data_root) = dataset.resolve()?;
+    let muscles = unknown_muscles(&manifest);
+    if !muscles.is_empty() {
+        anyhow::bail!(
+            "{}: {} (known: {})",
+            manifest_path.display(),
+            muscles.join("; "),
+            emgpipe_model::Muscle::KNOWN.map(|m| m.name()).join(", ")
+        );
+    }
+    conditioning.load(&manifest)?;
+    let progress = bar(manifest.trials.len() as u64, "check");
+    let checks = emgpipe_ingest::check_dataset(&manifest, &data_root, &|| progress.inc(1));
+    progress.finish_and_clear();
+    let rejected = checks.iter().filter(|c| c.result.is_err()).count();
+    say!(
+        "check: {} ({} format, {} subjects, {} trials, data root {}): {} trials would be ingested, {rejected} rejected; nothing was written",
+        manifest_path.display(),
+        manifest.dataset.format,
+        manifest.subjects.len(),
+        manifest.trials.len(),
+        data_root.display(),
+        checks.len() - rejected
+    );
+    for c in &checks {
+        match &c.result {
+            Ok(t) => {
+                let rate = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.1} Hz"));
+                say!(
+                    "  ok       {}/{}: {} channels × {} samples at {}, {} kinematics samples at {}, {:.1} s, {} gaps, {} warnings",
+                    c.subject_id,
+                    c.trial_id,
+                    t.channels,
+                    t.emg_samples,
+                    rate(t.findings.emg_rate_hz),
+                    t.kinematics_samples,
+                    rate(t.findings.kinematics_rate_hz),
+                    t.findings.duration_s.unwrap_or(0.0),
+                    t.findings.gaps,
+                    t.findings.warnings.len()
+                );
+                for w in &t.findings.warnings {
+                    say!("             warning: {w}");
+                }
+            }
+            Err(reason) => say!("  REJECTED {}/{}: {reason}", c.subject_id, c.trial_id),
+        }
+    }
+    Ok(if rejected > 0 {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn ingest_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {

@@ -323,3 +323,54 @@ fn the_run_file_is_printed_by_config_defaults_and_checked_by_run() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("cannot be used with"), "{stderr}");
 }
+
+/// `emgpipe check` reads every trial as ingest would and writes nothing: a missing file is a
+/// rejected trial (exit 2) named with its path, the readable one is listed with its rates; a
+/// muscle name the model does not know is a manifest error (exit 1).
+#[test]
+fn check_lists_every_problem_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = repo_root().join("tests/fixtures");
+    let data = dir.path().join("ceinmsrt-excerpt");
+    for file in walk(&fixture.join("ceinmsrt-excerpt")) {
+        let relative = file.strip_prefix(&fixture).unwrap();
+        if relative.ends_with("walk45/id.sto") {
+            continue;
+        }
+        let target = dir.path().join(relative);
+        std::fs::create_dir_all(target.parent().unwrap()).unwrap();
+        std::fs::copy(&file, &target).unwrap();
+    }
+    let manifest = dir.path().join("manifest.toml");
+    let text = std::fs::read_to_string(fixture.join("ceinmsrt-excerpt.toml")).unwrap();
+    std::fs::write(&manifest, &text).unwrap();
+    let before = walk(dir.path()).len();
+    let (code, stdout, stderr) = run_capture(&["check", "--dataset", manifest.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("REJECTED S06/walk45") && stdout.contains("walk45/id.sto"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("ok       S06/walk36: 5 channels × 400 samples at 100.0 Hz"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("nothing was written"), "{stdout}");
+    assert_eq!(walk(dir.path()).len(), before, "check wrote files");
+    assert!(!data.join("ingest").exists());
+
+    std::fs::write(
+        &manifest,
+        text.replace(
+            "muscle = \"vastus_lateralis\"",
+            "muscle = \"vastus_lateralus\"",
+        ),
+    )
+    .unwrap();
+    let (code, _, stderr) = run_capture(&["check", "--dataset", manifest.to_str().unwrap()]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains("channel vas_lat_r: unknown muscle \"vastus_lateralus\""),
+        "{stderr}"
+    );
+}

@@ -169,6 +169,64 @@ fn load_trial(manifest: &Manifest, data_root: &Path, trial: &Trial) -> Loaded {
     (inputs, result)
 }
 
+/// What `check_dataset` found in one trial: its files and either what the reader measured or
+/// why it would be rejected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialCheck {
+    pub subject_id: String,
+    pub trial_id: String,
+    /// The files read, relative to the data root.
+    pub files: Vec<String>,
+    pub result: Result<TrialFindings, String>,
+}
+
+/// A readable trial's channels, samples, rates and warnings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialFindings {
+    pub channels: usize,
+    pub emg_samples: usize,
+    pub kinematics_samples: usize,
+    pub findings: Findings,
+}
+
+/// Reads and validates every trial of `manifest` exactly as [`ingest_dataset`] would (the same
+/// readers and checks: files present, format, topics, channels, columns, clocks, rates, units),
+/// in parallel, and writes nothing: what a lab runs on a new dataset before a long batch.
+pub fn check_dataset(
+    manifest: &Manifest,
+    data_root: &Path,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<TrialCheck> {
+    manifest
+        .trials
+        .par_iter()
+        .map(|trial| {
+            let (inputs, raw) = load_trial(manifest, data_root, trial);
+            progress();
+            let result = raw.map(|raw| {
+                let (channels, emg_samples) = match &raw.envelope {
+                    Some(env) if raw.emg.channels.is_empty() => {
+                        (env.channels.len(), env.time_s.len())
+                    }
+                    _ => (raw.emg.channels.len(), raw.emg.time_s.len()),
+                };
+                TrialFindings {
+                    channels,
+                    emg_samples,
+                    kinematics_samples: raw.encoder.time_s.len(),
+                    findings: raw.findings,
+                }
+            });
+            TrialCheck {
+                subject_id: trial.subject.clone(),
+                trial_id: trial.id.clone(),
+                files: inputs.into_iter().map(|(path, _)| path).collect(),
+                result,
+            }
+        })
+        .collect()
+}
+
 /// What became of one trial, for the summary and the ingest report.
 struct Outcome {
     inputs: Vec<(String, String)>,
