@@ -349,6 +349,26 @@ enum Command {
         #[command(flatten)]
         replay: ReplayArgs,
     },
+    /// Export outputs for other tools: MCAP for Foxglove, OpenSim storage for OpenSim.
+    ///
+    /// Writes under <out>/export/:
+    ///   mcap/conditioned/<subject>/<trial>.mcap  each conditioned trial, topic /emgpipe/conditioned
+    ///   mcap/replay/<run>.mcap                   each replayed run, topic /emgpipe/replay
+    ///   sto/<subject>/<trial>_knee_moment.sto    each held-out trial's calibrated model torque,
+    ///                                            with the measured, nominal-model and baseline
+    ///                                            torques, in the dataset's own column name and
+    ///                                            sign (opensim.knee_moment_column and _sign;
+    ///                                            else flexion positive), to overlay its id.sto
+    /// MCAP messages are JSON, one per table row, with the JSON Schema in the file and log time
+    /// = the row's time_s. Reads <out>/condition, <out>/replay and <out>/validate, whichever exist.
+    #[command(verbatim_doc_comment)]
+    Export {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print configuration: `emgpipe config --defaults` writes the complete default run
     /// configuration as commented TOML (the file format of `emgpipe run --config`).
     #[command(verbatim_doc_comment)]
@@ -604,6 +624,7 @@ pub fn main() -> ExitCode {
             &replay,
         ),
         Command::Config { defaults } => config_command(defaults),
+        Command::Export { dataset, out } => export_command(&dataset, out),
     };
     match result {
         Ok(code) => code,
@@ -816,6 +837,153 @@ fn ingest_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
         out.join("ingest_report.parquet").display()
     );
     Ok(report_rejected(&summary.rejected))
+}
+
+/// Every `.parquet` file under `dir` (recursively), sorted.
+fn parquet_files(dir: &std::path::Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                out.extend(parquet_files(&path));
+            } else if path.extension().is_some_and(|e| e == "parquet") {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// `subject=S01/trial=T01.parquet` → ("S01", "T01").
+fn partition_ids(path: &std::path::Path) -> (String, String) {
+    let strip = |s: &str, prefix: &str| s.strip_prefix(prefix).unwrap_or(s).to_string();
+    let trial = path
+        .file_stem()
+        .map(|s| strip(&s.to_string_lossy(), "trial="))
+        .unwrap_or_default();
+    let subject = path
+        .parent()
+        .and_then(|p| p.file_name())
+        .map(|s| strip(&s.to_string_lossy(), "subject="))
+        .unwrap_or_default();
+    (subject, trial)
+}
+
+fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
+    use emgpipe_io::columns::f64_values;
+    use emgpipe_io::export::{storage_text, table_to_mcap};
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let export = root.join("export");
+    let read =
+        |path: &std::path::Path| emgpipe_io::export::read_table(path).map_err(anyhow::Error::msg);
+    let write = |path: PathBuf, bytes: &[u8]| -> Result<()> {
+        emgpipe_io::parquet_io::write_bytes_atomic(&path, bytes).map_err(anyhow::Error::msg)
+    };
+    let metadata = |table: &str, source: &std::path::Path| {
+        std::collections::BTreeMap::from([
+            ("dataset".to_string(), manifest.dataset.name.clone()),
+            ("table".to_string(), table.to_string()),
+            ("source".to_string(), source.display().to_string()),
+            (
+                "emgpipe_version".to_string(),
+                env!("CARGO_PKG_VERSION").to_string(),
+            ),
+        ])
+    };
+    // One table file as one MCAP file: a topic, its schema's name, the table's name.
+    let to_mcap =
+        |path: &std::path::Path, target: PathBuf, topic: &str, schema: &str, table: &str| {
+            let bytes = table_to_mcap(&read(path)?, "time_s", topic, schema, metadata(table, path))
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            write(target, &bytes)
+        };
+    let mut storage = 0;
+    let conditioned = parquet_files(&root.join("condition/conditioned"));
+    for path in &conditioned {
+        let (subject, trial) = partition_ids(path);
+        to_mcap(
+            path,
+            export.join(format!("mcap/conditioned/{subject}/{trial}.mcap")),
+            "/emgpipe/conditioned",
+            "emgpipe.Conditioned",
+            "conditioned",
+        )?;
+    }
+    let replayed = parquet_files(&root.join("replay/series"));
+    for path in &replayed {
+        let run = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().trim_start_matches("run=").to_string())
+            .unwrap_or_default();
+        to_mcap(
+            path,
+            export.join(format!("mcap/replay/{run}.mcap")),
+            "/emgpipe/replay",
+            "emgpipe.ReplaySeries",
+            "replay_series",
+        )?;
+    }
+    // The dataset's own moment column and sign, so the file overlays its inverse dynamics.
+    let (label, sign) = manifest
+        .opensim
+        .as_ref()
+        .and_then(|o| {
+            o.knee_moment_column
+                .clone()
+                .map(|c| (c, o.knee_moment_sign))
+        })
+        .unwrap_or_else(|| ("knee_flexion_moment".to_string(), 1.0));
+    for path in parquet_files(&root.join("validate/series")) {
+        let (subject, trial) = partition_ids(&path);
+        let batch = read(&path)?;
+        let origin = path.display().to_string();
+        let column = |name: &str| -> Result<Vec<f64>> {
+            Ok(f64_values(&batch, name, &origin)
+                .map_err(anyhow::Error::msg)?
+                .into_iter()
+                .map(|v| v / sign)
+                .collect())
+        };
+        let time = f64_values(&batch, "time_s", &origin).map_err(anyhow::Error::msg)?;
+        let text = storage_text(
+            &format!("emgpipe calibrated knee moment ({subject} {trial})"),
+            &time,
+            &[
+                (label.clone(), column("model_torque_nm")?),
+                (format!("{label}_measured"), column("measured_torque_nm")?),
+                (
+                    format!("{label}_nominal_model"),
+                    column("nominal_model_torque_nm")?,
+                ),
+                (
+                    format!("{label}_linear_baseline"),
+                    column("baseline_torque_nm")?,
+                ),
+            ],
+        );
+        write(
+            export.join(format!("sto/{subject}/{trial}_knee_moment.sto")),
+            text.as_bytes(),
+        )?;
+        storage += 1;
+    }
+    let (conditioned, replayed) = (conditioned.len(), replayed.len());
+    if conditioned + replayed + storage == 0 {
+        anyhow::bail!(
+            "export: nothing to export under {} (no condition/conditioned, replay/series or validate/series): run `emgpipe run --dataset {} --out {}` first",
+            root.display(),
+            dataset.dataset.display(),
+            root.display()
+        );
+    }
+    say!(
+        "export: {conditioned} conditioned trials and {replayed} replayed runs as MCAP, {storage} held-out trials as OpenSim storage\n  files: {}",
+        export.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn config_command(defaults: bool) -> Result<ExitCode> {

@@ -143,6 +143,42 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     // Calibrated on walk36, validated on walk45.
     let metrics = read_one(&root.join("validate/validation_metrics.parquet"));
     assert_eq!(str_column(&metrics, "trial_id"), ["walk45"]);
+    // The calibrated torque as OpenSim storage, in id.sto's column and sign: read back (by the
+    // independent reader above) it is the validation series' model torque, sign flipped back.
+    let stdout = run_ok(&[
+        "export",
+        "--dataset",
+        "tests/fixtures/ceinmsrt-excerpt.toml",
+        "--out",
+        root.to_str().unwrap(),
+    ]);
+    assert!(
+        stdout.contains("1 held-out trials as OpenSim storage"),
+        "{stdout}"
+    );
+    let sto = root.join("export/sto/S06/walk45_knee_moment.sto");
+    let series = read_one(&trial_table(root, "validate", "series", "S06", "walk45"));
+    let model = f64_column(&series, "model_torque_nm");
+    let written = storage_column(&sto, "knee_angle_r_moment");
+    let measured = storage_column(&sto, "knee_angle_r_moment_measured");
+    let id = storage_column(
+        &repo_root().join("tests/fixtures/ceinmsrt-excerpt/data/walk45/id.sto"),
+        "knee_angle_r_moment",
+    );
+    assert_eq!(written.len(), model.len());
+    for k in 0..model.len() {
+        assert!(
+            written[k] == -model[k] || (written[k].is_nan() && model[k].is_nan()),
+            "row {k}"
+        );
+        assert_eq!(
+            measured[k], id[k],
+            "row {k}: the measured column is id.sto's"
+        );
+    }
+    assert!(root
+        .join("export/mcap/conditioned/S06/walk36.mcap")
+        .exists());
     let nrmse = f64_column(&metrics, "nrmse")[0];
     assert!(nrmse.is_finite() && nrmse > 0.0, "{nrmse}");
 }

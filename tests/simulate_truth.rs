@@ -94,7 +94,7 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
         }
 
         // Eq. 13 from the ingested encoder samples.
-        let enc = read_one(&out.join(format!(
+        let enc = read_one(&out.join("ingest").join(format!(
             "raw_encoder/subject={}/trial={}.parquet",
             trial.subject, trial.id
         )));

@@ -21,6 +21,7 @@
 
 pub mod cdr;
 pub mod columns;
+pub mod export;
 pub mod machine;
 pub mod manifest;
 pub mod msgs;

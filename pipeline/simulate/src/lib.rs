@@ -209,19 +209,33 @@ struct TrialOutput {
 }
 
 /// Generates a cohort into `out_dir` (created if needed; existing files are replaced).
+impl SimulateConfig {
+    /// Checks the fields once, before any work, naming the field and its range.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.subjects == 0 {
+            return Err("subjects = 0: at least one subject".into());
+        }
+        if !(0.0..=0.1).contains(&self.parameter_spread) {
+            return Err(format!(
+                "parameter_spread = {}: must be within [0, 0.1] (the calibration bounds are ±10 %)",
+                self.parameter_spread
+            ));
+        }
+        for (name, v) in [("emg_gain", self.emg_gain), ("mains_hz", self.mains_hz)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} = {v}: must be a finite number > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
 pub fn generate(
     config: &SimulateConfig,
     out_dir: &Path,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CohortSummary, SimulationError> {
-    if config.subjects == 0 {
-        return Err(SimulationError::Config("at least one subject".into()));
-    }
-    if !(0.0..=0.1).contains(&config.parameter_spread) {
-        return Err(SimulationError::Config(
-            "parameter_spread must be within [0, 0.1] (the calibration bounds are ±10 %)".into(),
-        ));
-    }
+    config.validate().map_err(SimulationError::Config)?;
     let nominal = ParameterSet::gait2392();
     let logger = LoggerSpec::default();
     let subjects: Vec<(SyntheticSubject, EmgChannels)> = (0..config.subjects)

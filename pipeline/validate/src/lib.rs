@@ -63,6 +63,24 @@ impl Default for ValidateConfig {
     }
 }
 
+impl ValidateConfig {
+    /// Checks the fields once, before any work, naming the field and its range.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.max_lag_s.is_finite() && self.max_lag_s >= 0.0) {
+            return Err(format!(
+                "max_lag_s = {}: must be a finite number ≥ 0",
+                self.max_lag_s
+            ));
+        }
+        if let ValidationSplit::Trials(ids) = &self.split {
+            if ids.is_empty() {
+                return Err("split: an empty list of held-out trials".into());
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ValidateError {
     #[error(transparent)]
@@ -106,6 +124,7 @@ pub fn validate_dataset(
     config: &ValidateConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<ValidateSummary, ValidateError> {
+    config.validate().map_err(ValidateError::Input)?;
     let out_dir = root.join("validate");
     let parameters_path = root.join("calibrate/calibration_parameters.parquet");
     let fitted = emgpipe_calibrate::read_fitted_parameters(&parameters_path)
