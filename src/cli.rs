@@ -453,9 +453,9 @@ impl ConditionArgs {
 #[derive(clap::Args)]
 struct CalibrationArgs {
     /// Calibration settings (TOML, fields of CalibrateConfig). `preset = "gait"` starts from
-    /// the preset for walking data (per-group strength 0.5–2.5, A in (−3, 0), tendon slack
-    /// ±5 %, a Gaussian prior, delay search 0–150 ms, prior weight and activation dynamics
-    /// chosen by cross-validation inside the calibration trials); the file's other keys
+    /// the preset for walking data (per-group strength 0.5–2.5, A in (−3, 0), a Gaussian
+    /// prior, delay search 0–150 ms; prior weight, activation dynamics and the tendon slack
+    /// box ±5/10/15 % chosen by cross-validation inside the calibration trials); the file's other keys
     /// override the preset's. Default: the karavas2015 preset (paper 000 §3.1, ±10 %).
     #[arg(long)]
     calibration_config: Option<PathBuf>,

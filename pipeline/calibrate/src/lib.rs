@@ -174,8 +174,8 @@ pub fn read_trial_inputs(
     })
 }
 
-/// One subject's calibration from its trials' inputs: the delay, prior weight and activation
-/// dynamics chosen as [`search`] says, then the least-squares fit from every start.
+/// One subject's calibration from its trials' inputs: the delay, prior weight, activation
+/// dynamics and C0 box chosen as [`search`] says, then the least-squares fit from every start.
 pub fn calibrate_from_inputs(
     subject_id: &str,
     trials: &[TrialInputs],
