@@ -393,17 +393,18 @@ struct ReplayArgs {
 impl ReplayArgs {
     fn load(&self) -> Result<emgpipe_replay::ReplayConfig> {
         let config: emgpipe_replay::ReplayConfig = toml_or_default(self.replay_config.as_deref())?;
-        config.validate().map_err(|e| {
-            anyhow::anyhow!(
-                "{}: {e}",
-                self.replay_config
-                    .as_deref()
-                    .map_or("the default replay configuration".into(), |p| p
-                        .display()
-                        .to_string())
-            )
-        })?;
+        config
+            .validate()
+            .map_err(|e| config_error(self.replay_config.as_deref(), "replay", e))?;
         Ok(config)
+    }
+}
+
+/// A configuration check's error, named by its file (or as the stage's defaults).
+fn config_error(path: Option<&std::path::Path>, stage: &str, error: String) -> anyhow::Error {
+    match path {
+        Some(p) => anyhow::anyhow!("{}: {error}", p.display()),
+        None => anyhow::anyhow!("the default {stage} configuration: {error}"),
     }
 }
 
@@ -435,16 +436,9 @@ impl ConditionArgs {
     fn load(&self, manifest: &emgpipe_io::Manifest) -> Result<emgpipe_condition::ConditionConfig> {
         let config: emgpipe_condition::ConditionConfig =
             toml_or_default(self.condition_config.as_deref())?;
-        config.validate_for(manifest).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: {e}",
-                self.condition_config
-                    .as_deref()
-                    .map_or("the default conditioning configuration".into(), |p| p
-                        .display()
-                        .to_string())
-            )
-        })?;
+        config
+            .validate_for(manifest)
+            .map_err(|e| config_error(self.condition_config.as_deref(), "conditioning", e))?;
         Ok(config)
     }
 }

@@ -131,7 +131,7 @@ pub fn knee_derivatives(
 /// musculotendon lengths go through the same differentiator, so that their velocities and the
 /// knee's have the same delay and bandwidth.
 pub fn derivatives(
-    knee: &[f64],
+    series: &[f64],
     what: &str,
     rate: f64,
     config: &ConditionConfig,
@@ -141,7 +141,7 @@ pub fn derivatives(
             let smoother = butter(2, Band::Lowpass(config.kinematics_cutoff_hz), rate)
                 .map_err(|e| e.to_string())?;
             let smoothed =
-                sosfiltfilt(&smoother, knee, None).map_err(|e| format!("{what}: {e}"))?;
+                sosfiltfilt(&smoother, series, None).map_err(|e| format!("{what}: {e}"))?;
             let velocity = gradient(&smoothed, 1.0 / rate);
             let acceleration = gradient(&velocity, 1.0 / rate);
             Ok((velocity, acceleration))
@@ -158,7 +158,7 @@ pub fn derivatives(
             let window = ((window_s * rate / 2.0).round() as usize) * 2 + 1;
             let derivative = |d: usize| -> Result<Vec<f64>, String> {
                 SavitzkyGolay::new(window, polyorder, d, 1.0 / rate)
-                    .and_then(|f| f.apply(knee))
+                    .and_then(|f| f.apply(series))
                     .map_err(|e| format!("{what}: {e}"))
             };
             Ok((derivative(1)?, derivative(2)?))
@@ -171,7 +171,7 @@ pub fn derivatives(
             let velocity = emgpipe_model::observer::HighGainObserver::default()
                 .with_gamma(gamma)
                 .and_then(|o| o.with_epsilon(epsilon))
-                .and_then(|o| o.differentiate(knee, rate, substeps))
+                .and_then(|o| o.differentiate(series, rate, substeps))
                 .map_err(|e| format!("{what}: {e}"))?;
             let acceleration = gradient(&velocity, 1.0 / rate);
             Ok((velocity, acceleration))

@@ -53,22 +53,19 @@ impl KneeModel {
         knee_velocity_rad_per_s: f64,
         second_joint_rad: [f64; 2],
     ) -> KneeState {
-        let offsets: Vec<GeometryOffset> = self
-            .units
-            .iter()
-            .map(|unit| {
+        // Each unit's offset computed where it is used: `evaluate` runs once per simulated
+        // sample, so no per-call buffer of offsets.
+        self.evaluate_each(
+            excitations,
+            knee_angle_rad,
+            knee_velocity_rad_per_s,
+            |_, unit| {
                 let phi = unit
                     .geometry
                     .joint
                     .map_or(0.0, |j| second_joint_rad[j.index()]);
                 unit.geometry.offset(knee_angle_rad, phi)
-            })
-            .collect();
-        self.evaluate_with_offsets(
-            excitations,
-            knee_angle_rad,
-            knee_velocity_rad_per_s,
-            &offsets,
+            },
         )
     }
 
@@ -83,6 +80,22 @@ impl KneeModel {
         knee_velocity_rad_per_s: f64,
         offsets: &[GeometryOffset],
     ) -> KneeState {
+        self.evaluate_each(
+            excitations,
+            knee_angle_rad,
+            knee_velocity_rad_per_s,
+            |i, _| offsets.get(i).copied().unwrap_or(GeometryOffset::NONE),
+        )
+    }
+
+    /// Eq. 9 and 10 over the units, unit `i`'s geometry offset from `offset_of(i, unit)`.
+    fn evaluate_each(
+        &self,
+        excitations: &[f64],
+        knee_angle_rad: f64,
+        knee_velocity_rad_per_s: f64,
+        offset_of: impl Fn(usize, &MuscleTendonUnit) -> GeometryOffset,
+    ) -> KneeState {
         let mut muscles = Vec::with_capacity(self.units.len());
         let (mut flexor, mut extensor) = (0.0, 0.0);
         for (i, unit) in self.units.iter().enumerate() {
@@ -91,7 +104,7 @@ impl KneeModel {
                 excitations[i],
                 knee_angle_rad,
                 knee_velocity_rad_per_s,
-                offsets.get(i).copied().unwrap_or(GeometryOffset::NONE),
+                offset_of(i, unit),
             );
             match unit.muscle.group() {
                 MuscleGroup::Flexor => flexor += state.flexion_torque_nm,
