@@ -29,6 +29,7 @@
 
 pub mod config;
 pub mod fit;
+mod gram;
 pub mod identifiability;
 pub mod problem;
 pub mod search;

@@ -15,13 +15,16 @@
 //! `JᵀJ` and `Jᵀr` are accumulated in parallel, and the partial sums are added in chunk order,
 //! so the result does not depend on the thread count.
 
+use emgpipe_model::batch::{rigid_tendon_flexion_torque_gradient_x4, SampleLanes};
+use emgpipe_model::lanes::{with_widest_lanes, LaneTask, Lanes, MAX_LANES};
 use emgpipe_model::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient_with, GeometryOffset,
-    GradientConstants, ModelOptions, Muscle, MuscleGroup,
+    rigid_tendon_flexion_torque, GeometryOffset, GradientConstants, ModelOptions, Muscle,
+    MuscleGroup,
 };
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+use crate::gram::add_gram;
 use crate::solver::{BoundedLeastSquares, NormalEquations};
 
 /// Samples per parallel work item: large enough for an efficient `JᵀJ` product, small enough
@@ -197,6 +200,10 @@ impl<'a> KneeCalibrationProblem<'a> {
             layout.units(),
             "samples and layout must have the same units"
         );
+        assert!(
+            layout.units() <= MAX_UNITS,
+            "a model has at most one unit per known muscle"
+        );
         let mut columns: Vec<Vec<(usize, usize)>> = vec![Vec::new(); layout.units()];
         for (column, members) in layout.columns.iter().enumerate() {
             for &j in members {
@@ -264,153 +271,181 @@ impl<'a> KneeCalibrationProblem<'a> {
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>) {
-        let n = self.layout.columns.len();
-        let mut jacobian = DMatrix::zeros(end - start, n);
-        let mut residual = DVector::zeros(end - start);
-        self.for_each_row(normalized_free, start, end, |row, derivatives, r| {
-            jacobian.row_mut(row).copy_from_slice(derivatives);
-            residual[row] = r;
-        });
-        (jacobian, residual)
+        with_widest_lanes(
+            false,
+            JacobianRows {
+                problem: self,
+                normalized_free,
+                range: (start, end),
+            },
+        )
     }
 
     /// `JᵀJ`, `Jᵀr` and `rᵀr` over samples `start..end`, accumulated row by row in sample
-    /// order. Written out rather than handed to a BLAS-style gemm: matrixmultiply picks its
-    /// kernel (FMA or not, block order) by CPU, which would make the calibration's last bits,
-    /// and along flat valleys its iteration path, depend on the machine. Here every machine
-    /// does the same operations in the same order.
+    /// order, with the model evaluated four samples per instruction (AVX2 where the CPU has
+    /// it; `portable` forces the plain lanes, which give the same bits). Written out rather
+    /// than handed to a BLAS-style gemm: matrixmultiply picks its kernel (FMA or not, block
+    /// order) by CPU, which would make the calibration's last bits, and along flat valleys
+    /// its iteration path, depend on the machine. Here every machine does the same
+    /// operations in the same order.
     fn chunk_equations(
         &self,
         normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
+        (start, end): (usize, usize),
+        portable: bool,
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (detected).
-            return unsafe { self.chunk_equations_avx2(normalized_free, start, end) };
-        }
-        self.chunk_equations_portable(normalized_free, start, end)
-    }
-
-    /// The same code compiled for AVX2: the seven derivative lanes of each muscle in 256-bit
-    /// registers (measured 1.15× the baseline SSE2 build on the calibration benchmark; an
-    /// AVX-512 build of the model was slower; the `JᵀJ` update picks AVX-512 on its own). Without FMA (Rust
-    /// never contracts a·b + c), so the results are bit for bit those of the baseline build.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn chunk_equations_avx2(
-        &self,
-        normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
-    ) -> (DMatrix<f64>, DVector<f64>, f64) {
-        self.chunk_equations_portable(normalized_free, start, end)
+        with_widest_lanes(
+            portable,
+            ChunkEquations {
+                problem: self,
+                normalized_free,
+                range: (start, end),
+            },
+        )
     }
 
     #[inline(always)]
-    fn chunk_equations_portable(
+    fn chunk_equations_in<V: Lanes>(
         &self,
         normalized_free: &DVector<f64>,
         start: usize,
         end: usize,
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
         let n = self.layout.columns.len();
-        // Upper triangle, row-major with rows padded to a multiple of eight: row a holds
-        // (a, a..n), contiguous for the update. Rows of J are added four at a time,
-        // ((j₀ₐ·j₀ + j₁ₐ·j₁) + j₂ₐ·j₂) + j₃ₐ·j₃ per element, so each element of the triangle
-        // is loaded and stored once per four samples.
-        let stride = n.next_multiple_of(8);
+        // Upper triangle, row-major with rows padded to a multiple of eight (the lane count):
+        // row a holds (a, a..n), contiguous for the update.
+        let stride = n.next_multiple_of(MAX_LANES);
         let mut upper = vec![0.0; stride * stride];
         let mut gradient = vec![0.0; n];
         let mut squares = 0.0;
-        let mut block = vec![0.0; 4 * stride];
-        let mut held = 0;
-        let width = TriangleWidth::detect();
-        self.for_each_row(normalized_free, start, end, |_, jacobian, r| {
-            block[held * stride..held * stride + n].copy_from_slice(jacobian);
-            held += 1;
-            if held == 4 {
-                add_rows(&mut upper, &block, (n, stride), 4, width);
-                held = 0;
+        let context = self.row_context(normalized_free);
+        let mut rows = vec![0.0; BLOCK_ROWS * stride];
+        let mut residuals = vec![0.0; BLOCK_ROWS];
+        for block_start in (start..end).step_by(BLOCK_ROWS) {
+            let held = (end - block_start).min(BLOCK_ROWS);
+            for offset in (0..held).step_by(V::LANES) {
+                let count = (held - offset).min(V::LANES);
+                self.rows_at::<V>(
+                    &context,
+                    (block_start + offset, count),
+                    stride,
+                    &mut rows[offset * stride..(offset + count) * stride],
+                    &mut residuals[offset..offset + count],
+                );
             }
-            for (g, &j) in gradient.iter_mut().zip(jacobian) {
-                *g += j * r;
+            add_gram::<V>(&mut upper, &rows, held, (n, stride));
+            for (row, &r) in rows.chunks_exact(stride).zip(&residuals[..held]) {
+                for (g, &j) in gradient.iter_mut().zip(&row[..n]) {
+                    *g += j * r;
+                }
+                squares += r * r;
             }
-            squares += r * r;
-        });
-        add_rows(&mut upper, &block, (n, stride), held, width);
+        }
         let gram = DMatrix::from_fn(n, n, |i, j| upper[i.min(j) * stride + i.max(j)]);
         (gram, DVector::from_vec(gradient), squares)
     }
 
-    /// Calls `f(row, jacobian_row, residual)` for samples `start..end` in order, the Jacobian
-    /// row w.r.t. the normalized free parameters.
-    #[inline(always)]
-    fn for_each_row(
-        &self,
-        normalized_free: &DVector<f64>,
-        start: usize,
-        end: usize,
-        mut f: impl FnMut(usize, &[f64], f64),
-    ) {
+    /// What every row of the Jacobian at `normalized_free` shares: the physical parameters,
+    /// their gradient constants, and where each free parameter's derivative goes.
+    fn row_context(&self, normalized_free: &DVector<f64>) -> RowContext {
         let p = self.layout.physical(normalized_free);
-        let s = self.samples;
         let units = self.layout.units();
-        let n = self.layout.columns.len();
-        let mut jacobian = vec![0.0; n];
         let parameters: Vec<[f64; 7]> = (0..units).map(|m| muscle_parameters(&p, m)).collect();
-        let constants: Vec<GradientConstants> = parameters
+        let constants = parameters
             .iter()
             .map(|q| GradientConstants::new(q, &self.options))
             .collect();
-        let tied = self.layout.columns.iter().any(|c| c.len() > 1);
-        let mut gradients = vec![[0.0; 7]; units];
-        for (row, i) in (start..end).enumerate() {
-            let mut sums = [0.0; 2];
-            let u = s.excitations_at(i);
-            for m in 0..units {
-                let (tau, gradient) = rigid_tendon_flexion_torque_gradient_with(
-                    &parameters[m],
-                    &constants[m],
-                    self.layout.tendon_slack_lengths_m[m],
-                    &self.options,
-                    u[m],
-                    s.knee_angle_rad[i],
-                    s.knee_velocity_rad_per_s[i],
-                    s.offset(i, m),
-                );
-                sums[usize::from(self.groups[m] == MuscleGroup::Extensor)] += tau;
-                gradients[m] = gradient;
+        // The chain rule from a normalized column to its physical parameter is a factor of
+        // the nominal value.
+        let entries = (0..units)
+            .flat_map(|m| {
+                self.columns[m]
+                    .iter()
+                    .map(move |&(k, column)| (m, k, column, self.layout.nominal[7 * m + k]))
+            })
+            .collect();
+        RowContext {
+            parameters,
+            constants,
+            entries,
+            tied: self.layout.columns.iter().any(|c| c.len() > 1),
+        }
+    }
+
+    /// The Jacobian rows (w.r.t. the normalized free parameters) and weighted residuals of
+    /// the `count` ≤ `V::LANES` samples from `first`, one sample per lane: `rows` holds them
+    /// row-major with `stride` ≥ n columns (columns beyond n are left as they are). The unused
+    /// lanes of a short group repeat its last sample and are not written.
+    #[inline(always)]
+    fn rows_at<V: Lanes>(
+        &self,
+        context: &RowContext,
+        (first, count): (usize, usize),
+        stride: usize,
+        rows: &mut [f64],
+        residuals: &mut [f64],
+    ) {
+        let s = self.samples;
+        let units = self.layout.units();
+        let zero = V::splat(0.0);
+        let one = V::splat(1.0);
+        let index = |lane: usize| first + lane.min(count - 1);
+        let gather = |values: &[f64]| V::gather(|l| values[index(l)]);
+        let knee_angle_rad = gather(&s.knee_angle_rad);
+        let knee_velocity_rad_per_s = gather(&s.knee_velocity_rad_per_s);
+        let mut sums = [zero; 2];
+        let mut gradients = [[zero; 7]; MAX_UNITS];
+        for m in 0..units {
+            let offset = |l: usize| s.offset(index(l), m);
+            let inputs = SampleLanes {
+                excitation: V::gather(|l| s.excitations[units * index(l) + m]),
+                knee_angle_rad,
+                knee_velocity_rad_per_s,
+                offset_length_m: V::gather(|l| offset(l).length_m),
+                offset_moment_arm_m: V::gather(|l| offset(l).moment_arm_m),
+                offset_length_rate_m_per_s: V::gather(|l| offset(l).length_rate_m_per_s),
+            };
+            let (tau, gradient) = rigid_tendon_flexion_torque_gradient_x4(
+                &context.parameters[m],
+                &context.constants[m],
+                self.layout.tendon_slack_lengths_m[m],
+                &self.options,
+                &inputs,
+            );
+            let group = usize::from(self.groups[m] == MuscleGroup::Extensor);
+            sums[group] = sums[group] + tau;
+            gradients[m] = gradient;
+        }
+        let [flexor, extensor] = sums;
+        // Eq. 9: τ = |F| − |E|; ∂|F|/∂F = sign F (sign 0 taken as +).
+        let torque = flexor.abs() - extensor.abs();
+        let root_weight = gather(&s.weight).sqrt();
+        let mut lanes = [0.0; MAX_LANES];
+        (root_weight * (torque - gather(&s.measured_torque_nm))).store(&mut lanes);
+        residuals[..count].copy_from_slice(&lanes[..count]);
+        let flexor_scale = root_weight * V::select(flexor.ge(zero), one, -one);
+        let extensor_scale = root_weight * V::select(extensor.gt(zero), -one, one);
+        let n = self.layout.columns.len();
+        if context.tied {
+            for row in rows.chunks_mut(stride).take(count) {
+                row[..n].fill(0.0);
             }
-            let (flexor, extensor) = (sums[0], sums[1]);
-            let torque = flexor.abs() - extensor.abs();
-            let root_weight = s.weight[i].sqrt();
-            let residual = root_weight * (torque - s.measured_torque_nm[i]);
-            // ∂|F|/∂F = sign F (sign 0 taken as +), and τ = |F| − |E|.
-            let flexor_sign = if flexor >= 0.0 { 1.0 } else { -1.0 };
-            let extensor_sign = if extensor > 0.0 { -1.0 } else { 1.0 };
-            if tied {
-                jacobian.fill(0.0);
-            }
-            for (m, gradient) in gradients.iter().enumerate() {
-                let sign = match self.groups[m] {
-                    MuscleGroup::Flexor => flexor_sign,
-                    MuscleGroup::Extensor => extensor_sign,
-                };
-                for &(k, column) in &self.columns[m] {
-                    let j = 7 * m + k;
-                    let d = root_weight * sign * gradient[k] * self.layout.nominal[j];
-                    // A tied column sums its members' derivatives; an untied one is set, so
-                    // the paper's layout computes exactly what it always did.
-                    if tied {
-                        jacobian[column] += d;
-                    } else {
-                        jacobian[column] = d;
-                    }
+        }
+        for &(m, k, column, nominal) in &context.entries {
+            let scale = match self.groups[m] {
+                MuscleGroup::Flexor => flexor_scale,
+                MuscleGroup::Extensor => extensor_scale,
+            };
+            ((scale * gradients[m][k]) * nominal).store(&mut lanes);
+            // A tied column sums its members' derivatives; an untied one is set.
+            for (lane, &value) in lanes[..count].iter().enumerate() {
+                let cell = &mut rows[lane * stride + column];
+                if context.tied {
+                    *cell += value;
+                } else {
+                    *cell = value;
                 }
             }
-            f(row, &jacobian, residual);
         }
     }
 
@@ -423,99 +458,77 @@ impl<'a> KneeCalibrationProblem<'a> {
     }
 }
 
-/// Adds the first `rows` (≤ 4) rows of `block` (row-major, `stride` columns, zero beyond the
-/// `n` parameters) to the row-major upper triangle of `JᵀJ` (same stride). Each row of the
-/// triangle is updated from the multiple of eight at or below its diagonal to the padded end,
-/// so the vector loop has no scalar remainder; the few elements left of the diagonal are
-/// computed and never read. A function of its own, always inlined: a closure would be
-/// compiled on its own, without the vector width of the loop that calls it.
-#[inline(always)]
-fn add_rows_portable(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
-    for a in 0..n {
-        let from = a & !7;
-        let g = &mut upper[a * stride + from..a * stride + stride];
-        let row = |r: usize| &block[r * stride + from..r * stride + stride];
-        let scale = |r: usize| block[r * stride + a];
-        if rows == 4 {
-            let (c0, c1, c2, c3) = (scale(0), scale(1), scale(2), scale(3));
-            let (j0, j1, j2, j3) = (row(0), row(1), row(2), row(3));
-            let rows = j0.iter().zip(j1).zip(j2).zip(j3);
-            for (gv, (((&b0, &b1), &b2), &b3)) in g.iter_mut().zip(rows) {
-                *gv += ((c0 * b0 + c1 * b1) + c2 * b2) + c3 * b3;
-            }
-        } else {
-            for r in 0..rows {
-                let c = scale(r);
-                for (gv, &jb) in g.iter_mut().zip(row(r)) {
-                    *gv += c * jb;
-                }
-            }
-        }
+/// [`KneeCalibrationProblem::chunk_equations`] as a task for [`with_widest_lanes`].
+struct ChunkEquations<'p, 'a> {
+    problem: &'p KneeCalibrationProblem<'a>,
+    normalized_free: &'p DVector<f64>,
+    range: (usize, usize),
+}
+
+impl LaneTask for ChunkEquations<'_, '_> {
+    type Output = (DMatrix<f64>, DVector<f64>, f64);
+    #[inline(always)]
+    fn run<V: Lanes>(self) -> Self::Output {
+        let (start, end) = self.range;
+        self.problem
+            .chunk_equations_in::<V>(self.normalized_free, start, end)
     }
 }
 
-/// Which vector width [`add_rows`] compiles the triangle update for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-enum TriangleWidth {
-    Avx512,
-    Avx2,
-    Baseline,
+/// [`KneeCalibrationProblem::jacobian_rows`] as a task for [`with_widest_lanes`].
+struct JacobianRows<'p, 'a> {
+    problem: &'p KneeCalibrationProblem<'a>,
+    normalized_free: &'p DVector<f64>,
+    range: (usize, usize),
 }
 
-impl TriangleWidth {
-    fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Self::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                return Self::Avx2;
+impl LaneTask for JacobianRows<'_, '_> {
+    type Output = (DMatrix<f64>, DVector<f64>);
+    #[inline(always)]
+    fn run<V: Lanes>(self) -> Self::Output {
+        let (start, end) = self.range;
+        let n = self.problem.layout.columns.len();
+        let mut jacobian = DMatrix::zeros(end - start, n);
+        let mut residual = DVector::zeros(end - start);
+        let context = self.problem.row_context(self.normalized_free);
+        let mut rows = vec![0.0; MAX_LANES * n];
+        let mut residuals = [0.0; MAX_LANES];
+        for first in (start..end).step_by(V::LANES) {
+            let count = (end - first).min(V::LANES);
+            self.problem.rows_at::<V>(
+                &context,
+                (first, count),
+                n,
+                &mut rows[..count * n],
+                &mut residuals[..count],
+            );
+            for lane in 0..count {
+                let row = first - start + lane;
+                jacobian
+                    .row_mut(row)
+                    .copy_from_slice(&rows[lane * n..(lane + 1) * n]);
+                residual[row] = residuals[lane];
             }
         }
-        Self::Baseline
+        (jacobian, residual)
     }
 }
 
-/// [`add_rows_portable`] in 512-bit registers where the CPU has them, else 256-bit ones: eight
-/// or four elements of the triangle per instruction, with the same separate multiplies and
-/// adds per element (no FMA), so the values do not depend on which version ran. The row
-/// callback of [`KneeCalibrationProblem::for_each_row`] that calls this is a closure, compiled
-/// as a function of its own without the AVX2 of the loop around it, so the width has to be
-/// chosen here: without the AVX2 arm an AVX2-only CPU (AMD EPYC) ran this update, a third of
-/// the calibration's time, two elements at a time.
-#[inline(always)]
-fn add_rows(
-    upper: &mut [f64],
-    block: &[f64],
-    (n, stride): (usize, usize),
-    rows: usize,
-    width: TriangleWidth,
-) {
-    #[cfg(target_arch = "x86_64")]
-    match width {
-        TriangleWidth::Avx512 => {
-            #[target_feature(enable = "avx512f")]
-            fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
-                add_rows_portable(upper, block, n, stride, rows);
-            }
-            // SAFETY: the CPU supports AVX-512F (detected).
-            return unsafe { wide(upper, block, n, stride, rows) };
-        }
-        TriangleWidth::Avx2 => {
-            #[target_feature(enable = "avx2")]
-            fn wide(upper: &mut [f64], block: &[f64], n: usize, stride: usize, rows: usize) {
-                add_rows_portable(upper, block, n, stride, rows);
-            }
-            // SAFETY: the CPU supports AVX2 (detected).
-            return unsafe { wide(upper, block, n, stride, rows) };
-        }
-        TriangleWidth::Baseline => {}
-    }
-    let _ = width;
-    add_rows_portable(upper, block, n, stride, rows);
+/// What [`KneeCalibrationProblem::rows_at`] needs of one parameter vector.
+struct RowContext {
+    parameters: Vec<[f64; 7]>,
+    constants: Vec<GradientConstants>,
+    /// Each free parameter's (unit, k, column, nominal value).
+    entries: Vec<(usize, usize, usize, f64)>,
+    tied: bool,
 }
+
+/// Samples per `JᵀJ` update: 64 rows of 40 columns are 20 kB, held in L1 while the tiles of
+/// [`add_gram`] pass over them.
+const BLOCK_ROWS: usize = 64;
+
+/// The most units a model has ([`Muscle::KNOWN`]): the size of the per-unit stack buffers.
+const MAX_UNITS: usize = Muscle::KNOWN.len();
 
 impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
     fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
@@ -541,7 +554,7 @@ impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
         let partial: Vec<(DMatrix<f64>, DVector<f64>, f64)> = self
             .chunks()
             .into_par_iter()
-            .map(|(start, end)| self.chunk_equations(x, start, end))
+            .map(|range| self.chunk_equations(x, range, false))
             .collect();
         let mut gram = DMatrix::zeros(n, n);
         let mut gradient = DVector::zeros(n);
@@ -733,51 +746,12 @@ mod tests {
     }
 
     #[test]
-    fn every_wide_triangle_update_on_this_cpu_is_bit_for_bit_the_portable_one() {
-        let (n, stride) = (35, 40);
-        let block: Vec<f64> = (0..4 * stride)
-            .map(|k| {
-                if k % stride < n {
-                    ((k * 37 % 101) as f64 - 50.0) / 7.0
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
-        let mut widths = vec![];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                widths.push(TriangleWidth::Avx512);
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                widths.push(TriangleWidth::Avx2);
-            }
-        }
-        if widths.is_empty() {
-            println!("no AVX2 or AVX-512F here: only the portable update runs");
-        }
-        for width in widths {
-            for rows in 1..=4 {
-                let (mut a, mut b) = (vec![0.5; stride * stride], vec![0.5; stride * stride]);
-                add_rows(&mut a, &block, (n, stride), rows, width);
-                add_rows(&mut b, &block, (n, stride), rows, TriangleWidth::Baseline);
-                assert!(
-                    a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
-                    "{width:?}, {rows} rows"
-                );
-            }
-        }
-    }
-
-    #[test]
     fn the_avx2_normal_equations_are_bit_for_bit_the_portable_ones() {
-        let (samples, layout) = fixture();
+        let (samples, layout) = fixture_with(true);
         let problem = KneeCalibrationProblem::new(&samples, &layout, ModelOptions::default());
         let x = DVector::from_element(layout.columns.len(), 0.97);
-        let portable = problem.chunk_equations_portable(&x, 0, samples.len());
-        let dispatched = problem.chunk_equations(&x, 0, samples.len());
+        let portable = problem.chunk_equations(&x, (0, samples.len()), true);
+        let dispatched = problem.chunk_equations(&x, (0, samples.len()), false);
         let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(portable.0.as_slice()), bits(dispatched.0.as_slice()));
         assert_eq!(bits(portable.1.as_slice()), bits(dispatched.1.as_slice()));

@@ -28,10 +28,12 @@
 //! ```
 
 pub mod activation;
+pub mod batch;
 pub mod curves;
 pub mod geometry;
 pub mod integrate;
 pub mod knee;
+pub mod lanes;
 pub mod muscle;
 pub mod nominal;
 pub mod observer;

@@ -565,11 +565,11 @@ pub fn rigid_tendon_flexion_torque_gradient(
 /// those per sample — are made once per muscle and evaluation instead. Same values, same results.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GradientConstants {
-    exp_m1_shape: f64,
-    exp_shape: f64,
-    sin_pennation: f64,
-    cos_pennation: f64,
-    exp_m1_passive_shape: f64,
+    pub(crate) exp_m1_shape: f64,
+    pub(crate) exp_shape: f64,
+    pub(crate) sin_pennation: f64,
+    pub(crate) cos_pennation: f64,
+    pub(crate) exp_m1_passive_shape: f64,
 }
 
 impl GradientConstants {
