@@ -102,8 +102,16 @@ mod tests {
                     }
                     let expected = 0.25 + sum;
                     let at = a * stride + b;
-                    assert_eq!(widest[at].to_bits(), expected.to_bits(), "n {n}: ({a}, {b})");
-                    assert_eq!(portable[at].to_bits(), expected.to_bits(), "n {n}: ({a}, {b})");
+                    assert_eq!(
+                        widest[at].to_bits(),
+                        expected.to_bits(),
+                        "n {n}: ({a}, {b})"
+                    );
+                    assert_eq!(
+                        portable[at].to_bits(),
+                        expected.to_bits(),
+                        "n {n}: ({a}, {b})"
+                    );
                 }
             }
         }

@@ -7,13 +7,16 @@
 //! tolerances mean the same for all of them.
 //!
 //! The Jacobian uses the model's structure: a muscle's seven parameters enter the torque only
-//! through that muscle's own τ_i, so each sample needs six 7-component gradients
-//! ([`rigid_tendon_flexion_torque_gradient`], the chain rule by hand, held in the model crate's
-//! tests to the exact dual-number derivative of [`rigid_tendon_flexion_torque`]), not a
-//! 42-component one. The
-//! Jacobian is never held whole: rows are formed in chunks of [`CHUNK`] samples, each chunk's
-//! `JᵀJ` and `Jᵀr` are accumulated in parallel, and the partial sums are added in chunk order,
-//! so the result does not depend on the thread count.
+//! through that muscle's own τ_i, so each sample needs one 7-component gradient per unit
+//! ([`emgpipe_model::rigid_tendon_flexion_torque_gradient`], the chain rule by hand, held in the
+//! model crate's tests to the exact dual-number derivative of [`rigid_tendon_flexion_torque`]),
+//! not a 7·units-component one. They are evaluated eight samples at a time
+//! ([`rigid_tendon_flexion_torque_gradient_x4`] over [`emgpipe_model::lanes`]), and the rows'
+//! `JᵀJ` is added by register tiles ([`crate::gram`]). The Jacobian is never held whole: rows
+//! are formed in chunks of [`CHUNK`] samples, each chunk's `JᵀJ` and `Jᵀr` are accumulated in
+//! parallel, and the partial sums are added in chunk order, so the result does not depend on
+//! the thread count; no operation is fused or reordered by CPU, so it does not depend on the
+//! machine either.
 
 use emgpipe_model::batch::{rigid_tendon_flexion_torque_gradient_x4, SampleLanes};
 use emgpipe_model::lanes::{with_widest_lanes, LaneTask, Lanes, MAX_LANES};
@@ -395,7 +398,7 @@ impl<'a> KneeCalibrationProblem<'a> {
         let knee_velocity_rad_per_s = gather(&s.knee_velocity_rad_per_s);
         let mut sums = [zero; 2];
         let mut gradients = [[zero; 7]; MAX_UNITS];
-        for m in 0..units {
+        for (m, unit_gradient) in gradients.iter_mut().enumerate().take(units) {
             let offset = |l: usize| s.offset(index(l), m);
             let inputs = SampleLanes {
                 excitation: V::gather(|l| s.excitations[units * index(l) + m]),
@@ -414,7 +417,7 @@ impl<'a> KneeCalibrationProblem<'a> {
             );
             let group = usize::from(self.groups[m] == MuscleGroup::Extensor);
             sums[group] = sums[group] + tau;
-            gradients[m] = gradient;
+            *unit_gradient = gradient;
         }
         let [flexor, extensor] = sums;
         // Eq. 9: τ = |F| − |E|; ∂|F|/∂F = sign F (sign 0 taken as +).

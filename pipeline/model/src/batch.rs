@@ -210,7 +210,8 @@ pub fn rigid_tendon_flexion_torque_gradient_x4<V: Lanes>(
     let g_shape = torque_derivative(d_shape_shape, zero, terms);
     let g_c0 = torque_derivative(d_shape(d_length_c0, dv_c0, chain), d_cos_c0, terms);
     let g_c1 = torque_derivative(d_shape(d_length_c1, dv_c1, chain), d_cos_c1, terms) - force;
-    let g_c2 = torque_derivative(d_shape(d_length_c2, dv_c2, chain), d_cos_c2, terms) - force * (q * 2.0);
+    let g_c2 =
+        torque_derivative(d_shape(d_length_c2, dv_c2, chain), d_cos_c2, terms) - force * (q * 2.0);
     // A slack unit (tendon-direction length ≤ 0) produces no force: its lanes are zero.
     let gradient = [
         V::select(taut, g_fmax, zero),
@@ -315,7 +316,7 @@ mod tests {
                 use_force_velocity,
                 ..ModelOptions::default()
             };
-            let model = ParameterSet::gait2392().model(options.clone());
+            let model = ParameterSet::gait2392().model(options);
             for (index, unit) in model.units.iter().enumerate() {
                 let mut p = unit.parameters.to_array();
                 for (k, v) in p.iter_mut().enumerate() {
@@ -333,9 +334,16 @@ mod tests {
                 };
                 let widest = with_widest_lanes(false, task());
                 let portable = with_widest_lanes(true, task());
-                for (((u, q, qd, offset), wide), narrow) in points.iter().zip(&widest).zip(&portable) {
+                for (((u, q, qd, offset), wide), narrow) in
+                    points.iter().zip(&widest).zip(&portable)
+                {
                     let bits = |(t, g): &(f64, [f64; 7])| (t.to_bits(), g.map(f64::to_bits));
-                    assert_eq!(bits(wide), bits(narrow), "{:?} u={u} q={q} qd={qd}", unit.muscle);
+                    assert_eq!(
+                        bits(wide),
+                        bits(narrow),
+                        "{:?} u={u} q={q} qd={qd}",
+                        unit.muscle
+                    );
                     let (t, g) = rigid_tendon_flexion_torque_gradient(
                         &p,
                         unit.tendon_slack_length_m,
@@ -345,7 +353,8 @@ mod tests {
                         *qd,
                         *offset,
                     );
-                    let close = |a: f64, b: f64, scale: f64| a == b || (a - b).abs() <= 1e-13 * scale;
+                    let close =
+                        |a: f64, b: f64, scale: f64| a == b || (a - b).abs() <= 1e-13 * scale;
                     assert!(
                         close(wide.0, t, t.abs()),
                         "{:?} u={u} q={q} qd={qd}: τ {} vs {t}",
@@ -353,15 +362,14 @@ mod tests {
                         wide.0
                     );
                     let scale = g.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-                    for k in 0..7 {
+                    for ((name, &lanes), &scalar) in
+                        crate::PARAMETER_NAMES.iter().zip(&wide.1).zip(&g)
+                    {
                         assert!(
-                            close(wide.1[k], g[k], scale),
-                            "{:?} ∂τ/∂{} at u={u} q={q} qd={qd} fv={use_force_velocity}: \
-                             lanes {} vs scalar {}",
+                            close(lanes, scalar, scale),
+                            "{:?} ∂τ/∂{name} at u={u} q={q} qd={qd} fv={use_force_velocity}: \
+                             lanes {lanes} vs scalar {scalar}",
                             unit.muscle,
-                            crate::PARAMETER_NAMES[k],
-                            wide.1[k],
-                            g[k]
                         );
                     }
                     compared += 1;

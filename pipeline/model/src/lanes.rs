@@ -310,7 +310,10 @@ impl<T: Lanes> Lanes for Twice<T> {
 
     #[inline(always)]
     fn biased_exponent_power(self) -> Self {
-        Twice(self.0.biased_exponent_power(), self.1.biased_exponent_power())
+        Twice(
+            self.0.biased_exponent_power(),
+            self.1.biased_exponent_power(),
+        )
     }
 }
 
@@ -498,8 +501,8 @@ mod avx {
 const TWO_TO_52: f64 = 4_503_599_627_370_496.0;
 /// ln 2 in two parts: the high part has 32 significant bits, so k·LN2_HI is exact for the k of
 /// any finite argument; LN2_HI + LN2_LO is ln 2 to about 2⁻⁸⁵.
-const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1; // 0x3FE62E42FEE00000
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10; // 0x3DEA39EF35793C76
+const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000); // 0.693147180369123816490
+const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76); // 1.90821492927058770002e-10
 const LOG2_E: f64 = std::f64::consts::LOG2_E;
 /// 1.5·2⁵²: adding it rounds a value of magnitude < 2⁵¹ to the nearest integer (ties to even).
 const ROUNDING_SHIFT: f64 = 6_755_399_441_055_744.0;
@@ -666,7 +669,11 @@ mod tests {
         let reference = if minus_one { f64::exp_m1 } else { f64::exp };
         let mut worst = (0, 0.0);
         for ((&x, &a), &b) in xs.iter().zip(&widest).zip(&portable) {
-            assert_eq!(a.to_bits(), b.to_bits(), "widest vs portable lanes at x = {x:e}");
+            assert_eq!(
+                a.to_bits(),
+                b.to_bits(),
+                "widest vs portable lanes at x = {x:e}"
+            );
             let d = ulps(b, reference(x));
             if d > worst.0 {
                 worst = (d, x);
@@ -699,15 +706,38 @@ mod tests {
         ];
         for (lo, hi) in ranges {
             let (d, x) = worst(true, &arguments(lo, hi, 200_000));
-            assert!(d <= BOUND_ULP, "expm1 on [{lo}, {hi}]: {d} ulp at x = {x:e}");
+            assert!(
+                d <= BOUND_ULP,
+                "expm1 on [{lo}, {hi}]: {d} ulp at x = {x:e}"
+            );
         }
     }
 
     #[test]
     fn limits_and_nan() {
         let xs = [f64::NAN, -800.0, 800.0, 0.0];
-        let e = F64x4(with_widest_lanes(false, Evaluate { xs: &xs, minus_one: false }).try_into().unwrap());
-        let m = F64x4(with_widest_lanes(false, Evaluate { xs: &xs, minus_one: true }).try_into().unwrap());
+        let e = F64x4(
+            with_widest_lanes(
+                false,
+                Evaluate {
+                    xs: &xs,
+                    minus_one: false,
+                },
+            )
+            .try_into()
+            .unwrap(),
+        );
+        let m = F64x4(
+            with_widest_lanes(
+                false,
+                Evaluate {
+                    xs: &xs,
+                    minus_one: true,
+                },
+            )
+            .try_into()
+            .unwrap(),
+        );
         assert!(e.0[0].is_nan() && m.0[0].is_nan());
         assert_eq!(e.0[1], 0.0);
         assert_eq!(m.0[1], -1.0);
@@ -723,8 +753,10 @@ mod tests {
 
     #[test]
     fn the_split_constants_are_ln2() {
-        assert_eq!(LN2_HI.to_bits(), 0x3FE6_2E42_FEE0_0000);
-        assert_eq!(LN2_LO.to_bits(), 0x3DEA_39EF_3579_3C76);
+        // The low part is the remainder of the high one, to within LN_2's own rounding
+        // (half an ulp of ln 2, 5.6e-17): the pair carries more bits than LN_2 does.
+        let remainder = std::f64::consts::LN_2 - LN2_HI; // exact (Sterbenz)
+        assert!((remainder - LN2_LO).abs() <= 0.5 * f64::EPSILON * 0.5);
         // 32 significant bits in the high part: k·LN2_HI is exact for |k| < 2²¹.
         assert_eq!(LN2_HI.to_bits() & ((1 << 21) - 1), 0);
         assert_eq!(LN2_HI + LN2_LO, std::f64::consts::LN_2);
