@@ -21,6 +21,8 @@
 
 pub mod checks;
 pub mod delimited_reader;
+mod mcap_chunks;
+mod mcap_decode;
 pub mod mcap_reader;
 pub mod opensim_reader;
 pub mod text;

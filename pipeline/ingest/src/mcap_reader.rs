@@ -4,22 +4,15 @@ use std::collections::BTreeMap;
 
 use emgpipe_io::manifest::{Manifest, McapLayout, TimeSource, Trial};
 use emgpipe_io::msgs::{
-    decode, EmgBatch, Float32MultiArray, Float64MultiArray, JointState, MessageEncoding,
-    MultiArrayLayout,
+    decode, Float32MultiArray, Float64MultiArray, MessageEncoding, MultiArrayLayout,
 };
+use rayon::prelude::*;
 
 use crate::checks::{clipping_warning, gaps_in_index, require_finite};
+use crate::mcap_chunks::{check_chunk, chunk_records, messages_in, ChunkVerdict};
+use crate::mcap_decode::Decoded;
 use crate::trial::{Findings, RawEmg, RawEncoder, RawTrial};
 use crate::IngestError;
-
-/// One block of EMG samples, whatever message carried it.
-struct StampedBatch {
-    time_ns: i128,
-    channel_names: Vec<String>,
-    sample_rate_hz: f64,
-    /// Sample-major volts: all channels of sample 0, then sample 1, …
-    volts: Vec<f64>,
-}
 
 /// The EMG messages ingest understands, by schema name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,86 +71,185 @@ fn array_block(
     Ok(data.to_vec())
 }
 
-/// Hands each message on `topics` to `visit`, in file order, as it is read (so a long file is
-/// never held decoded twice): through the summary's chunk index when the file has one and every
-/// index entry points at a checked chunk (chunks without a message on those topics are not read
-/// again here; the safety check of [`check_chunks`] has already decompressed every chunk once),
-/// else by a linear scan, which also recovers the complete records of a file cut
-/// off mid-record or mid-chunk (a logger that lost power); the chunk in flight is lost, because a
-/// chunk is compressed as a whole. `Err(text)` is a file-level failure; `visit`'s own errors come
-/// back inside `Ok`.
-fn visit_messages<'a, E>(
-    bytes: &'a [u8],
-    summary: Option<&'a mcap::Summary>,
-    verified_chunks: &std::collections::HashSet<(u64, u64)>,
+/// The messages of one checked chunk, or why it could not be read (not expected after the
+/// check), with `decode`'s own error inside.
+type ChunkMessages<E> = Result<Result<Decoded, E>, String>;
+
+/// What the check of a file's chunks found, with the messages of the sound chunks that the
+/// index reader wants, decoded from the content the check decompressed.
+struct CheckedChunks<E> {
+    /// (offset, record length including opcode and length prefix) of every chunk that passed,
+    /// as a chunk index spells them.
+    verified: std::collections::HashSet<(u64, u64)>,
+    /// The first chunk that failed: byte offset and why.
+    corrupt: Option<(usize, String)>,
+    /// The decoded chunks, by their start offset, in file order.
+    decoded: Vec<(u64, ChunkMessages<E>)>,
+}
+
+/// Checks every chunk of the file (see [`crate::mcap_chunks`]) in parallel and, for each sound
+/// chunk `wanted` names (by start offset), decodes its messages on `topics` with `decode` from the
+/// content the check decompressed, so each chunk is decompressed once. The verdicts are taken in
+/// file order, so the first failure is the one a sequential check would report.
+fn check_and_decode<E: Send>(
+    bytes: &[u8],
+    summary: Option<&mcap::Summary>,
+    wanted: &std::collections::HashSet<u64>,
+    topics: &[&str],
+    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+) -> CheckedChunks<E> {
+    enum Verdict<E> {
+        Sound(Option<ChunkMessages<E>>),
+        Corrupt(String),
+        Stop,
+    }
+    let records = chunk_records(bytes);
+    let verdicts: Vec<Verdict<E>> = records
+        .chunks
+        .par_iter()
+        .map(|&(start, end)| match check_chunk(bytes, start, end) {
+            ChunkVerdict::Sound(content) => Verdict::Sound(
+                summary
+                    .filter(|_| wanted.contains(&(start as u64)))
+                    .map(|summary| decode_chunk(&content, summary, topics, decode)),
+            ),
+            ChunkVerdict::Corrupt(why) => Verdict::Corrupt(why),
+            ChunkVerdict::Stop => Verdict::Stop,
+        })
+        .collect();
+    let mut checked = CheckedChunks {
+        verified: Default::default(),
+        corrupt: None,
+        decoded: Vec::new(),
+    };
+    for (&(start, end), verdict) in records.chunks.iter().zip(verdicts) {
+        match verdict {
+            Verdict::Sound(part) => {
+                checked.verified.insert((start as u64, (end - start) as u64));
+                if let Some(part) = part {
+                    checked.decoded.push((start as u64, part));
+                }
+            }
+            Verdict::Corrupt(why) => {
+                checked.corrupt = Some((start, why));
+                return checked;
+            }
+            Verdict::Stop => return checked,
+        }
+    }
+    if let Some(offset) = records.cut_off_at {
+        checked.corrupt = Some((offset, "it runs past the end of the file".into()));
+    }
+    checked
+}
+
+/// The messages on `topics` of one checked chunk's content, decoded in order.
+fn decode_chunk<E>(
+    content: &[u8],
+    summary: &mcap::Summary,
+    topics: &[&str],
+    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+) -> ChunkMessages<E> {
+    let mut part = Decoded::default();
+    for record in messages_in(content) {
+        let record = record?;
+        let channel = summary.channels.get(&record.channel_id).ok_or_else(|| {
+            format!(
+                "message {} is on channel {}, which the summary does not list",
+                record.sequence, record.channel_id
+            )
+        })?;
+        if !topics.contains(&channel.topic.as_str()) {
+            continue;
+        }
+        let message = mcap::Message {
+            channel: channel.clone(),
+            sequence: record.sequence,
+            log_time: record.log_time,
+            publish_time: record.publish_time,
+            data: std::borrow::Cow::Borrowed(record.data),
+        };
+        if let Err(e) = decode(&mut part, &message) {
+            return Ok(Err(e));
+        }
+    }
+    Ok(Ok(part))
+}
+
+/// The start offsets of the chunks the summary's index says hold a message on `topics` (all
+/// of its chunks when their message indexes are not written).
+fn wanted_chunks(summary: &mcap::Summary, topics: &[&str]) -> std::collections::HashSet<u64> {
+    let wanted: Vec<u16> = summary
+        .channels
+        .iter()
+        .filter(|(_, c)| topics.contains(&c.topic.as_str()))
+        .map(|(id, _)| *id)
+        .collect();
+    summary
+        .chunk_indexes
+        .iter()
+        .filter(|chunk| {
+            chunk.message_index_offsets.is_empty()
+                || chunk
+                    .message_index_offsets
+                    .keys()
+                    .any(|id| wanted.contains(id))
+        })
+        .map(|chunk| chunk.chunk_start_offset)
+        .collect()
+}
+
+/// Decodes each message on `topics` into [`Decoded`] columns, in file order: from the chunks
+/// [`check_and_decode`] decoded when the summary's chunk index is usable (every entry a checked
+/// chunk), else by a linear scan, which also recovers the complete records of a file cut off
+/// mid-record or mid-chunk (a logger that lost power); the chunk in flight is lost, because a
+/// chunk is compressed as a whole. `Err(text)` is a file-level failure; `decode`'s own errors
+/// come back inside `Ok` (the first in file order).
+fn decode_messages<E>(
+    bytes: &[u8],
+    summary: Option<&mcap::Summary>,
+    checked: CheckedChunks<E>,
     topics: &[&str],
     file: &str,
     findings: &mut Findings,
-    visit: &mut dyn FnMut(mcap::Message<'a>) -> Result<(), E>,
-) -> Result<Result<(), E>, String> {
+    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+) -> Result<Result<Decoded, E>, String> {
     if let Some(summary) = summary {
         // The index may point anywhere; it is used only if every entry is a checked chunk.
-        let unchecked = summary
-            .chunk_indexes
-            .iter()
-            .find(|c| !verified_chunks.contains(&(c.chunk_start_offset, c.chunk_length)));
+        let unchecked = summary.chunk_indexes.iter().find(|c| {
+            !checked
+                .verified
+                .contains(&(c.chunk_start_offset, c.chunk_length))
+        });
         if let Some(c) = unchecked {
             findings.warnings.push(format!(
                 "{file}: the chunk index is unusable (it points at byte {} where no checked chunk of {} bytes starts); read linearly instead",
                 c.chunk_start_offset, c.chunk_length
             ));
         } else if !summary.chunk_indexes.is_empty() {
-            let wanted: Vec<u16> = summary
-                .channels
-                .iter()
-                .filter(|(_, c)| topics.contains(&c.topic.as_str()))
-                .map(|(id, _)| *id)
-                .collect();
-            let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
-            chunks.sort_by_key(|c| c.chunk_start_offset);
             // Every chunk was checked, so a failure here is not expected; it fails the trial
             // rather than mixing an indexed prefix with a linear re-read.
-            let indexed = contain_panic(|| -> Result<Result<(), E>, String> {
-                for chunk in chunks {
-                    let relevant = chunk.message_index_offsets.is_empty()
-                        || chunk
-                            .message_index_offsets
-                            .keys()
-                            .any(|id| wanted.contains(id));
-                    if !relevant {
-                        continue;
-                    }
-                    for message in summary
-                        .stream_chunk(bytes, chunk)
-                        .map_err(|e| e.to_string())?
-                    {
-                        let message = message.map_err(|e| e.to_string())?;
-                        if topics.contains(&message.channel.topic.as_str()) {
-                            if let Err(e) = visit(message) {
-                                return Ok(Err(e));
-                            }
-                        }
-                    }
+            let mut decoded = Decoded::default();
+            for (_, part) in checked.decoded {
+                match part.map_err(|e| format!("a checked chunk failed to read ({e})"))? {
+                    Ok(part) => decoded.append(part),
+                    Err(e) => return Ok(Err(e)),
                 }
-                Ok(Ok(()))
-            });
-            return match indexed {
-                Ok(Ok(result)) => Ok(result),
-                Ok(Err(e)) => Err(format!("a checked chunk failed to read ({e})")),
-                Err(panic) => Err(format!("a checked chunk failed to read ({panic})")),
-            };
+            }
+            return Ok(Ok(decoded));
         }
     }
     let stream =
         mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file: {e}"))?;
     let mut read = 0usize;
-    let mut visited: Result<(), E> = Ok(());
+    let mut decoded = Decoded::default();
+    let mut failed: Option<E> = None;
     let scan = contain_panic(|| {
         for message in stream {
             match message {
                 Ok(m) if topics.contains(&m.channel.topic.as_str()) => {
-                    if let Err(e) = visit(m) {
-                        visited = Err(e);
+                    if let Err(e) = decode(&mut decoded, &m) {
+                        failed = Some(e);
                         return None;
                     }
                 }
@@ -179,160 +271,21 @@ fn visit_messages<'a, E>(
         Some(e) => return Err(format!("no readable MCAP message: {e}")),
         None => {}
     }
-    Ok(visited)
-}
-
-/// The largest decompressed chunk ingest accepts. Loggers write chunks of a few MB (the mcap
-/// writers default to 1–4 MiB); 1 GiB leaves ample room and keeps a corrupt length field from
-/// becoming an allocation of terabytes.
-const MAX_CHUNK_BYTES: u64 = 1 << 30;
-
-/// The first chunk the `mcap` crate could not read safely, as (byte offset, why).
-///
-/// mcap 0.26 trusts length fields that a damaged file can make absurd, and then *allocates*
-/// them, which aborts the process (an allocation failure is not a catchable panic): the chunk's
-/// declared uncompressed size, and the length of a record inside the decompressed chunk (fuzz
-/// findings, `sans_io/linear_reader.rs:922`). So before handing a file over, walk its top-level
-/// records (MCAP spec: magic, then opcode u8, length u64 LE, body) and accept a Chunk (0x06:
-/// start and end time u64, uncompressed size u64, uncompressed CRC-32 u32, compression string,
-/// records u64 + bytes) only if it lies wholly inside the file, decompresses (same zstd / lz4
-/// libraries as the crate) to exactly its declared size, matches its CRC when it has one, and
-/// holds records that tile its content. A chunk that fails is where reading stops: a cut-off or
-/// damaged chunk is lost whole, as a compressed chunk must be. Costs one extra decompression per
-/// chunk (measured in the ingest bench). Stops quietly at a top-level record it cannot walk:
-/// judging that is the reader's job.
-/// What the pre-check of an MCAP file's chunks found.
-#[derive(Debug, Default)]
-struct ChunkCheck {
-    /// (offset, record length including opcode and length prefix) of every chunk that passed,
-    /// as a chunk index spells them.
-    verified: std::collections::HashSet<(u64, u64)>,
-    /// The first chunk that failed: byte offset and why.
-    corrupt: Option<(usize, String)>,
+    Ok(match failed {
+        Some(e) => Err(e),
+        None => Ok(decoded),
+    })
 }
 
 /// The chunk pre-check on its own (for the throughput bench): the number of chunks that passed,
 /// or the first that failed as (byte offset, why).
 pub fn verify_chunks(bytes: &[u8]) -> Result<usize, (usize, String)> {
-    let check = check_chunks(bytes);
-    match check.corrupt {
+    let never = |_: &mut Decoded, _: &mcap::Message<'_>| -> Result<(), ()> { Ok(()) };
+    let checked = check_and_decode(bytes, None, &Default::default(), &[], &never);
+    match checked.corrupt {
         Some(bad) => Err(bad),
-        None => Ok(check.verified.len()),
+        None => Ok(checked.verified.len()),
     }
-}
-
-fn check_chunks(bytes: &[u8]) -> ChunkCheck {
-    let mut check = ChunkCheck::default();
-    check.corrupt = first_corrupt_chunk(bytes, &mut check.verified);
-    check
-}
-
-fn first_corrupt_chunk(
-    bytes: &[u8],
-    verified: &mut std::collections::HashSet<(u64, u64)>,
-) -> Option<(usize, String)> {
-    use std::io::Read;
-    const MAGIC: usize = 8;
-    const CHUNK: u8 = 0x06;
-    let u64_at = |at: usize| -> Option<u64> {
-        Some(u64::from_le_bytes(
-            bytes.get(at..at.checked_add(8)?)?.try_into().ok()?,
-        ))
-    };
-    let u32_at = |at: usize| -> Option<u32> {
-        Some(u32::from_le_bytes(
-            bytes.get(at..at.checked_add(4)?)?.try_into().ok()?,
-        ))
-    };
-    let mut offset = MAGIC;
-    while offset.checked_add(9)? <= bytes.len() {
-        let opcode = bytes[offset];
-        let length = u64_at(offset + 1)?;
-        let end = usize::try_from(length)
-            .ok()
-            .and_then(|l| offset.checked_add(9)?.checked_add(l));
-        if opcode == CHUNK {
-            let Some(end) = end.filter(|e| *e <= bytes.len()) else {
-                return Some((offset, "it runs past the end of the file".into()));
-            };
-            let corrupt = |why: String| Some((offset, why));
-            let declared = u64_at(offset + 25)?;
-            if declared > MAX_CHUNK_BYTES {
-                return corrupt(format!(
-                    "it declares {declared} bytes uncompressed, more than the {MAX_CHUNK_BYTES}-byte limit"
-                ));
-            }
-            let crc = u32_at(offset + 33)?;
-            let name_len = u32_at(offset + 37)? as usize;
-            let name_at = offset + 41;
-            let Some(compression) = name_at
-                .checked_add(name_len)
-                .and_then(|e| bytes.get(name_at..e.min(end)))
-            else {
-                return corrupt("its compression name runs past the record".into());
-            };
-            let records_at = name_at + compression.len();
-            let data = u64_at(records_at)
-                .and_then(|l| usize::try_from(l).ok())
-                .and_then(|l| (records_at + 8).checked_add(l))
-                .filter(|e| *e <= end)
-                .map(|e| &bytes[records_at + 8..e]);
-            let Some(data) = data else {
-                return corrupt("its records run past the record".into());
-            };
-            let mut content = Vec::new();
-            let limit = declared + 1;
-            let decoded = match compression {
-                b"" => {
-                    content.extend_from_slice(data);
-                    Ok(())
-                }
-                b"zstd" => zstd::stream::read::Decoder::new(data)
-                    .and_then(|d| d.take(limit).read_to_end(&mut content))
-                    .map(|_| ()),
-                b"lz4" => lz4::Decoder::new(data)
-                    .and_then(|d| d.take(limit).read_to_end(&mut content))
-                    .map(|_| ()),
-                // Unknown compressions are the reader's to report.
-                _ => return None,
-            };
-            if let Err(e) = decoded {
-                return corrupt(format!("it does not decompress ({e})"));
-            }
-            if content.len() as u64 != declared {
-                return corrupt(format!(
-                    "it decompresses to {} bytes, its header declares {declared}",
-                    content.len()
-                ));
-            }
-            if crc != 0 && crc32fast::hash(&content) != crc {
-                return corrupt("its content fails its CRC-32".into());
-            }
-            let mut inner = 0usize;
-            verified.insert((offset as u64, (end - offset) as u64));
-            while inner < content.len() {
-                let record_end = content
-                    .get(inner + 1..inner + 9)
-                    .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
-                    .and_then(|len| inner.checked_add(9)?.checked_add(len))
-                    .filter(|e| *e <= content.len());
-                match record_end {
-                    Some(e) => inner = e,
-                    None => {
-                        return corrupt(format!(
-                            "the record at byte {inner} of its content runs past its {} bytes",
-                            content.len()
-                        ))
-                    }
-                }
-            }
-        }
-        match end {
-            Some(e) if e <= bytes.len() => offset = e,
-            _ => break,
-        }
-    }
-    None
 }
 
 /// Runs `f`, turning a panic inside the `mcap` crate into an error message. mcap 0.26 (the newest)
@@ -369,24 +322,10 @@ pub fn read_mcap_trial(
         trial: trial.id.clone(),
         message,
     };
-    let mut batches = Vec::new();
-    let mut joints: Vec<(i128, JointState)> = Vec::new();
     let mut findings = Findings::default();
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
-    // A corrupt chunk could make the mcap crate allocate absurd sizes (an abort, not a catchable
-    // panic): read only what comes before it, as for a cut-off file.
-    let chunks = check_chunks(bytes);
-    let (bytes, summary) = match chunks.corrupt.clone() {
-        Some((offset, why)) => {
-            findings.warnings.push(format!(
-                "{file}: the chunk at byte {offset} is corrupt ({why}); only the records before it were read"
-            ));
-            (&bytes[..offset], None)
-        }
-        // A file without a readable summary (no footer: cut off, or written without one) is scanned.
-        None => (bytes, mcap::Summary::read(bytes).ok().flatten()),
-    };
-    let mut handle = |message: mcap::Message<'_>| -> Result<(), IngestError> {
+    let channel_names: Vec<String> = manifest.channels.iter().map(|c| c.name.clone()).collect();
+    let handle = |decoded: &mut Decoded, message: &mcap::Message<'_>| -> Result<(), IngestError> {
         let topic = message.channel.topic.as_str();
         if topic != layout.emg_topic && topic != layout.joint_state_topic {
             return Ok(());
@@ -404,6 +343,11 @@ pub fn read_mcap_trial(
                 message.sequence, message.log_time
             ))
         };
+        let log_time = message.log_time as i128;
+        let stamp_or_log_time = |stamp: i128| match layout.time_source {
+            TimeSource::HeaderStamp => stamp,
+            TimeSource::LogTime => log_time,
+        };
         if topic == layout.emg_topic {
             let schema = message.channel.schema.as_ref().map(|s| s.name.as_str());
             let kind = schema.and_then(EmgMessage::from_schema).ok_or_else(|| {
@@ -412,23 +356,10 @@ pub fn read_mcap_trial(
                     schema.unwrap_or("(none)")
                 ))
             })?;
-            let block = match kind {
-                EmgMessage::Batch => {
-                    let batch: EmgBatch = decode(&message.data, encoding).map_err(where_)?;
-                    StampedBatch {
-                        time_ns: match layout.time_source {
-                            TimeSource::HeaderStamp => batch.header.stamp.to_nanos(),
-                            TimeSource::LogTime => message.log_time as i128,
-                        },
-                        volts: batch
-                            .counts
-                            .iter()
-                            .map(|c| *c as f64 * batch.volts_per_count)
-                            .collect(),
-                        channel_names: batch.channel_names,
-                        sample_rate_hz: batch.sample_rate_hz,
-                    }
-                }
+            match kind {
+                EmgMessage::Batch => decoded
+                    .push_emg_batch(&message.data, encoding, stamp_or_log_time)
+                    .map_err(where_)?,
                 EmgMessage::Float32Array | EmgMessage::Float64Array => {
                     if layout.time_source == TimeSource::HeaderStamp {
                         return Err(at(format!(
@@ -445,60 +376,87 @@ pub fn read_mcap_trial(
                             decode(&message.data, encoding).map_err(where_)?;
                         (a.layout, a.data)
                     };
-                    let names: Vec<String> =
-                        manifest.channels.iter().map(|c| c.name.clone()).collect();
-                    let volts = array_block(&array_layout, data, &names).map_err(|e| {
+                    let volts = array_block(&array_layout, data, &channel_names).map_err(|e| {
                         at(format!(
                             "topic {topic}, message {} (log time {} ns): {e}",
                             message.sequence, message.log_time
                         ))
                     })?;
-                    StampedBatch {
-                        time_ns: message.log_time as i128,
-                        channel_names: names,
-                        sample_rate_hz: manifest.sensors.emg_rate_hz,
-                        volts,
-                    }
+                    decoded.push_emg_volts(
+                        log_time,
+                        &channel_names,
+                        manifest.sensors.emg_rate_hz,
+                        &volts,
+                    );
                 }
-            };
-            batches.push(block);
+            }
         } else {
-            let state: JointState = decode(&message.data, encoding).map_err(where_)?;
-            let time_ns = match layout.time_source {
-                TimeSource::HeaderStamp => state.header.stamp.to_nanos(),
-                TimeSource::LogTime => message.log_time as i128,
-            };
-            joints.push((time_ns, state));
+            decoded
+                .push_joint_state(&message.data, encoding, stamp_or_log_time)
+                .map_err(where_)?;
         }
         Ok(())
     };
-    visit_messages(
+    // A file's summary (footer and summary section; a file without one, cut off or written
+    // without, is scanned) is read first, so that the chunk check can decode the chunks it
+    // wants from the content it decompresses.
+    let summary = contain_panic(|| mcap::Summary::read(bytes).ok().flatten())
+        .ok()
+        .flatten();
+    let wanted_offsets = summary
+        .as_ref()
+        .map(|s| wanted_chunks(s, &wanted))
+        .unwrap_or_default();
+    let checked = check_and_decode(bytes, summary.as_ref(), &wanted_offsets, &wanted, &handle);
+    // A corrupt chunk could make the mcap crate allocate absurd sizes (an abort, not a
+    // catchable panic): then only what comes before it is read, as for a cut-off file.
+    let (bytes, summary, checked) = match checked.corrupt.clone() {
+        Some((offset, why)) => {
+            findings.warnings.push(format!(
+                "{file}: the chunk at byte {offset} is corrupt ({why}); only the records before it were read"
+            ));
+            let nothing = CheckedChunks {
+                verified: Default::default(),
+                corrupt: None,
+                decoded: Vec::new(),
+            };
+            (&bytes[..offset], None, nothing)
+        }
+        None => (bytes, summary, checked),
+    };
+    let decoded = decode_messages(
         bytes,
         summary.as_ref(),
-        &chunks.verified,
+        checked,
         &wanted,
         &file,
         &mut findings,
-        &mut handle,
+        &handle,
     )
     .map_err(&at)??;
-    if batches.is_empty() {
+    if decoded.emg.is_empty() {
         return Err(at(format!(
             "no messages on the EMG topic {}",
             layout.emg_topic
         )));
     }
-    if joints.is_empty() {
+    if decoded.joints.is_empty() {
         return Err(at(format!(
             "no messages on the joint-state topic {}",
             layout.joint_state_topic
         )));
     }
-    batches.sort_by_key(|b| b.time_ns);
-    joints.sort_by_key(|j| j.0);
-    let origin_ns = batches[0].time_ns.min(joints[0].0);
-    let mut emg = assemble_emg(&batches, manifest, origin_ns).map_err(&at)?;
-    let mut encoder = assemble_encoder(&joints, layout, manifest, origin_ns).map_err(&at)?;
+    // Time order (stable: messages with equal stamps keep their file order).
+    let mut emg_order: Vec<usize> = (0..decoded.emg.len()).collect();
+    emg_order.sort_by_key(|&k| decoded.emg[k].time_ns);
+    let mut joint_order: Vec<usize> = (0..decoded.joints.len()).collect();
+    joint_order.sort_by_key(|&k| decoded.joints[k].time_ns);
+    let origin_ns = decoded.emg[emg_order[0]]
+        .time_ns
+        .min(decoded.joints[joint_order[0]].time_ns);
+    let mut emg = assemble_emg(&decoded, &emg_order, manifest, origin_ns).map_err(&at)?;
+    let mut encoder =
+        assemble_encoder(&decoded, &joint_order, layout, manifest, origin_ns).map_err(&at)?;
     let sign = trial.knee_angle_sign.unwrap_or(layout.knee_angle_sign);
     let offset = layout.knee_angle_offset_deg.to_radians();
     if sign != 1.0 || offset != 0.0 {
@@ -535,12 +493,16 @@ pub fn read_mcap_trial(
 }
 
 fn assemble_emg(
-    batches: &[StampedBatch],
+    decoded: &Decoded,
+    order: &[usize],
     manifest: &Manifest,
     origin_ns: i128,
 ) -> Result<RawEmg, String> {
-    let names = batches[0].channel_names.clone();
+    let first = &decoded.emg[order[0]];
+    let names = decoded.layouts[first.layout].clone();
     let rate = manifest.sensors.emg_rate_hz;
+    let width = names.len();
+    let total: usize = decoded.emg.iter().map(|b| b.len).sum::<usize>() / width.max(1);
     let mut emg = RawEmg {
         channels: names.clone(),
         muscles: names
@@ -556,14 +518,14 @@ fn assemble_emg(
         rate_hz: rate,
         sample_index: Vec::new(),
         time_s: Vec::new(),
-        values_v: vec![Vec::new(); names.len()],
+        values_v: Vec::new(),
     };
-    let start_ns = batches[0].time_ns;
-    for (k, b) in batches.iter().enumerate() {
-        if b.channel_names != names {
+    let start_ns = first.time_ns;
+    for (k, b) in order.iter().map(|&i| &decoded.emg[i]).enumerate() {
+        if b.layout != first.layout {
             return Err(format!(
                 "EMG message {k} has channels {:?}, the first had {names:?}",
-                b.channel_names
+                decoded.layouts[b.layout]
             ));
         }
         if (b.sample_rate_hz - rate).abs() > 1e-9 * rate {
@@ -572,28 +534,49 @@ fn assemble_emg(
                 b.sample_rate_hz
             ));
         }
-        if names.is_empty() || b.volts.len() % names.len() != 0 {
+        if width == 0 || b.len % width != 0 {
             return Err(format!(
-                "EMG message {k}: {} samples is not a multiple of {} channels",
-                b.volts.len(),
-                names.len()
+                "EMG message {k}: {} samples is not a multiple of {width} channels",
+                b.len
             ));
         }
-        let first_index = ((b.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64;
-        let t0 = (b.time_ns - origin_ns) as f64 * 1e-9;
-        for (j, sample) in b.volts.chunks(names.len()).enumerate() {
-            emg.sample_index.push(first_index + j as i64);
-            emg.time_s.push(t0 + j as f64 / rate);
-            for (c, &v) in sample.iter().enumerate() {
-                emg.values_v[c].push(v);
+    }
+    // The clock columns and each channel's values are independent passes over the blocks:
+    // built in parallel, each in block order.
+    let blocks = || order.iter().map(|&i| &decoded.emg[i]);
+    let clock = || {
+        let (mut sample_index, mut time_s) =
+            (Vec::with_capacity(total), Vec::with_capacity(total));
+        for b in blocks() {
+            let first_index = ((b.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64;
+            let t0 = (b.time_ns - origin_ns) as f64 * 1e-9;
+            for j in 0..b.len / width {
+                sample_index.push(first_index + j as i64);
+                time_s.push(t0 + j as f64 / rate);
             }
         }
-    }
+        (sample_index, time_s)
+    };
+    let channel = |c: usize| {
+        let mut column = Vec::with_capacity(total);
+        for b in blocks() {
+            let volts = &decoded.emg_volts[b.start..b.start + b.len];
+            column.extend(volts.iter().skip(c).step_by(width));
+        }
+        column
+    };
+    let ((sample_index, time_s), values_v) = rayon::join(clock, || {
+        (0..width).into_par_iter().map(channel).collect::<Vec<_>>()
+    });
+    emg.sample_index = sample_index;
+    emg.time_s = time_s;
+    emg.values_v = values_v;
     Ok(emg)
 }
 
 fn assemble_encoder(
-    joints: &[(i128, JointState)],
+    decoded: &Decoded,
+    order: &[usize],
     layout: &McapLayout,
     manifest: &Manifest,
     origin_ns: i128,
@@ -602,7 +585,7 @@ fn assemble_encoder(
         .sensors
         .encoder_rate_hz
         .ok_or("an MCAP dataset needs sensors.encoder_rate_hz")?;
-    let start_ns = joints[0].0;
+    let start_ns = decoded.joints[order[0]].time_ns;
     let mut encoder = RawEncoder {
         rate_hz: rate,
         ..RawEncoder::default()
@@ -624,27 +607,39 @@ fn assemble_encoder(
             }
         }
     }
-    for (k, (time_ns, state)) in joints.iter().enumerate() {
-        if state.name.len() != state.position.len() {
+    // Where each wanted joint sits in each distinct name list (looked up once per list, not
+    // once per message).
+    let slots: Vec<Vec<Option<usize>>> = decoded
+        .layouts
+        .iter()
+        .map(|names| {
+            positions
+                .keys()
+                .map(|joint| names.iter().position(|n| n == joint))
+                .collect()
+        })
+        .collect();
+    for (k, sample) in order.iter().map(|&i| &decoded.joints[i]).enumerate() {
+        let names = &decoded.layouts[sample.layout];
+        if names.len() != sample.len {
             return Err(format!(
                 "joint state {k}: {} names but {} positions",
-                state.name.len(),
-                state.position.len()
+                names.len(),
+                sample.len
             ));
         }
         encoder
             .sample_index
-            .push(((time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64);
-        encoder.time_s.push((time_ns - origin_ns) as f64 * 1e-9);
-        for (joint, column) in positions.iter_mut() {
-            let value = state
-                .name
-                .iter()
-                .position(|n| n == joint)
-                .map(|i| state.position[i]);
-            column.push(value);
+            .push(((sample.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64);
+        encoder
+            .time_s
+            .push((sample.time_ns - origin_ns) as f64 * 1e-9);
+        let values = &decoded.joint_positions[sample.start..sample.start + sample.len];
+        for (column, slot) in positions.values_mut().zip(&slots[sample.layout]) {
+            column.push(slot.map(|i| values[i]));
         }
     }
+    let first_names = &decoded.layouts[decoded.joints[order[0]].layout];
     for ((name, key), column) in second
         .iter()
         .zip(["hip_flexion_joint", "ankle_angle_joint"])
@@ -653,8 +648,7 @@ fn assemble_encoder(
         if let Some(name) = name {
             if column.iter().all(Option::is_none) {
                 return Err(format!(
-                    "no joint state has a joint {name:?} (mcap.{key}); the first has {:?}",
-                    joints[0].1.name
+                    "no joint state has a joint {name:?} (mcap.{key}); the first has {first_names:?}"
                 ));
             }
         }

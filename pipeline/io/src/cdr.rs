@@ -98,6 +98,7 @@ impl CdrWriter {
 }
 
 /// Reads primitives with CDR alignment, in either byte order.
+#[derive(Debug, Clone)]
 pub struct CdrReader<'a> {
     bytes: &'a [u8],
     position: usize,
@@ -209,6 +210,83 @@ impl<'a> CdrReader<'a> {
             offset: start,
             message: format!("string is not UTF-8: {e}"),
         })
+    }
+
+    /// [`CdrReader::string`] without the copy: the same checks, borrowed from the message.
+    pub fn str(&mut self) -> Result<&'a str, CdrError> {
+        let n = self.length(1)?;
+        if n == 0 {
+            return Err(
+                self.error("string length 0 (a CDR string holds at least its terminating NUL)")
+            );
+        }
+        let start = self.position;
+        let raw = self.take(n)?;
+        if raw[n - 1] != 0 {
+            return Err(CdrError {
+                offset: start,
+                message: "string is not NUL-terminated".into(),
+            });
+        }
+        std::str::from_utf8(&raw[..n - 1]).map_err(|e| CdrError {
+            offset: start,
+            message: format!("string is not UTF-8: {e}"),
+        })
+    }
+
+    /// The length of a sequence of strings (each at least 5 bytes), as [`CdrReader::strings`]
+    /// checks it; the strings follow, for [`CdrReader::str`].
+    pub fn strings_len(&mut self) -> Result<usize, CdrError> {
+        self.length(5)
+    }
+
+    /// [`CdrReader::f64s`] appended to `out` (no allocation once `out` has room); returns the
+    /// count.
+    pub fn f64s_into(&mut self, out: &mut Vec<f64>) -> Result<usize, CdrError> {
+        let n = self.length(8)?;
+        if n > 0 {
+            self.align(8)?;
+        }
+        let raw = self.take(8 * n)?;
+        let little = self.little_endian;
+        out.extend(raw.chunks_exact(8).map(|b| {
+            let b: [u8; 8] = b.try_into().expect("chunks of 8");
+            if little {
+                f64::from_le_bytes(b)
+            } else {
+                f64::from_be_bytes(b)
+            }
+        }));
+        Ok(n)
+    }
+
+    /// Checks and skips a sequence of f64 as [`CdrReader::f64s`] would read it.
+    pub fn skip_f64s(&mut self) -> Result<(), CdrError> {
+        let n = self.length(8)?;
+        if n > 0 {
+            self.align(8)?;
+        }
+        self.take(8 * n).map(|_| ())
+    }
+
+    /// [`CdrReader::i16s`] as `count as f64 · scale`, appended to `out`; returns the count.
+    pub fn i16s_scaled_into(&mut self, scale: f64, out: &mut Vec<f64>) -> Result<usize, CdrError> {
+        let n = self.length(2)?;
+        if n > 0 {
+            self.align(2)?;
+        }
+        let raw = self.take(2 * n)?;
+        let little = self.little_endian;
+        out.extend(raw.chunks_exact(2).map(|b| {
+            let b = [b[0], b[1]];
+            let count = if little {
+                i16::from_le_bytes(b)
+            } else {
+                i16::from_be_bytes(b)
+            };
+            count as f64 * scale
+        }));
+        Ok(n)
     }
 
     pub fn strings(&mut self) -> Result<Vec<String>, CdrError> {
