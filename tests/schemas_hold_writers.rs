@@ -70,9 +70,27 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
                     .is_some_and(|p| p.ends_with(&format!("trial={trial}.parquet")))));
             }
         }
-        let expected = emgpipe_io::arrow_schema(table);
         let batch = read_one(path);
         let actual = batch.schema();
+        // A repeated field (raw_emg's one column per channel) is expanded with the items
+        // this file's columns name; every other table is its schema file as it stands.
+        let columns: Vec<&str> = actual.fields().iter().map(|f| f.name().as_str()).collect();
+        let expected = emgpipe_io::table_schema(table).expected_for(&columns);
+        if table == "raw_emg" {
+            assert!(
+                actual.fields().len() > 4,
+                "{}: no channel column",
+                path.display()
+            );
+            for field in actual.fields().iter().skip(4) {
+                assert!(
+                    field.metadata().contains_key("emgpipe.channel"),
+                    "{}: {} names no channel",
+                    path.display(),
+                    field.name()
+                );
+            }
+        }
         assert_eq!(
             actual.fields().len(),
             expected.fields().len(),

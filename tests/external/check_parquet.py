@@ -40,14 +40,33 @@ def fail(path, message):
     sys.exit(1)
 
 
+def expand(fields, columns):
+    """The schema file's fields with a repeated field (`repeated_per`, e.g. one column per
+    channel, named by a template such as `{channel}_v`) replaced by the file's columns that
+    match the template at its place."""
+    out = []
+    for field in fields:
+        per = field.get("repeated_per")
+        if per is None:
+            out.append(field)
+            continue
+        prefix, suffix = field["name"].split("{" + per + "}")
+        for column in columns[len(out):]:
+            item = column[len(prefix):len(column) - len(suffix)] if suffix else column[len(prefix):]
+            if not (column.startswith(prefix) and column.endswith(suffix) and item):
+                break
+            out.append({**field, "name": column})
+    return out
+
+
 def check(path, con, seen):
     meta = {k.decode(): v.decode() for k, v in (pq.read_metadata(path).metadata or {}).items()}
     table = meta.get("emgpipe.table")
     if table is None:
         fail(path, "no emgpipe.table metadata")
     schema = json.loads((REPO / "schemas" / f"{table}.json").read_text())
-    expected = schema["fields"]
     arrow = pq.read_table(path)
+    expected = expand(schema["fields"], arrow.schema.names)
     if [f.name for f in arrow.schema] != [f["name"] for f in expected]:
         fail(path, f"columns {arrow.schema.names} != schemas/{table}.json {[f['name'] for f in expected]}")
     for field, spec in zip(arrow.schema, expected):

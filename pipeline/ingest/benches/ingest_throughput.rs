@@ -159,6 +159,70 @@ fn generate(path: &Path, seconds: u64) -> (u64, u64) {
     (blocks * BLOCK * CHANNELS.len() as u64, states)
 }
 
+/// The `raw_emg` table as written (long: one row per channel and sample, channel and muscle
+/// strings on every row) against a wide layout of the same trial (one row per sample, one
+/// column per channel): build, write (zstd, the same writer), file size, and read back.
+fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> String {
+    use arrow::array::{ArrayRef, Float64Array, Int64Array, StringArray};
+    use std::sync::Arc;
+    let provenance = emgpipe_io::Provenance::new("bench", serde_json::json!({}));
+    let measure = |name: &str, build: &dyn Fn() -> arrow::record_batch::RecordBatch| {
+        let t = Instant::now();
+        let batch = build();
+        let built = t.elapsed().as_secs_f64();
+        let path = dir.join(format!("{name}.parquet"));
+        let t = Instant::now();
+        emgpipe_io::write_parquet(&path, &[batch], &provenance).unwrap();
+        let written = t.elapsed().as_secs_f64();
+        let size = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
+        let t = Instant::now();
+        let rows: usize = emgpipe_io::read_parquet(&path)
+            .unwrap()
+            .iter()
+            .map(|b| b.num_rows())
+            .sum();
+        let read = t.elapsed().as_secs_f64();
+        format!("{name:<5} {rows:>10} rows: build {built:6.2} s, write {written:6.2} s, {size:7.1} MB, read back {read:5.2} s")
+    };
+    let long = measure("long", &|| trial.emg_table().unwrap());
+    let wide = measure("wide", &|| {
+        let e = &trial.emg;
+        let n = e.time_s.len();
+        let mut columns: Vec<(String, ArrayRef)> = vec![
+            (
+                "subject_id".into(),
+                Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
+                    &trial.subject_id,
+                    n,
+                ))),
+            ),
+            (
+                "trial_id".into(),
+                Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
+                    &trial.trial_id,
+                    n,
+                ))),
+            ),
+            (
+                "sample_index".into(),
+                Arc::new(Int64Array::from(e.sample_index.clone())),
+            ),
+            (
+                "time_s".into(),
+                Arc::new(Float64Array::from(e.time_s.clone())),
+            ),
+        ];
+        for (channel, values) in e.channels.iter().zip(&e.values_v) {
+            columns.push((
+                format!("{channel}_v"),
+                Arc::new(Float64Array::from(values.clone())),
+            ));
+        }
+        arrow::record_batch::RecordBatch::try_from_iter(columns).unwrap()
+    });
+    format!("raw_emg layout, same trial, same writer:\n  {long}\n  {wide}")
+}
+
 fn main() {
     println!("{}", emgpipe_io::machine::describe());
     let seconds: u64 = std::env::var("EMGPIPE_BENCH_SECONDS")
@@ -210,8 +274,9 @@ fn main() {
         (trial.emg.time_s.len() * CHANNELS.len()) as u64,
         emg_samples
     );
-    drop(trial);
     drop(bytes);
+    let layouts = compare_layouts(&trial, dir.path());
+    drop(trial);
 
     let out = dir.path().join("out");
     let t = Instant::now();
@@ -226,6 +291,7 @@ fn main() {
         "ingest / decode = {:.2} (cost of the Parquet tables)",
         ingest / decode
     );
+    println!("{layouts}");
 
     if std::env::var_os("EMGPIPE_BENCH_NO_PYTHON").is_some() {
         println!("python peer skipped (EMGPIPE_BENCH_NO_PYTHON)");

@@ -211,13 +211,15 @@ impl Decoded {
         let remap: Vec<usize> = other
             .layouts
             .into_iter()
-            .map(|names| match self.layouts.iter().position(|l| *l == names) {
-                Some(i) => i,
-                None => {
-                    self.layouts.push(names);
-                    self.layouts.len() - 1
-                }
-            })
+            .map(
+                |names| match self.layouts.iter().position(|l| *l == names) {
+                    Some(i) => i,
+                    None => {
+                        self.layouts.push(names);
+                        self.layouts.len() - 1
+                    }
+                },
+            )
             .collect();
         let (volts, positions) = (self.emg_volts.len(), self.joint_positions.len());
         self.emg.extend(other.emg.into_iter().map(|b| EmgBlock {
@@ -226,12 +228,14 @@ impl Decoded {
             ..b
         }));
         self.emg_volts.extend_from_slice(&other.emg_volts);
-        self.joints.extend(other.joints.into_iter().map(|j| JointSample {
-            layout: remap[j.layout],
-            start: j.start + positions,
-            ..j
-        }));
-        self.joint_positions.extend_from_slice(&other.joint_positions);
+        self.joints
+            .extend(other.joints.into_iter().map(|j| JointSample {
+                layout: remap[j.layout],
+                start: j.start + positions,
+                ..j
+            }));
+        self.joint_positions
+            .extend_from_slice(&other.joint_positions);
         self.last_layout = other.last_layout.map(|l| remap[l]);
     }
 }
@@ -244,30 +248,28 @@ mod tests {
     fn batch(k: i32, names: &[&str]) -> EmgBatch {
         EmgBatch {
             header: Header {
-                stamp: Time {
-                    sec: k,
-                    nanosec: 5,
-                },
+                stamp: Time { sec: k, nanosec: 5 },
                 frame_id: "emg".into(),
             },
             sample_rate_hz: 2000.0,
             channel_names: names.iter().map(|s| s.to_string()).collect(),
             volts_per_count: 1e-4,
-            counts: (0..2 * names.len() as i16).map(|c| c - 3 + k as i16).collect(),
+            counts: (0..2 * names.len() as i16)
+                .map(|c| c - 3 + k as i16)
+                .collect(),
         }
     }
 
     fn state(k: i32, names: &[&str]) -> JointState {
         JointState {
             header: Header {
-                stamp: Time {
-                    sec: k,
-                    nanosec: 0,
-                },
+                stamp: Time { sec: k, nanosec: 0 },
                 frame_id: String::new(),
             },
             name: names.iter().map(|s| s.to_string()).collect(),
-            position: (0..names.len()).map(|i| i as f64 * 0.5 + k as f64).collect(),
+            position: (0..names.len())
+                .map(|i| i as f64 * 0.5 + k as f64)
+                .collect(),
             velocity: vec![0.1; names.len()],
             effort: vec![],
         }
@@ -278,7 +280,12 @@ mod tests {
     #[test]
     fn cdr_json_and_merged_chunks_agree() {
         let emg_names = [&["a", "b"][..], &["a", "b"], &["b"], &["a", "b"]];
-        let joint_names = [&["knee", "motor"][..], &["knee"], &["knee", "motor"], &["knee"]];
+        let joint_names = [
+            &["knee", "motor"][..],
+            &["knee"],
+            &["knee", "motor"],
+            &["knee"],
+        ];
         let decode_all = |encoding: MessageEncoding, range: std::ops::Range<usize>| {
             let mut d = Decoded::default();
             for k in range {
@@ -304,7 +311,10 @@ mod tests {
         }
         // Layouts: [a, b], [knee, motor], [knee], [b]: each stored once.
         assert_eq!(cdr.layouts.len(), 4);
-        assert_eq!(cdr.emg.iter().map(|b| b.layout).collect::<Vec<_>>(), [0, 0, 3, 0]);
+        assert_eq!(
+            cdr.emg.iter().map(|b| b.layout).collect::<Vec<_>>(),
+            [0, 0, 3, 0]
+        );
         assert_eq!(cdr.emg[1].time_ns, 1_000_000_005);
         assert_eq!(cdr.joints[3].time_ns, 3_000_000_001);
         // Volts are counts × scale, sample-major.

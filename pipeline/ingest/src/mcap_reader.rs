@@ -125,7 +125,9 @@ fn check_and_decode<E: Send>(
     for (&(start, end), verdict) in records.chunks.iter().zip(verdicts) {
         match verdict {
             Verdict::Sound(part) => {
-                checked.verified.insert((start as u64, (end - start) as u64));
+                checked
+                    .verified
+                    .insert((start as u64, (end - start) as u64));
                 if let Some(part) = part {
                     checked.decoded.push((start as u64, part));
                 }
@@ -545,8 +547,7 @@ fn assemble_emg(
     // built in parallel, each in block order.
     let blocks = || order.iter().map(|&i| &decoded.emg[i]);
     let clock = || {
-        let (mut sample_index, mut time_s) =
-            (Vec::with_capacity(total), Vec::with_capacity(total));
+        let (mut sample_index, mut time_s) = (Vec::with_capacity(total), Vec::with_capacity(total));
         for b in blocks() {
             let first_index = ((b.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64;
             let t0 = (b.time_ns - origin_ns) as f64 * 1e-9;

@@ -1,6 +1,7 @@
 //! Canonical raw trials (the typed core) and their tables (`raw_emg`, `raw_encoder`).
 
 use arrow::record_batch::RecordBatch;
+use emgpipe_io::schema::RepeatedItem;
 use emgpipe_io::{IoError, TableBuilder};
 
 /// Raw EMG of one trial: every channel on one sample clock.
@@ -105,19 +106,33 @@ pub struct RawTrial {
 }
 
 impl RawTrial {
-    /// The long `raw_emg` table: channel-major, then by sample.
+    /// The `raw_emg` table: one row per sample, one value column per channel (its channel and
+    /// muscle in the column's metadata).
     pub fn emg_table(&self) -> Result<RecordBatch, IoError> {
         let e = &self.emg;
-        self.long_table(
-            TableBuilder::new("raw_emg"),
-            &e.channels,
-            &e.muscles,
-            &e.sample_index,
-            &e.time_s,
-            &e.values_v,
-            "value_v",
-        )
-        .finish()
+        let items: Vec<RepeatedItem> = e
+            .channels
+            .iter()
+            .zip(&e.muscles)
+            .map(|(channel, muscle)| RepeatedItem {
+                item: channel.clone(),
+                metadata: muscle
+                    .iter()
+                    .map(|m| ("emgpipe.muscle".to_string(), m.clone()))
+                    .collect(),
+            })
+            .collect();
+        let n = e.time_s.len();
+        let mut table = TableBuilder::with_items("raw_emg", &items)
+            .utf8_repeat("subject_id", &self.subject_id, n)
+            .utf8_repeat("trial_id", &self.trial_id, n)
+            .i64("sample_index", e.sample_index.clone())
+            .f64("time_s", e.time_s.clone());
+        let column = emg_value_field();
+        for (channel, values) in e.channels.iter().zip(&e.values_v) {
+            table = table.f64(&column.instance_name(channel), values.clone());
+        }
+        table.finish()
     }
 
     /// Subject, trial, channel, muscle, sample index, time and value columns of a long
@@ -237,6 +252,15 @@ fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, S
         .ok_or_else(|| format!("column {name} has the wrong type"))
 }
 
+/// The per-channel value field of `raw_emg` (its schema file's repeated field).
+fn emg_value_field() -> &'static emgpipe_io::schema::FieldSpec {
+    emgpipe_io::table_schema("raw_emg")
+        .fields
+        .iter()
+        .find(|f| f.repeated_per.is_some())
+        .expect("schemas/raw_emg.json has a per-channel field")
+}
+
 impl RawTrial {
     /// Rebuilds a trial from its `raw_emg`, `raw_envelope`, `raw_geometry` and `raw_encoder`
     /// tables (as [`Self::emg_table`] and the other writers write them: channel-major).
@@ -283,12 +307,26 @@ impl RawTrial {
         };
         raw.emg.rate_hz = emg_rate_hz;
         if let Some(emg) = emg {
-            let long = LongChannels::read(emg, "value_v")?;
-            raw.emg.channels = long.channels;
-            raw.emg.muscles = long.muscles;
-            raw.emg.sample_index = long.sample_index;
-            raw.emg.time_s = long.time_s;
-            raw.emg.values_v = long.values;
+            let value = emg_value_field();
+            raw.emg.sample_index = column::<Int64Array>(emg, "sample_index")?.values().to_vec();
+            raw.emg.time_s = column::<Float64Array>(emg, "time_s")?.values().to_vec();
+            let schema = emg.schema();
+            for field in schema.fields().iter().skip(4) {
+                let channel = field
+                    .metadata()
+                    .get("emgpipe.channel")
+                    .map(String::as_str)
+                    .or_else(|| value.item_of(field.name()))
+                    .ok_or_else(|| format!("raw_emg column {} is no channel", field.name()))?
+                    .to_string();
+                raw.emg
+                    .muscles
+                    .push(field.metadata().get("emgpipe.muscle").cloned());
+                raw.emg
+                    .values_v
+                    .push(column::<Float64Array>(emg, field.name())?.values().to_vec());
+                raw.emg.channels.push(channel);
+            }
         }
         if let Some(envelope) = envelope {
             let long = LongChannels::read(envelope, "value")?;

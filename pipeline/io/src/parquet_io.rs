@@ -130,16 +130,7 @@ pub fn write_parquet(
             }
         }
         let properties = properties.build();
-        let mut writer =
-            ArrowWriter::try_new(BufWriter::new(file), schema.clone(), Some(properties))
-                .map_err(|e| IoError::parquet(&temporary, e))?;
-        for batch in batches {
-            writer
-                .write(batch)
-                .map_err(|e| IoError::parquet(&temporary, e))?;
-        }
-        let inner = writer
-            .into_inner()
+        let inner = encode_parallel(BufWriter::new(file), batches, properties)
             .map_err(|e| IoError::parquet(&temporary, e))?;
         let file = inner
             .into_inner()
@@ -151,6 +142,57 @@ pub fn write_parquet(
         let _ = std::fs::remove_file(&temporary);
     }
     result
+}
+
+/// Writes `batches` as Parquet to `out`, the columns of each row group encoded in parallel
+/// (rayon) and appended in column order: the bytes `ArrowWriter` writes alone, column after
+/// column (a test holds them equal), in a fraction of the time for a long table. Row groups
+/// hold `properties.max_row_group_row_count()` rows, as with `ArrowWriter`.
+fn encode_parallel<W: std::io::Write + Send>(
+    out: W,
+    batches: &[RecordBatch],
+    properties: WriterProperties,
+) -> Result<W, parquet::errors::ParquetError> {
+    use parquet::arrow::arrow_writer::compute_leaves;
+    use rayon::prelude::*;
+    let schema = batches[0].schema();
+    // write_parquet sets no byte limit per row group, so ArrowWriter would cut by rows alone.
+    debug_assert!(properties.max_row_group_bytes().is_none());
+    let rows_per_group = properties
+        .max_row_group_row_count()
+        .unwrap_or(usize::MAX)
+        .max(1);
+    // ArrowWriter sets up the file (the Arrow schema in the metadata, the properties); its
+    // lower half then takes the columns one row group at a time.
+    let (mut writer, factory) =
+        ArrowWriter::try_new(out, schema.clone(), Some(properties))?.into_serialized_writer()?;
+    let mut group = 0;
+    for batch in batches {
+        let mut start = 0;
+        while start < batch.num_rows() {
+            let rows = (batch.num_rows() - start).min(rows_per_group);
+            let slice = batch.slice(start, rows);
+            let columns = factory.create_column_writers(group)?;
+            let chunks: Vec<_> = columns
+                .into_par_iter()
+                .zip(slice.columns().par_iter().zip(schema.fields().par_iter()))
+                .map(|(mut column, (array, field))| {
+                    for leaf in compute_leaves(field, array)? {
+                        column.write(&leaf)?;
+                    }
+                    column.close()
+                })
+                .collect::<Result<_, _>>()?;
+            let mut row_group = writer.next_row_group()?;
+            for chunk in chunks {
+                chunk.append_to_row_group(&mut row_group)?;
+            }
+            row_group.close()?;
+            start += rows;
+            group += 1;
+        }
+    }
+    writer.into_inner()
 }
 
 /// Writes bytes to a temporary sibling of `path`, then renames it into place, so a reader never
@@ -207,4 +249,67 @@ pub fn read_parquet_metadata(path: &Path) -> Result<Vec<(String, String)>, IoErr
         .into_iter()
         .map(|k| (k.key, k.value.unwrap_or_default()))
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arrow::array::{Float64Array, Int64Array, StringArray};
+    use std::sync::Arc;
+
+    /// Several row groups (a small group size), strings, integers and doubles with the
+    /// properties `write_parquet` uses: the parallel encoding writes exactly what `ArrowWriter`
+    /// writes column after column, on any thread count.
+    #[test]
+    fn parallel_column_encoding_writes_arrow_writers_bytes() {
+        let rows = 10_000;
+        let batch = RecordBatch::try_from_iter([
+            (
+                "channel",
+                Arc::new(StringArray::from_iter_values(
+                    (0..rows).map(|i| ["emg_rf", "emg_vm"][i / 5_000]),
+                )) as _,
+            ),
+            (
+                "sample_index",
+                Arc::new(Int64Array::from_iter_values(0..rows as i64)) as _,
+            ),
+            (
+                "value_v",
+                Arc::new(Float64Array::from_iter_values(
+                    (0..rows).map(|i| (i as f64 * 0.01).sin() * 1e-3),
+                )) as _,
+            ),
+        ])
+        .unwrap();
+        let properties = || {
+            WriterProperties::builder()
+                .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap()))
+                .set_max_row_group_row_count(Some(3_000))
+                .set_column_encoding(ColumnPath::from("value_v"), Encoding::BYTE_STREAM_SPLIT)
+                .set_column_dictionary_enabled(ColumnPath::from("value_v"), false)
+                .build()
+        };
+        let mut reference =
+            ArrowWriter::try_new(Vec::new(), batch.schema(), Some(properties())).unwrap();
+        reference.write(&batch.slice(0, 4_000)).unwrap();
+        reference.write(&batch.slice(4_000, 6_000)).unwrap();
+        let reference = reference.into_inner().unwrap();
+        // ArrowWriter cuts row groups across batches at 3 000 rows; the parallel writer cuts
+        // each batch, so it is given the batch whole here, as write_parquet does.
+        let mut whole =
+            ArrowWriter::try_new(Vec::new(), batch.schema(), Some(properties())).unwrap();
+        whole.write(&batch).unwrap();
+        let whole = whole.into_inner().unwrap();
+        assert_eq!(reference, whole, "ArrowWriter itself splits the same way");
+        for threads in [1, 2, 4] {
+            let parallel = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| encode_parallel(Vec::new(), std::slice::from_ref(&batch), properties()))
+                .unwrap();
+            assert_eq!(parallel, whole, "{threads} threads");
+        }
+    }
 }

@@ -17,6 +17,39 @@ pub struct FieldSpec {
     #[serde(default)]
     pub unit: Option<String>,
     pub description: String,
+    /// A field written once per item of a per-file list (`"channel"`: one column per EMG
+    /// channel of the trial): `name` is then a template with `{channel}` where the item goes,
+    /// and each column carries the item in its Arrow field metadata (`emgpipe.channel`).
+    #[serde(default)]
+    pub repeated_per: Option<String>,
+}
+
+impl FieldSpec {
+    /// The column name of one item of a repeated field.
+    pub fn instance_name(&self, item: &str) -> String {
+        match &self.repeated_per {
+            Some(per) => self.name.replace(&format!("{{{per}}}"), item),
+            None => self.name.clone(),
+        }
+    }
+
+    /// The item a column name holds, if it is an instance of this repeated field.
+    pub fn item_of<'a>(&self, column: &'a str) -> Option<&'a str> {
+        let per = self.repeated_per.as_ref()?;
+        let (prefix, suffix) = self.name.split_once(&format!("{{{per}}}"))?;
+        column
+            .strip_prefix(prefix)?
+            .strip_suffix(suffix)
+            .filter(|item| !item.is_empty())
+    }
+
+    fn to_arrow(&self, name: &str, extra: &[(String, String)]) -> Field {
+        let mut metadata: HashMap<String, String> = extra.iter().cloned().collect();
+        if let Some(unit) = &self.unit {
+            metadata.insert("unit".to_string(), unit.clone());
+        }
+        Field::new(name, data_type(&self.data_type), self.nullable).with_metadata(metadata)
+    }
 }
 
 /// A table schema file (`schemas/<name>.json`).
@@ -112,19 +145,36 @@ fn data_type(name: &str) -> DataType {
     }
 }
 
+/// One item of a repeated field: its name (e.g. the channel) and extra field metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RepeatedItem {
+    pub item: String,
+    pub metadata: Vec<(String, String)>,
+}
+
 impl TableSchema {
+    /// The Arrow schema of a table without repeated fields (or with none of their items).
     pub fn to_arrow(&self) -> Schema {
-        let fields: Vec<Field> = self
-            .fields
-            .iter()
-            .map(|f| {
-                let mut metadata = HashMap::new();
-                if let Some(unit) = &f.unit {
-                    metadata.insert("unit".to_string(), unit.clone());
+        self.to_arrow_with(&[])
+    }
+
+    /// The Arrow schema with each repeated field expanded into one column per item, in the
+    /// items' order, at the field's place; each column's metadata holds its item
+    /// (`emgpipe.<repeated_per>`) and the item's own metadata.
+    pub fn to_arrow_with(&self, items: &[RepeatedItem]) -> Schema {
+        let mut fields = Vec::new();
+        for spec in &self.fields {
+            match &spec.repeated_per {
+                None => fields.push(spec.to_arrow(&spec.name, &[])),
+                Some(per) => {
+                    for item in items {
+                        let mut extra = vec![(format!("emgpipe.{per}"), item.item.clone())];
+                        extra.extend(item.metadata.iter().cloned());
+                        fields.push(spec.to_arrow(&spec.instance_name(&item.item), &extra));
+                    }
                 }
-                Field::new(&f.name, data_type(&f.data_type), f.nullable).with_metadata(metadata)
-            })
-            .collect();
+            }
+        }
         let metadata = HashMap::from([
             ("emgpipe.schema".to_string(), self.name.clone()),
             (
@@ -134,6 +184,35 @@ impl TableSchema {
         ]);
         Schema::new(fields).with_metadata(metadata)
     }
+
+    /// The schema a written file of this table must have, given its columns: repeated
+    /// fields expanded with the items the file's columns name at their place (for checking
+    /// a file against its schema file).
+    pub fn expected_for(&self, columns: &[&str]) -> Schema {
+        let fixed_before = self
+            .fields
+            .iter()
+            .take_while(|f| f.repeated_per.is_none())
+            .count();
+        let items: Vec<RepeatedItem> = match self.fields.iter().find(|f| f.repeated_per.is_some()) {
+            Some(repeated) => columns
+                .iter()
+                .skip(fixed_before)
+                .map_while(|c| repeated.item_of(c))
+                .map(|item| RepeatedItem {
+                    item: item.to_string(),
+                    metadata: Vec::new(),
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        self.to_arrow_with(&items)
+    }
+}
+
+/// The Arrow schema of table `name` with its repeated fields expanded for `items`.
+pub fn arrow_schema_with(name: &str, items: &[RepeatedItem]) -> SchemaRef {
+    Arc::new(table_schema(name).to_arrow_with(items))
 }
 
 #[cfg(test)]
@@ -149,8 +228,51 @@ mod tests {
             names.sort();
             names.dedup();
             assert_eq!(names.len(), spec.fields.len(), "duplicate column in {name}");
-            assert_eq!(arrow_schema(name).fields().len(), spec.fields.len());
+            let repeated = spec
+                .fields
+                .iter()
+                .filter(|f| f.repeated_per.is_some())
+                .count();
+            assert!(repeated <= 1, "{name}: one repeated field at most");
+            assert_eq!(
+                arrow_schema(name).fields().len(),
+                spec.fields.len() - repeated
+            );
         }
+    }
+
+    #[test]
+    fn a_repeated_field_expands_per_item_and_is_recognized_back() {
+        let spec = table_schema("raw_emg");
+        let items: Vec<RepeatedItem> = ["emg_rf", "emg_vm"]
+            .iter()
+            .map(|c| RepeatedItem {
+                item: c.to_string(),
+                metadata: vec![("emgpipe.muscle".into(), "x".into())],
+            })
+            .collect();
+        let schema = spec.to_arrow_with(&items);
+        let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "subject_id",
+                "trial_id",
+                "sample_index",
+                "time_s",
+                "emg_rf_v",
+                "emg_vm_v"
+            ]
+        );
+        let field = schema.field(4);
+        assert_eq!(field.metadata()["emgpipe.channel"], "emg_rf");
+        assert_eq!(field.metadata()["emgpipe.muscle"], "x");
+        assert_eq!(field.metadata()["unit"], "V");
+        let expected = spec.expected_for(&names);
+        assert_eq!(expected.fields().len(), 6);
+        assert_eq!(expected.field(5).name(), "emg_vm_v");
+        // A column that is no instance ends the repeated run.
+        assert_eq!(spec.expected_for(&names[..4]).fields().len(), 4);
     }
 
     #[test]

@@ -24,16 +24,23 @@ impl TableBuilder {
         }
     }
 
+    /// A table with a repeated field (`repeated_per` in its schema file), one column per item.
+    pub fn with_items(table: &str, items: &[crate::schema::RepeatedItem]) -> Self {
+        Self {
+            schema: crate::schema::arrow_schema_with(table, items),
+            columns: Vec::new(),
+        }
+    }
+
     pub fn column(mut self, name: &str, array: ArrayRef) -> Self {
         self.columns.push((name.to_string(), array));
         self
     }
 
     pub fn utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = S>) -> Self {
-        let array: StringArray = values
-            .into_iter()
-            .map(|s| Some(s.as_ref().to_string()))
-            .collect();
+        // Straight into the array's buffers: no String per row (a long table has tens of
+        // millions of rows).
+        let array = StringArray::from_iter_values(values);
         self.column(name, Arc::new(array))
     }
 
@@ -47,11 +54,14 @@ impl TableBuilder {
         name: &str,
         values: impl IntoIterator<Item = Option<S>>,
     ) -> Self {
-        let array: StringArray = values
-            .into_iter()
-            .map(|s| s.map(|s| s.as_ref().to_string()))
-            .collect();
-        self.column(name, Arc::new(array))
+        let mut builder = arrow::array::StringBuilder::new();
+        for value in values {
+            match value {
+                Some(s) => builder.append_value(s),
+                None => builder.append_null(),
+            }
+        }
+        self.column(name, Arc::new(builder.finish()))
     }
 
     pub fn f64(self, name: &str, values: Vec<f64>) -> Self {
