@@ -3,10 +3,14 @@
 //!
 //! Measured in one run, on the same file:
 //! - `raw scan`: the `mcap` crate's linear `MessageStream` over every message, touching each
-//!   payload's length and nothing else (the floor: decompression and record parsing);
-//! - `decode`: [`read_mcap_trial`] (indexed read, CDR decoding, validation, the typed trial);
-//! - `ingest`: [`ingest_dataset`] on a one-trial manifest (the above plus the long Parquet tables,
+//!   payload's length and nothing else, on one thread (the floor of a sequential reader:
+//!   decompression and record parsing);
+//! - `chunk check`: the safety check of every chunk alone (in parallel);
+//! - `decode`: [`read_mcap_trial`] (chunks checked and decoded in parallel, validation, the
+//!   typed trial);
+//! - `ingest`: [`ingest_dataset`] on a one-trial manifest (the above plus the Parquet tables,
 //!   zstd, atomic rename);
+//! - the two layouts of `raw_emg` (long v1, wide v2) built, written and read back;
 //! - `python`: the official Python `mcap` + `mcap-ros2-support` reader decoding every message
 //!   (`benches/ingest_python.py`), when python3 has those packages.
 //!
@@ -159,9 +163,10 @@ fn generate(path: &Path, seconds: u64) -> (u64, u64) {
     (blocks * BLOCK * CHANNELS.len() as u64, states)
 }
 
-/// The `raw_emg` table as written (long: one row per channel and sample, channel and muscle
-/// strings on every row) against a wide layout of the same trial (one row per sample, one
-/// column per channel): build, write (zstd, the same writer), file size, and read back.
+/// The two layouts of `raw_emg` for the same trial: the long v1 (one row per channel and
+/// sample, channel and muscle strings on every row, built here) and the wide v2 that ingest
+/// writes (one row per sample, one column per channel): build, write (zstd, the same writer),
+/// file size, and read back.
 fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> String {
     use arrow::array::{ArrayRef, Float64Array, Int64Array, StringArray};
     use std::sync::Arc;
@@ -184,42 +189,52 @@ fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> Strin
         let read = t.elapsed().as_secs_f64();
         format!("{name:<5} {rows:>10} rows: build {built:6.2} s, write {written:6.2} s, {size:7.1} MB, read back {read:5.2} s")
     };
-    let long = measure("long", &|| trial.emg_table().unwrap());
-    let wide = measure("wide", &|| {
+    // v1, long: one row per channel and sample, the channel and muscle strings on every row.
+    let long = measure("long", &|| {
         let e = &trial.emg;
-        let n = e.time_s.len();
-        let mut columns: Vec<(String, ArrayRef)> = vec![
-            (
-                "subject_id".into(),
-                Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
-                    &trial.subject_id,
-                    n,
-                ))),
-            ),
-            (
-                "trial_id".into(),
-                Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
-                    &trial.trial_id,
-                    n,
-                ))),
-            ),
+        let (n, c) = (e.time_s.len(), e.channels.len());
+        let repeat =
+            |s: &str| Arc::new(StringArray::from_iter_values(std::iter::repeat_n(s, n * c)));
+        let per_channel = |names: &[String]| {
+            Arc::new(StringArray::from_iter_values(
+                names
+                    .iter()
+                    .flat_map(|s| std::iter::repeat_n(s.as_str(), n)),
+            ))
+        };
+        let muscles: Vec<String> = e
+            .muscles
+            .iter()
+            .map(|m| m.clone().unwrap_or_default())
+            .collect();
+        let columns: Vec<(String, ArrayRef)> = vec![
+            ("subject_id".into(), repeat(&trial.subject_id)),
+            ("trial_id".into(), repeat(&trial.trial_id)),
+            ("channel".into(), per_channel(&e.channels)),
+            ("muscle".into(), per_channel(&muscles)),
             (
                 "sample_index".into(),
-                Arc::new(Int64Array::from(e.sample_index.clone())),
+                Arc::new(Int64Array::from_iter_values(
+                    (0..c).flat_map(|_| e.sample_index.iter().copied()),
+                )),
             ),
             (
                 "time_s".into(),
-                Arc::new(Float64Array::from(e.time_s.clone())),
+                Arc::new(Float64Array::from_iter_values(
+                    (0..c).flat_map(|_| e.time_s.iter().copied()),
+                )),
+            ),
+            (
+                "value_v".into(),
+                Arc::new(Float64Array::from_iter_values(
+                    e.values_v.iter().flatten().copied(),
+                )),
             ),
         ];
-        for (channel, values) in e.channels.iter().zip(&e.values_v) {
-            columns.push((
-                format!("{channel}_v"),
-                Arc::new(Float64Array::from(values.clone())),
-            ));
-        }
         arrow::record_batch::RecordBatch::try_from_iter(columns).unwrap()
     });
+    // v2, wide: what ingest writes.
+    let wide = measure("wide", &|| trial.emg_table().unwrap());
     format!("raw_emg layout, same trial, same writer:\n  {long}\n  {wide}")
 }
 
@@ -264,7 +279,7 @@ fn main() {
     let t = Instant::now();
     let chunks = emgpipe_ingest::mcap_reader::verify_chunks(&bytes).unwrap();
     report("chunk check", t.elapsed().as_secs_f64());
-    println!("({chunks} chunks checked: decompressed once more, CRC-32, records walked)");
+    println!("({chunks} chunks checked alone: decompressed, CRC-32, records walked; the decode below does this in the same parallel pass)");
 
     let m = manifest();
     let t = Instant::now();

@@ -71,6 +71,16 @@ fn array_block(
     Ok(data.to_vec())
 }
 
+/// A message as the decoder sees it: borrowed, so that decoding in parallel shares the
+/// channel without touching its reference count (an `mcap::Message` holds an `Arc` whose
+/// count two threads would bounce between their caches on every message).
+struct Incoming<'a> {
+    channel: &'a mcap::Channel<'a>,
+    sequence: u32,
+    log_time: u64,
+    data: &'a [u8],
+}
+
 /// The messages of one checked chunk, or why it could not be read (not expected after the
 /// check), with `decode`'s own error inside.
 type ChunkMessages<E> = Result<Result<Decoded, E>, String>;
@@ -96,7 +106,7 @@ fn check_and_decode<E: Send>(
     summary: Option<&mcap::Summary>,
     wanted: &std::collections::HashSet<u64>,
     topics: &[&str],
-    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+    decode: &(dyn Fn(&mut Decoded, &Incoming<'_>) -> Result<(), E> + Sync),
 ) -> CheckedChunks<E> {
     enum Verdict<E> {
         Sound(Option<ChunkMessages<E>>),
@@ -150,7 +160,7 @@ fn decode_chunk<E>(
     content: &[u8],
     summary: &mcap::Summary,
     topics: &[&str],
-    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+    decode: &(dyn Fn(&mut Decoded, &Incoming<'_>) -> Result<(), E> + Sync),
 ) -> ChunkMessages<E> {
     let mut part = Decoded::default();
     for record in messages_in(content) {
@@ -164,12 +174,11 @@ fn decode_chunk<E>(
         if !topics.contains(&channel.topic.as_str()) {
             continue;
         }
-        let message = mcap::Message {
-            channel: channel.clone(),
+        let message = Incoming {
+            channel,
             sequence: record.sequence,
             log_time: record.log_time,
-            publish_time: record.publish_time,
-            data: std::borrow::Cow::Borrowed(record.data),
+            data: record.data,
         };
         if let Err(e) = decode(&mut part, &message) {
             return Ok(Err(e));
@@ -214,7 +223,7 @@ fn decode_messages<E>(
     topics: &[&str],
     file: &str,
     findings: &mut Findings,
-    decode: &(dyn Fn(&mut Decoded, &mcap::Message<'_>) -> Result<(), E> + Sync),
+    decode: &(dyn Fn(&mut Decoded, &Incoming<'_>) -> Result<(), E> + Sync),
 ) -> Result<Result<Decoded, E>, String> {
     if let Some(summary) = summary {
         // The index may point anywhere; it is used only if every entry is a checked chunk.
@@ -250,7 +259,13 @@ fn decode_messages<E>(
         for message in stream {
             match message {
                 Ok(m) if topics.contains(&m.channel.topic.as_str()) => {
-                    if let Err(e) = decode(&mut decoded, &m) {
+                    let message = Incoming {
+                        channel: &m.channel,
+                        sequence: m.sequence,
+                        log_time: m.log_time,
+                        data: &m.data,
+                    };
+                    if let Err(e) = decode(&mut decoded, &message) {
                         failed = Some(e);
                         return None;
                     }
@@ -282,7 +297,7 @@ fn decode_messages<E>(
 /// The chunk pre-check on its own (for the throughput bench): the number of chunks that passed,
 /// or the first that failed as (byte offset, why).
 pub fn verify_chunks(bytes: &[u8]) -> Result<usize, (usize, String)> {
-    let never = |_: &mut Decoded, _: &mcap::Message<'_>| -> Result<(), ()> { Ok(()) };
+    let never = |_: &mut Decoded, _: &Incoming<'_>| -> Result<(), ()> { Ok(()) };
     let checked = check_and_decode(bytes, None, &Default::default(), &[], &never);
     match checked.corrupt {
         Some(bad) => Err(bad),
@@ -327,7 +342,7 @@ pub fn read_mcap_trial(
     let mut findings = Findings::default();
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
     let channel_names: Vec<String> = manifest.channels.iter().map(|c| c.name.clone()).collect();
-    let handle = |decoded: &mut Decoded, message: &mcap::Message<'_>| -> Result<(), IngestError> {
+    let handle = |decoded: &mut Decoded, message: &Incoming<'_>| -> Result<(), IngestError> {
         let topic = message.channel.topic.as_str();
         if topic != layout.emg_topic && topic != layout.joint_state_topic {
             return Ok(());
@@ -360,7 +375,7 @@ pub fn read_mcap_trial(
             })?;
             match kind {
                 EmgMessage::Batch => decoded
-                    .push_emg_batch(&message.data, encoding, stamp_or_log_time)
+                    .push_emg_batch(message.data, encoding, stamp_or_log_time)
                     .map_err(where_)?,
                 EmgMessage::Float32Array | EmgMessage::Float64Array => {
                     if layout.time_source == TimeSource::HeaderStamp {
@@ -371,11 +386,11 @@ pub fn read_mcap_trial(
                     }
                     let (array_layout, data) = if kind == EmgMessage::Float32Array {
                         let a: Float32MultiArray =
-                            decode(&message.data, encoding).map_err(where_)?;
+                            decode(message.data, encoding).map_err(where_)?;
                         (a.layout, a.data.iter().map(|v| *v as f64).collect())
                     } else {
                         let a: Float64MultiArray =
-                            decode(&message.data, encoding).map_err(where_)?;
+                            decode(message.data, encoding).map_err(where_)?;
                         (a.layout, a.data)
                     };
                     let volts = array_block(&array_layout, data, &channel_names).map_err(|e| {
@@ -394,7 +409,7 @@ pub fn read_mcap_trial(
             }
         } else {
             decoded
-                .push_joint_state(&message.data, encoding, stamp_or_log_time)
+                .push_joint_state(message.data, encoding, stamp_or_log_time)
                 .map_err(where_)?;
         }
         Ok(())
