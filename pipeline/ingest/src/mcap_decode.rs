@@ -51,6 +51,14 @@ pub(crate) struct Decoded {
     last_layout: Option<usize>,
 }
 
+/// A `std_msgs/Header` read from CDR: its stamp in nanoseconds (the frame id checked, not kept).
+fn read_header_stamp(r: &mut CdrReader<'_>) -> Result<i128, CdrError> {
+    let sec = r.i32()?;
+    let nanosec = r.u32()?;
+    r.str()?;
+    Ok(emgpipe_io::msgs::Time { sec, nanosec }.to_nanos())
+}
+
 impl Decoded {
     /// The index of `names` among the layouts, added if new.
     fn layout_of(&mut self, names: Vec<String>) -> usize {
@@ -103,14 +111,11 @@ impl Decoded {
                 // The fields in EmgBatch's CDR order: header (stamp, frame_id), rate,
                 // channel names, scale, counts.
                 let mut r = CdrReader::new(data)?;
-                let sec = r.i32()?;
-                let nanosec = r.u32()?;
-                r.str()?;
+                let stamp = read_header_stamp(&mut r)?;
                 let sample_rate_hz = r.f64()?;
                 let layout = self.read_layout(&mut r)?;
                 let volts_per_count = r.f64()?;
                 let len = r.i16s_scaled_into(volts_per_count, &mut self.emg_volts)?;
-                let stamp = emgpipe_io::msgs::Time { sec, nanosec }.to_nanos();
                 self.emg.push(EmgBlock {
                     time_ns: time(stamp),
                     layout,
@@ -174,16 +179,13 @@ impl Decoded {
         match encoding {
             MessageEncoding::Cdr => {
                 let mut r = CdrReader::new(data)?;
-                let sec = r.i32()?;
-                let nanosec = r.u32()?;
-                r.str()?;
+                let stamp = read_header_stamp(&mut r)?;
                 let layout = self.read_layout(&mut r)?;
                 let len = r.f64s_into(&mut self.joint_positions)?;
                 // Velocity and effort: not used, but a message that cannot hold them is
                 // malformed, as the full decoder would say.
                 r.skip_f64s()?;
                 r.skip_f64s()?;
-                let stamp = emgpipe_io::msgs::Time { sec, nanosec }.to_nanos();
                 self.joints.push(JointSample {
                     time_ns: time(stamp),
                     layout,

@@ -192,27 +192,10 @@ impl<'a> CdrReader<'a> {
     }
 
     pub fn string(&mut self) -> Result<String, CdrError> {
-        let n = self.length(1)?;
-        if n == 0 {
-            return Err(
-                self.error("string length 0 (a CDR string holds at least its terminating NUL)")
-            );
-        }
-        let start = self.position;
-        let raw = self.take(n)?;
-        if raw[n - 1] != 0 {
-            return Err(CdrError {
-                offset: start,
-                message: "string is not NUL-terminated".into(),
-            });
-        }
-        String::from_utf8(raw[..n - 1].to_vec()).map_err(|e| CdrError {
-            offset: start,
-            message: format!("string is not UTF-8: {e}"),
-        })
+        self.str().map(str::to_owned)
     }
 
-    /// [`CdrReader::string`] without the copy: the same checks, borrowed from the message.
+    /// A string borrowed from the message (no copy): length, NUL terminator and UTF-8 checked.
     pub fn str(&mut self) -> Result<&'a str, CdrError> {
         let n = self.length(1)?;
         if n == 0 {
