@@ -9,7 +9,8 @@
 //! The Jacobian uses the model's structure: a muscle's seven parameters enter the torque only
 //! through that muscle's own τ_i, so each sample needs one 7-component gradient per unit
 //! ([`emgpipe_model::rigid_tendon_flexion_torque_gradient`], the chain rule by hand, held in the
-//! model crate's tests to the exact dual-number derivative of [`rigid_tendon_flexion_torque`]),
+//! model crate's tests to the exact dual-number derivative of
+//! [`emgpipe_model::rigid_tendon_flexion_torque`]),
 //! not a 7·units-component one. They are evaluated eight samples at a time
 //! ([`rigid_tendon_flexion_torque_gradient_x4`] over [`emgpipe_model::lanes`]), and the rows'
 //! `JᵀJ` is added by register tiles ([`crate::gram`]). The Jacobian is never held whole: rows
@@ -20,10 +21,7 @@
 
 use emgpipe_model::batch::{rigid_tendon_flexion_torque_gradient_x4, SampleLanes};
 use emgpipe_model::lanes::{with_widest_lanes, LaneTask, Lanes, MAX_LANES};
-use emgpipe_model::{
-    rigid_tendon_flexion_torque, GeometryOffset, GradientConstants, ModelOptions, Muscle,
-    MuscleGroup,
-};
+use emgpipe_model::{GeometryOffset, GradientConstants, ModelOptions, Muscle, MuscleGroup};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -222,47 +220,19 @@ impl<'a> KneeCalibrationProblem<'a> {
         }
     }
 
-    /// Model torque (Eq. 9) at sample `i` for physical parameters `p`.
-    fn torque_at(&self, p: &[f64], i: usize) -> f64 {
-        let s = self.samples;
-        let u = s.excitations_at(i);
-        let (mut flexor, mut extensor) = (0.0, 0.0);
-        for (m, group) in self.groups.iter().enumerate() {
-            let tau = rigid_tendon_flexion_torque(
-                &muscle_parameters(p, m),
-                self.layout.tendon_slack_lengths_m[m],
-                &self.options,
-                u[m],
-                s.knee_angle_rad[i],
-                s.knee_velocity_rad_per_s[i],
-                s.offset(i, m),
-            );
-            match group {
-                MuscleGroup::Flexor => flexor += tau,
-                MuscleGroup::Extensor => extensor += tau,
-            }
-        }
-        // Eq. 9: τ = |Σ flexor τ_i| − |Σ extensor τ_i|.
-        flexor.abs() - extensor.abs()
-    }
-
-    /// Model torque of every sample.
+    /// Model torque (Eq. 9) of every sample.
     pub fn model_torque(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
-        let p = self.layout.physical(normalized_free);
-        (0..self.samples.len())
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .map(|i| self.torque_at(&p, i))
+        self.torques(normalized_free)
+            .into_iter()
+            .flat_map(|(torques, _)| torques)
             .collect()
     }
 
     /// Weighted residuals `√w·(τ_model − τ̂_h)` (the data term; the prior is not a residual here).
     pub fn residuals(&self, normalized_free: &DVector<f64>) -> Vec<f64> {
-        let s = self.samples;
-        self.model_torque(normalized_free)
+        self.torques(normalized_free)
             .into_iter()
-            .enumerate()
-            .map(|(i, tau)| s.weight[i].sqrt() * (tau - s.measured_torque_nm[i]))
+            .flat_map(|(_, residuals)| residuals)
             .collect()
     }
 
@@ -375,23 +345,17 @@ impl<'a> KneeCalibrationProblem<'a> {
         }
     }
 
-    /// The Jacobian rows (w.r.t. the normalized free parameters) and weighted residuals of
-    /// the `count` ≤ `V::LANES` samples from `first`, one sample per lane: `rows` holds them
-    /// row-major with `stride` ≥ n columns (columns beyond n are left as they are). The unused
-    /// lanes of a short group repeat its last sample and are not written.
+    /// The flexor and extensor sums of Eq. 9 and each unit's τ_i gradient at the `count` ≤
+    /// `V::LANES` samples from `first`, one sample per lane (unused lanes repeat the last).
     #[inline(always)]
-    fn rows_at<V: Lanes>(
+    fn evaluate_at<V: Lanes>(
         &self,
         context: &RowContext,
         (first, count): (usize, usize),
-        stride: usize,
-        rows: &mut [f64],
-        residuals: &mut [f64],
-    ) {
+    ) -> ([V; 2], [[V; 7]; MAX_UNITS]) {
         let s = self.samples;
         let units = self.layout.units();
         let zero = V::splat(0.0);
-        let one = V::splat(1.0);
         let index = |lane: usize| first + lane.min(count - 1);
         let gather = |values: &[f64]| V::gather(|l| values[index(l)]);
         let knee_angle_rad = gather(&s.knee_angle_rad);
@@ -419,6 +383,74 @@ impl<'a> KneeCalibrationProblem<'a> {
             sums[group] = sums[group] + tau;
             *unit_gradient = gradient;
         }
+        (sums, gradients)
+    }
+
+    /// Model torques (Eq. 9) and weighted residuals `√w·(τ − τ̂_h)` of samples `start..end`,
+    /// computed exactly as the Jacobian rows compute them (the gradients, unused here, are
+    /// dropped by the optimizer).
+    #[inline(always)]
+    fn torques_in<V: Lanes>(
+        &self,
+        normalized_free: &DVector<f64>,
+        (start, end): (usize, usize),
+    ) -> (Vec<f64>, Vec<f64>) {
+        let s = self.samples;
+        let context = self.row_context(normalized_free);
+        let (mut torques, mut residuals) = (Vec::with_capacity(end - start), Vec::new());
+        residuals.reserve(end - start);
+        let mut lanes = [0.0; MAX_LANES];
+        for first in (start..end).step_by(V::LANES) {
+            let count = (end - first).min(V::LANES);
+            let index = |lane: usize| first + lane.min(count - 1);
+            let gather = |values: &[f64]| V::gather(|l| values[index(l)]);
+            let ([flexor, extensor], _) = self.evaluate_at::<V>(&context, (first, count));
+            let torque = flexor.abs() - extensor.abs();
+            torque.store(&mut lanes);
+            torques.extend_from_slice(&lanes[..count]);
+            let root_weight = gather(&s.weight).sqrt();
+            (root_weight * (torque - gather(&s.measured_torque_nm))).store(&mut lanes);
+            residuals.extend_from_slice(&lanes[..count]);
+        }
+        (torques, residuals)
+    }
+
+    /// [`Self::torques_in`] over every chunk in parallel, concatenated in sample order.
+    fn torques(&self, normalized_free: &DVector<f64>) -> Vec<(Vec<f64>, Vec<f64>)> {
+        self.chunks()
+            .into_par_iter()
+            .map(|range| {
+                with_widest_lanes(
+                    false,
+                    ChunkTorques {
+                        problem: self,
+                        normalized_free,
+                        range,
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// The Jacobian rows (w.r.t. the normalized free parameters) and weighted residuals of
+    /// the `count` ≤ `V::LANES` samples from `first`, one sample per lane: `rows` holds them
+    /// row-major with `stride` ≥ n columns (columns beyond n are left as they are). The unused
+    /// lanes of a short group repeat its last sample and are not written.
+    #[inline(always)]
+    fn rows_at<V: Lanes>(
+        &self,
+        context: &RowContext,
+        (first, count): (usize, usize),
+        stride: usize,
+        rows: &mut [f64],
+        residuals: &mut [f64],
+    ) {
+        let s = self.samples;
+        let zero = V::splat(0.0);
+        let one = V::splat(1.0);
+        let index = |lane: usize| first + lane.min(count - 1);
+        let gather = |values: &[f64]| V::gather(|l| values[index(l)]);
+        let (sums, gradients) = self.evaluate_at::<V>(context, (first, count));
         let [flexor, extensor] = sums;
         // Eq. 9: τ = |F| − |E|; ∂|F|/∂F = sign F (sign 0 taken as +).
         let torque = flexor.abs() - extensor.abs();
@@ -475,6 +507,22 @@ impl LaneTask for ChunkEquations<'_, '_> {
         let (start, end) = self.range;
         self.problem
             .chunk_equations_in::<V>(self.normalized_free, start, end)
+    }
+}
+
+/// [`KneeCalibrationProblem::torques_in`] as a task for [`with_widest_lanes`].
+struct ChunkTorques<'p, 'a> {
+    problem: &'p KneeCalibrationProblem<'a>,
+    normalized_free: &'p DVector<f64>,
+    range: (usize, usize),
+}
+
+impl LaneTask for ChunkTorques<'_, '_> {
+    type Output = (Vec<f64>, Vec<f64>);
+    #[inline(always)]
+    fn run<V: Lanes>(self) -> Self::Output {
+        self.problem
+            .torques_in::<V>(self.normalized_free, self.range)
     }
 }
 
@@ -535,21 +583,13 @@ const MAX_UNITS: usize = Muscle::KNOWN.len();
 
 impl BoundedLeastSquares for KneeCalibrationProblem<'_> {
     fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
-        let p = self.layout.physical(x);
-        let s = self.samples;
-        let partial: Vec<f64> = self
-            .chunks()
-            .into_par_iter()
-            .map(|(start, end)| {
-                (start..end)
-                    .map(|i| {
-                        let r = self.torque_at(&p, i) - s.measured_torque_nm[i];
-                        s.weight[i] * r * r
-                    })
-                    .sum::<f64>()
-            })
-            .collect();
-        Ok(0.5 * partial.iter().sum::<f64>() + self.layout.prior_cost(x))
+        // The residuals and their sums in the order of the normal equations, so that both give
+        // the same cost bit for bit.
+        let mut squares = 0.0;
+        for (_, residuals) in self.torques(x) {
+            squares += residuals.iter().fold(0.0, |sum, r| sum + r * r);
+        }
+        Ok(0.5 * squares + self.layout.prior_cost(x))
     }
 
     fn normal_equations(&self, x: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
@@ -708,6 +748,10 @@ mod tests {
         assert!((&equations.gradient - &gradient).amax() <= 1e-9 * gradient.amax());
         assert!((equations.cost - cost).abs() <= 1e-12 * cost);
         assert!((problem.cost(&x).unwrap() - cost).abs() <= 1e-12 * cost);
+        assert_eq!(
+            problem.cost(&x).unwrap().to_bits(),
+            equations.cost.to_bits()
+        );
         // The tie moves all three extensors' Fmax: its column is the sum of theirs.
         let mut untied = layout.clone();
         untied.columns.remove(0);
@@ -774,7 +818,11 @@ mod tests {
         assert!((&equations.gram - &gram).amax() <= 1e-9 * gram.amax());
         assert!((&equations.gradient - &gradient).amax() <= 1e-9 * gradient.amax());
         assert!((equations.cost - 0.5 * residual.norm_squared()).abs() <= 1e-12 * equations.cost);
-        assert!((problem.cost(&x).unwrap() - equations.cost).abs() <= 1e-12 * equations.cost);
+        // The cost alone is the normal equations' cost bit for bit (same residuals, same order).
+        assert_eq!(
+            problem.cost(&x).unwrap().to_bits(),
+            equations.cost.to_bits()
+        );
     }
 
     #[test]

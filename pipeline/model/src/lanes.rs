@@ -9,7 +9,7 @@
 //! - `Avx4`, one 256-bit AVX register per value, private to this crate and only created inside
 //!   functions compiled for AVX2 on a CPU that has it. The compiler's own vectorization of the
 //!   portable type was measured first: it split the kernel into 128-bit and scalar pieces and
-//!   gained 1.3× where these registers gain more (see `docs/benchmarks.md`).
+//!   gained 1.3–1.45× where these registers gain 2× (see `docs/benchmarks.md`).
 //!
 //! Neither uses fused multiply-adds (Rust never contracts `a·b + c`), so the AVX2 and portable
 //! builds agree bit for bit; the tests compare them on every CPU that has AVX2.

@@ -53,10 +53,9 @@ pub use geometry::{
 };
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
-    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient,
-    rigid_tendon_flexion_torque_gradient_with, GradientConstants, ModelOptions, Muscle,
-    MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit, SecondJoint, TendonModel,
-    PARAMETER_NAMES, PARAMETER_SYMBOLS,
+    rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, GradientConstants,
+    ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit,
+    SecondJoint, TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 

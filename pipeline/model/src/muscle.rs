@@ -585,12 +585,10 @@ impl GradientConstants {
     }
 }
 
-/// [`rigid_tendon_flexion_torque_gradient`] with its parameter-only parts precomputed.
-/// Always inlined, so a caller compiled for wider vectors (the calibration's Jacobian loop)
-/// gets this body compiled for them too.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)] // the model's inputs at one instant, kept as scalars for the hot loop
-pub fn rigid_tendon_flexion_torque_gradient_with(
+/// [`rigid_tendon_flexion_torque_gradient`] with its parameter-only parts precomputed: the
+/// scalar reference of the calibration's lane kernel ([`crate::batch`]).
+#[allow(clippy::too_many_arguments)] // the model's inputs at one instant, kept as scalars
+fn rigid_tendon_flexion_torque_gradient_with(
     parameters: &[f64; 7],
     constants: &GradientConstants,
     tendon_slack_length_m: f64,
