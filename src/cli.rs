@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use crate::run_config;
+use crate::{cohort, merge, run_config};
 use emgpipe_calibrate::fit::distinct_columns;
 
 /// `println!` that tolerates a closed stdout (`emgpipe run | head`): the summary is a courtesy,
@@ -15,6 +15,11 @@ macro_rules! say {
         let _ = writeln!(std::io::stdout(), $($arg)*);
     }};
 }
+/// [`say!`] for other modules: one line to stdout, a closed stdout tolerated.
+pub fn say_line(line: &str) {
+    say!("{line}");
+}
+
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -348,6 +353,73 @@ enum Command {
         calibration: CalibrationArgs,
         #[command(flatten)]
         replay: ReplayArgs,
+        #[command(flatten)]
+        selection: SelectionArgs,
+    },
+    /// Build the cohort's tables and report from the subjects' folders.
+    ///
+    /// `emgpipe run` works subject by subject, each into <out>/subjects/subject=<id>/; this step
+    /// (also the end of a `run` over the whole cohort) writes <out>/<stage>/ for the cohort: a
+    /// stage's tables are the subjects' rows in subject order, the validation summary is
+    /// recomputed over every subject's trials, per-trial files are hard-linked, and the replay
+    /// studies that do not depend on subjects (sit-to-stand, VSwing) run once. Then the report.
+    /// It is what the merge job of `emgpipe slurm` runs after the array's shards. A rerun with
+    /// nothing new does nothing.
+    #[command(verbatim_doc_comment)]
+    Merge {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run configuration (its [replay] section sets the cohort's replay studies); instead
+        /// of --replay-config.
+        #[arg(long, conflicts_with = "replay_config")]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        replay: ReplayArgs,
+        /// Rebuild even if nothing changed.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Write a Slurm job array that runs a cohort in shards, and the merge job after it.
+    ///
+    /// Writes <out>/slurm/array.sbatch (one shard of the subjects per array task:
+    /// `emgpipe run --shard $SLURM_ARRAY_TASK_ID/N` with this command's settings) and
+    /// <out>/slurm/merge.sbatch (`emgpipe merge`, submitted with --dependency=afterok on the
+    /// array), and prints the two sbatch commands. Paths in the scripts are absolute, so the
+    /// dataset, the output root and this emgpipe binary must be on a file system every node
+    /// sees. Shards write different subjects' folders and never the same file; a shard that is
+    /// resubmitted skips its finished subjects. Example:
+    ///   emgpipe slurm --dataset datasets/sample --shards 4 --partition short --time 00:30:00
+    #[command(verbatim_doc_comment)]
+    Slurm {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Array tasks: the cohort is split into this many shards.
+        #[arg(long)]
+        shards: usize,
+        /// Slurm partition (default: the cluster's default partition).
+        #[arg(long)]
+        partition: Option<String>,
+        /// Wall-time limit per array task (Slurm's --time, e.g. 01:00:00).
+        #[arg(long)]
+        time: Option<String>,
+        /// Cores per array task; emgpipe's threads follow it.
+        #[arg(long, default_value_t = 2)]
+        cpus_per_task: usize,
+        /// Memory per array task (Slurm's --mem, e.g. 4G).
+        #[arg(long)]
+        mem: Option<String>,
+        /// The emgpipe binary the jobs run (default: this one).
+        #[arg(long)]
+        emgpipe: Option<PathBuf>,
+        /// Run configuration passed on to every shard (see `emgpipe run --config`).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Export outputs for other tools: MCAP for Foxglove, OpenSim storage for OpenSim.
     ///
@@ -486,6 +558,36 @@ impl CalibrationArgs {
     }
 }
 
+/// Which subjects a run takes, and whether to redo what is up to date.
+#[derive(clap::Args)]
+struct SelectionArgs {
+    /// Only these subjects (comma-separated ids of the manifest).
+    #[arg(long, value_delimiter = ',')]
+    subjects: Vec<String>,
+    /// Only shard INDEX of COUNT: the subjects whose position among the sorted ids is INDEX
+    /// modulo COUNT (INDEX counts from 0, like SLURM_ARRAY_TASK_ID). The same manifest gives the
+    /// same split on every machine. A run with a shard or a list does not merge: run
+    /// `emgpipe merge` when every shard is done.
+    #[arg(long, value_name = "INDEX/COUNT", value_parser = parse_shard)]
+    shard: Option<(usize, usize)>,
+    /// Redo every stage of the selected subjects even where their stamps are up to date.
+    #[arg(long)]
+    force: bool,
+}
+
+fn parse_shard(text: &str) -> std::result::Result<(usize, usize), String> {
+    emgpipe_io::cohort::SubjectSelection::parse_shard(text)
+}
+
+impl SelectionArgs {
+    fn selection(&self) -> emgpipe_io::cohort::SubjectSelection {
+        emgpipe_io::cohort::SubjectSelection {
+            subjects: (!self.subjects.is_empty()).then(|| self.subjects.clone()),
+            shard: self.shard,
+        }
+    }
+}
+
 /// Where a dataset lives: a folder with `manifest.toml`, or a manifest file plus a data root.
 #[derive(clap::Args)]
 struct DatasetArgs {
@@ -609,6 +711,7 @@ pub fn main() -> ExitCode {
             conditioning,
             calibration,
             replay,
+            selection,
         } => run(
             &dataset,
             out,
@@ -616,7 +719,45 @@ pub fn main() -> ExitCode {
             &conditioning,
             &calibration,
             &replay,
+            &selection,
         ),
+        Command::Slurm {
+            dataset,
+            out,
+            shards,
+            partition,
+            time,
+            cpus_per_task,
+            mem,
+            emgpipe,
+            config,
+        } => slurm_command(&SlurmArgs {
+            dataset,
+            out,
+            shards,
+            partition,
+            time,
+            cpus_per_task,
+            mem,
+            emgpipe,
+            config,
+        }),
+        Command::Merge {
+            dataset,
+            out,
+            config,
+            replay,
+            force,
+        } => match config {
+            Some(path) => run_config::RunConfig::from_path(&path).and_then(|c| {
+                c.replay
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
+                Ok(c.replay)
+            }),
+            None => replay.load(),
+        }
+        .and_then(|config| merge_command(&dataset, out, &config, force)),
         Command::Config { defaults } => config_command(defaults),
         Command::Export { dataset, out } => export_command(&dataset, out),
     };
@@ -995,10 +1136,11 @@ fn run(
     conditioning: &ConditionArgs,
     calibration: &CalibrationArgs,
     replay: &ReplayArgs,
+    selection: &SelectionArgs,
 ) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
+    let (manifest, _, data_root) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
-    // Every stage's configuration is read and checked before the first stage starts.
+    // Every stage's configuration and the selection are read and checked before any work.
     let config = match config_file {
         Some(path) => {
             let config = run_config::RunConfig::from_path(path)?;
@@ -1019,36 +1161,263 @@ fn run(
         },
     };
     let nominal = calibration.load_nominal()?;
+    let chosen = selection.selection();
+    let subjects = chosen.apply(&manifest).map_err(anyhow::Error::msg)?;
+    let trials = manifest
+        .trials
+        .iter()
+        .filter(|t| subjects.contains(&t.subject))
+        .count();
     say!(
-        "emgpipe run: dataset {} ({} subjects, {} trials) -> {}",
+        "emgpipe run: dataset {} ({} of {} subjects{}, {} trials) -> {}",
         manifest.dataset.name,
+        subjects.len(),
         manifest.subjects.len(),
-        manifest.trials.len(),
+        chosen
+            .shard
+            .map(|(i, n)| format!(", shard {i}/{n}"))
+            .unwrap_or_default(),
+        trials,
         root.display()
     );
-    let ingest = ingest_command(dataset, Some(root.clone()))?;
-    let condition = condition_command(dataset, Some(root.clone()), &config.condition)?;
-    let (calibrate, fitted) =
-        calibrate_stage(dataset, Some(root.clone()), &config.calibration, &nominal)?;
-    if fitted == 0 {
-        // Nothing to score: a dataset without measured torque (e.g. UCI) ends at conditioning.
+    let started = Instant::now();
+    let cohort = cohort::CohortRun {
+        manifest: &manifest,
+        data_root: &data_root,
+        root: &root,
+        config: &config,
+        nominal: &nominal,
+        force: selection.force,
+    };
+    let runs = cohort.run(&subjects, &cohort::Stage::ALL);
+    let skipped = runs.iter().filter(|r| r.skipped_all()).count();
+    let failed: Vec<_> = runs.iter().filter_map(|r| r.failed().map(|f| (r, f))).collect();
+    let rejected: Vec<(&str, &(String, String))> = runs
+        .iter()
+        .flat_map(|r| r.rejected.iter().map(move |x| (r.subject_id.as_str(), x)))
+        .collect();
+    say!(
+        "subjects: {} done, {} skipped (up to date), {} failed, in {:.1} s\n  stage times: {}\n  subjects' outputs: {}",
+        runs.len() - skipped - failed.len(),
+        skipped,
+        failed.len(),
+        started.elapsed().as_secs_f64(),
+        cohort::stage_times(&runs),
+        emgpipe_io::cohort::subjects_dir(&root).display()
+    );
+    for (run, reason) in &failed {
+        say!("  failed {}: {reason}", run.subject_id);
+    }
+    if !rejected.is_empty() {
+        say!("  rejected {} trials:", rejected.len());
+        for (subject, (trial, reason)) in &rejected {
+            say!("    {subject}/{trial}: {reason}");
+        }
+    }
+    let code = if failed.is_empty() && rejected.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    };
+    if !chosen.is_all() {
         say!(
-            "done: no subject was calibrated (no calibration trial with a measured torque), so validate, replay and report were skipped; outputs in {}",
+            "done with this selection; when every shard is done: emgpipe merge --dataset {} --out {}",
+            dataset.dataset.display(),
             root.display()
         );
-        return Ok([ingest, condition, calibrate]
-            .into_iter()
-            .find(|c| *c != ExitCode::SUCCESS)
-            .unwrap_or(ExitCode::SUCCESS));
+        return Ok(code);
     }
-    let validate = validate_command(dataset, Some(root.clone()), calibration.nominal.as_deref())?;
-    let replayed = replay_command(dataset, Some(root.clone()), &config.replay)?;
-    let report = report_command(dataset, Some(root.clone()))?;
-    say!("done: outputs in {}", root.display());
-    Ok([ingest, condition, calibrate, validate, replayed, report]
-        .into_iter()
-        .find(|c| *c != ExitCode::SUCCESS)
-        .unwrap_or(ExitCode::SUCCESS))
+    merge_and_say(&root, &manifest, &config.replay, false)?;
+    Ok(code)
+}
+
+struct SlurmArgs {
+    dataset: DatasetArgs,
+    out: Option<PathBuf>,
+    shards: usize,
+    partition: Option<String>,
+    time: Option<String>,
+    cpus_per_task: usize,
+    mem: Option<String>,
+    emgpipe: Option<PathBuf>,
+    config: Option<PathBuf>,
+}
+
+/// A path as the jobs see it: absolute, and quoted for the shell.
+fn shell_path(path: &std::path::Path) -> Result<String> {
+    let absolute = std::path::absolute(path)
+        .with_context(|| format!("making {} absolute", path.display()))?;
+    let text = absolute.display().to_string();
+    Ok(format!("'{}'", text.replace('\'', "'\\''")))
+}
+
+fn slurm_command(args: &SlurmArgs) -> Result<ExitCode> {
+    let (manifest, manifest_path, data_root) = args.dataset.resolve()?;
+    if args.shards == 0 {
+        anyhow::bail!("--shards 0: the cohort needs at least one shard");
+    }
+    if args.cpus_per_task == 0 {
+        anyhow::bail!("--cpus-per-task 0: a task needs at least one core");
+    }
+    // The settings are checked here, once, not by every array task.
+    if let Some(path) = &args.config {
+        let config = run_config::RunConfig::from_path(path)?;
+        config
+            .condition
+            .validate_for(&manifest)
+            .map_err(|e| anyhow::anyhow!("{}: [condition] {e}", path.display()))?;
+        config
+            .replay
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
+    }
+    let root = args.out.clone().unwrap_or_else(|| default_root(&manifest));
+    let dir = root.join("slurm");
+    let exe = match &args.emgpipe {
+        Some(p) => p.clone(),
+        None => std::env::current_exe().context("finding this emgpipe binary")?,
+    };
+    let mut common = format!(
+        "--dataset {} --data-root {} --out {}",
+        shell_path(&manifest_path)?,
+        shell_path(&data_root)?,
+        shell_path(&root)?
+    );
+    if let Some(config) = &args.config {
+        common += &format!(" --config {}", shell_path(config)?);
+    }
+    let mut header = format!(
+        "#!/bin/bash\n#SBATCH --cpus-per-task={}\n",
+        args.cpus_per_task
+    );
+    if let Some(p) = &args.partition {
+        header += &format!("#SBATCH --partition={p}\n");
+    }
+    if let Some(t) = &args.time {
+        header += &format!("#SBATCH --time={t}\n");
+    }
+    if let Some(m) = &args.mem {
+        header += &format!("#SBATCH --mem={m}\n");
+    }
+    let logs = std::path::absolute(dir.join("logs")).context("the log folder")?;
+    std::fs::create_dir_all(&logs).with_context(|| logs.display().to_string())?;
+    let name = &manifest.dataset.name;
+    let array = format!(
+        "{header}#SBATCH --job-name=emgpipe-{name}\n#SBATCH --array=0-{last}\n#SBATCH --output={logs}/shard-%a.out\n\
+# One shard of the cohort per array task (written by `emgpipe slurm`).\n\
+set -euo pipefail\n\
+export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
+{exe} run {common} --shard \"${{SLURM_ARRAY_TASK_ID}}/{shards}\"\n",
+        last = args.shards - 1,
+        logs = logs.display(),
+        exe = shell_path(&exe)?,
+        shards = args.shards,
+    );
+    let merge_flags = match &args.config {
+        Some(config) => format!(" --config {}", shell_path(config)?),
+        None => String::new(),
+    };
+    let merge = format!(
+        "{header}#SBATCH --job-name=emgpipe-{name}-merge\n#SBATCH --output={logs}/merge.out\n\
+# The cohort's tables and report, after every shard (written by `emgpipe slurm`).\n\
+set -euo pipefail\n\
+export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
+{exe} merge --dataset {dataset} --data-root {data_root} --out {out}{merge_flags}\n",
+        logs = logs.display(),
+        exe = shell_path(&exe)?,
+        dataset = shell_path(&manifest_path)?,
+        data_root = shell_path(&data_root)?,
+        out = shell_path(&root)?,
+    );
+    let array_path = dir.join("array.sbatch");
+    let merge_path = dir.join("merge.sbatch");
+    emgpipe_io::write_bytes_atomic(&array_path, array.as_bytes())?;
+    emgpipe_io::write_bytes_atomic(&merge_path, merge.as_bytes())?;
+    let subjects = manifest.subjects.len();
+    say!(
+        "slurm: {} subjects in {} shards ({}{} per task) of dataset {name}\n  array: {}\n  merge: {}\nsubmit with:\n  jid=$(sbatch --parsable {})\n  sbatch --dependency=afterok:$jid {}",
+        subjects,
+        args.shards,
+        args.cpus_per_task,
+        if args.cpus_per_task == 1 { " core" } else { " cores" },
+        array_path.display(),
+        merge_path.display(),
+        shell_path(&array_path)?,
+        shell_path(&merge_path)?,
+    );
+    if args.shards > subjects {
+        say!(
+            "  note: {} shards for {subjects} subjects: {} tasks will have nothing to do",
+            args.shards,
+            args.shards - subjects
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn merge_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    replay: &emgpipe_replay::ReplayConfig,
+    force: bool,
+) -> Result<ExitCode> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    if !emgpipe_io::cohort::subjects_dir(&root).is_dir() {
+        anyhow::bail!(
+            "merge reads {}, which is missing: run `emgpipe run --dataset {} --out {}` (or its shards) first",
+            emgpipe_io::cohort::subjects_dir(&root).display(),
+            dataset.dataset.display(),
+            root.display()
+        );
+    }
+    let summary = merge_and_say(&root, &manifest, replay, force)?;
+    Ok(if summary.missing.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
+}
+
+fn merge_and_say(
+    root: &std::path::Path,
+    manifest: &emgpipe_io::Manifest,
+    replay: &emgpipe_replay::ReplayConfig,
+    force: bool,
+) -> Result<merge::MergeSummary> {
+    let started = Instant::now();
+    let summary = merge::merge(root, manifest, replay, force)
+        .with_context(|| format!("merging the cohort in {}", root.display()))?;
+    if summary.up_to_date {
+        say!(
+            "merge: up to date ({} subjects), nothing to do",
+            summary.subjects.len()
+        );
+    } else {
+        say!(
+            "merge: {} subjects, {} cohort tables, {} per-trial files linked, in {:.1} s",
+            summary.subjects.len(),
+            summary.tables,
+            summary.linked,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    if !summary.missing.is_empty() {
+        say!(
+            "  not in the merge (no finished ingest): {}",
+            summary.missing.join(", ")
+        );
+    }
+    let index = root.join("report/index.html");
+    if index.exists() {
+        say!("done: outputs in {}\n  open: {}", root.display(), index.display());
+    } else {
+        say!(
+            "done: no subject was calibrated and validated (no calibration trial with a measured torque?), so there is no report; outputs in {}",
+            root.display()
+        );
+    }
+    Ok(summary)
 }
 
 fn calibrate_command(

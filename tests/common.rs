@@ -1,6 +1,7 @@
 //! Helpers shared by the end-to-end tests of the `emgpipe` binary.
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -130,3 +131,72 @@ pub fn truth_rows(sample_index: &[i64], logged_knee: &[f64], truth_knee: &[f64])
         .expect("a non-empty range");
     sample_index.iter().map(|&i| row(i, offset)).collect()
 }
+
+/// The sample with, per subject, its normalization trials, four calibration and two validation
+/// trials of each task; the trial files are copied so a test may change them.
+pub fn small_cohort(dir: &Path) -> PathBuf {
+    let sample = repo_root().join("datasets/sample");
+    let text = std::fs::read_to_string(sample.join("manifest.toml")).unwrap();
+    let mut manifest: toml::Table = toml::from_str(&text).unwrap();
+    let trials = manifest["trials"].as_array().unwrap().clone();
+    let mut counts: BTreeMap<(String, String, String), usize> = BTreeMap::new();
+    let mut kept = Vec::new();
+    for trial in trials {
+        let t = trial.as_table().unwrap();
+        let field = |k: &str| t[k].as_str().unwrap().to_string();
+        let (subject, role, task) = (field("subject"), field("role"), field("task"));
+        let n = counts.entry((subject, role.clone(), task)).or_default();
+        *n += 1;
+        let keep = match role.as_str() {
+            "calibration" => *n <= 4,
+            "validation" => *n <= 2,
+            _ => true,
+        };
+        if keep {
+            let path = field("path");
+            let to = dir.join(&path);
+            std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+            std::fs::copy(sample.join(&path), &to).unwrap();
+            kept.push(trial);
+        }
+    }
+    manifest.insert("trials".into(), toml::Value::Array(kept));
+    manifest["dataset"]
+        .as_table_mut()
+        .unwrap()
+        .insert("name".into(), "small".into());
+    std::fs::write(
+        dir.join("manifest.toml"),
+        toml::to_string(&manifest).unwrap(),
+    )
+    .unwrap();
+    dir.to_path_buf()
+}
+
+/// Every file under `root` and its bytes, but the lock files (empty, there to be locked).
+pub fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if !path.file_name().unwrap().to_string_lossy().ends_with(".lock") {
+                let relative = path.strip_prefix(root).unwrap().to_path_buf();
+                out.insert(relative, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    out
+}
+
+pub fn assert_same_tree(a: &Path, b: &Path, what: &str) {
+    let (ta, tb) = (tree(a), tree(b));
+    let (ka, kb): (Vec<_>, Vec<_>) = (ta.keys().collect(), tb.keys().collect());
+    assert_eq!(ka, kb, "{what}: different files");
+    for (path, bytes) in &ta {
+        assert!(bytes == &tb[path], "{what}: {} differs", path.display());
+    }
+}
+

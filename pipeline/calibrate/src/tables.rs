@@ -140,10 +140,6 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
             rows.iter().map(|(_, s)| s.termination.as_str()),
         )
         .f64(
-            "wall_time_s",
-            rows.iter().map(|(_, s)| s.wall_time_s).collect(),
-        )
-        .f64(
             "residual_lag1_autocorrelation",
             rows.iter()
                 .map(|(f, _)| f.uncertainty.lag1_autocorrelation)

@@ -95,6 +95,16 @@ pub fn trial_table_path(out_dir: &Path, table: &str, subject_id: &str, trial_id:
         .join(format!("trial={trial_id}.parquet"))
 }
 
+/// The files a trial is read from, relative to the data root, in the order ingest reads them
+/// (one for MCAP and delimited text; the OpenSim layout's set for OpenSim). What a cohort run
+/// hashes to decide whether a subject's ingest is up to date.
+pub fn trial_input_files(manifest: &Manifest, trial: &Trial) -> Vec<String> {
+    match (manifest.dataset.format.as_str(), &manifest.opensim) {
+        ("opensim", Some(layout)) => opensim_reader::trial_files(layout, trial),
+        _ => vec![trial.path.clone()],
+    }
+}
+
 /// One trial's inputs (path relative to the data root, SHA-256) and what reading them gave.
 type Loaded = (Vec<(String, String)>, Result<RawTrial, String>);
 

@@ -377,10 +377,7 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
             percent(c_baseline[i])
         );
     }
-    md += &format!(
-        "\nPublished (paper 000 §3.2): 12.4 % mean NRMSE. NRMSE here is RMSE / range (Eq. 14 with the mean; see the validate crate).\nReport: {}\n",
-        index.display()
-    );
+    md += "\nPublished (paper 000 §3.2): 12.4 % mean NRMSE. NRMSE here is RMSE / range (Eq. 14 with the mean; see the validate crate).\nReport: [index.html](index.html), beside this file.\n";
     let markdown = out.join("summary.md");
     write_bytes_atomic(&markdown, md.as_bytes()).map_err(|e| e.to_string())?;
     Ok(ReportSummary {
@@ -405,7 +402,7 @@ fn calibration_section(
     let rmse = summary.float("rmse_nm")?;
     let iterations = summary.int("iterations")?;
     let termination = summary.text("termination")?;
-    let wall = summary.float("wall_time_s")?;
+    let evaluations = summary.int("cost_evaluations")?;
     let samples = summary.int("samples")?;
     let trials = summary.text("trials")?;
     let inflation = summary.float("standard_error_inflation")?;
@@ -417,11 +414,11 @@ fn calibration_section(
     let dynamics = summary.text("activation_dynamics")?;
     let prior = summary.float("prior_weight")?;
     let c0_box = summary.float("c0_slack_fraction")?;
-    s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>time [s]</th></tr>";
+    s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>cost evaluations</th></tr>";
     let mut info = String::new();
     for i in (0..subjects.len()).filter(|&i| subjects[i] == subject) {
         s += &format!(
-            "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
+            "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             if selected[i] { " class=\"selected\"" } else { "" },
             start[i],
             if selected[i] { "✔" } else { "" },
@@ -429,7 +426,7 @@ fn calibration_section(
             number(rmse[i]),
             iterations[i],
             escape(&termination[i]),
-            wall[i]
+            evaluations[i]
         );
         if selected[i] {
             info = format!(
