@@ -207,6 +207,8 @@ enum Command {
         /// Output root; the tables go to <out>/ingest (default: outputs/<dataset name>).
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        selection: SelectionArgs,
     },
     /// Check a dataset before a batch: the manifest, every trial's files, and the configuration.
     ///
@@ -244,6 +246,8 @@ enum Command {
         out: Option<PathBuf>,
         #[command(flatten)]
         conditioning: ConditionArgs,
+        #[command(flatten)]
+        selection: SelectionArgs,
     },
     /// Fit each muscle's parameters per subject (paper 000 §3.1, Eq. 1-9).
     ///
@@ -267,6 +271,8 @@ enum Command {
         out: Option<PathBuf>,
         #[command(flatten)]
         calibration: CalibrationArgs,
+        #[command(flatten)]
+        selection: SelectionArgs,
     },
     /// Score each calibrated model on its subject's held-out trials (paper 000 §3.2, Eq. 14).
     ///
@@ -285,6 +291,8 @@ enum Command {
         /// Nominal parameter set the calibration started from (default: built-in gait2392).
         #[arg(long)]
         nominal: Option<PathBuf>,
+        #[command(flatten)]
+        selection: SelectionArgs,
     },
     /// Draw the reports: <root>/report/index.html (cohort), <subject>.html, summary.md.
     ///
@@ -326,6 +334,8 @@ enum Command {
         out: Option<PathBuf>,
         #[command(flatten)]
         replay: ReplayArgs,
+        #[command(flatten)]
+        selection: SelectionArgs,
     },
     /// The main job: ingest → condition → calibrate → validate → replay → report on one dataset.
     ///
@@ -558,7 +568,9 @@ impl CalibrationArgs {
     }
 }
 
-/// Which subjects a run takes, and whether to redo what is up to date.
+/// Which subjects a run takes, and whether to redo what is up to date. On a stage command, any
+/// of these makes it work like `run`, subject by subject in <out>/subjects/, skipping what is
+/// up to date; without them a stage command works on the whole output root at once.
 #[derive(clap::Args)]
 struct SelectionArgs {
     /// Only these subjects (comma-separated ids of the manifest).
@@ -580,6 +592,12 @@ fn parse_shard(text: &str) -> std::result::Result<(usize, usize), String> {
 }
 
 impl SelectionArgs {
+    /// A stage command works on the subjects' roots (like `run`) when any of these is given,
+    /// else on the whole output root as one.
+    fn cohort_mode(&self) -> bool {
+        !self.subjects.is_empty() || self.shard.is_some() || self.force
+    }
+
     fn selection(&self) -> emgpipe_io::cohort::SubjectSelection {
         emgpipe_io::cohort::SubjectSelection {
             subjects: (!self.subjects.is_empty()).then(|| self.subjects.clone()),
@@ -673,7 +691,19 @@ pub fn main() -> ExitCode {
             out,
             no_truth_signals,
         } => simulate(subjects, seed, encoding, spread, out, !no_truth_signals),
-        Command::Ingest { dataset, out } => ingest_command(&dataset, out),
+        Command::Ingest {
+            dataset,
+            out,
+            selection,
+        } if selection.cohort_mode() => stage_cohort(
+            &dataset,
+            out,
+            cohort::Stage::Ingest,
+            run_config::RunConfig::default(),
+            emgpipe_model::ParameterSet::gait2392(),
+            &selection,
+        ),
+        Command::Ingest { dataset, out, .. } => ingest_command(&dataset, out),
         Command::Check {
             dataset,
             conditioning,
@@ -682,28 +712,81 @@ pub fn main() -> ExitCode {
             dataset,
             out,
             conditioning,
+            selection,
         } => dataset
             .resolve()
             .and_then(|(manifest, _, _)| conditioning.load(&manifest))
-            .and_then(|config| condition_command(&dataset, out, &config)),
+            .and_then(|config| {
+                if selection.cohort_mode() {
+                    let config = run_config::RunConfig {
+                        condition: config,
+                        ..Default::default()
+                    };
+                    let nominal = emgpipe_model::ParameterSet::gait2392();
+                    let stage = cohort::Stage::Condition;
+                    stage_cohort(&dataset, out, stage, config, nominal, &selection)
+                } else {
+                    condition_command(&dataset, out, &config)
+                }
+            }),
         Command::Calibrate {
             dataset,
             out,
             calibration,
+            selection,
+        } if selection.cohort_mode() => calibration.load().and_then(|(config, nominal)| {
+            let config = run_config::RunConfig {
+                calibration: config,
+                ..Default::default()
+            };
+            let stage = cohort::Stage::Calibrate;
+            stage_cohort(&dataset, out, stage, config, nominal, &selection)
+        }),
+        Command::Calibrate {
+            dataset,
+            out,
+            calibration,
+            ..
         } => calibrate_command(&dataset, out, &calibration),
         Command::Validate {
             dataset,
             out,
             nominal,
+            selection,
+        } if selection.cohort_mode() => match &nominal {
+            Some(path) => emgpipe_model::ParameterSet::from_path(path).map_err(Into::into),
+            None => Ok(emgpipe_model::ParameterSet::gait2392()),
+        }
+        .and_then(|nominal| {
+            let config = run_config::RunConfig::default();
+            let stage = cohort::Stage::Validate;
+            stage_cohort(&dataset, out, stage, config, nominal, &selection)
+        }),
+        Command::Validate {
+            dataset,
+            out,
+            nominal,
+            ..
         } => validate_command(&dataset, out, nominal.as_deref()),
         Command::Report { dataset, out } => report_command(&dataset, out),
         Command::Replay {
             dataset,
             out,
             replay,
-        } => replay
-            .load()
-            .and_then(|config| replay_command(&dataset, out, &config)),
+            selection,
+        } => replay.load().and_then(|config| {
+            if selection.cohort_mode() {
+                let config = run_config::RunConfig {
+                    replay: config,
+                    ..Default::default()
+                };
+                let nominal = emgpipe_model::ParameterSet::gait2392();
+                let stage = cohort::Stage::Replay;
+                stage_cohort(&dataset, out, stage, config, nominal, &selection)
+            } else {
+                replay_command(&dataset, out, &config)
+            }
+        }),
         Command::Run {
             dataset,
             out,
@@ -1161,70 +1244,17 @@ fn run(
         },
     };
     let nominal = calibration.load_nominal()?;
-    let chosen = selection.selection();
-    let subjects = chosen.apply(&manifest).map_err(anyhow::Error::msg)?;
-    let trials = manifest
-        .trials
-        .iter()
-        .filter(|t| subjects.contains(&t.subject))
-        .count();
-    say!(
-        "emgpipe run: dataset {} ({} of {} subjects{}, {} trials) -> {}",
-        manifest.dataset.name,
-        subjects.len(),
-        manifest.subjects.len(),
-        chosen
-            .shard
-            .map(|(i, n)| format!(", shard {i}/{n}"))
-            .unwrap_or_default(),
-        trials,
-        root.display()
-    );
-    let started = Instant::now();
-    let cohort = cohort::CohortRun {
-        manifest: &manifest,
-        data_root: &data_root,
-        root: &root,
-        config: &config,
-        nominal: &nominal,
-        force: selection.force,
-    };
-    let runs = cohort.run(&subjects, &cohort::Stage::ALL);
-    let skipped = runs.iter().filter(|r| r.skipped_all()).count();
-    let failed: Vec<_> = runs.iter().filter_map(|r| r.failed().map(|f| (r, f))).collect();
-    let rejected: Vec<(&str, &(String, String))> = runs
-        .iter()
-        .flat_map(|r| r.rejected.iter().map(move |x| (r.subject_id.as_str(), x)))
-        .collect();
-    say!(
-        "subjects: {} done, {} skipped (up to date), {} failed, in {:.1} s\n  stage times: {}\n  subjects' outputs: {}",
-        runs.len() - skipped - failed.len(),
-        skipped,
-        failed.len(),
-        started.elapsed().as_secs_f64(),
-        cohort::stage_times(&runs),
-        emgpipe_io::cohort::subjects_dir(&root).display()
-    );
-    for (run, reason) in &failed {
-        say!("  failed {}: {reason}", run.subject_id);
-    }
-    if !rejected.is_empty() {
-        say!("  rejected {} trials:", rejected.len());
-        for (subject, (trial, reason)) in &rejected {
-            say!("    {subject}/{trial}: {reason}");
-        }
-    }
-    let code = if failed.is_empty() && rejected.is_empty() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    };
-    if !chosen.is_all() {
-        say!(
-            "done with this selection; when every shard is done: emgpipe merge --dataset {} --out {}",
-            dataset.dataset.display(),
-            root.display()
-        );
+    let (code, all) = run_cohort(
+        dataset,
+        &root,
+        &manifest,
+        &data_root,
+        &config,
+        &nominal,
+        selection,
+        &cohort::Stage::ALL,
+    )?;
+    if !all {
         return Ok(code);
     }
     merge_and_say(&root, &manifest, &config.replay, false)?;
@@ -1353,6 +1383,114 @@ export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Runs `stages` for the selected subjects, each in its own root under `<root>/subjects/`,
+/// and prints what each did; returns the exit code and whether the whole cohort was selected.
+#[allow(clippy::too_many_arguments)]
+fn run_cohort(
+    dataset: &DatasetArgs,
+    root: &std::path::Path,
+    manifest: &emgpipe_io::Manifest,
+    data_root: &std::path::Path,
+    config: &run_config::RunConfig,
+    nominal: &emgpipe_model::ParameterSet,
+    selection: &SelectionArgs,
+    stages: &[cohort::Stage],
+) -> Result<(ExitCode, bool)> {
+    let chosen = selection.selection();
+    let subjects = chosen.apply(manifest).map_err(anyhow::Error::msg)?;
+    let trials = manifest
+        .trials
+        .iter()
+        .filter(|t| subjects.contains(&t.subject))
+        .count();
+    say!(
+        "emgpipe {}: dataset {} ({} of {} subjects{}, {} trials) -> {}",
+        if stages.len() == 1 { stages[0].name() } else { "run" },
+        manifest.dataset.name,
+        subjects.len(),
+        manifest.subjects.len(),
+        chosen
+            .shard
+            .map(|(i, n)| format!(", shard {i}/{n}"))
+            .unwrap_or_default(),
+        trials,
+        root.display()
+    );
+    let started = Instant::now();
+    let cohort = cohort::CohortRun {
+        manifest,
+        data_root,
+        root,
+        config,
+        nominal,
+        force: selection.force,
+    };
+    let runs = cohort.run(&subjects, stages);
+    let skipped = runs.iter().filter(|r| r.skipped_all()).count();
+    let failed: Vec<_> = runs.iter().filter_map(|r| r.failed().map(|f| (r, f))).collect();
+    let rejected: Vec<(&str, &(String, String))> = runs
+        .iter()
+        .flat_map(|r| r.rejected.iter().map(move |x| (r.subject_id.as_str(), x)))
+        .collect();
+    say!(
+        "subjects: {} done, {} skipped (up to date), {} failed, in {:.1} s\n  stage times: {}\n  subjects' outputs: {}",
+        runs.len() - skipped - failed.len(),
+        skipped,
+        failed.len(),
+        started.elapsed().as_secs_f64(),
+        cohort::stage_times(&runs),
+        emgpipe_io::cohort::subjects_dir(root).display()
+    );
+    for (run, reason) in &failed {
+        say!("  failed {}: {reason}", run.subject_id);
+    }
+    if !rejected.is_empty() {
+        say!("  rejected {} trials:", rejected.len());
+        for (subject, (trial, reason)) in &rejected {
+            say!("    {subject}/{trial}: {reason}");
+        }
+    }
+    let code = if failed.is_empty() && rejected.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    };
+    if !chosen.is_all() {
+        say!(
+            "done with this selection; when every shard is done: emgpipe merge --dataset {} --out {}",
+            dataset.dataset.display(),
+            root.display()
+        );
+        return Ok((code, false));
+    }
+    if stages != cohort::Stage::ALL {
+        say!(
+            "done with {}; `emgpipe merge --dataset {} --out {}` builds the cohort tables and the report",
+            stages.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
+            dataset.dataset.display(),
+            root.display()
+        );
+    }
+    Ok((code, true))
+}
+
+/// One stage for the selected subjects, in their roots under `<root>/subjects/`.
+fn stage_cohort(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    stage: cohort::Stage,
+    config: run_config::RunConfig,
+    nominal: emgpipe_model::ParameterSet,
+    selection: &SelectionArgs,
+) -> Result<ExitCode> {
+    let (manifest, _, data_root) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let (code, _) = run_cohort(
+        dataset, &root, &manifest, &data_root, &config, &nominal, selection, &[stage],
+    )?;
+    Ok(code)
 }
 
 fn merge_command(

@@ -202,16 +202,47 @@ impl CohortRun<'_> {
                 return run;
             }
         };
-        let mut key = match ingest_upstream(&manifest, self.data_root) {
-            Ok(k) => k,
-            Err(e) => {
-                run.stages
-                    .push((Stage::Ingest, StageOutcome::Failed(format!("{e:#}"))));
-                return run;
+        // Hashing the inputs is only needed when ingest is among the stages.
+        let mut key = if stages.contains(&Stage::Ingest) {
+            match ingest_upstream(&manifest, self.data_root) {
+                Ok(k) => k,
+                Err(e) => {
+                    run.stages
+                        .push((Stage::Ingest, StageOutcome::Failed(format!("{e:#}"))));
+                    return run;
+                }
             }
+        } else {
+            String::new()
         };
         let mut notes = Vec::new();
         for &stage in Stage::ALL.iter().filter(|s| stages.contains(s)) {
+            // A stage chains from its upstream's key: the one computed just now when the
+            // upstream ran in this process, else the one its stamp holds (`emgpipe condition
+            // --subjects …` after an earlier ingest). A missing stamp names the command to run.
+            let upstream = Stage::ALL.iter().take_while(|s| **s != stage).last();
+            if let Some(upstream) = upstream.filter(|s| !stages.contains(s)) {
+                match read_stamp(&sroot, upstream.name()) {
+                    Some(stamp) => key = stamp.key,
+                    None => {
+                        let reason = format!(
+                            "{} reads {}, which is missing: run `emgpipe {} --subjects {id}` (or `emgpipe run`) first",
+                            stage.name(),
+                            sroot.join(upstream.name()).display(),
+                            upstream.name()
+                        );
+                        run.stages.push((stage, StageOutcome::Failed(reason.clone())));
+                        notes.push(reason);
+                        break;
+                    }
+                }
+                if upstream == &Stage::Calibrate
+                    && read_stamp(&sroot, upstream.name()).is_some_and(|s| s.facts["fitted"] == 0)
+                {
+                    notes.push("not calibrated (no calibration trial with a measured torque)".into());
+                    break;
+                }
+            }
             key = stage_key(&key, stage.name(), &self.stage_config(stage));
             let stamp = read_stamp(&sroot, stage.name());
             if let Some(stamp) = stamp.filter(|s| {
@@ -225,26 +256,6 @@ impl CohortRun<'_> {
                     break;
                 }
                 continue;
-            }
-            // A stage's upstream must be stamped: `emgpipe condition --subjects …` on a
-            // subject that was never ingested says which command makes it.
-            if let Some(upstream) = Stage::ALL
-                .iter()
-                .take_while(|s| **s != stage)
-                .last()
-                .filter(|s| !stages.contains(s))
-            {
-                if read_stamp(&sroot, upstream.name()).is_none() {
-                    let reason = format!(
-                        "{} reads {}, which is missing: run `emgpipe {} --subjects {id}` (or `emgpipe run`) first",
-                        stage.name(),
-                        sroot.join(upstream.name()).display(),
-                        upstream.name()
-                    );
-                    run.stages.push((stage, StageOutcome::Failed(reason.clone())));
-                    notes.push(reason);
-                    break;
-                }
             }
             let started = Instant::now();
             let result = clear_stage(&sroot, stage.name())
