@@ -63,9 +63,15 @@ fn main() {
     let sizes: Vec<usize> = std::env::var("EMGPIPE_SCALE_SUBJECTS")
         .unwrap_or_else(|_| "10,25,100".into())
         .split(',')
-        .map(|s| s.trim().parse().expect("EMGPIPE_SCALE_SUBJECTS: comma-separated counts"))
+        .map(|s| {
+            s.trim()
+                .parse()
+                .expect("EMGPIPE_SCALE_SUBJECTS: comma-separated counts")
+        })
         .collect();
-    println!("cohort_scale: `emgpipe run` on synthetic cohorts (emgpipe simulate --no-truth-signals)");
+    println!(
+        "cohort_scale: `emgpipe run` on synthetic cohorts (emgpipe simulate --no-truth-signals)"
+    );
     println!("{}", emgpipe_io::machine::describe());
     println!(
         "threads: {} (RAYON_NUM_THREADS or the cores)",

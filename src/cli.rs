@@ -392,6 +392,29 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Frequency responses, stability and the robust OFAC design of the controllers.
+    ///
+    /// Paper 000 §6.2–6.3: the Bode data of Eq. 23 over a K_c grid (Fig. 11) and its resonant
+    /// peaks, the dominant poles' ω_n and ζ against K_c and K_s (Fig. 12), and quadratic
+    /// stability of K_c ∈ [K_min, K_max] (Eq. 24–36) as an SDP (Clarabel), for each reading of
+    /// the printed gravity and damping signs, with the largest stable K_max by bisection and a
+    /// destabilizing periodic switch when there is one. Paper 001: A(ω_f), point assistance,
+    /// comfort, passivity, Eq. 32, exact μ for robust stability and performance (Eq. 9, 13) and
+    /// the optimum of Eq. 14 (grid, then compass search), for each reading of Δ, beside the
+    /// published design. Writes <out>/analyze/analysis_*.parquet; `emgpipe run` runs it too.
+    /// Settings: the [analyze] section of a run file (`emgpipe config --defaults`).
+    ///   emgpipe analyze --dataset datasets/sample --config run.toml
+    #[command(verbatim_doc_comment)]
+    Analyze {
+        #[command(flatten)]
+        dataset: DatasetArgs,
+        /// Output root (default: outputs/<dataset name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run configuration whose [analyze] section to use (default: the papers' settings).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Write a Slurm job array that runs a cohort in shards, and the merge job after it.
     ///
     /// Writes <out>/slurm/array.sbatch (one shard of the subjects per array task:
@@ -836,11 +859,19 @@ pub fn main() -> ExitCode {
                 c.replay
                     .validate()
                     .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
-                Ok(c.replay)
+                c.analyze
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("{}: [analyze] {e}", path.display()))?;
+                Ok((c.replay, c.analyze))
             }),
-            None => replay.load(),
+            None => replay.load().map(|r| (r, Default::default())),
         }
-        .and_then(|config| merge_command(&dataset, out, &config, force)),
+        .and_then(|(replay, analyze)| merge_command(&dataset, out, &replay, &analyze, force)),
+        Command::Analyze {
+            dataset,
+            out,
+            config,
+        } => analyze_command(&dataset, out, config.as_deref()),
         Command::Config { defaults } => config_command(defaults),
         Command::Export { dataset, out } => export_command(&dataset, out),
     };
@@ -1236,11 +1267,16 @@ fn run(
                 .validate()
                 .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
             config
+                .analyze
+                .validate()
+                .map_err(|e| anyhow::anyhow!("{}: [analyze] {e}", path.display()))?;
+            config
         }
         None => run_config::RunConfig {
             condition: conditioning.load(&manifest)?,
             calibration: calibration.load()?.0,
             replay: replay.load()?,
+            analyze: Default::default(),
         },
     };
     let nominal = calibration.load_nominal()?;
@@ -1257,7 +1293,7 @@ fn run(
     if !all {
         return Ok(code);
     }
-    merge_and_say(&root, &manifest, &config.replay, false)?;
+    merge_and_say(&root, &manifest, &config.replay, &config.analyze, false)?;
     Ok(code)
 }
 
@@ -1275,8 +1311,8 @@ struct SlurmArgs {
 
 /// A path as the jobs see it: absolute, and quoted for the shell.
 fn shell_path(path: &std::path::Path) -> Result<String> {
-    let absolute = std::path::absolute(path)
-        .with_context(|| format!("making {} absolute", path.display()))?;
+    let absolute =
+        std::path::absolute(path).with_context(|| format!("making {} absolute", path.display()))?;
     let text = absolute.display().to_string();
     Ok(format!("'{}'", text.replace('\'', "'\\''")))
 }
@@ -1407,7 +1443,11 @@ fn run_cohort(
         .count();
     say!(
         "emgpipe {}: dataset {} ({} of {} subjects{}, {} trials) -> {}",
-        if stages.len() == 1 { stages[0].name() } else { "run" },
+        if stages.len() == 1 {
+            stages[0].name()
+        } else {
+            "run"
+        },
         manifest.dataset.name,
         subjects.len(),
         manifest.subjects.len(),
@@ -1429,7 +1469,10 @@ fn run_cohort(
     };
     let runs = cohort.run(&subjects, stages);
     let skipped = runs.iter().filter(|r| r.skipped_all()).count();
-    let failed: Vec<_> = runs.iter().filter_map(|r| r.failed().map(|f| (r, f))).collect();
+    let failed: Vec<_> = runs
+        .iter()
+        .filter_map(|r| r.failed().map(|f| (r, f)))
+        .collect();
     let rejected: Vec<(&str, &(String, String))> = runs
         .iter()
         .flat_map(|r| r.rejected.iter().map(move |x| (r.subject_id.as_str(), x)))
@@ -1488,7 +1531,14 @@ fn stage_cohort(
     let (manifest, _, data_root) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
     let (code, _) = run_cohort(
-        dataset, &root, &manifest, &data_root, &config, &nominal, selection, &[stage],
+        dataset,
+        &root,
+        &manifest,
+        &data_root,
+        &config,
+        &nominal,
+        selection,
+        &[stage],
     )?;
     Ok(code)
 }
@@ -1497,6 +1547,7 @@ fn merge_command(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
     replay: &emgpipe_replay::ReplayConfig,
+    analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
 ) -> Result<ExitCode> {
     let (manifest, _, _) = dataset.resolve()?;
@@ -1509,7 +1560,7 @@ fn merge_command(
             root.display()
         );
     }
-    let summary = merge_and_say(&root, &manifest, replay, force)?;
+    let summary = merge_and_say(&root, &manifest, replay, analyze, force)?;
     Ok(if summary.missing.is_empty() {
         ExitCode::SUCCESS
     } else {
@@ -1517,14 +1568,100 @@ fn merge_command(
     })
 }
 
+fn analyze_command(
+    dataset: &DatasetArgs,
+    out: Option<PathBuf>,
+    config: Option<&std::path::Path>,
+) -> Result<ExitCode> {
+    let config = match config {
+        Some(path) => {
+            let c = run_config::RunConfig::from_path(path)?;
+            c.analyze
+                .validate()
+                .map_err(|e| anyhow::anyhow!("{}: [analyze] {e}", path.display()))?;
+            c.analyze
+        }
+        None => emgpipe_analyze::AnalyzeConfig::default(),
+    };
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let started = Instant::now();
+    let summary = emgpipe_analyze::analyze_dataset(&root, &config)
+        .with_context(|| format!("analyzing into {}", root.join("analyze").display()))?;
+    say!("analyze: done in {:.1} s", started.elapsed().as_secs_f64());
+    say_analysis(&summary.analysis, &summary.out_dir);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The analysis' headline numbers, next to the papers'.
+fn say_analysis(analysis: &emgpipe_analyze::Analysis, out_dir: &std::path::Path) {
+    use emgpipe_analyze::tables::{damping_name, gravity_name};
+    for s in &analysis.stability {
+        let r = &s.result;
+        let verdict = if r.feasible {
+            "quadratically stable".to_string()
+        } else if r.max_vertex_real_part >= 0.0 {
+            "not stable (a vertex is unstable)".to_string()
+        } else if s.switching.0 > 1.0 {
+            format!(
+                "not quadratically stable (a switch {:.3} s / {:.3} s grows ×{:.2} per period)",
+                s.switching.1, s.switching.2, s.switching.0
+            )
+        } else {
+            "not quadratically stable (SDP certificate)".to_string()
+        };
+        let largest = match s.largest_stable_max_nm_per_rad {
+            Some(k) => format!("stable up to K_max = {k:.3}"),
+            None => "not even K_min alone".to_string(),
+        };
+        say!(
+            "  tele-impedance K_c ∈ [{}, {}] N·m/rad (gravity {}, damping {}): {verdict}; {largest} (paper 000: [1, 1000])",
+            s.min_stiffness_nm_per_rad,
+            s.max_stiffness_nm_per_rad,
+            gravity_name(s.gravity),
+            damping_name(s.damping_sign)
+        );
+    }
+    for d in &analysis.designs {
+        let published = d.published.map(|p| {
+            let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v}"));
+            format!(
+                " (paper 001: α = {}, β = {} s, A = {})",
+                f(p.alpha),
+                f(p.beta_s),
+                p.mean_assistance
+            )
+        });
+        match &d.optimum {
+            Some(p) => say!(
+                "  OFAC {} ({}): α = {:.4}, β = {:.4} s, A(ω_f) = {:.3}{}",
+                d.case,
+                d.reading.name(),
+                p.alpha,
+                p.beta_s,
+                p.mean_assistance,
+                published.unwrap_or_default()
+            ),
+            None => say!(
+                "  OFAC {} ({}): no feasible (α, β) on the grid{}",
+                d.case,
+                d.reading.name(),
+                published.unwrap_or_default()
+            ),
+        }
+    }
+    say!("  analysis tables: {}", out_dir.display());
+}
+
 fn merge_and_say(
     root: &std::path::Path,
     manifest: &emgpipe_io::Manifest,
     replay: &emgpipe_replay::ReplayConfig,
+    analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
 ) -> Result<merge::MergeSummary> {
     let started = Instant::now();
-    let summary = merge::merge(root, manifest, replay, force)
+    let summary = merge::merge(root, manifest, replay, analyze, force)
         .with_context(|| format!("merging the cohort in {}", root.display()))?;
     if summary.up_to_date {
         say!(
@@ -1546,9 +1683,16 @@ fn merge_and_say(
             summary.missing.join(", ")
         );
     }
+    if let Some(analysis) = &summary.analysis {
+        say_analysis(analysis, &root.join("analyze"));
+    }
     let index = root.join("report/index.html");
     if index.exists() {
-        say!("done: outputs in {}\n  open: {}", root.display(), index.display());
+        say!(
+            "done: outputs in {}\n  open: {}",
+            root.display(),
+            index.display()
+        );
     } else {
         say!(
             "done: no subject was calibrated and validated (no calibration trial with a measured torque?), so there is no report; outputs in {}",

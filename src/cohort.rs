@@ -68,6 +68,9 @@ pub enum StageOutcome {
     Failed(String),
 }
 
+/// What one stage did on one subject: (trial, reason) rejected, facts for the stamp, a note.
+type StageResult = (Vec<(String, String)>, serde_json::Value, String);
+
 /// One subject's run: each stage it reached, the trials rejected on the way (with reasons,
 /// stamps included, so a skipped stage still lists them) and a one-line note.
 #[derive(Debug, Clone)]
@@ -231,7 +234,8 @@ impl CohortRun<'_> {
                             sroot.join(upstream.name()).display(),
                             upstream.name()
                         );
-                        run.stages.push((stage, StageOutcome::Failed(reason.clone())));
+                        run.stages
+                            .push((stage, StageOutcome::Failed(reason.clone())));
                         notes.push(reason);
                         break;
                     }
@@ -239,15 +243,17 @@ impl CohortRun<'_> {
                 if upstream == &Stage::Calibrate
                     && read_stamp(&sroot, upstream.name()).is_some_and(|s| s.facts["fitted"] == 0)
                 {
-                    notes.push("not calibrated (no calibration trial with a measured torque)".into());
+                    notes.push(
+                        "not calibrated (no calibration trial with a measured torque)".into(),
+                    );
                     break;
                 }
             }
             key = stage_key(&key, stage.name(), &self.stage_config(stage));
             let stamp = read_stamp(&sroot, stage.name());
-            if let Some(stamp) = stamp.filter(|s| {
-                !self.force && s.key == key && sroot.join(stage.name()).is_dir()
-            }) {
+            if let Some(stamp) =
+                stamp.filter(|s| !self.force && s.key == key && sroot.join(stage.name()).is_dir())
+            {
                 run.rejected.extend(stamp.rejected.iter().cloned());
                 run.stages.push((stage, StageOutcome::Skipped));
                 notes.push(format!("{} skipped", stage.name()));
@@ -285,7 +291,8 @@ impl CohortRun<'_> {
                     run.rejected.extend(rejected);
                     notes.push(note);
                     if stage == Stage::Calibrate && facts["fitted"] == 0 {
-                        notes.push("no calibration trial with a measured torque: stops here".into());
+                        notes
+                            .push("no calibration trial with a measured torque: stops here".into());
                         break;
                     }
                 }
@@ -310,7 +317,7 @@ impl CohortRun<'_> {
         manifest: &Manifest,
         sroot: &Path,
         bar: &ProgressBar,
-    ) -> Result<(Vec<(String, String)>, serde_json::Value, String)> {
+    ) -> Result<StageResult> {
         let rejected = |list: &[emgpipe_ingest::Rejected]| -> Vec<(String, String)> {
             list.iter()
                 .map(|r| (r.trial_id.clone(), r.reason.clone()))
@@ -364,10 +371,15 @@ impl CohortRun<'_> {
                     &|_| bar.inc(1),
                 )?;
                 let note = match s.fits.first() {
+                    // Counted as the solver sees them: a group's shared strength is one.
                     Some(fit) => format!(
-                        "calibrate RMSE {:.2} N·m on {} trials",
+                        "calibrate RMSE {:.2} N·m on {} trials (of {} free parameters {} at a bound)",
                         fit.rmse_nm,
-                        fit.trials.len()
+                        fit.trials.len(),
+                        emgpipe_calibrate::fit::distinct_columns(&fit.parameters),
+                        emgpipe_calibrate::fit::distinct_columns(
+                            fit.parameters.iter().filter(|p| p.at_bound)
+                        ),
                     ),
                     None => "calibrate: nothing to fit".into(),
                 };
@@ -387,9 +399,10 @@ impl CohortRun<'_> {
                 )?;
                 let note = match s.summary.iter().find(|r| r.level == "subject") {
                     Some(row) => format!(
-                        "validate NRMSE {:.1} % over {} trials",
+                        "validate NRMSE {:.1} % over {} trials (linear baseline {:.1} %)",
                         100.0 * row.nrmse_mean,
-                        row.trials
+                        row.trials,
+                        100.0 * row.baseline_nrmse_mean
                     ),
                     None => format!("validate {} trials", s.trials.len()),
                 };
@@ -442,11 +455,12 @@ pub fn stage_times(runs: &[SubjectRun]) -> String {
                 .flat_map(|r| &r.stages)
                 .filter(|(s, _)| s == stage)
                 .map(|(_, o)| match o {
-                    StageOutcome::Done { seconds, .. } => *seconds,
+                    StageOutcome::Done { seconds, .. } => seconds.max(0.0),
                     _ => 0.0,
                 })
                 .sum();
-            format!("{} {seconds:.1} s", stage.name())
+            // (max: a sum of nothing is −0.0, which would print as "-0.0 s")
+            format!("{} {:.1} s", stage.name(), seconds.max(0.0))
         })
         .collect::<Vec<_>>()
         .join(", ")

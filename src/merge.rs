@@ -9,7 +9,8 @@
 //! - A table under a partition folder (`ingest/raw_emg/subject=S01/…`, `validate/series/…`) is a
 //!   subject's own file: it is hard-linked (copied where links do not work), so the cohort's
 //!   folders read like a single process's without a second copy on disk.
-//! - The replay studies that do not depend on subjects (sit-to-stand, VSwing) run here, once.
+//! - The replay studies that do not depend on subjects (sit-to-stand, VSwing) run here, once,
+//!   and so does the analysis (`analyze/`: frequency responses, stability, the OFAC design).
 //!
 //! Each stage's folder is built beside the root and renamed into place; the report is then
 //! written from the merged tables. A merge stamp (the subjects' stamps and the cohort replay
@@ -41,6 +42,8 @@ pub struct MergeSummary {
     pub up_to_date: bool,
     /// The report's index page, when there was something to report.
     pub report: Option<emgpipe_report::ReportSummary>,
+    /// The analysis, when it ran.
+    pub analysis: Option<emgpipe_analyze::Analysis>,
 }
 
 /// Every file under `dir`, relative to it, sorted; hidden files (temporaries) left out.
@@ -81,12 +84,7 @@ fn link_or_copy(from: &Path, to: &Path) -> Result<()> {
 
 /// The rows of every part, in order, as one table with the parts' column schema (the parts'
 /// own file metadata, their provenance, is not carried over: the merged file has its own).
-fn concatenate(
-    parts: &[(String, PathBuf)],
-    root: &Path,
-    table: &str,
-    out: &Path,
-) -> Result<()> {
+fn concatenate(parts: &[(String, PathBuf)], root: &Path, table: &str, out: &Path) -> Result<()> {
     let mut batches = Vec::new();
     let mut provenance = emgpipe_io::Provenance::new(
         "merge",
@@ -103,7 +101,27 @@ fn concatenate(
     let Some(first) = batches.first() else {
         return Ok(());
     };
-    let schema = Arc::new(Schema::new(first.schema().fields().clone()));
+    // The writer names a file's table from its schema metadata, which a read-back batch does
+    // not carry: take the name from the first part's file metadata, the version from its
+    // schema file.
+    let name = emgpipe_io::read_parquet_metadata(&parts[0].1)?
+        .into_iter()
+        .find(|(k, _)| k == "emgpipe.table")
+        .map(|(_, v)| v)
+        .filter(|v| !v.is_empty())
+        .with_context(|| format!("{table}: the subjects' files name no table"))?;
+    let metadata: std::collections::HashMap<String, String> = [
+        (
+            "emgpipe.schema_version".to_string(),
+            emgpipe_io::schema::table_schema(&name).version.to_string(),
+        ),
+        ("emgpipe.schema".to_string(), name),
+    ]
+    .into();
+    let schema = Arc::new(Schema::new_with_metadata(
+        first.schema().fields().clone(),
+        metadata,
+    ));
     let batches: Vec<_> = batches
         .into_iter()
         .map(|b| b.with_schema(schema.clone()))
@@ -119,6 +137,7 @@ fn concatenate(
 fn merge_key(
     roots: &[(String, PathBuf)],
     replay: &emgpipe_replay::ReplayConfig,
+    analyze: &emgpipe_analyze::AnalyzeConfig,
     dataset: &str,
 ) -> String {
     let stamps: Vec<(String, Vec<Option<String>>)> = roots
@@ -135,6 +154,7 @@ fn merge_key(
         "dataset": dataset,
         "stamps": stamps,
         "replay": cohort_replay(replay),
+        "analyze": analyze,
         "emgpipe_version": env!("CARGO_PKG_VERSION"),
     })
     .to_string();
@@ -146,6 +166,7 @@ pub fn merge(
     root: &Path,
     manifest: &Manifest,
     replay: &emgpipe_replay::ReplayConfig,
+    analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
 ) -> Result<MergeSummary> {
     let _lock = SubjectLock::acquire(&root.join(".merge.lock"), || {
@@ -162,7 +183,7 @@ pub fn merge(
         .filter(|id| !roots.iter().any(|(r, _)| r == id))
         .collect();
     missing.sort();
-    let key = merge_key(&roots, replay, &manifest.dataset.name);
+    let key = merge_key(&roots, replay, analyze, &manifest.dataset.name);
     let stamp_path = root.join(".stamps/merge.json");
     let mut summary = MergeSummary {
         subjects: roots.iter().map(|(id, _)| id.clone()).collect(),
@@ -171,6 +192,7 @@ pub fn merge(
         linked: 0,
         up_to_date: false,
         report: None,
+        analysis: None,
     };
     let report_index = root.join("report/index.html");
     if !force
@@ -201,10 +223,7 @@ pub fn merge(
                 let from = dir.join(&relative);
                 if relative.parent() == Some(Path::new("")) {
                     if relative.extension().is_some_and(|e| e == "parquet") {
-                        tables
-                            .entry(relative)
-                            .or_default()
-                            .push((id.clone(), from));
+                        tables.entry(relative).or_default().push((id.clone(), from));
                     }
                 } else {
                     link_or_copy(&from, &target.join(&relative))?;
@@ -215,8 +234,9 @@ pub fn merge(
         if stage == Stage::Replay && !roots.is_empty() {
             // The synthetic studies, once for the cohort; their summary rows come first.
             let synthetic = scratch.join("synthetic");
-            let ran = emgpipe_replay::replay_dataset(&synthetic, &cohort_replay(replay), &|_, _| {})
-                .with_context(|| "the cohort's replay studies (sit-to-stand, VSwing)")?;
+            let ran =
+                emgpipe_replay::replay_dataset(&synthetic, &cohort_replay(replay), &|_, _| {})
+                    .with_context(|| "the cohort's replay studies (sit-to-stand, VSwing)")?;
             for relative in files_under(&synthetic.join("replay/series")) {
                 link_or_copy(
                     &synthetic.join("replay/series").join(&relative),
@@ -270,9 +290,19 @@ pub fn merge(
             }
         }
     }
+    if !roots.is_empty() {
+        let analyzed = emgpipe_analyze::analyze_dataset(&scratch, analyze)
+            .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
+        summary.tables += 7;
+        summary.analysis = Some(analyzed.analysis);
+    }
     // Into place, one stage folder at a time; a stage no subject reached loses its old folder.
     std::fs::create_dir_all(&old).with_context(|| old.display().to_string())?;
-    for stage in Stage::ALL.iter().map(|s| s.name()).chain(["report"]) {
+    for stage in Stage::ALL
+        .iter()
+        .map(|s| s.name())
+        .chain(["analyze", "report"])
+    {
         let current = root.join(stage);
         if current.exists() {
             std::fs::rename(&current, old.join(stage))

@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use emgpipe_analyze::AnalyzeConfig;
 use emgpipe_calibrate::CalibrateConfig;
 use emgpipe_condition::ConditionConfig;
 use emgpipe_replay::ReplayConfig;
@@ -15,10 +16,11 @@ pub struct RunConfig {
     pub condition: ConditionConfig,
     pub calibration: CalibrateConfig,
     pub replay: ReplayConfig,
+    pub analyze: AnalyzeConfig,
 }
 
 /// The sections a run file may have, with what they configure (printed as their comments).
-const SECTIONS: [(&str, &str); 3] = [
+const SECTIONS: [(&str, &str); 4] = [
     (
         "condition",
         "EMG filter chain, envelope, normalization, knee kinematics, Eq. 12–13 torque (ConditionConfig).",
@@ -30,6 +32,10 @@ const SECTIONS: [(&str, &str); 3] = [
     (
         "replay",
         "Controller studies: sit-to-stand (paper 000 §6.2), VSwing/OFAC (paper 001), recorded\n# trials (ReplayConfig).",
+    ),
+    (
+        "analyze",
+        "Analyses: tele-impedance Bode, poles and quadratic stability (paper 000 §6.2–6.3),\n# the robust OFAC design (paper 001 Eq. 14) (AnalyzeConfig; docs/analysis.md).",
     ),
 ];
 
@@ -63,10 +69,14 @@ impl RunConfig {
         let replay: ReplayConfig = toml::Value::Table(section("replay")?)
             .try_into()
             .with_context(|| format!("{origin}: [replay]"))?;
+        let analyze: AnalyzeConfig = toml::Value::Table(section("analyze")?)
+            .try_into()
+            .with_context(|| format!("{origin}: [analyze]"))?;
         Ok(Self {
             condition,
             calibration,
             replay,
+            analyze,
         })
     }
 
@@ -89,6 +99,7 @@ impl RunConfig {
             toml::Table::try_from(&self.condition)?,
             toml::Table::try_from(&self.calibration)?,
             toml::Table::try_from(&self.replay)?,
+            toml::Table::try_from(&self.analyze)?,
         ];
         for ((name, about), values) in SECTIONS.iter().zip(values) {
             let mut wrapped = toml::Table::new();

@@ -52,7 +52,10 @@ fn rmse(problem: &KneeCalibrationProblem, values: &Values) -> f64 {
 #[test]
 fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     let (_guard, cohort, out, stdout) = simulated_cohort(5, "run");
-    assert!(stdout.contains("calibrate: 1 subjects"), "{stdout}");
+    assert!(
+        stdout.contains("S01: done") && stdout.contains("calibrate RMSE"),
+        "{stdout}"
+    );
     let truth = parameter_map(
         &cohort.join("ground_truth/parameters.parquet"),
         "true_value",

@@ -283,7 +283,7 @@ fn the_run_file_is_printed_by_config_defaults_and_checked_by_run() {
     let table: toml::Table = toml::from_str(&defaults).unwrap();
     assert_eq!(
         table.keys().collect::<Vec<_>>(),
-        ["calibration", "condition", "replay"]
+        ["analyze", "calibration", "condition", "replay"]
     );
     assert!(defaults.contains("# [condition]"), "{defaults}");
     let bad = dir.path().join("run.toml");

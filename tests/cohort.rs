@@ -93,14 +93,26 @@ fn shards_then_merge_equal_one_process_and_the_stage_by_stage_run() {
     // table (the provenance differs: its inputs are the cohort's files, not the subjects').
     let d = dataset.to_str().unwrap();
     let s = staged.to_str().unwrap();
-    for stage in ["ingest", "condition", "calibrate", "validate", "replay", "report"] {
+    for stage in [
+        "ingest",
+        "condition",
+        "calibrate",
+        "validate",
+        "replay",
+        "analyze",
+        "report",
+    ] {
         run_in(&[stage, "--dataset", d, "--out", s]);
     }
     let mut compared = 0;
     for file in files_with_extension(&staged, "parquet") {
         let relative = file.strip_prefix(&staged).unwrap();
         let other = whole.join(relative);
-        assert!(other.exists(), "the cohort run lacks {}", relative.display());
+        assert!(
+            other.exists(),
+            "the cohort run lacks {}",
+            relative.display()
+        );
         let (mut a, mut b) = (rows(&file), rows(&other));
         // A cohort table's rows come subject by subject; a single process's in manifest or
         // plan order. Per-trial tables keep their order.
@@ -152,7 +164,10 @@ fn a_rerun_skips_and_a_change_redoes_exactly_what_depends_on_it() {
         for stage in ["ingest", "condition", "calibrate", "validate"] {
             assert!(line.contains(&format!("{stage} skipped")), "{id}: {line}");
         }
-        assert!(line.contains("replay ") && !line.contains("replay skipped"), "{id}: {line}");
+        assert!(
+            line.contains("replay ") && !line.contains("replay skipped"),
+            "{id}: {line}"
+        );
     }
 
     // One input file of S02 changes: S02 is redone from ingest on, S01 not at all.
@@ -162,14 +177,22 @@ fn a_rerun_skips_and_a_change_redoes_exactly_what_depends_on_it() {
         .filter_map(|l| l.strip_prefix("path = \"S02/"))
         .map(|l| l.trim_end_matches('"'))
         .collect();
-    let (a, b) = (dataset.join("S02").join(s02[0]), dataset.join("S02").join(s02[1]));
+    let (a, b) = (
+        dataset.join("S02").join(s02[0]),
+        dataset.join("S02").join(s02[1]),
+    );
     std::fs::copy(&b, &a).unwrap();
     let replay = ["--replay-config", config.to_str().unwrap()];
     let touched = cohort_run(&dataset, &root, &replay);
     let lines = subject_lines(&touched);
-    assert!(lines["S01"].starts_with("skipped (up to date)"), "{touched}");
     assert!(
-        lines["S02"].starts_with("done") && lines["S02"].contains("ingest ") && !lines["S02"].contains("skipped"),
+        lines["S01"].starts_with("skipped (up to date)"),
+        "{touched}"
+    );
+    assert!(
+        lines["S02"].starts_with("done")
+            && lines["S02"].contains("ingest ")
+            && !lines["S02"].contains("skipped"),
         "{touched}"
     );
     assert!(touched.contains("merge: 2 subjects"), "{touched}");
@@ -230,7 +253,9 @@ fn a_kill_at_random_points_then_a_rerun_gives_the_uninterrupted_bytes() {
     }
     let stdout = cohort_run(&dataset, &root, &[]);
     assert!(
-        !tree(&root).keys().any(|p| p.to_string_lossy().contains(".tmp")),
+        !tree(&root)
+            .keys()
+            .any(|p| p.to_string_lossy().contains(".tmp")),
         "seed {seed}, kills {kills:?}: temporary files left\n{stdout}"
     );
     let (a, b) = (tree(&reference), tree(&root));
@@ -322,4 +347,80 @@ fn a_bad_selection_is_named_before_any_work() {
         assert!(stderr.contains(needle), "{full:?}: {stderr}");
         assert!(!root.exists(), "{full:?} wrote outputs");
     }
+}
+
+#[test]
+fn stage_commands_on_subjects_chain_and_merge_to_the_run() {
+    let data = tempfile::tempdir().unwrap();
+    let dataset = small_cohort(data.path());
+    let out = tempfile::tempdir().unwrap();
+    let whole = out.path().join("whole");
+    let staged = out.path().join("staged");
+    cohort_run(&dataset, &whole, &[]);
+
+    let stage = |command: &str, subjects: &str, code: i32| {
+        let output = emgpipe()
+            .args([
+                command,
+                "--dataset",
+                dataset.to_str().unwrap(),
+                "--out",
+                staged.to_str().unwrap(),
+                "--subjects",
+                subjects,
+            ])
+            .current_dir(repo_root())
+            .output()
+            .unwrap();
+        let said = format!(
+            "{}{}",
+            String::from_utf8_lossy(&output.stdout),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert_eq!(
+            output.status.code(),
+            Some(code),
+            "{command} {subjects}: {said}"
+        );
+        said
+    };
+
+    // A stage whose upstream a subject lacks fails that subject, naming the command to run.
+    stage("ingest", "S01", 0);
+    let said = stage("condition", "S01,S02", 2);
+    assert!(
+        said.contains("run `emgpipe ingest --subjects S02`"),
+        "{said}"
+    );
+    assert!(
+        staged.join("subjects/subject=S01/condition").is_dir(),
+        "{said}"
+    );
+    assert!(
+        !staged.join("subjects/subject=S02/condition").exists(),
+        "{said}"
+    );
+
+    // Done again, a stage that is up to date is skipped; the rest chain from the stamps.
+    let said = stage("ingest", "S01,S02", 0);
+    assert!(said.contains("S01: skipped (up to date)"), "{said}");
+    for command in ["condition", "calibrate", "validate", "replay"] {
+        stage(command, "S01,S02", 0);
+    }
+    assert!(
+        !staged.join("report").exists(),
+        "a stage command merged on its own"
+    );
+    run_ok(&[
+        "merge",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        staged.to_str().unwrap(),
+    ]);
+    assert_same_tree(
+        &whole,
+        &staged,
+        "stage commands on subjects then merge against run",
+    );
 }

@@ -182,7 +182,12 @@ pub fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             let path = entry.unwrap().path();
             if path.is_dir() {
                 stack.push(path);
-            } else if !path.file_name().unwrap().to_string_lossy().ends_with(".lock") {
+            } else if !path
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .ends_with(".lock")
+            {
                 let relative = path.strip_prefix(root).unwrap().to_path_buf();
                 out.insert(relative, std::fs::read(&path).unwrap());
             }
@@ -199,4 +204,3 @@ pub fn assert_same_tree(a: &Path, b: &Path, what: &str) {
         assert!(bytes == &tb[path], "{what}: {} differs", path.display());
     }
 }
-

@@ -9,7 +9,7 @@ use emgpipe_model::Muscle;
 #[test]
 fn conditioned_envelopes_track_true_excitations() {
     let (_guard, cohort, out, stdout) = simulated_cohort(5, "run");
-    assert!(stdout.contains("condition: 42 trials"), "{stdout}");
+    assert!(stdout.contains("condition 42,"), "{stdout}");
 
     let manifest = emgpipe_io::Manifest::from_path(&cohort.join("manifest.toml")).unwrap();
     let mut e_all = vec![Vec::new(); 6];

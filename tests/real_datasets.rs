@@ -198,7 +198,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
         2,
     );
     assert!(
-        stdout.contains("validate, replay and report were skipped"),
+        stdout.contains("no calibration trial with a measured torque: stops here"),
         "{stdout}"
     );
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
@@ -322,7 +322,7 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
         ],
         2,
     );
-    assert!(stdout.contains("ingest: 32 of 33 trials"), "{stdout}");
+    assert!(stdout.contains("rejected 1 trials:"), "{stdout}");
     assert!(
         stdout.contains("N01/mar: SEMG_DB1/N_TXT/1Nmar.txt (trial mar): line 5690, column FX: \"7.5V\" is not a number"),
         "{stdout}"

@@ -23,7 +23,12 @@ fn run_on_the_sample_writes_a_complete_report() {
         stdout.contains(&format!("open: {}", index.display())),
         "the summary must say where the report is:\n{stdout}"
     );
-    assert!(stdout.contains("validate: 40 held-out trials"), "{stdout}");
+    assert_eq!(
+        stdout.matches("validate NRMSE").count(),
+        2,
+        "one validation line per subject:\n{stdout}"
+    );
+    assert_eq!(stdout.matches("over 20 trials").count(), 2, "{stdout}");
 
     let manifest =
         emgpipe_io::Manifest::from_path("datasets/sample/manifest.toml".as_ref()).unwrap();

@@ -129,7 +129,7 @@ fn the_sample_ingests_completely() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(stdout.contains("ingest: 84 of 84 trials"), "{stdout}");
+    assert_eq!(stdout.matches("ingest 42 trials").count(), 2, "{stdout}");
     assert_eq!(
         files_with_extension(&out.join("ingest/raw_emg"), "parquet").len(),
         84

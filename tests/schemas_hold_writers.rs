@@ -28,6 +28,7 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
             .collect();
         let table = metadata
             .get("emgpipe.table")
+            .filter(|t| !t.is_empty())
             .unwrap_or_else(|| panic!("{} names no table", path.display()));
         for key in [
             "emgpipe.version",

@@ -111,7 +111,10 @@ fn a_four_shard_array_and_its_merge_job_equal_one_process() {
     let merge = root.join("slurm/merge.sbatch");
     let script = std::fs::read_to_string(&array).unwrap();
     assert!(script.contains("#SBATCH --array=0-3"), "{script}");
-    assert!(script.contains("--shard \"${SLURM_ARRAY_TASK_ID}/4\""), "{script}");
+    assert!(
+        script.contains("--shard \"${SLURM_ARRAY_TASK_ID}/4\""),
+        "{script}"
+    );
 
     let array_job = sbatch(&["--parsable", array.to_str().unwrap()]);
     let merge_job = sbatch(&[

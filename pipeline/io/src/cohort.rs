@@ -230,7 +230,8 @@ mod tests {
 
     /// The bundled sample's manifest with the given subject ids (trials are not needed here).
     fn manifest(ids: &[&str]) -> Manifest {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/sample/manifest.toml");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/sample/manifest.toml");
         let mut m = Manifest::from_path(&path).unwrap();
         let template = m.subjects[0].clone();
         m.trials.clear();
@@ -289,7 +290,10 @@ mod tests {
         assert_eq!(k, stage_key("up", "condition", &config));
         assert_ne!(k, stage_key("up2", "condition", &config));
         assert_ne!(k, stage_key("up", "calibrate", &config));
-        assert_ne!(k, stage_key("up", "condition", &serde_json::json!({"a": 2})));
+        assert_ne!(
+            k,
+            stage_key("up", "condition", &serde_json::json!({"a": 2}))
+        );
     }
 
     #[test]
@@ -327,7 +331,10 @@ mod tests {
             tx.send(waited).unwrap();
         });
         std::thread::sleep(std::time::Duration::from_millis(100));
-        assert!(rx.try_recv().is_err(), "the second lock was taken while held");
+        assert!(
+            rx.try_recv().is_err(),
+            "the second lock was taken while held"
+        );
         drop(first);
         assert!(rx.recv().unwrap(), "the second process was told it waits");
         waiter.join().unwrap();

@@ -94,6 +94,13 @@ schema_files!(
     "validation_summary",
     "replay_series",
     "replay_summary",
+    "analysis_frequency_response",
+    "analysis_peaks",
+    "analysis_poles",
+    "analysis_stability",
+    "analysis_mu",
+    "analysis_design_map",
+    "analysis_design",
 );
 
 fn registry() -> &'static HashMap<&'static str, (TableSchema, SchemaRef)> {

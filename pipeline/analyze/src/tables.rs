@@ -1,0 +1,291 @@
+//! The analysis tables (schemas in `schemas/analysis_*.json`).
+
+use arrow::record_batch::RecordBatch;
+use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_replay::plant::Gravity;
+
+use crate::ofac::DesignPoint;
+use crate::teleimpedance::{DampingSign, GainSide};
+use crate::{DesignRow, MuRow, PeakRow, PoleRow, ResponseRow, StabilityRow};
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+pub fn gravity_name(g: Gravity) -> &'static str {
+    match g {
+        Gravity::AsPrinted => "as_printed",
+        Gravity::Flexion => "flexion",
+        Gravity::Off => "off",
+    }
+}
+
+pub fn damping_name(d: DampingSign) -> &'static str {
+    match d {
+        DampingSign::Eq32 => "eq32",
+        DampingSign::Eq36AsPrinted => "eq36_as_printed",
+    }
+}
+
+pub fn gain_side_name(g: GainSide) -> &'static str {
+    match g {
+        GainSide::Link => "link",
+        GainSide::Motor => "motor",
+    }
+}
+
+pub fn responses(rows: &[ResponseRow]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_frequency_response")
+        .utf8("study", rows.iter().map(|r| r.study))
+        .utf8("transfer", rows.iter().map(|r| r.transfer))
+        .opt_utf8("case", rows.iter().map(|r| r.case.as_deref()))
+        .opt_f64(
+            "active_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
+        )
+        .opt_f64(
+            "series_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.series_stiffness_nm_per_rad).collect(),
+        )
+        .opt_f64("alpha", rows.iter().map(|r| r.alpha).collect())
+        .opt_f64("beta_s", rows.iter().map(|r| r.beta_s).collect())
+        .f64(
+            "omega_rad_per_s",
+            rows.iter().map(|r| r.omega_rad_per_s).collect(),
+        )
+        .f64(
+            "magnitude_db",
+            rows.iter().map(|r| r.magnitude_db).collect(),
+        )
+        .f64("phase_deg", rows.iter().map(|r| r.phase_deg).collect())
+        .finish()
+}
+
+pub fn peaks(rows: &[PeakRow]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_peaks")
+        .f64(
+            "active_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
+        )
+        .f64(
+            "peak_omega_rad_per_s",
+            rows.iter().map(|r| r.peak_omega_rad_per_s).collect(),
+        )
+        .f64("peak_db", rows.iter().map(|r| r.peak_db).collect())
+        .finish()
+}
+
+pub fn poles(rows: &[PoleRow]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_poles")
+        .f64(
+            "active_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
+        )
+        .f64(
+            "series_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.series_stiffness_nm_per_rad).collect(),
+        )
+        .f64("real", rows.iter().map(|r| r.real).collect())
+        .f64("imag", rows.iter().map(|r| r.imag).collect())
+        .bool("dominant", rows.iter().map(|r| r.dominant).collect())
+        .f64(
+            "natural_frequency_rad_per_s",
+            rows.iter().map(|r| r.natural_frequency_rad_per_s).collect(),
+        )
+        .f64(
+            "damping_ratio",
+            rows.iter().map(|r| r.damping_ratio).collect(),
+        )
+        .finish()
+}
+
+pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_stability")
+        .utf8("gravity", rows.iter().map(|r| gravity_name(r.gravity)))
+        .utf8(
+            "damping_sign",
+            rows.iter().map(|r| damping_name(r.damping_sign)),
+        )
+        .utf8(
+            "gain_side",
+            rows.iter().map(|r| gain_side_name(r.gain_side)),
+        )
+        .f64(
+            "min_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.min_stiffness_nm_per_rad).collect(),
+        )
+        .f64(
+            "max_stiffness_nm_per_rad",
+            rows.iter().map(|r| r.max_stiffness_nm_per_rad).collect(),
+        )
+        .bool("feasible", rows.iter().map(|r| r.result.feasible).collect())
+        .opt_f64(
+            "condition_bound",
+            rows.iter()
+                .map(|r| finite(r.result.condition_bound))
+                .collect(),
+        )
+        .bool(
+            "infeasibility_certificate",
+            rows.iter()
+                .map(|r| r.result.infeasibility_certificate)
+                .collect(),
+        )
+        .utf8(
+            "solver_status",
+            rows.iter().map(|r| r.result.solver_status.as_str()),
+        )
+        .opt_f64(
+            "min_eigenvalue_p",
+            rows.iter()
+                .map(|r| finite(r.result.min_eigenvalue_p))
+                .collect(),
+        )
+        .opt_f64(
+            "min_eigenvalue_lyapunov",
+            rows.iter()
+                .map(|r| finite(r.result.min_eigenvalue_lyapunov))
+                .collect(),
+        )
+        .f64(
+            "max_vertex_real_part",
+            rows.iter().map(|r| r.result.max_vertex_real_part).collect(),
+        )
+        .opt_f64(
+            "largest_stable_max_nm_per_rad",
+            rows.iter()
+                .map(|r| r.largest_stable_max_nm_per_rad)
+                .collect(),
+        )
+        .f64(
+            "search_limit_nm_per_rad",
+            rows.iter().map(|r| r.search_limit_nm_per_rad).collect(),
+        )
+        .f64(
+            "switching_spectral_radius",
+            rows.iter().map(|r| r.switching.0).collect(),
+        )
+        .f64(
+            "switching_dwell_min_s",
+            rows.iter().map(|r| r.switching.1).collect(),
+        )
+        .f64(
+            "switching_dwell_max_s",
+            rows.iter().map(|r| r.switching.2).collect(),
+        )
+        .finish()
+}
+
+pub fn mu(rows: &[MuRow]) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_mu")
+        .utf8("case", rows.iter().map(|r| r.case.as_str()))
+        .utf8("reading", rows.iter().map(|r| r.reading.name()))
+        .f64("alpha", rows.iter().map(|r| r.alpha).collect())
+        .f64("beta_s", rows.iter().map(|r| r.beta_s).collect())
+        .f64(
+            "omega_rad_per_s",
+            rows.iter().map(|r| r.omega_rad_per_s).collect(),
+        )
+        .f64(
+            "mu_robust_stability",
+            rows.iter().map(|r| r.robust_stability).collect(),
+        )
+        .f64(
+            "mu_robust_performance",
+            rows.iter().map(|r| r.robust_performance).collect(),
+        )
+        .finish()
+}
+
+pub fn design_map(
+    rows: &[(String, crate::mu::UncertaintyReading, DesignPoint)],
+) -> Result<RecordBatch, IoError> {
+    TableBuilder::new("analysis_design_map")
+        .utf8("case", rows.iter().map(|r| r.0.as_str()))
+        .utf8("reading", rows.iter().map(|r| r.1.name()))
+        .f64("alpha", rows.iter().map(|r| r.2.alpha).collect())
+        .f64("beta_s", rows.iter().map(|r| r.2.beta_s).collect())
+        .f64(
+            "mean_assistance",
+            rows.iter().map(|r| r.2.mean_assistance).collect(),
+        )
+        .f64(
+            "point_assistance_margin",
+            rows.iter().map(|r| r.2.point_assistance_margin).collect(),
+        )
+        .f64(
+            "comfort_margin",
+            rows.iter().map(|r| r.2.comfort_margin).collect(),
+        )
+        .bool("stable", rows.iter().map(|r| r.2.stable).collect())
+        .bool("passive", rows.iter().map(|r| r.2.passive).collect())
+        .opt_f64(
+            "mu_robust_stability",
+            rows.iter()
+                .map(|r| finite(r.2.robust_stability_mu))
+                .collect(),
+        )
+        .opt_f64(
+            "mu_robust_performance",
+            rows.iter()
+                .map(|r| finite(r.2.robust_performance_mu))
+                .collect(),
+        )
+        .bool("feasible", rows.iter().map(|r| r.2.feasible).collect())
+        .finish()
+}
+
+pub fn designs(rows: &[DesignRow]) -> Result<RecordBatch, IoError> {
+    let opt = |f: fn(&DesignPoint) -> f64| -> Vec<Option<f64>> {
+        rows.iter()
+            .map(|r| r.optimum.as_ref().map(f).and_then(finite))
+            .collect()
+    };
+    TableBuilder::new("analysis_design")
+        .utf8("case", rows.iter().map(|r| r.case.as_str()))
+        .utf8("reading", rows.iter().map(|r| r.reading.name()))
+        .bool("found", rows.iter().map(|r| r.optimum.is_some()).collect())
+        .opt_f64("alpha", opt(|p| p.alpha))
+        .opt_f64("beta_s", opt(|p| p.beta_s))
+        .opt_f64("mean_assistance", opt(|p| p.mean_assistance))
+        .opt_f64(
+            "point_assistance_margin",
+            opt(|p| p.point_assistance_margin),
+        )
+        .opt_f64("comfort_margin", opt(|p| p.comfort_margin))
+        .opt_f64("mu_robust_stability", opt(|p| p.robust_stability_mu))
+        .opt_f64("mu_robust_performance", opt(|p| p.robust_performance_mu))
+        .opt_f64(
+            "published_alpha",
+            rows.iter()
+                .map(|r| r.published.and_then(|p| p.alpha))
+                .collect(),
+        )
+        .opt_f64(
+            "published_beta_s",
+            rows.iter()
+                .map(|r| r.published.and_then(|p| p.beta_s))
+                .collect(),
+        )
+        .opt_f64(
+            "published_mean_assistance",
+            rows.iter()
+                .map(|r| r.published.map(|p| p.mean_assistance))
+                .collect(),
+        )
+        .opt_f64(
+            "mean_assistance_at_published",
+            rows.iter()
+                .map(|r| r.at_published.map(|p| p.mean_assistance))
+                .collect(),
+        )
+        .column(
+            "feasible_at_published",
+            std::sync::Arc::new(arrow::array::BooleanArray::from(
+                rows.iter()
+                    .map(|r| r.at_published.map(|p| p.feasible))
+                    .collect::<Vec<Option<bool>>>(),
+            )),
+        )
+        .finish()
+}

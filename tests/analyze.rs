@@ -1,0 +1,99 @@
+//! `emgpipe analyze`: its tables, the papers' headline numbers beside ours, and a bad setting.
+
+mod common;
+use common::*;
+
+fn bool_column(batch: &arrow::record_batch::RecordBatch, name: &str) -> Vec<bool> {
+    batch
+        .column_by_name(name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+        .as_any()
+        .downcast_ref::<arrow::array::BooleanArray>()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap())
+        .collect()
+}
+
+#[test]
+fn analyze_writes_its_tables_and_reproduces_simulation_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("root");
+    let stdout = run_ok(&["analyze", "--out", out.to_str().unwrap()]);
+    assert!(stdout.contains("analysis tables:"), "{stdout}");
+    for table in [
+        "analysis_frequency_response",
+        "analysis_peaks",
+        "analysis_poles",
+        "analysis_stability",
+        "analysis_mu",
+        "analysis_design_map",
+        "analysis_design",
+    ] {
+        assert!(
+            out.join(format!("analyze/{table}.parquet")).exists(),
+            "{table}"
+        );
+    }
+
+    // Paper 000 §6.3 claims [1, 1000] N·m/rad; with Eq. 30's gravity and Eq. 32's damping each
+    // vertex is stable, yet a periodic switch grows and the SDP finds no common P.
+    let s = read_one(&out.join("analyze/analysis_stability.parquet"));
+    let (gravity, damping) = (str_column(&s, "gravity"), str_column(&s, "damping_sign"));
+    let row = (0..s.num_rows())
+        .find(|&i| gravity[i] == "as_printed" && damping[i] == "eq32")
+        .expect("the as-printed reading");
+    assert!(!bool_column(&s, "feasible")[row]);
+    assert!(bool_column(&s, "infeasibility_certificate")[row]);
+    assert!(f64_column(&s, "max_vertex_real_part")[row] < 0.0);
+    assert!(f64_column(&s, "switching_spectral_radius")[row] > 1.0);
+    let largest = f64_column(&s, "largest_stable_max_nm_per_rad")[row];
+    assert!(largest > 1.0 && largest < 1000.0, "{largest}");
+
+    // Paper 001 Simulation I: α = 1.078, β = 0.024 s, A = 0.43, under complex repeated Δ.
+    let d = read_one(&out.join("analyze/analysis_design.parquet"));
+    let (case, reading) = (str_column(&d, "case"), str_column(&d, "reading"));
+    let row = (0..d.num_rows())
+        .find(|&i| case[i] == "simulation_1" && reading[i] == "complex_repeated")
+        .expect("simulation_1 under complex repeated Δ");
+    let (alpha, beta, a) = (
+        f64_column(&d, "alpha")[row],
+        f64_column(&d, "beta_s")[row],
+        f64_column(&d, "mean_assistance")[row],
+    );
+    assert!((alpha - 1.078).abs() < 0.01, "α = {alpha}");
+    assert!((beta - 0.024).abs() < 0.001, "β = {beta}");
+    assert!((a - 0.43).abs() < 0.005, "A = {a}");
+    // The paper's own gains under that reading: the replay's A(20 rad/s) = 0.420, feasible.
+    assert!((f64_column(&d, "mean_assistance_at_published")[row] - 0.4203).abs() < 1e-4);
+}
+
+#[test]
+fn a_bad_analysis_setting_is_named_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "[analyze.tele_impedance]\nomega_points = 3\n[analyze.ofac]\nenabled = true\n",
+    )
+    .unwrap();
+    let out = dir.path().join("root");
+    let output = emgpipe()
+        .args([
+            "analyze",
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+        ])
+        .current_dir(repo_root())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("analyze.tele_impedance.omega_points must be ≥ 10, got 3"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "a bad setting wrote outputs");
+}
