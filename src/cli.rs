@@ -1649,6 +1649,19 @@ fn say_analysis(analysis: &emgpipe_analyze::Analysis, out_dir: &std::path::Path)
                 published.unwrap_or_default()
             ),
         }
+        if let Some(p) = &d.at_published {
+            say!(
+                "    the paper's (α, β) here: A = {:.3}, {}; PA margin {:.3}, comfort margin {:.3}, stable {}, passive {}, μ_RS {:.3}, μ_RP {:.3}",
+                p.mean_assistance,
+                if p.feasible { "feasible" } else { "infeasible" },
+                p.point_assistance_margin,
+                p.comfort_margin,
+                p.stable,
+                p.passive,
+                p.robust_stability_mu,
+                p.robust_performance_mu
+            );
+        }
     }
     say!("  analysis tables: {}", out_dir.display());
 }

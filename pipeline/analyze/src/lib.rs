@@ -224,12 +224,40 @@ impl TeleImpedanceAnalysis {
     }
 }
 
+/// The coefficients of a linearized plant given directly (paper 001 Table 2), instead of the
+/// VSwing model: Eq. 29–31's M_h^u, V_h^u, G_h^u and the SEA's K_s′, B_s′ at the joint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearPlant {
+    pub inertia_kg_m2: f64,
+    pub damping_nm_s_per_rad: f64,
+    pub stiffness_nm_per_rad: f64,
+    pub spring_stiffness_nm_per_rad: f64,
+    pub spring_damping_nm_s_per_rad: f64,
+}
+
+impl LinearPlant {
+    fn linear(&self) -> emgpipe_replay::vswing::LinearVSwing {
+        emgpipe_replay::vswing::LinearVSwing {
+            inertia: self.inertia_kg_m2,
+            damping: self.damping_nm_s_per_rad,
+            stiffness: self.stiffness_nm_per_rad,
+            lever_m_per_rad: 1.0,
+            spring_stiffness_nm_per_rad: self.spring_stiffness_nm_per_rad,
+            spring_damping_nm_s_per_rad: self.spring_damping_nm_s_per_rad,
+        }
+    }
+}
+
 /// One OFAC design case (the paper's, the relaxed one, or a lab's own).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OfacCase {
     pub name: String,
     pub design: OfacDesign,
+    /// The plant, when not the VSwing model of `parameters` (Simulation II gives Table 2).
+    #[serde(default)]
+    pub linear_plant: Option<LinearPlant>,
     /// The paper's result for this case, reported beside ours.
     #[serde(default)]
     pub published: Option<Published>,
@@ -266,6 +294,7 @@ impl Default for OfacAnalysis {
                 OfacCase {
                     name: "simulation_1".into(),
                     design: OfacDesign::default(),
+                    linear_plant: None,
                     published: Some(Published {
                         alpha: Some(1.078),
                         beta_s: Some(0.024),
@@ -275,10 +304,49 @@ impl Default for OfacAnalysis {
                 OfacCase {
                     name: "simulation_1_relaxed".into(),
                     design: OfacDesign::relaxed(),
+                    linear_plant: None,
                     published: Some(Published {
                         alpha: None,
                         beta_s: None,
                         mean_assistance: 0.93,
+                    }),
+                },
+                // §7.2: Table 2's overall coefficients, the contact compliance as the SEA
+                // (K_s = 1905, B_s = 9.47, taken at the joint: the paper gives no lever), the
+                // weights of Eq. 43–44. The paper does not give ω_f here; Simulation I's 20 rad/s
+                // is kept. The grid spans Eq. 32's stable region for this plant,
+                // α < 1 + G/K′ = 1.029 and β < V/K′ = 0.0018 s (Simulation I's grid would leave
+                // it a sliver of one cell).
+                OfacCase {
+                    name: "simulation_2".into(),
+                    design: OfacDesign {
+                        uncertainty_weight: ofac::FirstOrderWeight {
+                            numerator_s: 0.15,
+                            numerator_1: 1.5,
+                            pole_rad_per_s: 15.0,
+                        },
+                        performance_weight: ofac::FirstOrderWeight {
+                            numerator_s: 0.1,
+                            numerator_1: 47.0,
+                            pole_rad_per_s: 45.0,
+                        },
+                        alpha_min: 0.97,
+                        alpha_max: 1.03,
+                        beta_min_s: 0.0,
+                        beta_max_s: 0.002,
+                        ..OfacDesign::default()
+                    },
+                    linear_plant: Some(LinearPlant {
+                        inertia_kg_m2: 3.392,
+                        damping_nm_s_per_rad: 3.513,
+                        stiffness_nm_per_rad: 55.039,
+                        spring_stiffness_nm_per_rad: 1905.0,
+                        spring_damping_nm_s_per_rad: 9.47,
+                    }),
+                    published: Some(Published {
+                        alpha: Some(1.0011),
+                        beta_s: Some(0.001),
+                        mean_assistance: 0.12,
                     }),
                 },
             ],
@@ -303,6 +371,22 @@ impl OfacAnalysis {
                     "analyze.ofac.cases: name {:?} must be non-empty ASCII letters, digits, _ or -",
                     c.name
                 ));
+            }
+            if let Some(p) = &c.linear_plant {
+                for (name, v) in [
+                    ("inertia_kg_m2", p.inertia_kg_m2),
+                    ("damping_nm_s_per_rad", p.damping_nm_s_per_rad),
+                    ("stiffness_nm_per_rad", p.stiffness_nm_per_rad),
+                    ("spring_stiffness_nm_per_rad", p.spring_stiffness_nm_per_rad),
+                    ("spring_damping_nm_s_per_rad", p.spring_damping_nm_s_per_rad),
+                ] {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(format!(
+                            "analyze.ofac.cases[{}].linear_plant.{name} must be finite and > 0, got {v}",
+                            c.name
+                        ));
+                    }
+                }
             }
             c.design.validate().map_err(|e| {
                 e.replacen(
@@ -517,8 +601,9 @@ fn tele_impedance(config: &TeleImpedanceAnalysis, out: &mut Analysis) -> Result<
 }
 
 fn ofac_studies(config: &OfacAnalysis, out: &mut Analysis) {
-    let plant = VSwing::new(config.parameters).linearized();
+    let vswing = VSwing::new(config.parameters).linearized();
     for case in &config.cases {
+        let plant = case.linear_plant.map_or(vswing, |p| p.linear());
         for reading in &config.readings {
             let d = OfacDesign {
                 reading: *reading,
