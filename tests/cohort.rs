@@ -36,6 +36,21 @@ fn run_in(args: &[&str]) -> String {
     run_ok(args)
 }
 
+/// `emgpipe run --dataset … --out …`, to spawn.
+fn run_command(dataset: &Path, root: &Path) -> Command {
+    let mut command = emgpipe();
+    command
+        .args([
+            "run",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--out",
+            root.to_str().unwrap(),
+        ])
+        .current_dir(repo_root());
+    command
+}
+
 fn cohort_run(dataset: &Path, root: &Path, extra: &[&str]) -> String {
     let mut args = vec![
         "run",
@@ -232,15 +247,7 @@ fn a_kill_at_random_points_then_a_rerun_gives_the_uninterrupted_bytes() {
     for _ in 0..4 {
         // Anywhere in the run: early (ingest), in a stage, between subjects, in the merge.
         let at = Duration::from_millis(next(&mut state) % (full.as_millis() as u64).max(1));
-        let mut child = emgpipe()
-            .args([
-                "run",
-                "--dataset",
-                dataset.to_str().unwrap(),
-                "--out",
-                root.to_str().unwrap(),
-            ])
-            .current_dir(repo_root())
+        let mut child = run_command(&dataset, &root)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -258,19 +265,7 @@ fn a_kill_at_random_points_then_a_rerun_gives_the_uninterrupted_bytes() {
             .any(|p| p.to_string_lossy().contains(".tmp")),
         "seed {seed}, kills {kills:?}: temporary files left\n{stdout}"
     );
-    let (a, b) = (tree(&reference), tree(&root));
-    assert_eq!(
-        a.keys().collect::<Vec<_>>(),
-        b.keys().collect::<Vec<_>>(),
-        "seed {seed}, kills {kills:?}"
-    );
-    for (path, bytes) in &a {
-        assert!(
-            bytes == &b[path],
-            "seed {seed}, kills {kills:?}: {} differs",
-            path.display()
-        );
-    }
+    assert_same_tree(&reference, &root, &format!("seed {seed}, kills {kills:?}"));
 }
 
 #[test]
@@ -282,15 +277,7 @@ fn two_runs_on_one_root_both_finish_with_the_bytes_of_one() {
     cohort_run(&dataset, &reference, &[]);
     let root = out.path().join("shared");
     let spawn = || {
-        emgpipe()
-            .args([
-                "run",
-                "--dataset",
-                dataset.to_str().unwrap(),
-                "--out",
-                root.to_str().unwrap(),
-            ])
-            .current_dir(repo_root())
+        run_command(&dataset, &root)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()

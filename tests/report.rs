@@ -91,6 +91,27 @@ fn run_on_the_sample_writes_a_complete_report() {
     }
     let summary = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(summary.contains("| cohort | all | all | 40 |"), "{summary}");
+
+    // The analysis page: linked from the index and the replay page, its figures drawn, the
+    // paper's claims next to what the analysis found.
+    let analysis = std::fs::read_to_string(report.join("analysis.html")).unwrap();
+    assert!(index_page.contains("href=\"analysis.html\""));
+    let replay = std::fs::read_to_string(report.join("replay.html")).unwrap();
+    assert!(replay.contains("href=\"analysis.html\""));
+    check_links(&report, &analysis);
+    check_links(&report, &replay);
+    // Bode, poles, and for each drawn reading a μ figure and a map.
+    assert_eq!(analysis.matches("<svg").count(), 6, "analysis.html figures");
+    for needle in [
+        "paper 000 Fig. 11",
+        "paper 000 Fig. 12",
+        "Eq. 24–36",
+        "simulation_1",
+        "complex_repeated",
+        "published design",
+    ] {
+        assert!(analysis.contains(needle), "analysis.html lacks {needle}");
+    }
 }
 
 /// Every `href` points at an existing file in the report folder or an id on the page.

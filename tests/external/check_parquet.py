@@ -106,7 +106,12 @@ def check_partitions(root, con):
     DuckDB's hive partition column `subject` equals the `subject_id` column in every row."""
     checked = 0
     for folder in sorted(p for p in pathlib.Path(root).rglob("*") if p.is_dir()):
-        if not any(c.is_dir() and c.name.startswith("subject=") for c in folder.iterdir()):
+        # A partitioned table has Parquet files right under its subject= folders; the cohort's
+        # subjects/subject=<id>/ folders are whole output roots instead (checked file by file).
+        if not any(
+            c.is_dir() and c.name.startswith("subject=") and any(c.glob("*.parquet"))
+            for c in folder.iterdir()
+        ):
             continue
         pattern = str(folder / "subject=*" / "*.parquet")
         (bad,) = con.execute(

@@ -251,24 +251,37 @@ fn max_mobius(a: C64, b: C64, set: &PerturbationSet) -> f64 {
                 let (u, v) = (a + z0, b + z0);
                 let (a2, a1, a0) = (e.norm_sqr(), 2.0 * (u * e.conj()).re, u.norm_sqr());
                 let (b2, b1, b0) = (e.norm_sqr(), 2.0 * (v * e.conj()).re, v.norm_sqr());
-                let ratio =
-                    |t: f64| ((a2 * t * t + a1 * t + a0) / (b2 * t * t + b1 * t + b0)).sqrt();
+                // Evaluated directly: the expanded quadratics cancel catastrophically where the
+                // edge passes close to −b, which is where the maximum is.
+                let ratio = |t: f64| {
+                    let r = (u + e * t).norm() / (v + e * t).norm();
+                    if r.is_nan() {
+                        f64::INFINITY
+                    } else {
+                        r
+                    }
+                };
                 best = best.max(ratio(0.0)).max(ratio(1.0));
                 let (qa, qb, qc) = (
                     a2 * b1 - a1 * b2,
                     2.0 * (a2 * b0 - a0 * b2),
                     a1 * b0 - a0 * b1,
                 );
-                let mut candidates = Vec::new();
-                if qa.abs() > 1e-300 {
-                    let disc = qb * qb - 4.0 * qa * qc;
-                    if disc >= 0.0 {
-                        let sq = disc.sqrt();
-                        candidates.push((-qb + sq) / (2.0 * qa));
-                        candidates.push((-qb - sq) / (2.0 * qa));
+                // The point of the edge nearest −b, where |F| blows up as the set reaches the
+                // pole: the closed-form stationary points lose it to cancellation there.
+                let mut candidates =
+                    vec![(-(v * e.conj()).re / e.norm_sqr().max(f64::MIN_POSITIVE))];
+                // The roots of qa·t² + qb·t + qc by the cancellation-free form (Press et al.,
+                // Numerical Recipes §5.6): q = −(qb + sign(qb)·√disc)/2, t = q/qa and qc/q.
+                let disc = qb * qb - 4.0 * qa * qc;
+                if disc >= 0.0 {
+                    let q = -0.5 * (qb + qb.signum() * disc.sqrt());
+                    if q != 0.0 {
+                        candidates.push(qc / q);
                     }
-                } else if qb.abs() > 1e-300 {
-                    candidates.push(-qc / qb);
+                    if qa != 0.0 {
+                        candidates.push(q / qa);
+                    }
                 }
                 for t in candidates {
                     if (0.0..=1.0).contains(&t) {
@@ -331,8 +344,14 @@ impl UncertainPair {
             f64::INFINITY
         };
         let g = |k: f64| k * self.worst_performance(k, reading);
-        // k_b: the smallest k with g(k) ≥ 1, below k_a.
-        let mut hi = if k_a.is_finite() { k_a } else { 1.0 };
+        // k_b: the smallest k with g(k) ≥ 1, below k_a. g is evaluated just inside k_a, where
+        // the set has not yet reached Dᵘ's zero (at k_a itself the touching point is decided by
+        // rounding).
+        let mut hi = if k_a.is_finite() {
+            k_a * (1.0 - 1e-9)
+        } else {
+            1.0
+        };
         while !k_a.is_finite() && g(hi) < 1.0 {
             hi *= 2.0;
             if hi > 1e12 {

@@ -267,3 +267,57 @@ fn exact_mu_lies_between_the_general_bounds_and_above_every_sample() {
         }
     }
 }
+
+/// The exact μ_RP against a dense search of the perturbation set's boundary (real δ: the cube's
+/// edges, 4000 points each; complex δ: the torus of phases), over the whole μ grid: just inside
+/// 1/μ no δ makes k·|F| reach 1, just outside one does. (A dense sampling is a lower bound of
+/// the maximum, so the second check has 1 % of slack.)
+#[test]
+fn exact_mu_is_attained_and_never_beaten_across_frequency() {
+    let linear = VSwing::new(VSwingParameters::default()).linearized();
+    let design = OfacDesign::default();
+    for (alpha, beta) in [(1.17, 0.034), (1.0837, 0.0241)] {
+        for omega in emgpipe_analyze::poly::log_grid(0.01, 1000.0, 60) {
+            let pair = uncertain_pair(&linear, &design, alpha, beta, omega);
+            let reading = UncertaintyReading {
+                field: Field::Real,
+                copies: Copies::Repeated,
+            };
+            let mu = pair.robust_performance(reading);
+            let sampled = |k: f64| {
+                let mut best: f64 = 0.0;
+                let n = 4000;
+                for free in 0..3 {
+                    let others: Vec<usize> = (0..3).filter(|&m| m != free).collect();
+                    for s1 in [-1.0, 1.0] {
+                        for s2 in [-1.0, 1.0] {
+                            for t in 0..=n {
+                                let mut d = [0.0; 3];
+                                d[free] = -1.0 + 2.0 * t as f64 / n as f64;
+                                d[others[0]] = s1;
+                                d[others[1]] = s2;
+                                let z: C64 = (0..3).map(|m| pair.q[m] * d[m] * k).sum();
+                                let f = pair.performance_weight * (pair.assisted + z)
+                                    / (pair.unassisted + z);
+                                best = best.max(k * f.norm());
+                            }
+                        }
+                    }
+                }
+                best
+            };
+            let mu_a = pair.unassisted_robust_stability(Field::Real);
+            assert!(
+                sampled(0.999 / mu) < 1.0,
+                "α {alpha} β {beta} ω {omega}: a sample beats μ = {mu}"
+            );
+            // Where μ is the performance part (not the unassisted loop's own μ), it is reached.
+            if mu > mu_a * 1.02 {
+                assert!(
+                    sampled(1.01 / mu) >= 1.0,
+                    "α {alpha} β {beta} ω {omega}: μ = {mu} is not attained"
+                );
+            }
+        }
+    }
+}

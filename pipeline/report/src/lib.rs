@@ -13,6 +13,7 @@
 //! # Ok::<(), String>(())
 //! ```
 
+mod analysis_page;
 pub mod html;
 pub mod plots;
 mod replay_page;
@@ -354,6 +355,10 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
     if let Some(n) = replay_figures {
         figures += n;
         body += "<h2>Replay</h2><p><a href=\"replay.html\">Replayed controller studies</a>: tele-impedance sit-to-stand (paper 000 Fig. 15), OFAC on the VSwing models (paper 001 Fig. 19), recorded trials.</p>";
+    }
+    if let Some(n) = analysis_page::write_analysis_page(root, &out)? {
+        figures += n;
+        body += "<h2>Analysis</h2><p><a href=\"analysis.html\">Controller analysis</a>: Bode plots and dominant poles of the tele-impedance loop (paper 000 Fig. 11–12), quadratic stability of a time-varying K_c (§6.3), μ curves and the α–β design map of the robust OFAC (paper 001 Fig. 15, 17).</p>";
     }
     let index = out.join("index.html");
     write_bytes_atomic(

@@ -318,6 +318,12 @@ pub struct Panel<'a> {
 /// Panels stacked over a shared time axis (the replay figures, in the manner of paper 000
 /// Fig. 10/15/16 and paper 001 Fig. 19).
 pub fn stacked_figure(title: &str, time_span: (f64, f64), panels: &[Panel]) -> PlotResult {
+    xy_figure(title, "time [s]", time_span, panels)
+}
+
+/// Panels stacked over a shared x axis named `x_desc` (Bode plots use x = log10 ω).
+pub fn xy_figure(title: &str, x_desc: &str, x_span: (f64, f64), panels: &[Panel]) -> PlotResult {
+    let time_span = x_span;
     let mut svg = String::new();
     {
         let height = 60 + 220 * panels.len() as u32;
@@ -336,11 +342,96 @@ pub fn stacked_figure(title: &str, time_span: (f64, f64), panels: &[Panel]) -> P
             chart
                 .configure_mesh()
                 .y_desc(panel.y_desc)
-                .x_desc("time [s]")
+                .x_desc(x_desc)
                 .light_line_style(WHITE.mix(0.0))
                 .draw()
                 .map_err(err)?;
             draw_lines(&mut chart, &panel.lines, 2)?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// One cell of a [`design_map_figure`]: (α, β, A, feasible).
+pub type MapCell = (f64, f64, f64, bool);
+
+/// The α–β map of paper 001 Fig. 15: each grid cell shaded by A(ω_f) where every constraint
+/// holds, grey where one fails; the optimum (red cross) and the published design (black
+/// circle) marked.
+pub fn design_map_figure(
+    title: &str,
+    cells: &[MapCell],
+    optimum: Option<(f64, f64)>,
+    published: Option<(f64, f64)>,
+) -> PlotResult {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (700, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut alphas: Vec<f64> = cells.iter().map(|c| c.0).collect();
+        let mut betas: Vec<f64> = cells.iter().map(|c| c.1).collect();
+        alphas.sort_by(f64::total_cmp);
+        alphas.dedup();
+        betas.sort_by(f64::total_cmp);
+        betas.dedup();
+        let step = |v: &[f64]| if v.len() > 1 { v[1] - v[0] } else { 1.0 };
+        let (da, db) = (step(&alphas), step(&betas));
+        let (a0, a1) = (alphas[0] - da / 2.0, alphas[alphas.len() - 1] + da / 2.0);
+        let (b0, b1) = (betas[0] - db / 2.0, betas[betas.len() - 1] + db / 2.0);
+        let a_max = cells
+            .iter()
+            .filter(|c| c.3)
+            .map(|c| c.2)
+            .fold(f64::MIN_POSITIVE, f64::max);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(a0..a1, b0..b1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("α")
+            .y_desc("β [s]")
+            .disable_mesh()
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(cells.iter().map(|&(a, b, value, feasible)| {
+                let color = if feasible {
+                    let w = (value / a_max).clamp(0.0, 1.0);
+                    RGBColor((230.0 - 200.0 * w) as u8, (240.0 - 140.0 * w) as u8, 255)
+                } else {
+                    RGBColor(225, 225, 225)
+                };
+                Rectangle::new(
+                    [(a - da / 2.0, b - db / 2.0), (a + da / 2.0, b + db / 2.0)],
+                    color.filled(),
+                )
+            }))
+            .map_err(err)?;
+        if let Some((a, b)) = optimum {
+            chart
+                .draw_series(std::iter::once(Cross::new((a, b), 8, RED.stroke_width(3))))
+                .map_err(err)?
+                .label("optimum (this analysis)")
+                .legend(|(x, y)| Cross::new((x + 9, y), 5, RED.stroke_width(2)));
+        }
+        if let Some((a, b)) = published {
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (a, b),
+                    7,
+                    BLACK.stroke_width(2),
+                )))
+                .map_err(err)?
+                .label("published design")
+                .legend(|(x, y)| Circle::new((x + 9, y), 5, BLACK.stroke_width(2)));
+        }
+        if optimum.is_some() || published.is_some() {
             draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         root.present().map_err(err)?;

@@ -90,8 +90,13 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
         (0..run_id.len()).find(|&i| study[i] == st && controller[i] == c && pred(i))
     };
     let mut figures = 0;
-    let mut body = String::from(
-        "<p><a href=\"index.html\">← cohort</a></p><h1>Replayed controller studies</h1><p>Every run is integrated by RK4 at the 1 kHz controller rate (<code>emgpipe replay</code>; tables in <code>replay/</code>). Torques are flexion positive.</p>",
+    let analysis_link = if root.join("analyze/analysis_design.parquet").exists() {
+        " · <a href=\"analysis.html\">controller analysis</a>"
+    } else {
+        ""
+    };
+    let mut body = format!(
+        "<p><a href=\"index.html\">← cohort</a>{analysis_link}</p><h1>Replayed controller studies</h1><p>Every run is integrated by RK4 at the 1 kHz controller rate (<code>emgpipe replay</code>; tables in <code>replay/</code>). Torques are flexion positive.</p>",
     );
 
     // Sit-to-stand, Fig. 15 manner: the default K_max (60) if it ran, else the first.
