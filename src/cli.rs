@@ -1583,8 +1583,11 @@ fn analyze_command(
         }
         None => emgpipe_analyze::AnalyzeConfig::default(),
     };
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
+    // The analysis reads no dataset: the manifest only names the default output root.
+    let root = match out {
+        Some(root) => root,
+        None => default_root(&dataset.resolve()?.0),
+    };
     let started = Instant::now();
     let summary = emgpipe_analyze::analyze_dataset(&root, &config)
         .with_context(|| format!("analyzing into {}", root.join("analyze").display()))?;

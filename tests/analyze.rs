@@ -97,3 +97,30 @@ fn a_bad_analysis_setting_is_named_before_any_work() {
     );
     assert!(!out.exists(), "a bad setting wrote outputs");
 }
+
+/// The motor-side reading (Eq. 20's N·τ_m) makes the vertices stiff enough that e^{A·T}
+/// overflows at long dwell times; the analysis still finishes and says what it found.
+#[test]
+fn the_motor_side_gain_reading_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "[analyze.tele_impedance]\ngain_side = \"motor\"\n[analyze.ofac]\nenabled = false\n",
+    )
+    .unwrap();
+    let out = dir.path().join("root");
+    let stdout = run_ok(&[
+        "analyze",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(
+        stdout.contains("gravity as_printed, damping eq32): not quadratically stable"),
+        "{stdout}"
+    );
+    let s = read_one(&out.join("analyze/analysis_stability.parquet"));
+    assert!(str_column(&s, "gain_side").iter().all(|g| g == "motor"));
+}

@@ -305,7 +305,22 @@ pub fn periodic_switching_growth(
     max_dwell_s: f64,
     points: usize,
 ) -> (f64, f64, f64) {
-    let dwell = crate::poly::log_grid(min_dwell_s, max_dwell_s, points);
+    // Dwell times beyond which e^{A·T} would overflow are left out (the exponential's scaling
+    // and squaring does not terminate on an infinite norm): ‖A·T‖₁ ≤ 500 keeps every entry
+    // below e^500. An unstable vertex grows within that span anyway.
+    let norm = |a: &nalgebra::Matrix4<f64>| {
+        (0..4)
+            .map(|j| (0..4).map(|i| a[(i, j)].abs()).sum::<f64>())
+            .fold(0.0, f64::max)
+    };
+    let limit = 500.0 / norm(a1).max(norm(a2)).max(f64::MIN_POSITIVE);
+    let dwell: Vec<f64> = crate::poly::log_grid(min_dwell_s, max_dwell_s, points)
+        .into_iter()
+        .filter(|&t| t <= limit)
+        .collect();
+    if dwell.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
     let exp1: Vec<_> = dwell.iter().map(|&t| (a1 * t).exp()).collect();
     let exp2: Vec<_> = dwell.iter().map(|&t| (a2 * t).exp()).collect();
     let mut best = (0.0, dwell[0], dwell[0]);
