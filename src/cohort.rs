@@ -455,7 +455,7 @@ pub fn stage_times(runs: &[SubjectRun]) -> String {
                 .flat_map(|r| &r.stages)
                 .filter(|(s, _)| s == stage)
                 .map(|(_, o)| match o {
-                    StageOutcome::Done { seconds, .. } => seconds.max(0.0),
+                    StageOutcome::Done { seconds, .. } => *seconds,
                     _ => 0.0,
                 })
                 .sum();

@@ -293,7 +293,7 @@ pub fn merge(
     if !roots.is_empty() {
         let analyzed = emgpipe_analyze::analyze_dataset(&scratch, analyze)
             .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
-        summary.tables += 7;
+        summary.tables += analyzed.tables;
         summary.analysis = Some(analyzed.analysis);
     }
     // Into place, one stage folder at a time; a stage no subject reached loses its old folder.

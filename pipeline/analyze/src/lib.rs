@@ -683,6 +683,8 @@ pub fn analyze(config: &AnalyzeConfig) -> Result<Analysis, AnalyzeError> {
 pub struct AnalyzeSummary {
     pub analysis: Analysis,
     pub out_dir: PathBuf,
+    /// Tables written.
+    pub tables: usize,
 }
 
 /// Runs [`analyze`] and writes `<root>/analyze/analysis_*.parquet`.
@@ -693,7 +695,7 @@ pub fn analyze_dataset(
     let analysis = analyze(config)?;
     let out_dir = root.join("analyze");
     let provenance = Provenance::new("analyze", serde_json::json!({ "analyze": config }));
-    for (name, table) in [
+    let tables = [
         (
             "analysis_frequency_response",
             tables::responses(&analysis.responses)?,
@@ -710,12 +712,17 @@ pub fn analyze_dataset(
             tables::design_map(&analysis.design_map)?,
         ),
         ("analysis_design", tables::designs(&analysis.designs)?),
-    ] {
+    ];
+    for (name, table) in &tables {
         write_parquet(
             &out_dir.join(format!("{name}.parquet")),
-            &[table],
+            std::slice::from_ref(table),
             &provenance,
         )?;
     }
-    Ok(AnalyzeSummary { analysis, out_dir })
+    Ok(AnalyzeSummary {
+        analysis,
+        out_dir,
+        tables: tables.len(),
+    })
 }

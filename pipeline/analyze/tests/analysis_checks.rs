@@ -126,12 +126,19 @@ fn the_replays_vswing_torques_have_the_ratio_of_the_admittances() {
 
 #[test]
 fn the_papers_gains_give_the_replays_mean_assistance() {
+    // The design evaluates Eq. 5 with the replay's own routine (Simpson on 2000 intervals); here
+    // it is checked against the mean of max(PA, 0) from this crate's Eq. 6, by the trapezoid
+    // rule on 200 000 intervals — a different rule on a different code path.
     let linear = VSwing::new(VSwingParameters::default()).linearized();
     let point = evaluate(&linear, &OfacDesign::default(), 1.078, 0.024);
-    let replay = linear.mean_assistance_ratio(1.078, 0.024, 20.0, 200_000);
+    let n = 200_000;
+    let h = 20.0 / n as f64;
+    let pa = |w: f64| emgpipe_analyze::ofac::point_assistance(&linear, 1.078, 0.024, w).max(0.0);
+    let trapezoid =
+        h * (0.5 * pa(0.0) + (1..n).map(|k| pa(k as f64 * h)).sum::<f64>() + 0.5 * pa(20.0)) / 20.0;
     assert!(
-        (point.mean_assistance - replay).abs() < 1e-6,
-        "{point:?} vs {replay}"
+        (point.mean_assistance - trapezoid).abs() < 1e-6,
+        "{point:?} vs {trapezoid}"
     );
     assert!((point.mean_assistance - 0.420).abs() < 5e-4);
 }
