@@ -489,8 +489,8 @@ enum Command {
 struct ReplayArgs {
     /// Replay settings (TOML, fields of ReplayConfig: controller_rate_hz, substeps, max_series,
     /// [sit_to_stand] (plant, tele_impedance, sweep, ...), [vswing] (parameters, trajectory,
-    /// models, alpha, beta_s, velocity, sweep), [recorded] (plant, applied, tele_impedance,
-    /// sweep)); defaults otherwise.
+    /// models, gains (configured, or designed: the analysis' optimum), alpha, beta_s, velocity,
+    /// sweep), [recorded] (plant, applied, tele_impedance, sweep)); defaults otherwise.
     #[arg(long)]
     replay_config: Option<PathBuf>,
 }
@@ -856,15 +856,14 @@ pub fn main() -> ExitCode {
             force,
         } => match config {
             Some(path) => run_config::RunConfig::from_path(&path).and_then(|c| {
-                c.replay
-                    .validate()
-                    .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
-                c.analyze
-                    .validate()
-                    .map_err(|e| anyhow::anyhow!("{}: [analyze] {e}", path.display()))?;
+                c.validate_for(None, &path.display().to_string())?;
                 Ok((c.replay, c.analyze))
             }),
-            None => replay.load().map(|r| (r, Default::default())),
+            None => replay.load().and_then(|r| {
+                let analyze = emgpipe_analyze::AnalyzeConfig::default();
+                run_config::check_design_source(&r, &analyze).map_err(anyhow::Error::msg)?;
+                Ok((r, analyze))
+            }),
         }
         .and_then(|(replay, analyze)| merge_command(&dataset, out, &replay, &analyze, force)),
         Command::Analyze {
@@ -1258,26 +1257,20 @@ fn run(
     let config = match config_file {
         Some(path) => {
             let config = run_config::RunConfig::from_path(path)?;
-            config
-                .condition
-                .validate_for(&manifest)
-                .map_err(|e| anyhow::anyhow!("{}: [condition] {e}", path.display()))?;
-            config
-                .replay
-                .validate()
-                .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
-            config
-                .analyze
-                .validate()
-                .map_err(|e| anyhow::anyhow!("{}: [analyze] {e}", path.display()))?;
+            config.validate_for(Some(&manifest), &path.display().to_string())?;
             config
         }
-        None => run_config::RunConfig {
-            condition: conditioning.load(&manifest)?,
-            calibration: calibration.load()?.0,
-            replay: replay.load()?,
-            analyze: Default::default(),
-        },
+        None => {
+            let config = run_config::RunConfig {
+                condition: conditioning.load(&manifest)?,
+                calibration: calibration.load()?.0,
+                replay: replay.load()?,
+                analyze: Default::default(),
+            };
+            run_config::check_design_source(&config.replay, &config.analyze)
+                .map_err(anyhow::Error::msg)?;
+            config
+        }
     };
     let nominal = calibration.load_nominal()?;
     let (code, all) = run_cohort(
@@ -1327,15 +1320,8 @@ fn slurm_command(args: &SlurmArgs) -> Result<ExitCode> {
     }
     // The settings are checked here, once, not by every array task.
     if let Some(path) = &args.config {
-        let config = run_config::RunConfig::from_path(path)?;
-        config
-            .condition
-            .validate_for(&manifest)
-            .map_err(|e| anyhow::anyhow!("{}: [condition] {e}", path.display()))?;
-        config
-            .replay
-            .validate()
-            .map_err(|e| anyhow::anyhow!("{}: [replay] {e}", path.display()))?;
+        run_config::RunConfig::from_path(path)?
+            .validate_for(Some(&manifest), &path.display().to_string())?;
     }
     let root = args.out.clone().unwrap_or_else(|| default_root(&manifest));
     let dir = root.join("slurm");
@@ -1701,6 +1687,23 @@ fn merge_and_say(
     }
     if let Some(analysis) = &summary.analysis {
         say_analysis(analysis, &root.join("analyze"));
+        let v = &replay.vswing;
+        if v.enabled && v.gains == emgpipe_replay::GainSource::Designed {
+            if let Some(best) = analysis
+                .designs
+                .iter()
+                .find(|d| d.case == v.design_case && d.reading.name() == v.design_reading)
+                .and_then(|d| d.optimum.as_ref())
+            {
+                say!(
+                    "  VSwing replay: OFAC at the designed α = {:.4}, β = {:.4} s ({}/{})",
+                    best.alpha,
+                    best.beta_s,
+                    v.design_case,
+                    v.design_reading
+                );
+            }
+        }
     }
     let index = root.join("report/index.html");
     if index.exists() {

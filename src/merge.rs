@@ -209,6 +209,13 @@ pub fn merge(
             std::fs::remove_dir_all(dir).with_context(|| dir.display().to_string())?;
         }
     }
+    // The analysis first: the cohort's VSwing replay may take its designed OFAC gains.
+    if !roots.is_empty() {
+        let analyzed = emgpipe_analyze::analyze_dataset(&scratch, analyze)
+            .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
+        summary.tables += analyzed.tables;
+        summary.analysis = Some(analyzed.analysis);
+    }
     for stage in Stage::ALL {
         let name = stage.name();
         let target = scratch.join(name);
@@ -234,6 +241,10 @@ pub fn merge(
         if stage == Stage::Replay && !roots.is_empty() {
             // The synthetic studies, once for the cohort; their summary rows come first.
             let synthetic = scratch.join("synthetic");
+            let design = scratch.join(emgpipe_replay::DESIGN_TABLE);
+            if design.exists() {
+                link_or_copy(&design, &synthetic.join(emgpipe_replay::DESIGN_TABLE))?;
+            }
             let ran =
                 emgpipe_replay::replay_dataset(&synthetic, &cohort_replay(replay), &|_, _| {})
                     .with_context(|| "the cohort's replay studies (sit-to-stand, VSwing)")?;
@@ -289,12 +300,6 @@ pub fn merge(
                 summary.tables += 1;
             }
         }
-    }
-    if !roots.is_empty() {
-        let analyzed = emgpipe_analyze::analyze_dataset(&scratch, analyze)
-            .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
-        summary.tables += analyzed.tables;
-        summary.analysis = Some(analyzed.analysis);
     }
     // Into place, one stage folder at a time; a stage no subject reached loses its old folder.
     std::fs::create_dir_all(&old).with_context(|| old.display().to_string())?;

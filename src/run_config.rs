@@ -80,6 +80,29 @@ impl RunConfig {
         })
     }
 
+    /// Checks every section once, before any work: each stage's own `validate`, the condition
+    /// section against the dataset's rates when a manifest is given, and what spans sections
+    /// ([`check_design_source`]). An error names the origin (the run file) and the section.
+    pub fn validate_for(
+        &self,
+        manifest: Option<&emgpipe_io::Manifest>,
+        origin: &str,
+    ) -> Result<()> {
+        if let Some(manifest) = manifest {
+            self.condition
+                .validate_for(manifest)
+                .map_err(|e| anyhow::anyhow!("{origin}: [condition] {e}"))?;
+        }
+        self.replay
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{origin}: [replay] {e}"))?;
+        self.analyze
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{origin}: [analyze] {e}"))?;
+        check_design_source(&self.replay, &self.analyze)
+            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))
+    }
+
     pub fn from_path(path: &Path) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -111,6 +134,53 @@ impl RunConfig {
     }
 }
 
+/// Checks what spans two sections, before any work: a VSwing replay whose OFAC gains are
+/// `designed` needs the analysis to design that case under that reading of Δ.
+pub fn check_design_source(replay: &ReplayConfig, analyze: &AnalyzeConfig) -> Result<(), String> {
+    let v = &replay.vswing;
+    if !v.enabled || v.gains != emgpipe_replay::GainSource::Designed {
+        return Ok(());
+    }
+    if !analyze.ofac.enabled {
+        return Err(
+            "[replay] vswing.gains = \"designed\" needs the OFAC design: set [analyze] ofac.enabled = true"
+                .into(),
+        );
+    }
+    if !analyze.ofac.cases.iter().any(|c| c.name == v.design_case) {
+        return Err(format!(
+            "[replay] vswing.design_case = {:?} is not a case of [analyze.ofac] (cases: {})",
+            v.design_case,
+            analyze
+                .ofac
+                .cases
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if !analyze
+        .ofac
+        .readings
+        .iter()
+        .any(|r| r.name() == v.design_reading)
+    {
+        return Err(format!(
+            "[replay] vswing.design_reading = {:?} is not a reading of [analyze] ofac.readings ({})",
+            v.design_reading,
+            analyze
+                .ofac
+                .readings
+                .iter()
+                .map(|r| r.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -136,5 +206,35 @@ mod tests {
         assert!(e.to_string().contains("unknown section [calibrate]"), "{e}");
         let e = RunConfig::from_toml_str("[condition]\nband_pas = 1\n", "run.toml").unwrap_err();
         assert!(format!("{e:#}").contains("band_pas"), "{e:#}");
+    }
+
+    #[test]
+    fn designed_gains_need_the_case_and_reading_in_the_analysis() {
+        let mut c = RunConfig::from_toml_str(
+            "[replay.vswing]\ngains = \"designed\"\ndesign_case = \"simulation_1_relaxed\"\n",
+            "run.toml",
+        )
+        .unwrap();
+        check_design_source(&c.replay, &c.analyze).unwrap();
+        c.replay.vswing.design_case = "simulation_9".into();
+        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
+        assert!(
+            e.contains("design_case = \"simulation_9\"") && e.contains("simulation_1_relaxed"),
+            "{e}"
+        );
+        c.replay.vswing.design_case = "simulation_1".into();
+        c.replay.vswing.design_reading = "real_imaginary".into();
+        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
+        assert!(
+            e.contains("design_reading") && e.contains("complex_repeated"),
+            "{e}"
+        );
+        c.replay.vswing.design_reading = "complex_repeated".into();
+        c.analyze.ofac.enabled = false;
+        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
+        assert!(e.contains("ofac.enabled"), "{e}");
+        // Configured gains need nothing of the analysis.
+        c.replay.vswing.gains = emgpipe_replay::GainSource::Configured;
+        check_design_source(&c.replay, &c.analyze).unwrap();
     }
 }

@@ -124,3 +124,118 @@ fn the_motor_side_gain_reading_finishes() {
     let s = read_one(&out.join("analyze/analysis_stability.parquet"));
     assert!(str_column(&s, "gain_side").iter().all(|g| g == "motor"));
 }
+
+/// `vswing.gains = "designed"`: the cohort's VSwing replay runs the optimum the analysis wrote
+/// (Simulation I under complex repeated Δ, not the configured 1.078, 0.024 s), records the
+/// design table among its inputs, and a replay whose root has no analysis says what to run.
+#[test]
+fn the_vswing_replay_takes_the_designed_gains() {
+    let (dir, cohort, out, _) = simulated_cohort(3, "run");
+    let config = dir.path().join("designed.toml");
+    std::fs::write(
+        &config,
+        "[replay.vswing]\ngains = \"designed\"\ndesign_case = \"simulation_1\"\n\
+         design_reading = \"complex_repeated\"\nmodels = [\"linear\"]\n",
+    )
+    .unwrap();
+    let (cohort, out, config) = (
+        cohort.to_str().unwrap(),
+        out.to_str().unwrap(),
+        config.to_str().unwrap(),
+    );
+    run_ok(&[
+        "merge",
+        "--dataset",
+        cohort,
+        "--out",
+        out,
+        "--config",
+        config,
+        "--force",
+    ]);
+    let out = std::path::Path::new(out);
+    let d = read_one(&out.join("analyze/analysis_design.parquet"));
+    let (case, reading) = (str_column(&d, "case"), str_column(&d, "reading"));
+    let row = (0..d.num_rows())
+        .find(|&i| case[i] == "simulation_1" && reading[i] == "complex_repeated")
+        .unwrap();
+    let (alpha, beta) = (f64_column(&d, "alpha")[row], f64_column(&d, "beta_s")[row]);
+    assert!(
+        (alpha - 1.078).abs() > 1e-4,
+        "{alpha}: the optimum, not the paper's print"
+    );
+
+    let summary_path = out.join("replay/replay_summary.parquet");
+    let s = read_one(&summary_path);
+    let (study, controller) = (str_column(&s, "study"), str_column(&s, "controller"));
+    let ofac: Vec<usize> = (0..s.num_rows())
+        .filter(|&i| study[i] == "vswing" && controller[i] == "ofac")
+        .collect();
+    assert_eq!(ofac.len(), 1, "one model, one (α, β)");
+    assert_eq!(f64_column(&s, "alpha")[ofac[0]], alpha);
+    assert_eq!(f64_column(&s, "beta_s")[ofac[0]], beta);
+    // The run's series keeps the replay's own provenance (the merged summary names its parts).
+    let run_id = &str_column(&s, "run_id")[ofac[0]];
+    let series = out.join(format!("replay/series/run={run_id}.parquet"));
+    let kv = emgpipe_io::read_parquet_metadata(&series).unwrap();
+    let inputs = &kv.iter().find(|(k, _)| k == "emgpipe.inputs").unwrap().1;
+    assert!(
+        inputs.contains("\"analyze/analysis_design.parquet\""),
+        "the design table is an input of the replay: {inputs}"
+    );
+    let config = &kv.iter().find(|(k, _)| k == "emgpipe.config").unwrap().1;
+    assert!(config.contains("\"gains\":\"designed\""), "{config}");
+
+    // `emgpipe replay` on a root whose analysis is gone: the missing file and the command.
+    std::fs::remove_dir_all(out.join("analyze")).unwrap();
+    let replay_config = dir.path().join("replay.toml");
+    std::fs::write(
+        &replay_config,
+        "[vswing]\ngains = \"designed\"\nmodels = [\"linear\"]\n",
+    )
+    .unwrap();
+    let output = emgpipe()
+        .args([
+            "replay",
+            "--dataset",
+            cohort,
+            "--out",
+            out.to_str().unwrap(),
+            "--replay-config",
+            replay_config.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("analysis_design.parquet") && stderr.contains("emgpipe analyze"),
+        "{stderr}"
+    );
+
+    // Simulation II has no feasible design: no gain to replay, and the error says which case.
+    run_ok(&["analyze", "--out", out.to_str().unwrap()]);
+    std::fs::write(
+        &replay_config,
+        "[vswing]\ngains = \"designed\"\ndesign_case = \"simulation_2\"\nmodels = [\"linear\"]\n",
+    )
+    .unwrap();
+    let output = emgpipe()
+        .args([
+            "replay",
+            "--dataset",
+            cohort,
+            "--out",
+            out.to_str().unwrap(),
+            "--replay-config",
+            replay_config.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("\"simulation_2\"") && stderr.contains("found no (α, β)"),
+        "{stderr}"
+    );
+}

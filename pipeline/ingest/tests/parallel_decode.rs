@@ -184,25 +184,40 @@ fn parallel_sequential_and_linear_decodes_give_the_same_trial() {
     }
 }
 
+/// Seconds per piece of [`a_recording_split_into_six_files_reads_as_the_whole`]: 10 by default;
+/// `EMGPIPE_SCALE_PIECE_S=600` runs it at full size, six ten-minute files against one hour
+/// (`cargo test --release -p emgpipe-ingest --test parallel_decode`; about a minute).
+fn piece_seconds() -> u64 {
+    std::env::var("EMGPIPE_SCALE_PIECE_S")
+        .ok()
+        .map(|v| v.parse().expect("EMGPIPE_SCALE_PIECE_S: whole seconds"))
+        .unwrap_or(10)
+}
+
 #[test]
 fn a_recording_split_into_six_files_reads_as_the_whole() {
-    let whole = read(&recording(0, 60, true), 2);
+    let piece_s = piece_seconds();
+    let samples = (piece_s * 2000) as usize;
+    let whole = read(&recording(0, 6 * piece_s, true), 2);
     let mut emg: Vec<Vec<f64>> = vec![Vec::new(); CHANNELS.len()];
     let mut knee = Vec::new();
     for part in 0..6 {
-        let piece = read(&recording(part * 10, 10, true), 2);
-        assert_eq!(piece.emg.time_s.len(), 20_000);
+        let piece = read(&recording(part * piece_s, piece_s, true), 2);
+        assert_eq!(piece.emg.time_s.len(), samples);
         for (all, values) in emg.iter_mut().zip(&piece.emg.values_v) {
             all.extend_from_slice(values);
         }
         knee.extend_from_slice(&piece.encoder.knee_angle_rad);
         // Each file's clock starts at its own first sample.
         assert_eq!(piece.emg.time_s[0], 0.0);
-        assert_eq!(piece.emg.sample_index[19_999], 19_999);
+        assert_eq!(piece.emg.sample_index[samples - 1], samples as i64 - 1);
     }
     for (a, b) in whole.emg.values_v.iter().zip(&emg) {
         assert_eq!(bits(a), bits(b));
     }
     assert_eq!(whole.encoder.knee_angle_rad, knee);
-    assert_eq!(whole.emg.sample_index.last(), Some(&119_999));
+    assert_eq!(
+        whole.emg.sample_index.last(),
+        Some(&(6 * samples as i64 - 1))
+    );
 }

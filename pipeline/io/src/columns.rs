@@ -49,6 +49,15 @@ pub fn f64_values(batch: &RecordBatch, name: &str, origin: &str) -> Result<Vec<f
     Ok(a.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
 }
 
+/// A nullable float64 column, nulls kept as `None`.
+pub fn opt_f64_values(
+    batch: &RecordBatch,
+    name: &str,
+    origin: &str,
+) -> Result<Vec<Option<f64>>, String> {
+    Ok(typed::<Float64Array>(batch, name, origin)?.iter().collect())
+}
+
 pub fn i64_values(batch: &RecordBatch, name: &str, origin: &str) -> Result<Vec<i64>, String> {
     let a = typed::<Int64Array>(batch, name, origin)?;
     if a.null_count() > 0 {

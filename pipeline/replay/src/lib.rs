@@ -51,12 +51,12 @@ pub mod vswing;
 
 use std::path::{Path, PathBuf};
 
-use emgpipe_io::columns::{f64_values, read_table};
+use emgpipe_io::columns::{bool_values, f64_values, opt_f64_values, read_table, str_values};
 use emgpipe_io::{sha256_file, write_parquet, IoError, Provenance};
 use rayon::prelude::*;
 
 pub use recorded::RecordedTrial;
-pub use study::{plan_and_run, ReplayConfig, Run};
+pub use study::{plan_and_run, GainSource, ReplayConfig, Run};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -124,14 +124,84 @@ fn read_recorded(path: &Path) -> Result<RecordedTrial, String> {
     .map_err(|e| format!("{origin}: {e}"))
 }
 
+/// Where [`replay_dataset`] reads the designed OFAC gains, relative to the output root.
+pub const DESIGN_TABLE: &str = "analyze/analysis_design.parquet";
+
+/// With `vswing.gains = "designed"`, the configuration whose `vswing.alpha`, `vswing.beta_s`
+/// are the optimum of paper 001 Eq. 14 that the analyze stage wrote to `design_table` (the row
+/// of `vswing.design_case` and `vswing.design_reading`), and the table's hash for the
+/// provenance. Otherwise the configuration as it is and no hash.
+///
+/// The design is read from the analyze stage's table, not recomputed, so the replay runs the
+/// very gains the analysis page reports (the analyze crate depends on this one for its plant,
+/// so data flows analyze → replay through the file).
+pub fn resolve_designed_gains(
+    config: &ReplayConfig,
+    design_table: &Path,
+) -> Result<(ReplayConfig, Option<String>), ReplayError> {
+    let v = &config.vswing;
+    if !v.enabled || v.gains != GainSource::Designed {
+        return Ok((config.clone(), None));
+    }
+    let origin = design_table.display().to_string();
+    if !design_table.exists() {
+        return Err(ReplayError::Config(format!(
+            "vswing.gains = \"designed\" reads {origin}, which is missing: run `emgpipe analyze` \
+             on this output root (or `emgpipe run`) first, or set vswing.gains = \"configured\""
+        )));
+    }
+    let batch = read_table(design_table)?;
+    let cases = str_values(&batch, "case", &origin).map_err(ReplayError::Config)?;
+    let readings = str_values(&batch, "reading", &origin).map_err(ReplayError::Config)?;
+    let found = bool_values(&batch, "found", &origin).map_err(ReplayError::Config)?;
+    let alpha = opt_f64_values(&batch, "alpha", &origin).map_err(ReplayError::Config)?;
+    let beta = opt_f64_values(&batch, "beta_s", &origin).map_err(ReplayError::Config)?;
+    let Some(row) = (0..batch.num_rows()).find(|&i| {
+        cases[i].as_deref() == Some(v.design_case.as_str())
+            && readings[i].as_deref() == Some(v.design_reading.as_str())
+    }) else {
+        let have: Vec<String> = (0..batch.num_rows())
+            .map(|i| {
+                format!(
+                    "{}/{}",
+                    cases[i].as_deref().unwrap_or("?"),
+                    readings[i].as_deref().unwrap_or("?")
+                )
+            })
+            .collect();
+        return Err(ReplayError::Config(format!(
+            "{origin} has no design for vswing.design_case = {:?}, vswing.design_reading = {:?} \
+             (it has {})",
+            v.design_case,
+            v.design_reading,
+            have.join(", ")
+        )));
+    };
+    let (Some(a), Some(b), true) = (alpha[row], beta[row], found[row]) else {
+        return Err(ReplayError::Config(format!(
+            "{origin}: design case {:?} under reading {:?} found no (α, β) meeting every \
+             constraint of Eq. 14, so there is no designed gain to replay; set \
+             vswing.gains = \"configured\" or relax the case in [analyze.ofac]",
+            v.design_case, v.design_reading
+        )));
+    };
+    let mut resolved = config.clone();
+    resolved.vswing.alpha = a;
+    resolved.vswing.beta_s = b;
+    Ok((resolved, Some(sha256_file(design_table)?)))
+}
+
 /// Runs the configured studies (recorded inputs from `<root>/validate/series`, when present) and
-/// writes `<root>/replay/`.
+/// writes `<root>/replay/`. With `vswing.gains = "designed"` the OFAC gains come from
+/// `<root>/analyze/analysis_design.parquet` ([`resolve_designed_gains`]).
 pub fn replay_dataset(
     root: &Path,
     config: &ReplayConfig,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<ReplaySummary, ReplayError> {
     config.validate().map_err(ReplayError::Config)?;
+    let (config, design_hash) = resolve_designed_gains(config, &root.join(DESIGN_TABLE))?;
+    let config = &config;
     let out_dir = root.join("replay");
     let files = if config.recorded.enabled {
         series_files(root)
@@ -145,6 +215,9 @@ pub fn replay_dataset(
     let mut recorded = Vec::new();
     let mut rejected = Vec::new();
     let mut provenance = Provenance::new("replay", serde_json::json!({ "replay": config }));
+    if let Some(hash) = design_hash {
+        provenance = provenance.with_input(DESIGN_TABLE, hash);
+    }
     for (path, result) in loaded {
         let relative = path
             .strip_prefix(root)

@@ -103,6 +103,18 @@ pub enum VelocitySetting {
     Exact,
 }
 
+/// Where the VSwing study's OFAC gains α, β come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GainSource {
+    /// `alpha` and `beta_s` as configured (default: paper 001's published 1.078, 0.024 s).
+    #[default]
+    Configured,
+    /// The optimum of paper 001 Eq. 14 that the analyze stage found: the row
+    /// `design_case`/`design_reading` of `analyze/analysis_design.parquet`.
+    Designed,
+}
+
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VSwingSweep {
@@ -121,6 +133,14 @@ pub struct VSwingStudy {
     /// Length of the replay in periods of the harmonic.
     pub periods: f64,
     pub models: Vec<VSwingModel>,
+    /// `configured` takes `alpha`, `beta_s` below; `designed` replaces them by the analyze
+    /// stage's optimum of Eq. 14 (see [`GainSource`]).
+    pub gains: GainSource,
+    /// With `gains = "designed"`: the design case of `[analyze.ofac]` to take.
+    pub design_case: String,
+    /// With `gains = "designed"`: the reading of Δ whose design to take (`complex_repeated`
+    /// reproduces the paper's Simulation I; docs/analysis.md).
+    pub design_reading: String,
     pub alpha: f64,
     pub beta_s: f64,
     pub velocity: VelocitySetting,
@@ -137,6 +157,9 @@ impl Default for VSwingStudy {
             trajectory: Harmonic::default(),
             periods: 5.0,
             models: vec![VSwingModel::Linear, VSwingModel::Nonlinear],
+            gains: GainSource::Configured,
+            design_case: "simulation_1".into(),
+            design_reading: "complex_repeated".into(),
             alpha: 1.078,
             beta_s: 0.024,
             velocity: VelocitySetting::HighGainObserver,
@@ -265,6 +288,16 @@ impl ReplayConfig {
                 return Err(format!("vswing.alpha = {}: must be finite", v.alpha));
             }
             non_negative("vswing.beta_s", v.beta_s)?;
+            if v.gains == GainSource::Designed {
+                if v.design_case.is_empty() || v.design_reading.is_empty() {
+                    return Err(
+                        "vswing.gains = \"designed\" needs vswing.design_case and vswing.design_reading".into(),
+                    );
+                }
+                if !v.sweep.alpha.is_empty() || !v.sweep.beta_s.is_empty() {
+                    return Err("vswing.gains = \"designed\" takes one (α, β) from the analysis: leave vswing.sweep.alpha and vswing.sweep.beta_s empty, or set vswing.gains = \"configured\"".into());
+                }
+            }
             if v.models.is_empty() {
                 return Err("vswing.models is empty: name at least one plant model, or set vswing.enabled = false".into());
             }
