@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use arrow::datatypes::Schema;
+use arrow_schema::Schema;
 use emgpipe_io::cohort::{read_stamp, SubjectLock};
 use emgpipe_io::{read_parquet, sha256_file, write_bytes_atomic, write_parquet, Manifest};
 
@@ -127,7 +127,7 @@ fn concatenate(parts: &[(String, PathBuf)], root: &Path, table: &str, out: &Path
         .map(|b| b.with_schema(schema.clone()))
         .collect::<Result<_, _>>()
         .with_context(|| format!("{table}: the subjects' tables differ in their columns"))?;
-    let merged = arrow::compute::concat_batches(&schema, &batches)
+    let merged = arrow_select::concat::concat_batches(&schema, &batches)
         .with_context(|| format!("{table}: the subjects' tables differ in their columns"))?;
     write_parquet(out, &[merged], &provenance)?;
     Ok(())

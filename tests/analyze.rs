@@ -3,12 +3,12 @@
 mod common;
 use common::*;
 
-fn bool_column(batch: &arrow::record_batch::RecordBatch, name: &str) -> Vec<bool> {
+fn bool_column(batch: &arrow_array::RecordBatch, name: &str) -> Vec<bool> {
     batch
         .column_by_name(name)
         .unwrap_or_else(|| panic!("no column {name}"))
         .as_any()
-        .downcast_ref::<arrow::array::BooleanArray>()
+        .downcast_ref::<arrow_array::BooleanArray>()
         .unwrap()
         .iter()
         .map(|v| v.unwrap())

@@ -10,22 +10,36 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Each row of a Parquet table as text (arrow's display of every value: f64 to the last bit),
-/// in file order.
+/// Each row of a Parquet table as text (f64 by its bits, so equal text is equal bits), in file
+/// order.
 fn rows(path: &Path) -> Vec<String> {
+    use arrow_array::{Array, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
     let batch = read_one(path);
-    let formatters: Vec<_> = batch
-        .columns()
-        .iter()
-        .map(|c| {
-            arrow::util::display::ArrayFormatter::try_new(c.as_ref(), &Default::default()).unwrap()
-        })
-        .collect();
+    let text = |c: &dyn Array, i: usize| -> String {
+        if c.is_null(i) {
+            return "null".into();
+        }
+        let any = c.as_any();
+        if let Some(a) = any.downcast_ref::<Float64Array>() {
+            format!("{:016x}", a.value(i).to_bits())
+        } else if let Some(a) = any.downcast_ref::<Int64Array>() {
+            a.value(i).to_string()
+        } else if let Some(a) = any.downcast_ref::<Int32Array>() {
+            a.value(i).to_string()
+        } else if let Some(a) = any.downcast_ref::<StringArray>() {
+            a.value(i).to_string()
+        } else if let Some(a) = any.downcast_ref::<BooleanArray>() {
+            a.value(i).to_string()
+        } else {
+            panic!("{}: a column of type {}", path.display(), c.data_type())
+        }
+    };
     (0..batch.num_rows())
         .map(|i| {
-            formatters
+            batch
+                .columns()
                 .iter()
-                .map(|f| f.value(i).to_string())
+                .map(|c| text(c.as_ref(), i))
                 .collect::<Vec<_>>()
                 .join("|")
         })

@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use arrow::array::{Array, Float64Array, Int64Array, StringArray};
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
+use arrow_array::{Array, Float64Array, Int64Array, StringArray};
 
 pub fn emgpipe() -> Command {
     Command::new(env!("CARGO_BIN_EXE_emgpipe"))
@@ -59,7 +59,7 @@ pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
 
 pub fn read_one(path: &Path) -> RecordBatch {
     let batches = emgpipe_io::read_parquet(path).unwrap();
-    arrow::compute::concat_batches(&batches[0].schema(), &batches).unwrap()
+    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).unwrap()
 }
 
 pub fn f64_column(batch: &RecordBatch, name: &str) -> Vec<f64> {

@@ -33,7 +33,7 @@ fn storage_column(path: &Path, label: &str) -> Vec<f64> {
 }
 
 /// The four UCI muscles' normalized envelopes are all in [0, 1] (peak-over-trials normalization).
-fn assert_uci_envelopes_in_unit_range(conditioned: &arrow::record_batch::RecordBatch, what: &str) {
+fn assert_uci_envelopes_in_unit_range(conditioned: &arrow_array::RecordBatch, what: &str) {
     for m in [
         "rectus_femoris",
         "biceps_femoris",

@@ -1,6 +1,6 @@
 //! The analysis tables (schemas in `schemas/analysis_*.json`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_replay::plant::Gravity;
 
@@ -281,7 +281,7 @@ pub fn designs(rows: &[DesignRow]) -> Result<RecordBatch, IoError> {
         )
         .column(
             "feasible_at_published",
-            std::sync::Arc::new(arrow::array::BooleanArray::from(
+            std::sync::Arc::new(arrow_array::BooleanArray::from(
                 rows.iter()
                     .map(|r| r.at_published.map(|p| p.feasible))
                     .collect::<Vec<Option<bool>>>(),

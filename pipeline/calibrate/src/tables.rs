@@ -1,6 +1,6 @@
 //! The calibrate stage's tables (schemas in `schemas/calibration_*.json`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
 

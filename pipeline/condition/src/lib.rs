@@ -58,7 +58,7 @@ fn read_trial(
     trial: &str,
 ) -> Result<(RawTrial, Vec<(String, String)>), String> {
     let mut digests = Vec::with_capacity(3);
-    let mut read = |table: &str| -> Result<Option<arrow::record_batch::RecordBatch>, String> {
+    let mut read = |table: &str| -> Result<Option<arrow_array::RecordBatch>, String> {
         let path = trial_table_path(ingest_dir, table, subject, trial);
         if !path.exists() && table != "raw_encoder" {
             return Ok(None);
@@ -77,7 +77,7 @@ fn read_trial(
             .first()
             .map(|b| b.schema())
             .ok_or_else(|| format!("{}: empty", path.display()))?;
-        arrow::compute::concat_batches(&schema, &batches)
+        arrow_select::concat::concat_batches(&schema, &batches)
             .map(Some)
             .map_err(|e| e.to_string())
     };

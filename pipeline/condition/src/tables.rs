@@ -1,6 +1,6 @@
 //! The condition stage's tables (`conditioned`, `normalization`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_model::Muscle;
 

@@ -168,10 +168,10 @@ fn generate(path: &Path, seconds: u64) -> (u64, u64) {
 /// writes (one row per sample, one column per channel): build, write (zstd, the same writer),
 /// file size, and read back.
 fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> String {
-    use arrow::array::{ArrayRef, Float64Array, Int64Array, StringArray};
+    use arrow_array::{ArrayRef, Float64Array, Int64Array, StringArray};
     use std::sync::Arc;
     let provenance = emgpipe_io::Provenance::new("bench", serde_json::json!({}));
-    let measure = |name: &str, build: &dyn Fn() -> arrow::record_batch::RecordBatch| {
+    let measure = |name: &str, build: &dyn Fn() -> arrow_array::RecordBatch| {
         let t = Instant::now();
         let batch = build();
         let built = t.elapsed().as_secs_f64();
@@ -231,7 +231,7 @@ fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> Strin
                 )),
             ),
         ];
-        arrow::record_batch::RecordBatch::try_from_iter(columns).unwrap()
+        arrow_array::RecordBatch::try_from_iter(columns).unwrap()
     });
     // v2, wide: what ingest writes.
     let wide = measure("wide", &|| trial.emg_table().unwrap());

@@ -30,7 +30,7 @@ pub mod trial;
 
 use std::path::{Path, PathBuf};
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::manifest::{Manifest, Trial};
 use emgpipe_io::{sha256_hex, write_parquet, IoError, Provenance, TableBuilder};
 use rayon::prelude::*;

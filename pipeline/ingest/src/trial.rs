@@ -1,6 +1,6 @@
 //! Canonical raw trials (the typed core) and their tables (`raw_emg`, `raw_encoder`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::schema::RepeatedItem;
 use emgpipe_io::{IoError, TableBuilder};
 
@@ -272,7 +272,7 @@ impl RawTrial {
         emg_rate_hz: f64,
         encoder_rate_hz: f64,
     ) -> Result<Self, String> {
-        use arrow::array::{Array, Float64Array, Int64Array, StringArray};
+        use arrow_array::{Array, Float64Array, Int64Array, StringArray};
         let subject = column::<StringArray>(encoder, "subject_id")?;
         let trial = column::<StringArray>(encoder, "trial_id")?;
         if subject.is_empty() {
@@ -381,7 +381,7 @@ struct LongChannels {
 
 impl LongChannels {
     fn read(batch: &RecordBatch, value_column: &str) -> Result<Self, String> {
-        use arrow::array::{Array, Float64Array, Int64Array, StringArray};
+        use arrow_array::{Array, Float64Array, Int64Array, StringArray};
         let channel = column::<StringArray>(batch, "channel")?;
         let muscle = column::<StringArray>(batch, "muscle")?;
         let index = column::<Int64Array>(batch, "sample_index")?.values();

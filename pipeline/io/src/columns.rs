@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
+use arrow_array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
 
 use crate::{read_parquet, IoError};
 
@@ -19,7 +19,7 @@ pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
         .first()
         .map(|b| b.schema())
         .ok_or_else(|| invalid("the file holds no record batch".into()))?;
-    arrow::compute::concat_batches(&schema, &batches).map_err(|e| invalid(e.to_string()))
+    arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| invalid(e.to_string()))
 }
 
 fn typed<'a, T: 'static>(

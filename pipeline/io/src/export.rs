@@ -9,9 +9,9 @@
 
 use std::collections::BTreeMap;
 
-use arrow::array::{Array, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
-use arrow::datatypes::DataType;
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
+use arrow_array::{Array, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
+use arrow_schema::DataType;
 
 /// A table's rows as MCAP bytes: zstd chunks, one channel `topic` (message encoding `json`,
 /// schema `schema_name` in `jsonschema`), file metadata record `emgpipe.export` = `metadata`.
@@ -88,7 +88,7 @@ pub fn read_table(path: &std::path::Path) -> Result<RecordBatch, String> {
         .first()
         .map(|b| b.schema())
         .ok_or_else(|| format!("{}: empty", path.display()))?;
-    arrow::compute::concat_batches(&schema, &batches)
+    arrow_select::concat::concat_batches(&schema, &batches)
         .map_err(|e| format!("{}: {e}", path.display()))
 }
 

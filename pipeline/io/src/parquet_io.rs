@@ -5,7 +5,7 @@ use std::fs::File;
 use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
@@ -122,7 +122,7 @@ pub fn write_parquet(
         // Sampled signals are smooth but their low mantissa bits are noise-like: splitting the
         // bytes of each double into streams lets zstd find the redundancy in the high bytes.
         for field in schema.fields() {
-            if field.data_type() == &arrow::datatypes::DataType::Float64 {
+            if field.data_type() == &arrow_schema::DataType::Float64 {
                 let column = ColumnPath::from(field.name().as_str());
                 properties = properties
                     .set_column_dictionary_enabled(column.clone(), false)
@@ -254,7 +254,7 @@ pub fn read_parquet_metadata(path: &Path) -> Result<Vec<(String, String)>, IoErr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use arrow::array::{Float64Array, Int64Array, StringArray};
+    use arrow_array::{Float64Array, Int64Array, StringArray};
     use std::sync::Arc;
 
     /// Several row groups (a small group size), strings, integers and doubles with the

@@ -2,9 +2,9 @@
 
 use std::sync::Arc;
 
-use arrow::array::{ArrayRef, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
-use arrow::datatypes::{DataType, SchemaRef};
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int32Array, Int64Array, StringArray};
+use arrow_schema::{DataType, SchemaRef};
 
 use crate::schema::arrow_schema;
 use crate::IoError;
@@ -54,7 +54,7 @@ impl TableBuilder {
         name: &str,
         values: impl IntoIterator<Item = Option<S>>,
     ) -> Self {
-        let mut builder = arrow::array::StringBuilder::new();
+        let mut builder = arrow_array::builder::StringBuilder::new();
         for value in values {
             match value {
                 Some(s) => builder.append_value(s),

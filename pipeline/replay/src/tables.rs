@@ -1,6 +1,6 @@
 //! The replay stage's tables (schemas in `schemas/replay_*.json`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 
 use crate::study::Run;

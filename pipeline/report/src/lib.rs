@@ -44,7 +44,7 @@ pub struct ReportSummary {
 
 /// Rows of a table as string-keyed columns (small tables only: calibration and metrics).
 struct Table {
-    batch: arrow::record_batch::RecordBatch,
+    batch: arrow_array::RecordBatch,
     origin: String,
 }
 

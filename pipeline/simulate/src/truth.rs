@@ -1,6 +1,6 @@
 //! Ground-truth tables of a synthetic cohort (schemas `ground_truth_*`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_model::{Muscle, ParameterSet, PARAMETER_NAMES, PARAMETER_SYMBOLS};
 

@@ -1,6 +1,6 @@
 //! The validate stage's tables (schemas in `schemas/validation_*.json`).
 
-use arrow::record_batch::RecordBatch;
+use arrow_array::RecordBatch;
 use emgpipe_io::{IoError, TableBuilder};
 use emgpipe_model::Muscle;
 
