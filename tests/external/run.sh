@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The outputs as other tools read them: every Parquet file of a sample run and of the CEINMS-RT
 # excerpt, opened by pyarrow and DuckDB and held to schemas/ (check_parquet.py); their MCAP
-# exports opened by the official Python mcap reader (check_mcap.py). The readers are installed
-# here from PyPI, pinned. CI runs this after `cargo test`.
+# exports opened by the official Python mcap reader (check_mcap.py); the HTML reports laid out
+# and measured by headless Chromium (check_report.py). The readers are installed here from
+# PyPI, pinned; Chromium from apt when the machine lacks it and this runs as root. CI runs
+# this after `cargo test`.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY="${PYTHON:-python3}"
@@ -27,3 +29,13 @@ cargo run --locked --quiet -- run --dataset tests/fixtures/ceinmsrt-excerpt.toml
 cargo run --locked --quiet -- export --dataset datasets/sample --out "$out/sample"
 cargo run --locked --quiet -- export --dataset tests/fixtures/ceinmsrt-excerpt.toml --out "$out/excerpt"
 "$PY" tests/external/check_mcap.py "$out/sample" "$out/excerpt"
+if ! command -v chromium >/dev/null 2>&1 && [[ "$(id -u)" == 0 ]]; then
+  started=$(date +%s)
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null || true
+  echo "installed chromium in $(( $(date +%s) - started )) s"
+fi
+if command -v chromium >/dev/null 2>&1 || [[ -n "${CHROMIUM:-}" ]]; then
+  "$PY" tests/external/check_report.py "$out/sample/report" "$out/excerpt/report"
+else
+  echo "SKIPPED: no chromium (apt-get install chromium); the reports were not checked in a browser"
+fi

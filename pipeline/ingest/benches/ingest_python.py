@@ -1,11 +1,14 @@
 """Peer for benches/ingest_throughput.rs: the official Python MCAP reader (mcap 1.6.0 +
 mcap-ros2-support 0.6.0) decoding every message of the same file into per-channel arrays, as a
-Python pipeline would. Prints `python_decode_seconds <s>`.
+Python pipeline would. Prints `python_decode_seconds <s>`. JSON channels (the bench's
+EMGPIPE_BENCH_ENCODING=json) are decoded with the standard library's json.loads.
 
     python3 ingest_python.py bench.mcap
 """
+import json
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 from mcap.reader import make_reader
@@ -15,7 +18,13 @@ path = sys.argv[1]
 start = time.perf_counter()
 counts, emg_stamps, knee, js_stamps = [], [], [], []
 with open(path, "rb") as f:
-    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    class JsonDecoderFactory:
+        def decoder_for(self, message_encoding, schema):
+            if message_encoding != "json":
+                return None
+            return lambda data: json.loads(data, object_hook=lambda d: SimpleNamespace(**d))
+
+    reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
     for schema, channel, message, decoded in reader.iter_decoded_messages(topics=["/emg/raw", "/joint_states"]):
         stamp = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
         if channel.topic == "/emg/raw":

@@ -17,6 +17,8 @@
 //! ```sh
 //! cargo bench -p emgpipe-ingest --bench ingest_throughput          # one hour
 //! EMGPIPE_BENCH_SECONDS=600 cargo bench -p emgpipe-ingest --bench ingest_throughput
+//! # the same messages as JSON (foxglove-style `json` channels with `jsonschema` schemas)
+//! EMGPIPE_BENCH_ENCODING=json EMGPIPE_BENCH_SECONDS=600 cargo bench -p emgpipe-ingest --bench ingest_throughput
 //! ```
 
 use std::collections::BTreeMap;
@@ -89,25 +91,42 @@ fn header(ns: u64) -> Header {
 }
 
 /// Writes the file and returns (EMG samples over all channels, joint-state messages).
-fn generate(path: &Path, seconds: u64) -> (u64, u64) {
+fn generate(path: &Path, seconds: u64, enc: MessageEncoding) -> (u64, u64) {
     let file = BufWriter::new(std::fs::File::create(path).unwrap());
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("ros2")
         .create(file)
         .unwrap();
-    let enc = MessageEncoding::Cdr;
     let emg_schema = w
-        .add_schema(EMG_BATCH.name, "ros2msg", EMG_BATCH.ros2msg.as_bytes())
+        .add_schema(
+            EMG_BATCH.name,
+            enc.schema_encoding(),
+            EMG_BATCH.data(enc).as_bytes(),
+        )
         .unwrap();
     let js_schema = w
-        .add_schema(JOINT_STATE.name, "ros2msg", JOINT_STATE.ros2msg.as_bytes())
+        .add_schema(
+            JOINT_STATE.name,
+            enc.schema_encoding(),
+            JOINT_STATE.data(enc).as_bytes(),
+        )
         .unwrap();
     let emg = w
-        .add_channel(emg_schema, "/emg/raw", "cdr", &BTreeMap::new())
+        .add_channel(
+            emg_schema,
+            "/emg/raw",
+            enc.message_encoding(),
+            &BTreeMap::new(),
+        )
         .unwrap();
     let js = w
-        .add_channel(js_schema, "/joint_states", "cdr", &BTreeMap::new())
+        .add_channel(
+            js_schema,
+            "/joint_states",
+            enc.message_encoding(),
+            &BTreeMap::new(),
+        )
         .unwrap();
     let mut seed = 0x2015u64;
     let mut noise = move || {
@@ -246,11 +265,17 @@ fn main() {
         .unwrap_or(3600);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bench.mcap");
+    let encoding = match std::env::var("EMGPIPE_BENCH_ENCODING").as_deref() {
+        Ok("json") => MessageEncoding::Json,
+        Ok("cdr") | Err(_) => MessageEncoding::Cdr,
+        Ok(other) => panic!("EMGPIPE_BENCH_ENCODING={other}: cdr or json"),
+    };
     let started = Instant::now();
-    let (emg_samples, states) = generate(&path, seconds);
+    let (emg_samples, states) = generate(&path, seconds, encoding);
     let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
     println!(
-        "generated {seconds} s: {emg_samples} EMG samples (6 ch × 2 kHz), {states} joint states (1 kHz), {mb:.1} MB zstd MCAP in {:.1} s",
+        "generated {seconds} s: {emg_samples} EMG samples (6 ch × 2 kHz), {states} joint states (1 kHz), {} messages, {mb:.1} MB zstd MCAP in {:.1} s",
+        encoding.message_encoding(),
         started.elapsed().as_secs_f64()
     );
     println!(

@@ -14,7 +14,7 @@
 //! lets [`crate::mcap_reader`] decode them in parallel with the same result as in sequence.
 
 use emgpipe_io::cdr::{CdrError, CdrReader};
-use emgpipe_io::msgs::{decode, EmgBatch, JointState, MessageEncoding};
+use emgpipe_io::msgs::MessageEncoding;
 
 /// One EMG message: where its values sit in [`Decoded::emg_volts`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,8 +60,13 @@ fn read_header_stamp(r: &mut CdrReader<'_>) -> Result<i128, CdrError> {
 }
 
 impl Decoded {
+    /// The layout the last message used.
+    pub(crate) fn last_layout(&self) -> Option<usize> {
+        self.last_layout
+    }
+
     /// The index of `names` among the layouts, added if new.
-    fn layout_of(&mut self, names: Vec<String>) -> usize {
+    pub(crate) fn layout_of(&mut self, names: Vec<String>) -> usize {
         let index = match self.layouts.iter().position(|l| *l == names) {
             Some(i) => i,
             None => {
@@ -124,23 +129,7 @@ impl Decoded {
                     len,
                 });
             }
-            MessageEncoding::Json => {
-                let batch: EmgBatch = decode(data, encoding)?;
-                self.emg_volts.extend(
-                    batch
-                        .counts
-                        .iter()
-                        .map(|c| *c as f64 * batch.volts_per_count),
-                );
-                let layout = self.layout_of(batch.channel_names);
-                self.emg.push(EmgBlock {
-                    time_ns: time(batch.header.stamp.to_nanos()),
-                    layout,
-                    sample_rate_hz: batch.sample_rate_hz,
-                    start,
-                    len: batch.counts.len(),
-                });
-            }
+            MessageEncoding::Json => self.push_emg_json(data, time)?,
         }
         Ok(())
     }
@@ -193,17 +182,7 @@ impl Decoded {
                     len,
                 });
             }
-            MessageEncoding::Json => {
-                let state: JointState = decode(data, encoding)?;
-                self.joint_positions.extend_from_slice(&state.position);
-                let layout = self.layout_of(state.name);
-                self.joints.push(JointSample {
-                    time_ns: time(state.header.stamp.to_nanos()),
-                    layout,
-                    start,
-                    len: state.position.len(),
-                });
-            }
+            MessageEncoding::Json => self.push_joint_json(data, time)?,
         }
         Ok(())
     }
@@ -245,7 +224,7 @@ impl Decoded {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use emgpipe_io::msgs::{encode, Header, Time};
+    use emgpipe_io::msgs::{decode, encode, EmgBatch, Header, JointState, Time};
 
     fn batch(k: i32, names: &[&str]) -> EmgBatch {
         EmgBatch {
