@@ -182,6 +182,45 @@ fn generate(path: &Path, seconds: u64, enc: MessageEncoding) -> (u64, u64) {
     (blocks * BLOCK * CHANNELS.len() as u64, states)
 }
 
+/// JSON messages on one thread: emgpipe's decode (its serde visitors, straight into flat
+/// buffers) against the same file read message by message into the serde-derived structs of
+/// `emgpipe_io::msgs` (a struct, its vectors and a `String` per name for every message), their
+/// values then copied into flat buffers as before. Both include decompression and record
+/// parsing; the peer skips validation, so the ratio understates the decoder's gain.
+fn json_against_derived(bytes: &[u8], m: &Manifest, trial: &emgpipe_ingest::trial::RawTrial) {
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let t = Instant::now();
+    let ours = one.install(|| read_mcap_trial(bytes, m, &m.trials[0]).unwrap());
+    let visitors = t.elapsed().as_secs_f64();
+    assert_eq!(ours.emg.time_s.len(), trial.emg.time_s.len());
+    let t = Instant::now();
+    let (mut volts, mut knee, mut names) = (Vec::new(), Vec::new(), 0usize);
+    for message in mcap::MessageStream::new(bytes).unwrap() {
+        let message = message.unwrap();
+        if message.channel.topic == "/emg/raw" {
+            let b: EmgBatch =
+                emgpipe_io::msgs::decode(&message.data, MessageEncoding::Json).unwrap();
+            volts.extend(b.counts.iter().map(|c| *c as f64 * b.volts_per_count));
+            names += b.channel_names.len();
+        } else {
+            let s: JointState =
+                emgpipe_io::msgs::decode(&message.data, MessageEncoding::Json).unwrap();
+            knee.extend_from_slice(&s.position);
+            names += s.name.len();
+        }
+    }
+    let derived = t.elapsed().as_secs_f64();
+    assert_eq!(volts.len(), ours.emg.time_s.len() * CHANNELS.len());
+    assert!(names > 0 && !knee.is_empty());
+    println!(
+        "json, 1 thread: emgpipe decode {visitors:.2} s, serde-derived structs {derived:.2} s: ratio {:.2}",
+        derived / visitors
+    );
+}
+
 /// The two layouts of `raw_emg` for the same trial: the long v1 (one row per channel and
 /// sample, channel and muscle strings on every row, built here) and the wide v2 that ingest
 /// writes (one row per sample, one column per channel): build, write (zstd, the same writer),
@@ -314,6 +353,9 @@ fn main() {
         (trial.emg.time_s.len() * CHANNELS.len()) as u64,
         emg_samples
     );
+    if encoding == MessageEncoding::Json {
+        json_against_derived(&bytes, &m, &trial);
+    }
     drop(bytes);
     let layouts = compare_layouts(&trial, dir.path());
     drop(trial);

@@ -16,8 +16,10 @@ pub fn escape(text: &str) -> String {
     out
 }
 
+/// Wide tables (the replay's runs) scroll inside the text column instead of widening the page
+/// (`display:block` with `overflow-x:auto`).
 const STYLE: &str = "body{font-family:system-ui,sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}\
-table{border-collapse:collapse;margin:1em 0;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
+table{border-collapse:collapse;margin:1em 0;font-size:0.9em;display:block;max-width:100%;overflow-x:auto}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 th{background:#f3f3f3}td:first-child,td:nth-child(2){text-align:left}tr.selected{background:#eef6ff}\
 tr.at-bound td:last-child{color:#b35900}tr.poorly-identified td:last-child{color:#b00}tr.fixed{color:#888}\
 figure{margin:1.5em 0}figcaption{font-size:0.85em;color:#555}small{color:#777;font-weight:normal}";
