@@ -186,28 +186,25 @@ fn the_vswing_replay_takes_the_designed_gains() {
     let config = &kv.iter().find(|(k, _)| k == "emgpipe.config").unwrap().1;
     assert!(config.contains("\"gains\":\"designed\""), "{config}");
 
-    // `emgpipe replay` on a root whose analysis is gone: the missing file and the command.
-    std::fs::remove_dir_all(out.join("analyze")).unwrap();
+    // `emgpipe replay` with a run file's [vswing] section: its exit code and stderr.
     let replay_config = dir.path().join("replay.toml");
-    std::fs::write(
-        &replay_config,
-        "[vswing]\ngains = \"designed\"\nmodels = [\"linear\"]\n",
-    )
-    .unwrap();
-    let output = emgpipe()
-        .args([
-            "replay",
-            "--dataset",
-            cohort,
-            "--out",
-            out.to_str().unwrap(),
-            "--replay-config",
-            replay_config.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    let replay = |vswing: &str| {
+        std::fs::write(&replay_config, format!("[vswing]\n{vswing}")).unwrap();
+        let output = emgpipe()
+            .args(["replay", "--dataset", cohort, "--out"])
+            .arg(out)
+            .arg("--replay-config")
+            .arg(&replay_config)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+        (output.status.code(), stderr)
+    };
+
+    // A root whose analysis is gone: the missing file and the command that makes it.
+    std::fs::remove_dir_all(out.join("analyze")).unwrap();
+    let (code, stderr) = replay("gains = \"designed\"\nmodels = [\"linear\"]\n");
+    assert_eq!(code, Some(1), "{stderr}");
     assert!(
         stderr.contains("analysis_design.parquet") && stderr.contains("emgpipe analyze"),
         "{stderr}"
@@ -215,25 +212,9 @@ fn the_vswing_replay_takes_the_designed_gains() {
 
     // Simulation II has no feasible design: no gain to replay, and the error says which case.
     run_ok(&["analyze", "--out", out.to_str().unwrap()]);
-    std::fs::write(
-        &replay_config,
-        "[vswing]\ngains = \"designed\"\ndesign_case = \"simulation_2\"\nmodels = [\"linear\"]\n",
-    )
-    .unwrap();
-    let output = emgpipe()
-        .args([
-            "replay",
-            "--dataset",
-            cohort,
-            "--out",
-            out.to_str().unwrap(),
-            "--replay-config",
-            replay_config.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    let (code, stderr) =
+        replay("gains = \"designed\"\ndesign_case = \"simulation_2\"\nmodels = [\"linear\"]\n");
+    assert_eq!(code, Some(1), "{stderr}");
     assert!(
         stderr.contains("\"simulation_2\"") && stderr.contains("found no (α, β)"),
         "{stderr}"

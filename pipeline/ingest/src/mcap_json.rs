@@ -325,6 +325,18 @@ fn parse<'de, V: Visitor<'de>>(data: &'de [u8], visitor: V) -> Result<V::Value, 
     Ok(value)
 }
 
+/// `parsed`, or its error with `buffer` cut back to `start`: a rejected message leaves no trace.
+fn kept_or_undone<T>(
+    parsed: Result<T, serde_json::Error>,
+    buffer: &mut Vec<f64>,
+    start: usize,
+) -> Result<T, CodecError> {
+    parsed.map_err(|e| {
+        buffer.truncate(start);
+        e.into()
+    })
+}
+
 impl Decoded {
     /// The layout index for names read against the last layout.
     fn layout_for(&mut self, names: Names) -> usize {
@@ -350,13 +362,7 @@ impl Decoded {
                 volts: &mut self.emg_volts,
             },
         );
-        let parts = match parsed {
-            Ok(parts) => parts,
-            Err(e) => {
-                self.emg_volts.truncate(start);
-                return Err(e.into());
-            }
-        };
+        let parts = kept_or_undone(parsed, &mut self.emg_volts, start)?;
         // The counts went in as counts (the scale may come after them in the object); volts
         // are count × scale, the same product the CDR path and the derived decoder form.
         for v in &mut self.emg_volts[start..] {
@@ -388,13 +394,7 @@ impl Decoded {
                 positions: &mut self.joint_positions,
             },
         );
-        let parts = match parsed {
-            Ok(parts) => parts,
-            Err(e) => {
-                self.joint_positions.truncate(start);
-                return Err(e.into());
-            }
-        };
+        let parts = kept_or_undone(parsed, &mut self.joint_positions, start)?;
         let layout = self.layout_for(parts.names);
         self.joints.push(JointSample {
             time_ns: time(parts.stamp.to_nanos()),
