@@ -3,8 +3,8 @@
 //!
 //! Written here rather than taken from `openblas-src` with its `system` feature, which does the
 //! same two steps: that crate's build script always compiles an HTTP client and a TLS stack (to
-//! be able to download OpenBLAS sources), about a minute and a half of a cold build on two
-//! cores for a library that is only linked.
+//! be able to download OpenBLAS sources): 69 s of a cold test build's wall time on two cores
+//! (docs/benchmarks.md#build-time) for a library that is only linked.
 
 fn main() {
     println!("cargo:rerun-if-env-changed=PKG_CONFIG_PATH");
