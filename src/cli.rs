@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 
 use crate::{cohort, merge, run_config};
 use emgpipe_calibrate::fit::distinct_columns;
+use emgpipe_io::{OutputLayout, Rejected, Stage};
 
 /// `println!` that tolerates a closed stdout (`emgpipe run | head`): the summary is a courtesy,
 /// the outputs are already written, so a broken pipe must not turn into a panic.
@@ -1059,13 +1060,12 @@ fn check_command(dataset: &DatasetArgs, conditioning: &ConditionArgs) -> Result<
 
 fn ingest_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     let (manifest, manifest_path, data_root) = dataset.resolve()?;
-    let out = out
-        .unwrap_or_else(|| default_root(&manifest))
-        .join("ingest");
+    let layout = OutputLayout::new(out.unwrap_or_else(|| default_root(&manifest)));
+    let out = layout.stage_dir(Stage::Ingest);
     let started = Instant::now();
     let progress = bar(0, "ingest");
     let summary =
-        emgpipe_ingest::ingest_dataset(&manifest, &data_root, &out, &|event| match event {
+        emgpipe_ingest::ingest_dataset(&manifest, &data_root, &layout, &|event| match event {
             emgpipe_ingest::IngestProgress::Planned { trials } => {
                 progress.set_length(trials as u64)
             }
@@ -1575,7 +1575,7 @@ fn analyze_command(
         None => default_root(&dataset.resolve()?.0),
     };
     let started = Instant::now();
-    let summary = emgpipe_analyze::analyze_dataset(&root, &config)
+    let summary = emgpipe_analyze::analyze_dataset(&OutputLayout::new(&root), &config)
         .with_context(|| format!("analyzing into {}", root.join("analyze").display()))?;
     say!("analyze: done in {:.1} s", started.elapsed().as_secs_f64());
     say_analysis(&summary.analysis, &summary.out_dir);
@@ -1750,8 +1750,7 @@ fn calibrate_stage(
     progress.enable_steady_tick(std::time::Duration::from_millis(200));
     let summary = emgpipe_calibrate::calibrate_dataset(
         &manifest,
-        &root.join("condition"),
-        &root.join("calibrate"),
+        &OutputLayout::new(&root),
         nominal,
         config,
         &|subject| {
@@ -1802,14 +1801,11 @@ fn condition_command(
     )?;
     let started = Instant::now();
     let progress = bar(manifest.trials.len() as u64, "condition");
-    let summary = emgpipe_condition::condition_dataset(
-        &manifest,
-        &root.join("ingest"),
-        &root.join("condition"),
-        config,
-        &|| progress.inc(1),
-    )
-    .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
+    let summary =
+        emgpipe_condition::condition_dataset(&manifest, &OutputLayout::new(&root), config, &|| {
+            progress.inc(1)
+        })
+        .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
     progress.finish_and_clear();
     say!(
         "condition: {} trials in {:.1} s\n  tables: {}",
@@ -1821,7 +1817,7 @@ fn condition_command(
 }
 
 /// Lists rejected trials with their reasons; exit code 2 when there are any.
-fn report_rejected(rejected: &[emgpipe_ingest::Rejected]) -> ExitCode {
+fn report_rejected(rejected: &[Rejected]) -> ExitCode {
     if rejected.is_empty() {
         return ExitCode::SUCCESS;
     }
@@ -1855,10 +1851,12 @@ fn validate_command(
     let config = emgpipe_validate::ValidateConfig::default();
     let started = Instant::now();
     let progress = bar(0, "validate");
-    let summary = emgpipe_validate::validate_dataset(&manifest, &root, &nominal, &config, &|| {
-        progress.inc(1)
-    })
-    .with_context(|| format!("validating {}", root.display()))?;
+    let layout = OutputLayout::new(&root);
+    let summary =
+        emgpipe_validate::validate_dataset(&manifest, &layout, &nominal, &config, &|| {
+            progress.inc(1)
+        })
+        .with_context(|| format!("validating {}", root.display()))?;
     progress.finish_and_clear();
     say!(
         "validate: {} held-out trials in {:.1} s",
@@ -1903,11 +1901,12 @@ fn replay_command(
     )?;
     let started = Instant::now();
     let progress = bar(0, "replay");
-    let summary = emgpipe_replay::replay_dataset(&root, config, &|done, total| {
-        progress.set_length(total as u64);
-        progress.set_position(done as u64);
-    })
-    .with_context(|| format!("replaying {}", root.display()))?;
+    let summary =
+        emgpipe_replay::replay_dataset(&OutputLayout::new(&root), config, &|done, total| {
+            progress.set_length(total as u64);
+            progress.set_position(done as u64);
+        })
+        .with_context(|| format!("replaying {}", root.display()))?;
     progress.finish_and_clear();
     say!(
         "replay: {} runs in {:.1} s ({} series written)",
@@ -1972,7 +1971,7 @@ fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
         ],
     )?;
     let started = Instant::now();
-    let summary = emgpipe_report::report_dataset(&root, &manifest.dataset.name)
+    let summary = emgpipe_report::report_dataset(&OutputLayout::new(&root), &manifest.dataset.name)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("reporting {}", root.display()))?;
     say!(

@@ -14,7 +14,7 @@ use anyhow::Result;
 use emgpipe_io::cohort::{
     clear_stage, read_stamp, stage_key, subject_root, write_stamp, Stamp, SubjectLock,
 };
-use emgpipe_io::{sha256_file, Manifest};
+use emgpipe_io::{sha256_file, Manifest, OutputLayout, Rejected};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::run_config::RunConfig;
@@ -318,27 +318,24 @@ impl CohortRun<'_> {
         sroot: &Path,
         bar: &ProgressBar,
     ) -> Result<StageResult> {
-        let rejected = |list: &[emgpipe_ingest::Rejected]| -> Vec<(String, String)> {
+        let rejected = |list: &[Rejected]| -> Vec<(String, String)> {
             list.iter()
                 .map(|r| (r.trial_id.clone(), r.reason.clone()))
                 .collect()
         };
+        let layout = OutputLayout::new(sroot);
         bar.set_prefix(stage.name());
         bar.set_position(0);
         bar.set_length(manifest.trials.len() as u64);
         bar.set_message("trials");
         Ok(match stage {
             Stage::Ingest => {
-                let s = emgpipe_ingest::ingest_dataset(
-                    manifest,
-                    self.data_root,
-                    &sroot.join("ingest"),
-                    &|event| {
+                let s =
+                    emgpipe_ingest::ingest_dataset(manifest, self.data_root, &layout, &|event| {
                         if let emgpipe_ingest::IngestProgress::TrialDone = event {
                             bar.inc(1)
                         }
-                    },
-                )?;
+                    })?;
                 (
                     rejected(&s.rejected),
                     serde_json::json!({ "accepted": s.accepted }),
@@ -348,8 +345,7 @@ impl CohortRun<'_> {
             Stage::Condition => {
                 let s = emgpipe_condition::condition_dataset(
                     manifest,
-                    &sroot.join("ingest"),
-                    &sroot.join("condition"),
+                    &layout,
                     &self.config.condition,
                     &|| bar.inc(1),
                 )?;
@@ -364,8 +360,7 @@ impl CohortRun<'_> {
                 bar.set_message("subject");
                 let s = emgpipe_calibrate::calibrate_dataset(
                     manifest,
-                    &sroot.join("condition"),
-                    &sroot.join("calibrate"),
+                    &layout,
                     self.nominal,
                     &self.config.calibration,
                     &|_| bar.inc(1),
@@ -392,7 +387,7 @@ impl CohortRun<'_> {
             Stage::Validate => {
                 let s = emgpipe_validate::validate_dataset(
                     manifest,
-                    sroot,
+                    &layout,
                     self.nominal,
                     &emgpipe_validate::ValidateConfig::default(),
                     &|| bar.inc(1),
@@ -410,7 +405,7 @@ impl CohortRun<'_> {
             }
             Stage::Replay => {
                 let s = emgpipe_replay::replay_dataset(
-                    sroot,
+                    &layout,
                     &subject_replay(&self.config.replay),
                     &|done, total| {
                         bar.set_length(total as u64);

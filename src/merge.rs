@@ -24,7 +24,9 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use arrow_schema::Schema;
 use emgpipe_io::cohort::{read_stamp, SubjectLock};
-use emgpipe_io::{read_parquet, sha256_file, write_bytes_atomic, write_parquet, Manifest};
+use emgpipe_io::{
+    read_parquet, sha256_file, write_bytes_atomic, write_parquet, Manifest, OutputLayout,
+};
 
 use crate::cohort::{cohort_replay, subject_roots, Stage};
 
@@ -211,7 +213,7 @@ pub fn merge(
     }
     // The analysis first: the cohort's VSwing replay may take its designed OFAC gains.
     if !roots.is_empty() {
-        let analyzed = emgpipe_analyze::analyze_dataset(&scratch, analyze)
+        let analyzed = emgpipe_analyze::analyze_dataset(&OutputLayout::new(&scratch), analyze)
             .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
         summary.tables += analyzed.tables;
         summary.analysis = Some(analyzed.analysis);
@@ -245,9 +247,12 @@ pub fn merge(
             if design.exists() {
                 link_or_copy(&design, &synthetic.join(emgpipe_replay::DESIGN_TABLE))?;
             }
-            let ran =
-                emgpipe_replay::replay_dataset(&synthetic, &cohort_replay(replay), &|_, _| {})
-                    .with_context(|| "the cohort's replay studies (sit-to-stand, VSwing)")?;
+            let ran = emgpipe_replay::replay_dataset(
+                &OutputLayout::new(&synthetic),
+                &cohort_replay(replay),
+                &|_, _| {},
+            )
+            .with_context(|| "the cohort's replay studies (sit-to-stand, VSwing)")?;
             for relative in files_under(&synthetic.join("replay/series")) {
                 link_or_copy(
                     &synthetic.join("replay/series").join(&relative),
@@ -325,7 +330,7 @@ pub fn merge(
         && root.join("validate/validation_summary.parquet").exists()
     {
         summary.report = Some(
-            emgpipe_report::report_dataset(root, &manifest.dataset.name)
+            emgpipe_report::report_dataset(&OutputLayout::new(root), &manifest.dataset.name)
                 .map_err(anyhow::Error::msg)
                 .with_context(|| format!("reporting {}", root.display()))?,
         );

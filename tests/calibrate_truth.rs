@@ -74,8 +74,12 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     let layout = build_layout(&nominal_set, &Muscle::PAPER, &config, 0.0).unwrap();
     let mut samples = CalibrationSamples::new(6);
     for (i, t) in trials.iter().enumerate() {
-        let path =
-            emgpipe_ingest::trial_table_path(&out.join("condition"), "conditioned", "S01", &t.id);
+        let path = emgpipe_io::OutputLayout::new(&out).trial_table_path(
+            emgpipe_io::Stage::Condition,
+            "conditioned",
+            "S01",
+            &t.id,
+        );
         let inputs = read_trial_inputs(&path, &t.id, &Muscle::PAPER, 1.0).unwrap();
         let u = model_excitations(&inputs, 0.0, &ActivationDynamics::None);
         let every = emgpipe_calibrate::decimation(&inputs.time_s, config.residual_rate_hz);

@@ -6,6 +6,8 @@ use common::*;
 
 use std::path::{Path, PathBuf};
 
+use emgpipe_io::{OutputLayout, Stage};
+
 fn shared(dataset: &str) -> Option<PathBuf> {
     let path = repo_root().join("../shared/datasets").join(dataset);
     if path.is_dir() {
@@ -45,8 +47,8 @@ fn assert_uci_envelopes_in_unit_range(conditioned: &arrow_array::RecordBatch, wh
     }
 }
 
-fn trial_table(root: &Path, stage: &str, table: &str, subject: &str, trial: &str) -> PathBuf {
-    emgpipe_ingest::trial_table_path(&root.join(stage), table, subject, trial)
+fn trial_table(root: &Path, stage: Stage, table: &str, subject: &str, trial: &str) -> PathBuf {
+    OutputLayout::new(root).trial_table_path(stage, table, subject, trial)
 }
 
 #[test]
@@ -68,7 +70,7 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
 
     let c = read_one(&trial_table(
         root,
-        "condition",
+        Stage::Condition,
         "conditioned",
         "S06",
         "walk36",
@@ -108,7 +110,7 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     let nominal = emgpipe_model::ParameterSet::gait2392();
     let muscles = nominal.muscles();
     let inputs = emgpipe_calibrate::read_trial_inputs(
-        &trial_table(root, "condition", "conditioned", "S06", "walk36"),
+        &trial_table(root, Stage::Condition, "conditioned", "S06", "walk36"),
         "walk36",
         &muscles,
         1.0,
@@ -157,7 +159,13 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
         "{stdout}"
     );
     let sto = root.join("export/sto/S06/walk45_knee_moment.sto");
-    let series = read_one(&trial_table(root, "validate", "series", "S06", "walk45"));
+    let series = read_one(&trial_table(
+        root,
+        Stage::Validate,
+        "series",
+        "S06",
+        "walk45",
+    ));
     let model = f64_column(&series, "model_torque_nm");
     let written = storage_column(&sto, "knee_angle_r_moment");
     let measured = storage_column(&sto, "knee_angle_r_moment_measured");
@@ -212,7 +220,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
     for (subject, trial) in [("N01", "mar"), ("N03", "pie")] {
         let c = read_one(&trial_table(
             root,
-            "condition",
+            Stage::Condition,
             "conditioned",
             subject,
             trial,
@@ -226,7 +234,13 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
     }
     // 3Npie: the goniometer reads flexion negative; the manifest's per-trial sign fixes it.
     let q = f64_column(
-        &read_one(&trial_table(root, "condition", "conditioned", "N03", "pie")),
+        &read_one(&trial_table(
+            root,
+            Stage::Condition,
+            "conditioned",
+            "N03",
+            "pie",
+        )),
         "knee_angle_rad",
     );
     let max_flexion = q.iter().cloned().fold(f64::MIN, f64::max).to_degrees();
@@ -697,7 +711,7 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
     );
     let c = read_one(&trial_table(
         &out,
-        "condition",
+        Stage::Condition,
         "conditioned",
         "S06",
         "walk45",

@@ -34,9 +34,9 @@ pub mod tables;
 pub mod teleimpedance;
 
 use std::cmp::Ordering;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use emgpipe_io::{write_parquet, IoError, Provenance};
+use emgpipe_io::{write_parquet, IoError, OutputLayout, Provenance, Stage};
 use emgpipe_replay::plant::{Gravity, SeaKneeParameters};
 use emgpipe_replay::vswing::{VSwing, VSwingParameters};
 use nalgebra::DMatrix;
@@ -689,11 +689,11 @@ pub struct AnalyzeSummary {
 
 /// Runs [`analyze`] and writes `<root>/analyze/analysis_*.parquet`.
 pub fn analyze_dataset(
-    root: &Path,
+    layout: &OutputLayout,
     config: &AnalyzeConfig,
 ) -> Result<AnalyzeSummary, AnalyzeError> {
     let analysis = analyze(config)?;
-    let out_dir = root.join("analyze");
+    let out_dir = layout.stage_dir(Stage::Analyze);
     let provenance = Provenance::new("analyze", serde_json::json!({ "analyze": config }));
     let tables = [
         (
@@ -715,7 +715,7 @@ pub fn analyze_dataset(
     ];
     for (name, table) in &tables {
         write_parquet(
-            &out_dir.join(format!("{name}.parquet")),
+            &layout.table_path(Stage::Analyze, name),
             std::slice::from_ref(table),
             &provenance,
         )?;

@@ -40,10 +40,11 @@ pub mod timing;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use emgpipe_ingest::{trial_table_path, Rejected};
 use emgpipe_io::columns::{bool_values, f64_values, read_table, str_values};
 use emgpipe_io::manifest::Trial;
-use emgpipe_io::{sha256_file, write_parquet, IoError, Manifest, Provenance};
+use emgpipe_io::{
+    sha256_file, write_parquet, IoError, Manifest, OutputLayout, Provenance, Rejected, Stage,
+};
 use emgpipe_model::{Muscle, MuscleParameters, ParameterSet, PARAMETER_NAMES};
 use rayon::prelude::*;
 
@@ -206,12 +207,12 @@ pub fn calibrate_from_inputs(
     Ok(fit)
 }
 
-/// Calibrates every subject of the manifest that has conditioned calibration trials in
-/// `condition_dir`, subjects in parallel, and writes the `calibration_*` tables to `out_dir`.
+/// Calibrates every subject of the manifest that has conditioned calibration trials in the
+/// layout's `condition/`, subjects in parallel, and writes the `calibration_*` tables to its
+/// `calibrate/`.
 pub fn calibrate_dataset(
     manifest: &Manifest,
-    condition_dir: &Path,
-    out_dir: &Path,
+    layout: &OutputLayout,
     nominal: &ParameterSet,
     config: &CalibrateConfig,
     progress: &(dyn Fn(&str) + Sync),
@@ -235,7 +236,8 @@ pub fn calibrate_dataset(
             let mut used = Vec::new();
             let mut inputs = Vec::new();
             for t in calibration_trials(manifest, &subject.id, &config.split) {
-                let path = trial_table_path(condition_dir, "conditioned", &t.subject, &t.id);
+                let path =
+                    layout.trial_table_path(Stage::Condition, "conditioned", &t.subject, &t.id);
                 if !path.exists() {
                     continue; // rejected upstream; ingest/condition listed it
                 }
@@ -250,8 +252,8 @@ pub fn calibrate_dataset(
                     });
                 match appended {
                     Ok(sha) => {
-                        let relative = path.strip_prefix(condition_dir).unwrap_or(&path);
-                        inputs.push((format!("condition/{}", relative.display()), sha));
+                        let relative = path.strip_prefix(layout.root()).unwrap_or(&path);
+                        inputs.push((relative.display().to_string(), sha));
                         used.push(t.id.clone());
                     }
                     Err(reason) => trial_rejects.push(Rejected::trial(t, reason)),
@@ -307,7 +309,7 @@ pub fn calibrate_dataset(
     ];
     for (name, batch) in tables {
         write_parquet(
-            &out_dir.join(format!("{name}.parquet")),
+            &layout.table_path(Stage::Calibrate, name),
             &[batch],
             &provenance,
         )?;
@@ -315,7 +317,7 @@ pub fn calibrate_dataset(
     Ok(CalibrateSummary {
         fits,
         rejected,
-        out_dir: out_dir.to_path_buf(),
+        out_dir: layout.stage_dir(Stage::Calibrate),
     })
 }
 

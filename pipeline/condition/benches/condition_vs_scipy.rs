@@ -128,8 +128,8 @@ fn main() {
         total / scalar / 1e6
     );
     println!(
-        "emgpipe, lanes ({:?}), 1 thread: {one:7.3} s  {:6.1} M samples/s  ({:.2}× the scalar path)",
-        emgpipe_condition::filter::lanes::Kernel::detect(),
+        "emgpipe, lanes ({}), 1 thread: {one:7.3} s  {:6.1} M samples/s  ({:.2}× the scalar path)",
+        chain::kernel().name(),
         total / one / 1e6,
         scalar / one
     );

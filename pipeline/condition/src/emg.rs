@@ -3,13 +3,10 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::interleave::{deinterleave, Columns};
-use std::mem::MaybeUninit;
-
-use crate::filter::hugepages::output_buffer;
-use crate::filter::lanes::{Lane, LANES};
+use crate::filter::batch;
+use crate::filter::kernel::Kernel;
 use crate::filter::packing::{self, Piece};
-use crate::filter::stream::{warm_up_samples, ZeroPhaseChain, ZeroPhaseStage, BLOCK};
+use crate::filter::stream::{warm_up_samples, ZeroPhaseStage, BLOCK};
 use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 use crate::mean::{numpy_mean, numpy_means};
 
@@ -26,6 +23,8 @@ pub struct EmgChain {
     clamp_at_zero: bool,
     /// [`warm_up_samples`] of the band-pass, each notch and the envelope filter.
     warm_ups: Vec<usize>,
+    /// The lane kernel of [`EmgChain::envelopes`] (every kernel gives the same bits).
+    kernel: Kernel,
 }
 
 impl EmgChain {
@@ -65,6 +64,7 @@ impl EmgChain {
             .collect();
         Ok(Self {
             warm_ups,
+            kernel: Kernel::best(),
             band_pass,
             notches,
             envelope,
@@ -73,6 +73,13 @@ impl EmgChain {
             envelope_padding: config.envelope_padding,
             clamp_at_zero: config.clamp_envelope_at_zero,
         })
+    }
+
+    /// The chain with the lane kernel `kernel` instead of the CPU's widest
+    /// ([`Kernel::best`]): for tests and benchmarks that compare kernels.
+    pub fn with_kernel(mut self, kernel: Kernel) -> Self {
+        self.kernel = kernel;
+        self
     }
 
     /// The envelope of one contiguous segment of raw EMG [V], in volts.
@@ -215,93 +222,18 @@ impl EmgChain {
     }
 
     /// Channels of one length through the chain, `pieces` (a [`packing::plan`] of them) up to
-    /// eight at a time in lanes, into fresh outputs.
+    /// eight at a time in lanes ([`batch::filter_pieces`]), then the steps after the filters.
     fn envelope_pieces(
         &self,
         channels: &[&[f64]],
         pieces: &[Piece],
     ) -> Result<Vec<Vec<f64>>, FilterError> {
-        let n = channels[0].len();
         let offsets = self.offsets(channels);
-        let mut out: Vec<Vec<f64>> = channels.iter().map(|_| output_buffer(n)).collect();
-        let slots = out
-            .iter_mut()
-            .map(|o| &mut o.spare_capacity_mut()[..n])
-            .collect();
-        self.run_pieces(channels, pieces, &offsets, slots)?;
-        Ok(out
-            .into_iter()
-            .map(|mut y| {
-                // SAFETY: run_pieces wrote the first n slots of the spare capacity (it checks
-                // that the kept ranges, which tile 0..n, were written in full).
-                unsafe { y.set_len(n) };
-                self.finish(y)
-            })
-            .collect())
-    }
-
-    /// Runs `pieces` through the chain, up to eight at a time in lanes (spare lanes carry
-    /// zeros, which filter to exact zeros, and are dropped), `offsets[c]` subtracted from
-    /// channel `c` on the way in, each piece's kept outputs written into its channel's `slots`.
-    fn run_pieces(
-        &self,
-        channels: &[&[f64]],
-        pieces: &[Piece],
-        offsets: &[f64],
-        mut slots: Vec<&mut [MaybeUninit<f64>]>,
-    ) -> Result<(), FilterError> {
-        let stages = self.stages();
-        // Channels of megabytes are written past the caches (interleave::deinterleave).
-        let streaming =
-            slots.first().map_or(0, |s| s.len()) * std::mem::size_of::<f64>() >= STREAMING_BYTES;
-        // Each piece's kept slots, cut from its channel's: the kept ranges of a channel tile
-        // 0..n in piece order (packing::plan), so the cuts are disjoint.
-        let mut dests: Vec<&mut [MaybeUninit<f64>]> = Vec::with_capacity(pieces.len());
-        for piece in pieces {
-            let spare = std::mem::take(&mut slots[piece.channel]);
-            let (mine, later) = spare.split_at_mut(piece.kept.len());
-            slots[piece.channel] = later;
-            dests.push(mine);
-        }
-        for (group, group_dests) in pieces.chunks(LANES).zip(dests.chunks_mut(LANES)) {
-            let window = group[0].window.len();
-            // Without DC removal the offsets are +0, and x − 0 is x.
-            let offset: Lane =
-                std::array::from_fn(|l| group.get(l).map_or(0.0, |p| offsets[p.channel]));
-            // Kept outputs in window coordinates.
-            let kept: Vec<std::ops::Range<usize>> = group
-                .iter()
-                .map(|p| p.kept.start - p.window.start..p.kept.end - p.window.start)
-                .collect();
-            let source = Columns {
-                columns: group
-                    .iter()
-                    .map(|p| &channels[p.channel][p.window.clone()])
-                    .collect(),
-                offset,
-            };
-            let mut written_by_lane = [0usize; LANES];
-            let mut drain = |i: usize, block: &[Lane]| {
-                write_kept(
-                    i,
-                    block,
-                    &kept,
-                    group_dests,
-                    &mut written_by_lane,
-                    streaming,
-                );
-            };
-            ZeroPhaseChain::new(&stages).run(window, &source, &mut drain)?;
-            for (p, count) in group.iter().zip(written_by_lane) {
-                assert_eq!(count, p.kept.len(), "every kept output is written");
-            }
-        }
-        Ok(())
+        let filtered =
+            batch::filter_pieces(self.kernel, &self.stages(), channels, pieces, &offsets)?;
+        Ok(filtered.into_iter().map(|y| self.finish(y)).collect())
     }
 }
-
-/// Output channels from this size up are written with streaming stores.
-const STREAMING_BYTES: usize = 4 << 20;
 
 /// Indices of equal-length items grouped, in order of first appearance.
 fn equal_lengths(lengths: impl Iterator<Item = usize>) -> Vec<Vec<usize>> {
@@ -313,44 +245,6 @@ fn equal_lengths(lengths: impl Iterator<Item = usize>) -> Vec<Vec<usize>> {
         }
     }
     groups.into_iter().map(|(_, g)| g).collect()
-}
-
-/// Writes the outputs `i..i + block.len()` (window coordinates) of each lane that falls in its
-/// kept range `kept[l]` into `dests[l]` (the kept range's slots), counting them in `written`;
-/// `streaming` as [`deinterleave`].
-fn write_kept(
-    i: usize,
-    block: &[Lane],
-    kept: &[std::ops::Range<usize>],
-    dests: &mut [&mut [MaybeUninit<f64>]],
-    written: &mut [usize; LANES],
-    streaming: bool,
-) {
-    // Between consecutive kept-range ends every lane keeps all or nothing.
-    let end = i + block.len();
-    let mut cuts: Vec<usize> = kept
-        .iter()
-        .flat_map(|r| [r.start, r.end])
-        .filter(|&c| c > i && c < end)
-        .chain([i, end])
-        .collect();
-    cuts.sort_unstable();
-    cuts.dedup();
-    for span in cuts.windows(2) {
-        let (a, b) = (span[0], span[1]);
-        let mut targets: [Option<&mut [MaybeUninit<f64>]>; LANES] = Default::default();
-        for (l, (target, (dest, r))) in targets
-            .iter_mut()
-            .zip(dests.iter_mut().zip(kept))
-            .enumerate()
-        {
-            if r.start <= a && b <= r.end {
-                *target = Some(&mut dest[a - r.start..b - r.start]);
-                written[l] += b - a;
-            }
-        }
-        deinterleave(&block[a - i..b - i], &mut targets, streaming);
-    }
 }
 
 /// Paper 001 Eq. 45: E(n) = sqrt(mean of the squares of the last N samples), with the window
@@ -458,6 +352,17 @@ mod tests {
                     .collect();
                 let difference = worst(&got, &whole[..count]);
                 assert!(difference < 1e-12, "{count} channels: {difference:e}");
+                // Cut or not, every kernel computes the same bits.
+                for kernel in Kernel::available() {
+                    let other: Vec<Vec<f64>> = chain
+                        .clone()
+                        .with_kernel(kernel)
+                        .envelopes(&views[..count])
+                        .into_iter()
+                        .map(|r| r.unwrap())
+                        .collect();
+                    assert!(other == got, "{} kernel, {count} channels", kernel.name());
+                }
             }
             // Windows overlapping by too little show their cut ends: the check can fail.
             let hasty = chain
@@ -541,14 +446,21 @@ mod tests {
             },
             ..ConditionConfig::default()
         };
-        for config in [ConditionConfig::default(), rms] {
-            let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
+        let configs = [ConditionConfig::default(), rms];
+        for (config, kernel) in configs
+            .iter()
+            .flat_map(|c| Kernel::available().into_iter().map(move |k| (c, k)))
+        {
+            let chain = EmgChain::design(config, 2000.0, Some(50.0))
+                .unwrap()
+                .with_kernel(kernel);
             let together = chain.envelopes(&views);
             for (segment, lanes) in views.iter().zip(&together) {
                 match (chain.envelope(segment), lanes) {
                     (Ok(a), Ok(b)) => assert!(
                         a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()),
-                        "segment of {} samples differs",
+                        "{} kernel: segment of {} samples differs",
+                        kernel.name(),
                         segment.len()
                     ),
                     (Err(a), Err(b)) => assert_eq!(&a, b),

@@ -26,10 +26,13 @@ pub mod tables;
 pub mod trial;
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use emgpipe_ingest::{trial_table_path, RawTrial, Rejected};
-use emgpipe_io::{read_parquet, sha256_file, write_parquet, IoError, Manifest, Provenance};
+use emgpipe_ingest::RawTrial;
+use emgpipe_io::{
+    read_parquet, sha256_file, write_parquet, IoError, Manifest, OutputLayout, Provenance,
+    Rejected, Stage,
+};
 use rayon::prelude::*;
 
 pub use config::ConditionConfig;
@@ -52,25 +55,21 @@ pub struct ConditionSummary {
 
 /// The raw tables of one trial, and their provenance entries (path under the output root, SHA-256).
 fn read_trial(
-    ingest_dir: &Path,
+    layout: &OutputLayout,
     manifest: &Manifest,
     subject: &str,
     trial: &str,
 ) -> Result<(RawTrial, Vec<(String, String)>), String> {
     let mut digests = Vec::with_capacity(3);
     let mut read = |table: &str| -> Result<Option<arrow_array::RecordBatch>, String> {
-        let path = trial_table_path(ingest_dir, table, subject, trial);
+        let path = layout.trial_table_path(Stage::Ingest, table, subject, trial);
         if !path.exists() && table != "raw_encoder" {
             return Ok(None);
         }
         let batches = read_parquet(&path).map_err(|e| e.to_string())?;
-        let relative = path
-            .strip_prefix(ingest_dir)
-            .unwrap_or(&path)
-            .display()
-            .to_string();
+        let relative = path.strip_prefix(layout.root()).unwrap_or(&path);
         digests.push((
-            format!("ingest/{relative}"),
+            relative.display().to_string(),
             sha256_file(&path).map_err(|e| e.to_string())?,
         ));
         let schema = batches
@@ -98,11 +97,11 @@ fn read_trial(
     Ok((raw, digests))
 }
 
-/// Conditions every trial that ingest accepted (those with tables in `ingest_dir`).
+/// Conditions every trial that ingest accepted (those with tables in the layout's `ingest/`)
+/// into its `condition/`.
 pub fn condition_dataset(
     manifest: &Manifest,
-    ingest_dir: &Path,
-    out_dir: &Path,
+    layout: &OutputLayout,
     config: &ConditionConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<ConditionSummary, ConditionError> {
@@ -113,14 +112,18 @@ pub fn condition_dataset(
     let trials: Vec<_> = manifest
         .trials
         .iter()
-        .filter(|t| trial_table_path(ingest_dir, "raw_encoder", &t.subject, &t.id).exists())
+        .filter(|t| {
+            layout
+                .trial_table_path(Stage::Ingest, "raw_encoder", &t.subject, &t.id)
+                .exists()
+        })
         .collect();
     type Digests = Vec<(String, String)>;
     let outcomes: Vec<Result<(ConditionedTrial, Digests), Rejected>> = trials
         .par_iter()
         .map(|t| {
             let result =
-                read_trial(ingest_dir, manifest, &t.subject, &t.id).and_then(|(raw, digests)| {
+                read_trial(layout, manifest, &t.subject, &t.id).and_then(|(raw, digests)| {
                     let conditioned = trial::condition_trial(
                         &raw,
                         t,
@@ -171,7 +174,12 @@ pub fn condition_dataset(
             for (path, sha256) in sources.iter().flat_map(|key| &digests[key]) {
                 trial_provenance = trial_provenance.with_input(path.clone(), sha256.clone());
             }
-            let path = trial_table_path(out_dir, "conditioned", &t.subject_id, &t.trial_id);
+            let path = layout.trial_table_path(
+                Stage::Condition,
+                "conditioned",
+                &t.subject_id,
+                &t.trial_id,
+            );
             write_parquet(
                 &path,
                 &[tables::conditioned_table(t, &divisors)?],
@@ -181,14 +189,14 @@ pub fn condition_dataset(
         all_divisors.extend(divisors);
     }
     write_parquet(
-        &out_dir.join("normalization.parquet"),
+        &layout.table_path(Stage::Condition, "normalization"),
         &[tables::normalization_table(&all_divisors)?],
         &provenance,
     )?;
     Ok(ConditionSummary {
         conditioned: done.len(),
         rejected,
-        out_dir: out_dir.to_path_buf(),
+        out_dir: layout.stage_dir(Stage::Condition),
     })
 }
 

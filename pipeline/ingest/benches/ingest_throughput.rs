@@ -360,7 +360,7 @@ fn main() {
     let layouts = compare_layouts(&trial, dir.path());
     drop(trial);
 
-    let out = dir.path().join("out");
+    let out = emgpipe_io::OutputLayout::new(dir.path().join("out"));
     let t = Instant::now();
     let summary = ingest_dataset(&m, dir.path(), &out, &|_| {}).unwrap();
     let ingest = report("ingest", t.elapsed().as_secs_f64());

@@ -11,10 +11,11 @@
 //! ([`checks`]): a problem that makes the data untrustworthy rejects the trial with the file,
 //! channel and line or time; one that does not is a warning in `ingest_report.parquet`.
 //! ```no_run
-//! use emgpipe_io::Manifest;
+//! use emgpipe_io::{Manifest, OutputLayout};
 //! let manifest = Manifest::from_path("datasets/sample/manifest.toml".as_ref())?;
-//! let summary = emgpipe_ingest::ingest_dataset(&manifest, "datasets/sample".as_ref(),
-//!                                              "outputs/sample/ingest".as_ref(), &|_| {})?;
+//! let layout = OutputLayout::new("outputs/sample");
+//! let summary =
+//!     emgpipe_ingest::ingest_dataset(&manifest, "datasets/sample".as_ref(), &layout, &|_| {})?;
 //! for r in &summary.rejected { eprintln!("{}/{}: {}", r.subject_id, r.trial_id, r.reason); }
 //! # Ok::<(), emgpipe_ingest::IngestError>(())
 //! ```
@@ -33,7 +34,9 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::RecordBatch;
 use emgpipe_io::manifest::{Manifest, Trial};
-use emgpipe_io::{sha256_hex, write_parquet, IoError, Provenance, TableBuilder};
+use emgpipe_io::{
+    sha256_hex, write_parquet, IoError, OutputLayout, Provenance, Rejected, Stage, TableBuilder,
+};
 use rayon::prelude::*;
 
 pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawTrial};
@@ -52,25 +55,6 @@ pub enum IngestError {
     Io(#[from] IoError),
 }
 
-/// A trial that did not make it, and why.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Rejected {
-    pub subject_id: String,
-    pub trial_id: String,
-    pub reason: String,
-}
-
-impl Rejected {
-    /// A rejected manifest trial.
-    pub fn trial(trial: &emgpipe_io::manifest::Trial, reason: String) -> Self {
-        Self {
-            subject_id: trial.subject.clone(),
-            trial_id: trial.id.clone(),
-            reason,
-        }
-    }
-}
-
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestSummary {
     pub accepted: usize,
@@ -86,14 +70,6 @@ pub struct IngestSummary {
 pub enum IngestProgress {
     Planned { trials: usize },
     TrialDone,
-}
-
-/// Hive-style location of a per-trial table: `<out>/<table>/subject=<id>/trial=<id>.parquet`.
-pub fn trial_table_path(out_dir: &Path, table: &str, subject_id: &str, trial_id: &str) -> PathBuf {
-    out_dir
-        .join(table)
-        .join(format!("subject={subject_id}"))
-        .join(format!("trial={trial_id}.parquet"))
 }
 
 /// The files a trial is read from, relative to the data root, in the order ingest reads them
@@ -246,12 +222,12 @@ struct Outcome {
     result: Result<(usize, usize, usize, Findings), String>,
 }
 
-/// Ingests every trial of `manifest` (files relative to `data_root`) into `out_dir`: per-trial
-/// tables, `trial_manifest.parquet` and `ingest_report.parquet`.
+/// Ingests every trial of `manifest` (files relative to `data_root`) into the layout's
+/// `ingest/`: per-trial tables, `trial_manifest.parquet` and `ingest_report.parquet`.
 pub fn ingest_dataset(
     manifest: &Manifest,
     data_root: &Path,
-    out_dir: &Path,
+    layout: &OutputLayout,
     progress: &(dyn Fn(IngestProgress) + Sync),
 ) -> Result<IngestSummary, IngestError> {
     if !["mcap", "opensim", "delimited"].contains(&manifest.dataset.format.as_str()) {
@@ -265,6 +241,7 @@ pub fn ingest_dataset(
     progress(IngestProgress::Planned {
         trials: manifest.trials.len(),
     });
+    let out_dir = &layout.stage_dir(Stage::Ingest);
     let config = serde_json::json!({
         "dataset": manifest.dataset.name,
         "format": manifest.dataset.format,
@@ -284,7 +261,7 @@ pub fn ingest_dataset(
                 }
                 let write = |table: &str, batch: Result<RecordBatch, IoError>| {
                     write_parquet(
-                        &trial_table_path(out_dir, table, &trial.subject, &trial.id),
+                        &layout.trial_table_path(Stage::Ingest, table, &trial.subject, &trial.id),
                         &[batch.map_err(|e| e.to_string())?],
                         &provenance,
                     )
@@ -344,12 +321,12 @@ pub fn ingest_dataset(
         .map(|o| o.inputs.first().map(|(_, d)| d.clone()))
         .collect();
     write_parquet(
-        &out_dir.join("trial_manifest.parquet"),
+        &layout.table_path(Stage::Ingest, "trial_manifest"),
         &[trial_manifest_table(manifest, &digests)?],
         &provenance,
     )?;
     write_parquet(
-        &out_dir.join("ingest_report.parquet"),
+        &layout.table_path(Stage::Ingest, "ingest_report"),
         &[ingest_report_table(manifest, &outcomes)?],
         &provenance,
     )?;

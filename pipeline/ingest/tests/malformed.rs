@@ -828,8 +828,8 @@ fn bad_trials_are_quarantined_and_the_rest_go_on() {
     let mut binary = good_text().into_bytes();
     binary[200] = 0xff;
     std::fs::write(data.join("1Npie.txt"), binary).unwrap();
-    let out = dir.path().join("out");
-    let summary = ingest_dataset(&manifest, &data, &out, &|_| {}).unwrap();
+    let layout = emgpipe_io::OutputLayout::new(dir.path().join("out"));
+    let summary = ingest_dataset(&manifest, &data, &layout, &|_| {}).unwrap();
     assert_eq!(summary.accepted, 1);
     let reasons: BTreeMap<&str, Cow<str>> = summary
         .rejected
@@ -846,12 +846,19 @@ fn bad_trials_are_quarantined_and_the_rest_go_on() {
         "{reasons:?}"
     );
     assert!(reasons["gone"].contains("missing.txt"), "{reasons:?}");
-    let report = emgpipe_io::columns::read_table(&out.join("ingest_report.parquet")).unwrap();
+    let report = emgpipe_io::columns::read_table(
+        &layout.table_path(emgpipe_io::Stage::Ingest, "ingest_report"),
+    )
+    .unwrap();
     let status = emgpipe_io::columns::str_values(&report, "status", "report").unwrap();
     let status: Vec<_> = status.iter().map(|s| s.as_deref().unwrap()).collect();
     assert_eq!(status, ["accepted", "rejected", "rejected", "rejected"]);
-    assert!(emgpipe_ingest::trial_table_path(&out, "raw_emg", "N01", "mar").exists());
-    assert!(!emgpipe_ingest::trial_table_path(&out, "raw_emg", "N01", "sen").exists());
+    assert!(layout
+        .trial_table_path(emgpipe_io::Stage::Ingest, "raw_emg", "N01", "mar")
+        .exists());
+    assert!(!layout
+        .trial_table_path(emgpipe_io::Stage::Ingest, "raw_emg", "N01", "sen")
+        .exists());
 }
 
 // ---------------------------------------------------------------- inputs the fuzzer found

@@ -23,6 +23,7 @@ pub mod cdr;
 pub mod cohort;
 pub mod columns;
 pub mod export;
+pub mod layout;
 pub mod machine;
 pub mod manifest;
 pub mod msgs;
@@ -32,6 +33,7 @@ pub mod table;
 
 use std::path::Path;
 
+pub use layout::{OutputLayout, Rejected, Stage};
 pub use manifest::Manifest;
 pub use parquet_io::{
     read_parquet, read_parquet_metadata, sha256_file, sha256_hex, write_bytes_atomic,

@@ -52,7 +52,7 @@ pub mod vswing;
 use std::path::{Path, PathBuf};
 
 use emgpipe_io::columns::{bool_values, f64_values, opt_f64_values, read_table, str_values};
-use emgpipe_io::{sha256_file, write_parquet, IoError, Provenance};
+use emgpipe_io::{sha256_file, write_parquet, IoError, OutputLayout, Provenance, Stage};
 use rayon::prelude::*;
 
 pub use recorded::RecordedTrial;
@@ -82,9 +82,9 @@ pub struct ReplaySummary {
 }
 
 /// The validated trials under `<root>/validate/series`, sorted by path.
-fn series_files(root: &Path) -> Vec<PathBuf> {
+fn series_files(layout: &OutputLayout) -> Vec<PathBuf> {
     let mut files = Vec::new();
-    let Ok(subjects) = std::fs::read_dir(root.join("validate/series")) else {
+    let Ok(subjects) = std::fs::read_dir(layout.stage_dir(Stage::Validate).join("series")) else {
         return files;
     };
     for subject in subjects.flatten() {
@@ -195,16 +195,16 @@ pub fn resolve_designed_gains(
 /// writes `<root>/replay/`. With `vswing.gains = "designed"` the OFAC gains come from
 /// `<root>/analyze/analysis_design.parquet` ([`resolve_designed_gains`]).
 pub fn replay_dataset(
-    root: &Path,
+    layout: &OutputLayout,
     config: &ReplayConfig,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<ReplaySummary, ReplayError> {
     config.validate().map_err(ReplayError::Config)?;
-    let (config, design_hash) = resolve_designed_gains(config, &root.join(DESIGN_TABLE))?;
+    let (config, design_hash) = resolve_designed_gains(config, &layout.root().join(DESIGN_TABLE))?;
     let config = &config;
-    let out_dir = root.join("replay");
+    let out_dir = layout.stage_dir(Stage::Replay);
     let files = if config.recorded.enabled {
-        series_files(root)
+        series_files(layout)
     } else {
         Vec::new()
     };
@@ -220,7 +220,7 @@ pub fn replay_dataset(
     }
     for (path, result) in loaded {
         let relative = path
-            .strip_prefix(root)
+            .strip_prefix(layout.root())
             .unwrap_or(&path)
             .display()
             .to_string();
@@ -238,7 +238,7 @@ pub fn replay_dataset(
     let runs = plan_and_run(config, &recorded, progress).map_err(ReplayError::Config)?;
     // The series folder holds this run's series only: a previous sweep's files would otherwise
     // sit beside them with no summary row.
-    let series_dir = out_dir.join("series");
+    let series_dir = layout.replay_series_dir();
     if let Ok(entries) = std::fs::read_dir(&series_dir) {
         for entry in entries.flatten() {
             let name = entry.file_name();
@@ -251,15 +251,13 @@ pub fn replay_dataset(
     let written: Vec<&Run> = runs.iter().take(config.max_series).collect();
     written.par_iter().try_for_each(|run| {
         write_parquet(
-            &out_dir
-                .join("series")
-                .join(format!("run={}.parquet", run.run_id)),
+            &layout.replay_series_path(&run.run_id),
             &[tables::series_table(run)?],
             &provenance,
         )
     })?;
     write_parquet(
-        &out_dir.join("replay_summary.parquet"),
+        &layout.table_path(Stage::Replay, "replay_summary"),
         &[tables::summary_table(&runs)?],
         &provenance,
     )?;

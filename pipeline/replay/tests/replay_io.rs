@@ -59,7 +59,8 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
     let mut config = ReplayConfig::default();
     config.sit_to_stand.enabled = false;
     config.vswing.enabled = false;
-    let summary = replay_dataset(root, &config, &|_, _| {}).unwrap();
+    let summary =
+        replay_dataset(&emgpipe_io::OutputLayout::new(root), &config, &|_, _| {}).unwrap();
     assert!(!stale.exists(), "a stale series file survived");
     assert_eq!(summary.rejected.len(), 1);
     let reason = &summary.rejected[0].reason;

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use emgpipe_io::{OutputLayout, Stage};
 use plotters::style::RGBColor;
 
 use crate::html::escape;
@@ -40,9 +41,11 @@ fn figure(svg: String, caption: &str) -> String {
 
 /// Writes `<out>/analysis.html` when `<root>/analyze/` holds the analysis; returns the number
 /// of figures drawn, or None when there is no analysis.
-pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, String> {
-    let dir = root.join("analyze");
-    if !dir.join("analysis_design.parquet").exists() {
+pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<usize>, String> {
+    if !layout
+        .table_path(Stage::Analyze, "analysis_design")
+        .exists()
+    {
         return Ok(None);
     }
     let mut figures = 0;
@@ -51,7 +54,7 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
     );
 
     // §6.3 first: it is the headline.
-    let s = Table::read(&dir.join("analysis_stability.parquet"))?;
+    let s = Table::read(&layout.table_path(Stage::Analyze, "analysis_stability"))?;
     let (gravity, damping, side) = (
         s.text("gravity")?,
         s.text("damping_sign")?,
@@ -91,7 +94,7 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
     body += "</table>";
 
     // Fig. 11.
-    let r = Table::read(&dir.join("analysis_frequency_response.parquet"))?;
+    let r = Table::read(&layout.table_path(Stage::Analyze, "analysis_frequency_response"))?;
     let (study, transfer) = (r.text("study")?, r.text("transfer")?);
     let k_c = r.float("active_stiffness_nm_per_rad")?;
     let (omega, magnitude, phase) = (
@@ -161,7 +164,7 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
         body += &figure(svg, "Bode plot of the knee's response to the equilibrium set by the EMG, for several active stiffnesses (K_s = 200 N·m/rad, link-side gain unless configured otherwise).");
         figures += 1;
     }
-    let p = Table::read(&dir.join("analysis_peaks.parquet"))?;
+    let p = Table::read(&layout.table_path(Stage::Analyze, "analysis_peaks"))?;
     let (pk, pw, pdb) = (
         p.float("active_stiffness_nm_per_rad")?,
         p.float("peak_omega_rad_per_s")?,
@@ -180,7 +183,7 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
     body += "</table>";
 
     // Fig. 12.
-    let poles = Table::read(&dir.join("analysis_poles.parquet"))?;
+    let poles = Table::read(&layout.table_path(Stage::Analyze, "analysis_poles"))?;
     let (pole_kc, pole_ks, dominant, wn, zeta) = (
         poles.float("active_stiffness_nm_per_rad")?,
         poles.float("series_stiffness_nm_per_rad")?,
@@ -237,7 +240,7 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
     }
 
     // Paper 001: designs, μ curves, maps.
-    let d = Table::read(&dir.join("analysis_design.parquet"))?;
+    let d = Table::read(&layout.table_path(Stage::Analyze, "analysis_design"))?;
     let (d_case, d_reading, found) = (d.text("case")?, d.text("reading")?, d.flag("found")?);
     let (alpha, beta, a) = (
         d.float("alpha")?,
@@ -280,14 +283,14 @@ pub fn write_analysis_page(root: &Path, out: &Path) -> Result<Option<usize>, Str
     }
     body += "</table>";
 
-    let mu = Table::read(&dir.join("analysis_mu.parquet"))?;
+    let mu = Table::read(&layout.table_path(Stage::Analyze, "analysis_mu"))?;
     let (m_case, m_reading) = (mu.text("case")?, mu.text("reading")?);
     let (m_omega, m_rs, m_rp) = (
         mu.float("omega_rad_per_s")?,
         mu.float("mu_robust_stability")?,
         mu.float("mu_robust_performance")?,
     );
-    let map = Table::read(&dir.join("analysis_design_map.parquet"))?;
+    let map = Table::read(&layout.table_path(Stage::Analyze, "analysis_design_map"))?;
     let (g_case, g_reading) = (map.text("case")?, map.text("reading")?);
     let (g_alpha, g_beta, g_a, g_feasible) = (
         map.float("alpha")?,

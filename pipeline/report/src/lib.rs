@@ -8,7 +8,8 @@
 //! without recomputing anything: [`report_dataset`] takes the output root of `emgpipe run`.
 //!
 //! ```no_run
-//! let summary = emgpipe_report::report_dataset("outputs/sample".as_ref(), "sample")?;
+//! let layout = emgpipe_io::OutputLayout::new("outputs/sample");
+//! let summary = emgpipe_report::report_dataset(&layout, "sample")?;
 //! println!("open {}", summary.index.display());
 //! # Ok::<(), String>(())
 //! ```
@@ -21,9 +22,8 @@ mod replay_page;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use emgpipe_ingest::trial_table_path;
 use emgpipe_io::columns::{bool_values, f64_values, i64_values, read_table, str_values};
-use emgpipe_io::write_bytes_atomic;
+use emgpipe_io::{write_bytes_atomic, OutputLayout, Stage};
 use emgpipe_model::{Muscle, MuscleGroup};
 use plotters::style::RGBColor;
 
@@ -154,13 +154,14 @@ fn contributing(task: &str) -> Vec<Muscle> {
 
 /// Writes `<root>/report/`: `index.html`, one `<subject>.html` per calibrated subject and
 /// `summary.md`, from the Parquet outputs under `root`.
-pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, String> {
-    let out = root.join("report");
-    let parameters = Table::read(&root.join("calibrate/calibration_parameters.parquet"))?;
-    let summary = Table::read(&root.join("calibrate/calibration_summary.parquet"))?;
-    let trace = Table::read(&root.join("calibrate/calibration_trace.parquet"))?;
-    let metrics = Table::read(&root.join("validate/validation_metrics.parquet"))?;
-    let cohort = Table::read(&root.join("validate/validation_summary.parquet"))?;
+pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<ReportSummary, String> {
+    let out = layout.stage_dir(Stage::Report);
+    let read = |stage, table| Table::read(&layout.table_path(stage, table));
+    let parameters = read(Stage::Calibrate, "calibration_parameters")?;
+    let summary = read(Stage::Calibrate, "calibration_summary")?;
+    let trace = read(Stage::Calibrate, "calibration_trace")?;
+    let metrics = read(Stage::Validate, "validation_metrics")?;
+    let cohort = read(Stage::Validate, "validation_summary")?;
 
     let metric_subjects = metrics.text("subject_id")?;
     let metric_trials = metrics.text("trial_id")?;
@@ -207,8 +208,8 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
         }
         body += "</table>";
         for &i in &rows {
-            let series = Table::read(&trial_table_path(
-                &root.join("validate"),
+            let series = Table::read(&layout.trial_table_path(
+                Stage::Validate,
                 "series",
                 subject,
                 &metric_trials[i],
@@ -351,12 +352,12 @@ pub fn report_dataset(root: &Path, dataset_name: &str) -> Result<ReportSummary, 
         body += &format!("<li><a href=\"{0}.html\">{0}</a></li>", escape(subject));
     }
     body += "</ul>";
-    let replay_figures = replay_page::write_replay_page(root, &out)?;
+    let replay_figures = replay_page::write_replay_page(layout, &out)?;
     if let Some(n) = replay_figures {
         figures += n;
         body += "<h2>Replay</h2><p><a href=\"replay.html\">Replayed controller studies</a>: tele-impedance sit-to-stand (paper 000 Fig. 15), OFAC on the VSwing models (paper 001 Fig. 19), recorded trials.</p>";
     }
-    if let Some(n) = analysis_page::write_analysis_page(root, &out)? {
+    if let Some(n) = analysis_page::write_analysis_page(layout, &out)? {
         figures += n;
         body += "<h2>Analysis</h2><p><a href=\"analysis.html\">Controller analysis</a>: Bode plots and dominant poles of the tele-impedance loop (paper 000 Fig. 11–12), quadratic stability of a time-varying K_c (§6.3), μ curves and the α–β design map of the robust OFAC (paper 001 Fig. 15, 17).</p>";
     }

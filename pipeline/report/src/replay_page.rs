@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use emgpipe_io::{OutputLayout, Stage};
 use plotters::style::RGBColor;
 
 use crate::html::escape;
@@ -22,8 +23,8 @@ struct Series {
 }
 
 impl Series {
-    fn read(replay: &Path, run_id: &str) -> Option<Self> {
-        let path = replay.join("series").join(format!("run={run_id}.parquet"));
+    fn read(layout: &OutputLayout, run_id: &str) -> Option<Self> {
+        let path = layout.replay_series_path(run_id);
         Table::read(&path).ok().map(|table| Self { table })
     }
     fn line<'a>(&self, label: &'a str, column: &str, scale: f64, color: RGBColor) -> Line<'a> {
@@ -63,9 +64,8 @@ impl Series {
 
 /// Writes `<out>/replay.html` when `<root>/replay/replay_summary.parquet` exists; returns the
 /// number of figures drawn, or None when there is no replay.
-pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, String> {
-    let replay = root.join("replay");
-    let summary_path = replay.join("replay_summary.parquet");
+pub fn write_replay_page(layout: &OutputLayout, out: &Path) -> Result<Option<usize>, String> {
+    let summary_path = layout.table_path(Stage::Replay, "replay_summary");
     if !summary_path.exists() {
         return Ok(None);
     }
@@ -90,7 +90,10 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
         (0..run_id.len()).find(|&i| study[i] == st && controller[i] == c && pred(i))
     };
     let mut figures = 0;
-    let analysis_link = if root.join("analyze/analysis_design.parquet").exists() {
+    let analysis_link = if layout
+        .table_path(Stage::Analyze, "analysis_design")
+        .exists()
+    {
         " · <a href=\"analysis.html\">controller analysis</a>"
     } else {
         ""
@@ -112,10 +115,10 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
                     && run_id[j].ends_with(tag)
             })
         };
-        if let (Some(ti), Some(off)) = (Series::read(&replay, &run_id[i]), baseline("off")) {
-            let off_series = Series::read(&replay, &run_id[off]);
+        if let (Some(ti), Some(off)) = (Series::read(layout, &run_id[i]), baseline("off")) {
+            let off_series = Series::read(layout, &run_id[off]);
             let amp = baseline("torque_amplification");
-            let amp_series = amp.and_then(|j| Series::read(&replay, &run_id[j]));
+            let amp_series = amp.and_then(|j| Series::read(layout, &run_id[j]));
             let mut torque = vec![
                 ti.line(
                     "exoskeleton τ_s (tele-impedance)",
@@ -171,7 +174,7 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
     let mut loaded = Vec::new();
     for model in ["vswing_linear", "vswing_nonlinear"] {
         if let Some(i) = find("vswing", "ofac", &|j| plant[j] == model) {
-            if let Some(series) = Series::read(&replay, &run_id[i]) {
+            if let Some(series) = Series::read(layout, &run_id[i]) {
                 span = series.span();
                 loaded.push((model, series, i));
             }
@@ -227,7 +230,7 @@ pub fn write_replay_page(root: &Path, out: &Path) -> Result<Option<usize>, Strin
 
     // Recorded: the first trial with tele-impedance.
     if let Some(i) = find("recorded", "tele_impedance", &|_| true) {
-        if let Some(series) = Series::read(&replay, &run_id[i]) {
+        if let Some(series) = Series::read(layout, &run_id[i]) {
             let panels = [
                 Panel {
                     y_desc: "torque [N·m]",

@@ -25,9 +25,9 @@ pub mod trial;
 
 use std::path::{Path, PathBuf};
 
-use emgpipe_ingest::{trial_table_path, Rejected};
 use emgpipe_io::{
-    read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, Provenance,
+    read_parquet_metadata, sha256_file, write_parquet, IoError, Manifest, OutputLayout, Provenance,
+    Rejected, Stage,
 };
 use emgpipe_model::{KneeModel, ModelOptions, MuscleTendonUnit, ParameterSet};
 use rayon::prelude::*;
@@ -116,22 +116,22 @@ pub fn calibration_model_options(parameters_path: &Path) -> Result<ModelOptions,
         .map_err(|e| format!("{}: calibrate.model: {e}", parameters_path.display()))
 }
 
-/// Validates every calibrated subject on its held-out trials and writes the validate tables.
+/// Validates every calibrated subject (the layout's `calibrate/` and `condition/`) on its
+/// held-out trials and writes the tables of its `validate/`.
 pub fn validate_dataset(
     manifest: &Manifest,
-    root: &Path,
+    layout: &OutputLayout,
     nominal: &ParameterSet,
     config: &ValidateConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<ValidateSummary, ValidateError> {
     config.validate().map_err(ValidateError::Input)?;
-    let out_dir = root.join("validate");
-    let parameters_path = root.join("calibrate/calibration_parameters.parquet");
+    let out_dir = layout.stage_dir(Stage::Validate);
+    let parameters_path = layout.table_path(Stage::Calibrate, "calibration_parameters");
     let fitted = emgpipe_calibrate::read_fitted_parameters(&parameters_path)
         .map_err(ValidateError::Input)?;
     let options = calibration_model_options(&parameters_path).map_err(ValidateError::Input)?;
     let nominal_model = nominal.model(options);
-    let condition_dir = root.join("condition");
     // Per subject: the calibrated model (the nominal set's geometry and slack lengths with the
     // fitted parameters) and the linear baseline fitted on the same calibration trials.
     let mut subject_rejects = Vec::new();
@@ -166,7 +166,7 @@ pub fn validate_dataset(
             .trials
             .iter()
             .map(|id| {
-                let path = trial_table_path(&condition_dir, "conditioned", subject, id);
+                let path = layout.trial_table_path(Stage::Condition, "conditioned", subject, id);
                 emgpipe_calibrate::read_trial_inputs(&path, id, &fit.muscles, 1.0)
             })
             .collect();
@@ -192,7 +192,7 @@ pub fn validate_dataset(
     let outcomes: Vec<Outcome> = held_out
         .par_iter()
         .map(|t| {
-            let path = trial_table_path(&condition_dir, "conditioned", &t.subject, &t.id);
+            let path = layout.trial_table_path(Stage::Condition, "conditioned", &t.subject, &t.id);
             let result = sha256_file(&path)
                 .map_err(|e| e.to_string())
                 .and_then(|sha| {
@@ -222,7 +222,7 @@ pub fn validate_dataset(
                         baseline,
                         config.max_lag_s,
                     );
-                    let relative = path.strip_prefix(root).unwrap_or(&path);
+                    let relative = path.strip_prefix(layout.root()).unwrap_or(&path);
                     (v, (relative.display().to_string(), sha))
                 });
             progress();
@@ -250,7 +250,7 @@ pub fn validate_dataset(
     // A trial's series names its own conditioned input; the metrics table names all of them.
     validated.par_iter().try_for_each(|(v, (path, sha))| {
         write_parquet(
-            &trial_table_path(&out_dir, "series", &v.subject_id, &v.trial_id),
+            &layout.trial_table_path(Stage::Validate, "series", &v.subject_id, &v.trial_id),
             &[tables::series_table(v)?],
             &base.clone().with_input(path.clone(), sha.clone()),
         )
@@ -261,7 +261,7 @@ pub fn validate_dataset(
         provenance = provenance.with_input(path, sha);
         trials.push(v);
     }
-    let metrics_path = out_dir.join("validation_metrics.parquet");
+    let metrics_path = layout.table_path(Stage::Validate, "validation_metrics");
     write_parquet(
         &metrics_path,
         &[tables::metrics_table(&trials)?],
@@ -278,7 +278,7 @@ pub fn validate_dataset(
             sha256_file(&metrics_path)?,
         );
     write_parquet(
-        &out_dir.join("validation_summary.parquet"),
+        &layout.table_path(Stage::Validate, "validation_summary"),
         &[tables::summary_table(&summary)?],
         &summary_provenance,
     )?;

@@ -4,6 +4,7 @@
 
 use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
 use emgpipe_condition::emg::EmgChain;
+use emgpipe_condition::filter::kernel::Kernel;
 
 pub const RATE: f64 = 2000.0;
 
@@ -29,8 +30,14 @@ pub fn synthetic_emg(channels: usize, samples: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The lane kernel to time: `EMGPIPE_LANES_KERNEL` (`avx512`, `avx`, `portable`), else the
+/// CPU's widest.
+pub fn kernel() -> Kernel {
+    Kernel::from_env().unwrap_or_else(|e| panic!("{e}"))
+}
+
 /// Mean removal, 20–450 Hz 4th-order band-pass, rectification, 6 Hz 4th-order envelope: the
-/// chain `benches/condition_scipy.py` runs.
+/// chain `benches/condition_scipy.py` runs, with [`kernel`].
 pub fn chain() -> EmgChain {
     let config = ConditionConfig {
         band_pass: BandPass {
@@ -46,5 +53,7 @@ pub fn chain() -> EmgChain {
         clamp_envelope_at_zero: false,
         ..ConditionConfig::default()
     };
-    EmgChain::design(&config, RATE, None).expect("the benchmark's chain designs")
+    EmgChain::design(&config, RATE, None)
+        .expect("the benchmark's chain designs")
+        .with_kernel(kernel())
 }

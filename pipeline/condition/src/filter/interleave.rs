@@ -1,7 +1,8 @@
 //! Moving channels into and out of the lanes of [`super::lanes`]: [`interleave`] turns up to
 //! eight channel slices into samples of eight lanes (subtracting a per-lane offset on the
-//! way), [`deinterleave`] writes each lane of a run of samples into its channel's output, and
-//! [`Columns`] is the channels of a lane group as a chain's input.
+//! way) and [`deinterleave`] writes each lane of a run of samples into its channel's output.
+//! The lane layout itself ([`Lane`], [`LANES`]) is defined here, so that this module depends on
+//! nothing else of the filters.
 //!
 //! Why a module of its own: one value at a time, each value is a separate strided load or store.
 //! Eight samples of eight lanes are an 8×8 block, so with AVX-512 each block is eight full-width
@@ -14,7 +15,12 @@
 
 use std::mem::MaybeUninit;
 
-use super::lanes::{Lane, LANES};
+use super::kernel::Kernel;
+
+/// Channels per lane group.
+pub const LANES: usize = 8;
+/// One sample of eight channels.
+pub type Lane = [f64; LANES];
 
 /// Appends `columns[l][k] − offset[l]` as lane `l` of sample `k` to `dst`; lanes without a
 /// column read zero (and get `0 − offset`). All columns must have the same length.
@@ -30,35 +36,6 @@ pub(crate) fn interleave(columns: &[&[f64]], offset: &Lane, dst: &mut Vec<Lane>)
     }));
 }
 
-/// Up to eight columns of one length as a chain's input ([`super::stream::LaneSource`]):
-/// sample `k` of lane `l` is `columns[l][k] − offset[l]`, zeros where there is no column.
-pub(crate) struct Columns<'a> {
-    pub columns: Vec<&'a [f64]>,
-    pub offset: Lane,
-}
-
-impl Columns<'_> {
-    fn range(&self, range: std::ops::Range<usize>) -> Vec<&[f64]> {
-        self.columns.iter().map(|c| &c[range.clone()]).collect()
-    }
-}
-
-impl super::stream::LaneSource for Columns<'_> {
-    fn append(&self, range: std::ops::Range<usize>, buffer: &mut Vec<Lane>) {
-        interleave(&self.range(range), &self.offset, buffer);
-    }
-
-    fn append_filtered(
-        &self,
-        sos: &super::Sos,
-        range: std::ops::Range<usize>,
-        z: &mut [[Lane; 2]],
-        buffer: &mut Vec<Lane>,
-    ) {
-        super::lanes::sosfilt_columns(sos, &self.range(range), &self.offset, z, buffer);
-    }
-}
-
 /// Writes lane `l` of every sample of `src` into `dests[l]` (each as long as `src`), for the
 /// lanes that have a destination. `streaming` is for long outputs that nobody reads again
 /// soon: the AVX-512 path then writes with streaming (non-temporal) stores, which do not read
@@ -66,6 +43,7 @@ impl super::stream::LaneSource for Columns<'_> {
 /// (the whole chain ~8 % faster on 10-minute channels on Intel; on AMD Zen with AVX they were
 /// slower, see [`avx::deinterleave`]); the values are the same either way.
 pub(crate) fn deinterleave(
+    kernel: Kernel,
     src: &[Lane],
     dests: &mut [Option<&mut [MaybeUninit<f64>]>],
     streaming: bool,
@@ -77,17 +55,17 @@ pub(crate) fn deinterleave(
     );
     #[cfg(target_arch = "x86_64")]
     {
-        use super::lanes::Kernel;
-        match Kernel::detect() {
-            // SAFETY: the CPU supports AVX-512F (detected).
-            Kernel::Avx512 => return unsafe { avx512::deinterleave(src, dests, streaming) },
-            // SAFETY: the CPU supports AVX (detected).
-            Kernel::Avx => return unsafe { avx::deinterleave(src, dests) },
-            Kernel::Portable => {}
+        use super::kernel::KernelKind;
+        match kernel.kind() {
+            // SAFETY: a Kernel of this kind exists only where the CPU supports AVX-512F.
+            KernelKind::Avx512 => return unsafe { avx512::deinterleave(src, dests, streaming) },
+            // SAFETY: a Kernel of this kind exists only where the CPU supports AVX (and FMA).
+            KernelKind::Avx => return unsafe { avx::deinterleave(src, dests) },
+            KernelKind::Portable => {}
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = streaming;
+    let _ = (kernel, streaming);
     deinterleave_portable(src, dests);
 }
 
@@ -311,30 +289,6 @@ pub(super) mod avx512 {
 mod tests {
     use super::*;
 
-    type Deinterleave = fn(&[Lane], &mut [Option<&mut [MaybeUninit<f64>]>], bool);
-
-    /// Every way out this CPU can run, each by name: the portable loop always, the AVX and
-    /// AVX-512 transposes where the CPU has them.
-    fn every_deinterleave() -> Vec<(&'static str, Deinterleave)> {
-        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
-        let mut paths: Vec<(&'static str, Deinterleave)> =
-            vec![("portable", |s, d, _| deinterleave_portable(s, d))];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx") {
-                // SAFETY: the CPU supports AVX (detected).
-                paths.push(("avx", |s, d, _| unsafe { avx::deinterleave(s, d) }));
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU supports AVX-512F (detected).
-                paths.push(("avx512", |s, d, st| unsafe {
-                    avx512::deinterleave(s, d, st)
-                }));
-            }
-        }
-        paths
-    }
-
     fn columns(n: usize, count: usize) -> Vec<Vec<f64>> {
         (0..count)
             .map(|c| (0..n).map(|k| (c * 1000 + k) as f64 * 0.37 - 5.0).collect())
@@ -368,10 +322,10 @@ mod tests {
     fn deinterleave_writes_each_lane_whatever_its_alignment() {
         // Destinations starting at every offset within a cache line, one per lane, so the
         // lanes' heads differ.
-        for ((n, streaming), (path, deinterleave)) in [0, 3, 8, 15, 16, 17, 64, 130]
+        for ((n, streaming), kernel) in [0, 3, 8, 15, 16, 17, 64, 130]
             .into_iter()
             .flat_map(|n| [(n, false), (n, true)])
-            .flat_map(|case| every_deinterleave().into_iter().map(move |p| (case, p)))
+            .flat_map(|case| Kernel::available().into_iter().map(move |k| (case, k)))
         {
             let src: Vec<Lane> = (0..n)
                 .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
@@ -384,7 +338,7 @@ mod tests {
                 .enumerate()
                 .map(|(l, o)| Some(&mut o[l..l + n]))
                 .collect();
-            deinterleave(&src, &mut dests, streaming);
+            deinterleave(kernel, &src, &mut dests, streaming);
             for (l, out) in outs.iter().enumerate() {
                 // SAFETY: every slot was initialised (to −1, or written).
                 let got: Vec<f64> = out.iter().map(|v| unsafe { v.assume_init() }).collect();
@@ -394,7 +348,12 @@ mod tests {
                     } else {
                         -1.0
                     };
-                    assert_eq!(*v, want, "{path}: {n} samples, lane {l}, slot {i}");
+                    assert_eq!(
+                        *v,
+                        want,
+                        "{}: {n} samples, lane {l}, slot {i}",
+                        kernel.name()
+                    );
                 }
             }
         }
@@ -402,9 +361,9 @@ mod tests {
 
     #[test]
     fn deinterleave_takes_each_lane_back_in_order() {
-        for ((n, count), (path, deinterleave)) in [(0, 2), (7, 8), (64, 8), (133, 5)]
+        for ((n, count), kernel) in [(0, 2), (7, 8), (64, 8), (133, 5)]
             .into_iter()
-            .flat_map(|case| every_deinterleave().into_iter().map(move |p| (case, p)))
+            .flat_map(|case| Kernel::available().into_iter().map(move |k| (case, k)))
         {
             let src: Vec<Lane> = (0..n)
                 .map(|k| std::array::from_fn(|l| (k * 10 + l) as f64))
@@ -418,7 +377,7 @@ mod tests {
                 .enumerate()
                 .map(|(l, o)| (l % 2 == 0).then_some(o.as_mut_slice()))
                 .collect();
-            deinterleave(&src, &mut dests, false);
+            deinterleave(kernel, &src, &mut dests, false);
             for (l, out) in outs.iter().enumerate() {
                 // SAFETY: every slot was initialised (to −1, or written).
                 let got: Vec<f64> = out.iter().map(|v| unsafe { v.assume_init() }).collect();
@@ -427,7 +386,7 @@ mod tests {
                 } else {
                     vec![-1.0; n]
                 };
-                assert_eq!(got, expected, "{path}: {n} samples, lane {l}");
+                assert_eq!(got, expected, "{}: {n} samples, lane {l}", kernel.name());
             }
         }
     }

@@ -17,11 +17,10 @@
 
 use std::mem::MaybeUninit;
 
+use super::kernel::{Kernel, KernelKind};
 use super::Sos;
 
-pub const LANES: usize = 8;
-/// One sample of eight channels.
-pub type Lane = [f64; LANES];
+pub use super::interleave::{Lane, LANES};
 
 #[inline(always)]
 fn mul(a: Lane, b: Lane) -> Lane {
@@ -445,6 +444,7 @@ unsafe fn cascade_columns_avx512<const S: usize>(
 /// samples, interleave then filter.
 /// The same operations either way, so the same bits.
 pub(crate) fn sosfilt_columns(
+    kernel: Kernel,
     sos: &Sos,
     columns: &[&[f64]],
     offset: &Lane,
@@ -462,17 +462,17 @@ pub(crate) fn sosfilt_columns(
     #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if let Some((kernel, step)) = columns_kernel(Kernel::detect(), sos.len()) {
+    if let Some((columns_kernel, step)) = columns_kernel(kernel, sos.len()) {
         let whole = len - len % step;
         dst.reserve(whole);
         let start = dst.len();
         // SAFETY: the spare capacity holds `whole` samples past `start`.
         let out = unsafe { dst.as_mut_ptr().add(start) };
-        // SAFETY: the kernel's CPU features were detected (`Kernel::detect`), the columns hold
-        // `len` >= `whole` values, `whole` is a multiple of the kernel's step and `out` has
-        // room for `whole` samples; the kernel writes all of them.
+        // SAFETY: the kernel's CPU features are present (a Kernel exists only for those), the
+        // columns hold `len` >= `whole` values, `whole` is a multiple of the kernel's step and
+        // `out` has room for `whole` samples; the kernel writes all of them.
         unsafe {
-            kernel(sos, columns, offset, whole, out, z);
+            columns_kernel(sos, columns, offset, whole, out, z);
             dst.set_len(start + whole);
         }
         done = whole;
@@ -480,7 +480,7 @@ pub(crate) fn sosfilt_columns(
     let rest: Vec<&[f64]> = columns.iter().map(|c| &c[done..]).collect();
     let start = dst.len();
     interleave(&rest, offset, dst);
-    sosfilt_lanes(sos, &mut dst[start..], z, false, false);
+    sosfilt_lanes(kernel, sos, &mut dst[start..], z, false, false);
 }
 
 /// A kernel that filters straight from the columns ([`cascade_columns_avx512`],
@@ -506,50 +506,17 @@ fn columns_kernel(kernel: Kernel, sections: usize) -> Option<(ColumnsKernel, usi
             }
         };
     }
-    match kernel {
-        Kernel::Avx512 if sections <= 8 => Some((by_sections!(cascade_columns_avx512), 8)),
-        Kernel::Avx if sections <= 8 => Some((by_sections!(cascade_columns_avx), 4)),
+    match kernel.kind() {
+        KernelKind::Avx512 if sections <= 8 => Some((by_sections!(cascade_columns_avx512), 8)),
+        KernelKind::Avx if sections <= 8 => Some((by_sections!(cascade_columns_avx), 4)),
         _ => None,
-    }
-}
-
-/// Which kernel runs; `EMGPIPE_LANES_KERNEL=avx|portable` forces a narrower one (benchmarks
-/// and tests compare them). `Avx` needs FMA as well (every x86-64 CPU since 2013 has both);
-/// without it the portable kernel runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernel {
-    Avx512,
-    Avx,
-    Portable,
-}
-
-impl Kernel {
-    pub fn detect() -> Self {
-        static KERNEL: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
-        *KERNEL.get_or_init(|| {
-            let forced = std::env::var("EMGPIPE_LANES_KERNEL").ok();
-            #[cfg(target_arch = "x86_64")]
-            {
-                let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-                let avx = std::arch::is_x86_feature_detected!("avx")
-                    && std::arch::is_x86_feature_detected!("fma");
-                match forced.as_deref() {
-                    Some("portable") => return Kernel::Portable,
-                    Some("avx") if avx => return Kernel::Avx,
-                    _ if avx512 => return Kernel::Avx512,
-                    _ if avx => return Kernel::Avx,
-                    _ => {}
-                }
-            }
-            let _ = forced;
-            Kernel::Portable
-        })
     }
 }
 
 /// # Safety
 /// As [`cascade`].
 unsafe fn dispatch<const S: usize, const STORE: bool>(
+    kernel: Kernel,
     sos: &Sos,
     io: Io,
     z: &mut [[Lane; 2]],
@@ -557,19 +524,23 @@ unsafe fn dispatch<const S: usize, const STORE: bool>(
     rectify: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
-    {
-        let kernel = Kernel::detect();
-        if kernel == Kernel::Avx512 {
-            // SAFETY: the CPU supports AVX-512F (detected); the rest is the caller's contract.
+    match kernel.kind() {
+        KernelKind::Avx512 => {
+            // SAFETY: a Kernel of this kind exists only where the CPU supports AVX-512F
+            // (Kernel::new); the rest is the caller's contract.
             unsafe { cascade_avx512::<S, STORE>(sos, io, z, backward, rectify) };
             return;
         }
-        if kernel == Kernel::Avx {
-            // SAFETY: the CPU supports AVX and FMA (detected); the rest is the caller's.
+        KernelKind::Avx => {
+            // SAFETY: a Kernel of this kind exists only where the CPU supports AVX and FMA;
+            // the rest is the caller's.
             unsafe { cascade_avx::<S, STORE>(sos, io, z, backward, rectify) };
             return;
         }
+        KernelKind::Portable => {}
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = kernel;
     // SAFETY: the caller's contract.
     unsafe { cascade::<S, STORE>(sos, io, z, backward, rectify) };
 }
@@ -577,6 +548,7 @@ unsafe fn dispatch<const S: usize, const STORE: bool>(
 /// # Safety
 /// As [`cascade`].
 unsafe fn run<const STORE: bool>(
+    kernel: Kernel,
     sos: &Sos,
     io: Io,
     z: &mut [[Lane; 2]],
@@ -587,14 +559,14 @@ unsafe fn run<const STORE: bool>(
     // SAFETY (each arm): the caller's contract.
     unsafe {
         match sos.len() {
-            1 => dispatch::<1, STORE>(sos, io, z, backward, rectify),
-            2 => dispatch::<2, STORE>(sos, io, z, backward, rectify),
-            3 => dispatch::<3, STORE>(sos, io, z, backward, rectify),
-            4 => dispatch::<4, STORE>(sos, io, z, backward, rectify),
-            5 => dispatch::<5, STORE>(sos, io, z, backward, rectify),
-            6 => dispatch::<6, STORE>(sos, io, z, backward, rectify),
-            7 => dispatch::<7, STORE>(sos, io, z, backward, rectify),
-            8 => dispatch::<8, STORE>(sos, io, z, backward, rectify),
+            1 => dispatch::<1, STORE>(kernel, sos, io, z, backward, rectify),
+            2 => dispatch::<2, STORE>(kernel, sos, io, z, backward, rectify),
+            3 => dispatch::<3, STORE>(kernel, sos, io, z, backward, rectify),
+            4 => dispatch::<4, STORE>(kernel, sos, io, z, backward, rectify),
+            5 => dispatch::<5, STORE>(kernel, sos, io, z, backward, rectify),
+            6 => dispatch::<6, STORE>(kernel, sos, io, z, backward, rectify),
+            7 => dispatch::<7, STORE>(kernel, sos, io, z, backward, rectify),
+            8 => dispatch::<8, STORE>(kernel, sos, io, z, backward, rectify),
             _ => unreachable!("longer cascades run section by section"),
         }
     }
@@ -603,6 +575,7 @@ unsafe fn run<const STORE: bool>(
 /// Runs the cascade over `x` in place (last sample first when `backward`), from and updating
 /// the per-section states `z`; with `rectify` it stores |y|.
 pub(crate) fn sosfilt_lanes(
+    kernel: Kernel,
     sos: &Sos,
     x: &mut [Lane],
     z: &mut [[Lane; 2]],
@@ -615,6 +588,7 @@ pub(crate) fn sosfilt_lanes(
         for (s, (section, state)) in sos.iter().zip(z.iter_mut()).enumerate() {
             let rectify = rectify && s == last;
             sosfilt_lanes(
+                kernel,
                 &vec![*section],
                 x,
                 std::slice::from_mut(state),
@@ -630,12 +604,13 @@ pub(crate) fn sosfilt_lanes(
         len: x.len(),
     };
     // SAFETY: src and dst are `x`, valid for `x.len()` samples.
-    unsafe { run::<true>(sos, io, z, backward, rectify) };
+    unsafe { run::<true>(kernel, sos, io, z, backward, rectify) };
 }
 
 /// [`sosfilt_lanes`] reading `src` and writing every sample of `dst` (of the same length,
 /// possibly uninitialised).
 pub(crate) fn sosfilt_lanes_into(
+    kernel: Kernel,
     sos: &Sos,
     src: &[Lane],
     dst: &mut [MaybeUninit<Lane>],
@@ -650,7 +625,7 @@ pub(crate) fn sosfilt_lanes_into(
         }
         // SAFETY: every sample of dst was just written.
         let dst = unsafe { &mut *(dst as *mut [MaybeUninit<Lane>] as *mut [Lane]) };
-        sosfilt_lanes(sos, dst, z, backward, rectify);
+        sosfilt_lanes(kernel, sos, dst, z, backward, rectify);
         return;
     }
     let io = Io {
@@ -660,14 +635,20 @@ pub(crate) fn sosfilt_lanes_into(
     };
     // SAFETY: src is valid for reads and dst (a distinct &mut, MaybeUninit<Lane> laid out as
     // Lane) for writes of src.len() samples.
-    unsafe { run::<true>(sos, io, z, backward, rectify) };
+    unsafe { run::<true>(kernel, sos, io, z, backward, rectify) };
 }
 
 /// [`sosfilt_lanes`] over `src` keeping only the updated states.
-pub(crate) fn sosfilt_lanes_state(sos: &Sos, src: &[Lane], z: &mut [[Lane; 2]], backward: bool) {
+pub(crate) fn sosfilt_lanes_state(
+    kernel: Kernel,
+    sos: &Sos,
+    src: &[Lane],
+    z: &mut [[Lane; 2]],
+    backward: bool,
+) {
     if sos.len() > 8 {
         let mut scratch = src.to_vec();
-        sosfilt_lanes(sos, &mut scratch, z, backward, false);
+        sosfilt_lanes(kernel, sos, &mut scratch, z, backward, false);
         return;
     }
     let io = Io {
@@ -676,7 +657,7 @@ pub(crate) fn sosfilt_lanes_state(sos: &Sos, src: &[Lane], z: &mut [[Lane; 2]], 
         len: src.len(),
     };
     // SAFETY: src is valid for reads of src.len() samples; nothing is written.
-    unsafe { run::<false>(sos, io, z, backward, false) };
+    unsafe { run::<false>(kernel, sos, io, z, backward, false) };
 }
 
 #[cfg(test)]
@@ -685,14 +666,14 @@ mod tests {
     use crate::filter::interleave::interleave;
     use crate::filter::{butter, Band};
 
-    type Kernel = unsafe fn(&Sos, Io, &mut [[Lane; 2]], bool, bool);
+    type RawKernel = unsafe fn(&Sos, Io, &mut [[Lane; 2]], bool, bool);
 
     /// Every kernel this CPU can run, by name, for four-section cascades (the dispatch by
     /// section count is the same for all): the portable one always, AVX and AVX-512 where the
-    /// CPU has them, whichever `Kernel::detect` would pick.
-    fn every_kernel() -> Vec<(&'static str, Kernel, Kernel)> {
+    /// CPU has them.
+    fn every_kernel() -> Vec<(&'static str, RawKernel, RawKernel)> {
         #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
-        let mut kernels: Vec<(&'static str, Kernel, Kernel)> =
+        let mut kernels: Vec<(&'static str, RawKernel, RawKernel)> =
             vec![("portable", cascade::<4, true>, cascade::<4, false>)];
         #[cfg(target_arch = "x86_64")]
         {
@@ -800,7 +781,11 @@ mod tests {
         let offset: Lane = std::array::from_fn(|l| l as f64 * 1e-4 - 2e-4);
         // Fewer columns than lanes, lengths off the eight-sample step, and the state carried
         // from one call into the next.
-        for (count, lengths) in [(6, [100, 37]), (8, [8, 3]), (1, [0, 64]), (3, [1001, 999])] {
+        let cases = [(6, [100, 37]), (8, [8, 3]), (1, [0, 64]), (3, [1001, 999])];
+        for ((count, lengths), kernel) in cases
+            .into_iter()
+            .flat_map(|case| Kernel::available().into_iter().map(move |k| (case, k)))
+        {
             let total = lengths[0] + lengths[1];
             let columns: Vec<Vec<f64>> = (0..count)
                 .map(|c| crate::test_noise(c as u64 + 3, total, |_| 1e-3))
@@ -812,10 +797,18 @@ mod tests {
             let mut start = 0;
             for len in lengths {
                 let views: Vec<&[f64]> = columns.iter().map(|c| &c[start..start + len]).collect();
-                sosfilt_columns(&band, &views, &offset, &mut z_fused, &mut fused);
+                sosfilt_columns(kernel, &band, &views, &offset, &mut z_fused, &mut fused);
                 let first = separate.len();
                 interleave(&views, &offset, &mut separate);
-                sosfilt_lanes(&band, &mut separate[first..], &mut z_separate, false, false);
+                let scalar_order = Kernel::PORTABLE;
+                sosfilt_lanes(
+                    scalar_order,
+                    &band,
+                    &mut separate[first..],
+                    &mut z_separate,
+                    false,
+                    false,
+                );
                 start += len;
             }
             let bits =
@@ -823,7 +816,8 @@ mod tests {
             assert_eq!(
                 bits(&fused),
                 bits(&separate),
-                "{count} columns, {lengths:?}"
+                "{} kernel, {count} columns, {lengths:?}",
+                kernel.name()
             );
             let states = |z: &[[Lane; 2]]| bits(&z.concat());
             assert_eq!(

@@ -6,15 +6,20 @@
 //! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
 //! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
 //! conditions of `sosfilt_zi`. [`savgol`] is `savgol_filter` with scipy's `interp` edges.
-//! [`lanes`] runs up to eight channels per instruction, [`packing`] cuts long channels into
-//! overlapping windows that fill the lanes, [`stream`] runs a chain of zero-phase filters over a
-//! long segment in cache-sized blocks; `interleave` moves samples into and out of the lanes and
-//! `hugepages` backs long outputs with huge pages.
+//! [`lanes`] runs up to eight channels per instruction with the SIMD [`kernel`] it is given,
+//! [`packing`] cuts long channels into overlapping windows that fill the lanes, [`stream`] runs
+//! a chain of zero-phase filters over a long segment in cache-sized blocks, and [`batch`] puts
+//! these together: channels in, filtered channels out. `interleave` moves samples into and out
+//! of the lanes and `hugepages` backs long outputs with huge pages.
+//!
+//! Imports run one way: `interleave` (the lane layout) ← `lanes` ← `stream` ← `batch`.
 
 mod apply;
+pub mod batch;
 mod design;
 pub(crate) mod hugepages;
 pub(crate) mod interleave;
+pub mod kernel;
 pub mod lanes;
 pub mod packing;
 pub mod savgol;

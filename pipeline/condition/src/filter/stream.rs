@@ -26,7 +26,9 @@
 //! the difference at 1e-12 and check that too short a warm-up fails that bound).
 
 use super::apply::{section_step, sosfilt_zi, sosfiltfilt_padlen};
-use super::lanes::{sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state, Lane};
+use super::interleave::{interleave, Lane};
+use super::kernel::Kernel;
+use super::lanes::{sosfilt_columns, sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state};
 use super::{FilterError, PadType, Sos};
 use std::ops::Range;
 
@@ -85,6 +87,7 @@ pub trait LaneSource {
     /// gathers its samples from elsewhere can do both in one pass.
     fn append_filtered(
         &self,
+        kernel: Kernel,
         sos: &Sos,
         range: Range<usize>,
         z: &mut [[Lane; 2]],
@@ -92,7 +95,7 @@ pub trait LaneSource {
     ) {
         let start = buffer.len();
         self.append(range, buffer);
-        sosfilt_lanes(sos, &mut buffer[start..], z, false, false);
+        sosfilt_lanes(kernel, sos, &mut buffer[start..], z, false, false);
     }
 }
 
@@ -100,6 +103,39 @@ pub trait LaneSource {
 impl LaneSource for &[Lane] {
     fn append(&self, range: Range<usize>, buffer: &mut Vec<Lane>) {
         buffer.extend_from_slice(&self[range]);
+    }
+}
+
+/// Up to eight columns of one length as a chain's input: sample `k` of lane `l` is
+/// `columns[l][k] − offset[l]`, zeros where there is no column. Its filtered appends gather
+/// the columns inside the first pass ([`sosfilt_columns`]).
+pub struct Columns<'a> {
+    /// One channel per lane, all of one length.
+    pub columns: Vec<&'a [f64]>,
+    /// Subtracted from each lane's samples on the way in (a channel's DC offset).
+    pub offset: Lane,
+}
+
+impl Columns<'_> {
+    fn range(&self, range: Range<usize>) -> Vec<&[f64]> {
+        self.columns.iter().map(|c| &c[range.clone()]).collect()
+    }
+}
+
+impl LaneSource for Columns<'_> {
+    fn append(&self, range: Range<usize>, buffer: &mut Vec<Lane>) {
+        interleave(&self.range(range), &self.offset, buffer);
+    }
+
+    fn append_filtered(
+        &self,
+        kernel: Kernel,
+        sos: &Sos,
+        range: Range<usize>,
+        z: &mut [[Lane; 2]],
+        buffer: &mut Vec<Lane>,
+    ) {
+        sosfilt_columns(kernel, sos, &self.range(range), &self.offset, z, buffer);
     }
 }
 
@@ -116,6 +152,7 @@ pub struct ZeroPhaseStage<'a> {
 /// The filters of a chain, applied in order to up to eight channels in lanes.
 pub struct ZeroPhaseChain<'a> {
     stages: Vec<Stage<'a>>,
+    kernel: Kernel,
     /// The last filter's output for `drain`.
     out: Vec<Lane>,
 }
@@ -181,7 +218,8 @@ fn scaled(zi: &[[f64; 2]], by: &Lane) -> Vec<[Lane; 2]> {
 }
 
 impl<'a> ZeroPhaseChain<'a> {
-    pub fn new(stages: &[ZeroPhaseStage<'a>]) -> Self {
+    /// The chain of `stages`, run with `kernel` (every kernel gives the same bits).
+    pub fn new(stages: &[ZeroPhaseStage<'a>], kernel: Kernel) -> Self {
         let stages = stages
             .iter()
             .map(|s| Stage {
@@ -202,6 +240,7 @@ impl<'a> ZeroPhaseChain<'a> {
             .collect();
         Self {
             stages,
+            kernel,
             out: pooled(),
         }
     }
@@ -230,8 +269,8 @@ impl<'a> ZeroPhaseChain<'a> {
         let mut start = 0;
         while start < n {
             let end = (start + BLOCK).min(n);
-            first.forward_from(source, n, start..end);
-            first.pass_on(rest, n, &mut self.out, drain);
+            first.forward_from(self.kernel, source, n, start..end);
+            first.pass_on(self.kernel, rest, n, &mut self.out, drain);
             start = end;
         }
         for stage in self.stages {
@@ -249,6 +288,7 @@ impl Stage<'_> {
     /// through its forward pass, or, after the last filter, to `drain` (through `out`).
     fn pass_on(
         &mut self,
+        kernel: Kernel,
         rest: &mut [Stage<'_>],
         n: usize,
         out: &mut Vec<Lane>,
@@ -256,18 +296,18 @@ impl Stage<'_> {
     ) {
         match rest.split_first_mut() {
             Some((next, later)) => {
-                if let Some((from, count)) = self.backward_pass(n, &mut next.fwd) {
+                if let Some((from, count)) = self.backward_pass(kernel, n, &mut next.fwd) {
                     debug_assert_eq!(from, next.consumed);
-                    next.forward_pass(n, count);
-                    next.pass_on(later, n, out, drain);
+                    next.forward_pass(kernel, n, count);
+                    next.pass_on(kernel, later, n, out, drain);
                 }
             }
-            None => self.backward_pass_to(n, out, drain),
+            None => self.backward_pass_to(kernel, n, out, drain),
         }
     }
 
     /// Runs the forward pass over the last `len` samples of `fwd`, the newest input.
-    fn forward_pass(&mut self, n: usize, len: usize) {
+    fn forward_pass(&mut self, kernel: Kernel, n: usize, len: usize) {
         let end = self.consumed + len;
         let x = &self.fwd[self.fwd.len() - len..];
         if self.head.len() <= self.edge {
@@ -283,7 +323,14 @@ impl Stage<'_> {
         // Inputs wait (in fwd) until the left padding can be built from the first edge + 1.
         if let Some(state) = self.forward.as_mut() {
             let fresh = self.fwd.len() - len;
-            sosfilt_lanes(self.sos, &mut self.fwd[fresh..], state, false, false);
+            sosfilt_lanes(
+                kernel,
+                self.sos,
+                &mut self.fwd[fresh..],
+                state,
+                false,
+                false,
+            );
         } else {
             if self.head.len() <= edge {
                 self.consumed = end;
@@ -294,15 +341,15 @@ impl Stage<'_> {
                 .map(|j| extension(self.padtype, &head[0], &head[edge - j]))
                 .collect();
             let mut state = scaled(&self.zi, &left[0]);
-            sosfilt_lanes(self.sos, &mut left, &mut state, false, false);
+            sosfilt_lanes(kernel, self.sos, &mut left, &mut state, false, false);
             // Everything received so far (from signal index 0) now runs forward.
             let pending = &mut self.fwd[..];
-            sosfilt_lanes(self.sos, pending, &mut state, false, false);
+            sosfilt_lanes(kernel, self.sos, pending, &mut state, false, false);
             self.forward = Some(state);
         }
         self.consumed = end;
         if end == n {
-            self.pad_right();
+            self.pad_right(kernel);
         }
     }
 
@@ -311,13 +358,19 @@ impl Stage<'_> {
     /// later filters; after that it goes from the source through the filter in one pass
     /// ([`LaneSource::append_filtered`]), only its last edge + 1 samples copied aside for the
     /// right padding.
-    fn forward_from(&mut self, source: &dyn LaneSource, n: usize, range: Range<usize>) {
+    fn forward_from(
+        &mut self,
+        kernel: Kernel,
+        source: &dyn LaneSource,
+        n: usize,
+        range: Range<usize>,
+    ) {
         let mut range = range;
         if self.forward.is_none() {
             let wanted = self.edge + 1 - self.head.len();
             let split = range.end.min(range.start + wanted);
             source.append(range.start..split, &mut self.fwd);
-            self.forward_pass(n, split - range.start);
+            self.forward_pass(kernel, n, split - range.start);
             range.start = split;
         }
         if range.is_empty() {
@@ -329,15 +382,15 @@ impl Stage<'_> {
             self.tail.drain(..self.tail.len() - (self.edge + 1));
         }
         let state = self.forward.as_mut().expect("the left padding is built");
-        source.append_filtered(self.sos, range.clone(), state, &mut self.fwd);
+        source.append_filtered(kernel, self.sos, range.clone(), state, &mut self.fwd);
         self.consumed = range.end;
         if range.end == n {
-            self.pad_right();
+            self.pad_right(kernel);
         }
     }
 
     /// The forward pass over the right padding, once the input has run out.
-    fn pad_right(&mut self) {
+    fn pad_right(&mut self, kernel: Kernel) {
         let edge = self.edge;
         // tail[edge] is sample n − 1, tail[edge − i] is sample n − 1 − i.
         let tail = &self.tail;
@@ -345,7 +398,7 @@ impl Stage<'_> {
             .map(|j| extension(self.padtype, &tail[edge], &tail[edge - (j + 1)]))
             .collect();
         let state = self.forward.as_mut().expect("n > edge, so started");
-        sosfilt_lanes(self.sos, &mut right, state, false, false);
+        sosfilt_lanes(kernel, self.sos, &mut right, state, false, false);
         self.fwd.extend_from_slice(&right);
         self.finished = true;
     }
@@ -354,11 +407,12 @@ impl Stage<'_> {
     /// `out` [`DRAIN_CHUNK`] samples at a time, last chunk first (the pass runs backward).
     fn backward_pass_to(
         &mut self,
+        kernel: Kernel,
         n: usize,
         out: &mut Vec<Lane>,
         drain: &mut dyn FnMut(usize, &[Lane]),
     ) {
-        let Some((from, count, mut state)) = self.backward_warm_up(n) else {
+        let Some((from, count, mut state)) = self.backward_warm_up(kernel, n) else {
             return;
         };
         let final_part = &self.fwd[..count];
@@ -369,6 +423,7 @@ impl Stage<'_> {
             out.reserve(end - start);
             let spare = &mut out.spare_capacity_mut()[..end - start];
             sosfilt_lanes_into(
+                kernel,
                 self.sos,
                 &final_part[start..end],
                 spare,
@@ -387,7 +442,11 @@ impl Stage<'_> {
 
     /// The start of a backward pass: which outputs are final (signal index and count) and the
     /// state after running over the warm-up behind them; `None` when nothing is final yet.
-    fn backward_warm_up(&mut self, n: usize) -> Option<(usize, usize, Vec<[Lane; 2]>)> {
+    fn backward_warm_up(
+        &mut self,
+        kernel: Kernel,
+        n: usize,
+    ) -> Option<(usize, usize, Vec<[Lane; 2]>)> {
         self.forward.as_ref()?;
         let from = self.emitted;
         let keep_end = if self.finished {
@@ -401,7 +460,7 @@ impl Stage<'_> {
         let count = keep_end - from;
         let start_value = self.fwd[self.fwd.len() - 1];
         let mut state = scaled(&self.zi, &start_value);
-        sosfilt_lanes_state(self.sos, &self.fwd[count..], &mut state, true);
+        sosfilt_lanes_state(kernel, self.sos, &self.fwd[count..], &mut state, true);
         Some((from, count, state))
     }
 
@@ -410,11 +469,17 @@ impl Stage<'_> {
     /// warm-up before its frontier. The pass over the samples behind them only warms the state
     /// up (their outputs are not final and not kept), so the forward output there stays for the
     /// next block; the rest of `fwd` is dropped. Returns the signal index and count appended.
-    fn backward_pass(&mut self, n: usize, dst: &mut Vec<Lane>) -> Option<(usize, usize)> {
-        let (from, count, mut state) = self.backward_warm_up(n)?;
+    fn backward_pass(
+        &mut self,
+        kernel: Kernel,
+        n: usize,
+        dst: &mut Vec<Lane>,
+    ) -> Option<(usize, usize)> {
+        let (from, count, mut state) = self.backward_warm_up(kernel, n)?;
         dst.reserve(count);
         let spare = &mut dst.spare_capacity_mut()[..count];
         sosfilt_lanes_into(
+            kernel,
             self.sos,
             &self.fwd[..count],
             spare,
@@ -459,9 +524,9 @@ mod tests {
             .collect()
     }
 
-    fn streamed(stages: &[ZeroPhaseStage], x: &[Lane]) -> Vec<Lane> {
+    fn streamed(stages: &[ZeroPhaseStage], x: &[Lane], kernel: Kernel) -> Vec<Lane> {
         let mut out: Vec<Option<Lane>> = vec![None; x.len()];
-        ZeroPhaseChain::new(stages)
+        ZeroPhaseChain::new(stages, kernel)
             .run(x.len(), &x, &mut |i, block| {
                 for (slot, v) in out[i..i + block.len()].iter_mut().zip(block) {
                     assert!(slot.replace(*v).is_none(), "each output arrives once");
@@ -515,9 +580,9 @@ mod tests {
 
     #[test]
     fn every_kernel_and_padding_is_bit_for_bit_the_scalar_path() {
-        // One filter at a time, one block: the lane kernels (AVX-512, AVX or portable, as
-        // detected or forced by EMGPIPE_LANES_KERNEL) against the scalar cascade, including
-        // the section-by-section fallback of a 10-section cascade.
+        // One filter at a time, one block: every lane kernel this CPU has (AVX-512, AVX,
+        // portable) against the scalar cascade, including the section-by-section fallback of a
+        // 10-section cascade.
         let designs: Vec<Sos> = vec![
             butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap(),
             butter(4, Band::Lowpass(6.0), 2000.0).unwrap(),
@@ -534,8 +599,16 @@ mod tests {
                     rectify: false,
                     warm_up: warm_up_samples(sos),
                 }];
-                let (a, b) = (streamed(&stage, &x), exact(&stage, &x));
-                assert!(a == b, "{} sections, {padtype:?}", sos.len());
+                let want = exact(&stage, &x);
+                for kernel in Kernel::available() {
+                    let got = streamed(&stage, &x, kernel);
+                    assert!(
+                        got == want,
+                        "{} kernel, {} sections, {padtype:?}",
+                        kernel.name(),
+                        sos.len()
+                    );
+                }
             }
         }
     }
@@ -547,8 +620,11 @@ mod tests {
         // Within one block everything runs from the true end.
         for n in [100, 5_000, BLOCK] {
             let x = lanes_of(n);
-            let (a, b) = (streamed(&chain, &x), exact(&chain, &x));
-            assert!(a == b, "{n} samples");
+            let want = exact(&chain, &x);
+            for kernel in Kernel::available() {
+                let got = streamed(&chain, &x, kernel);
+                assert!(got == want, "{} kernel, {n} samples", kernel.name());
+            }
         }
     }
 
@@ -557,13 +633,18 @@ mod tests {
         let (bp, notch, lp) = emg_chain();
         let x = lanes_of(6 * BLOCK + 1234);
         let reference = exact(&stages(&bp, &notch, &lp, None), &x);
-        let blocked = streamed(&stages(&bp, &notch, &lp, None), &x);
+        let blocked = streamed(&stages(&bp, &notch, &lp, None), &x, Kernel::PORTABLE);
         let difference = worst_difference(&blocked, &reference);
         // The two differ only in rounding: the 6 Hz envelope filter amplifies rounding noise
         // to ~1e-13 of the peak (the whole-signal path differs from scipy by as much).
         assert!(difference < 1e-12, "{difference:e}");
+        // Blocked, every kernel computes the portable kernel's bits.
+        for kernel in Kernel::available() {
+            let got = streamed(&stages(&bp, &notch, &lp, None), &x, kernel);
+            assert!(got == blocked, "{} kernel", kernel.name());
+        }
         // Too short a warm-up shows: the check can fail.
-        let hasty = streamed(&stages(&bp, &notch, &lp, Some(200)), &x);
+        let hasty = streamed(&stages(&bp, &notch, &lp, Some(200)), &x, Kernel::best());
         let difference = worst_difference(&hasty, &reference);
         assert!(difference > 1e-6, "{difference:e}");
     }
@@ -589,7 +670,8 @@ mod tests {
         let (bp, notch, lp) = emg_chain();
         let chain = stages(&bp, &notch, &lp, None);
         let x = lanes_of(20);
-        let result = ZeroPhaseChain::new(&chain).run(x.len(), &&x[..], &mut |_, _| {});
+        let result =
+            ZeroPhaseChain::new(&chain, Kernel::best()).run(x.len(), &&x[..], &mut |_, _| {});
         assert!(matches!(result, Err(FilterError::TooShort { len: 20, .. })));
         // Two sections: padlen 3·(2·2 + 1) = 15, so 15 samples are too few and 16 enough, as
         // in the scalar path.
@@ -601,7 +683,7 @@ mod tests {
         }];
         let run = |n: usize| {
             let zeros = vec![[0.0; LANES]; n];
-            ZeroPhaseChain::new(&lp).run(n, &&zeros[..], &mut |_, _| {})
+            ZeroPhaseChain::new(&lp, Kernel::best()).run(n, &&zeros[..], &mut |_, _| {})
         };
         assert!(matches!(
             run(15),
