@@ -1914,9 +1914,14 @@ fn replay_command(
         started.elapsed().as_secs_f64(),
         summary.series_written
     );
+    use emgpipe_replay::controller::ControllerKind;
+    use emgpipe_replay::study::Study;
     for r in summary.runs.iter().filter(|r| {
-        (r.study == "sit_to_stand" && r.controller == "tele_impedance")
-            || (r.study == "vswing" && r.controller == "ofac")
+        matches!(
+            (r.study, r.controller),
+            (Study::SitToStand, ControllerKind::TeleImpedance)
+                | (Study::VSwing, ControllerKind::Ofac)
+        )
     }) {
         let setting = match (r.parameters.max_stiffness_nm_per_rad, r.parameters.alpha) {
             (Some(k), _) => format!(
@@ -1928,9 +1933,9 @@ fn replay_command(
         };
         say!(
             "  {:<12} {:<16} {:<16} {:<28} exoskeleton share {:5.1} %, human RMS torque {:+6.1} %",
-            r.study,
+            r.study.name(),
             r.plant,
-            r.controller,
+            r.controller.name(),
             setting,
             100.0 * r.summary.exo_impulse_share,
             -100.0 * r.summary.human_rms_reduction.unwrap_or(0.0)
@@ -1939,7 +1944,7 @@ fn replay_command(
     let recorded = summary
         .runs
         .iter()
-        .filter(|r| r.study == "recorded" && r.controller == "tele_impedance")
+        .filter(|r| r.study == Study::Recorded && r.controller == ControllerKind::TeleImpedance)
         .count();
     if recorded > 0 {
         say!("  recorded: {recorded} validated trials replayed with tele-impedance and baselines");

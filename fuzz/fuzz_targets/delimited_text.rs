@@ -7,42 +7,20 @@ use emgpipe_ingest::text::delimited::{parse_delimited, BadFieldPolicy, Delimited
 use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-const MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "fuzz"
-format = "delimited"
-[sensors]
-emg_rate_hz = 1000.0
-emg_adc_bits = 14
-emg_volts_per_count = 0.0000005
-[delimited]
-delimiter = "\t"
-header_lines = 2
-columns = ["RF", "BF", "FX"]
-emg_unit = "mV"
-knee_angle = { column = "FX", unit = "deg" }
-header_style = "datalog"
-bad_fields = "missing"
-[[channels]]
-name = "RF"
-muscle = "rectus_femoris"
-[[channels]]
-name = "BF"
-muscle = "biceps_femoris"
-[[subjects]]
-id = "S"
-[[trials]]
-subject = "S"
-id = "T"
-task = "gait"
-role = "unassigned"
-path = "T.txt"
-"#;
+// The ingest tests' manifest, so that the fuzzer reads what the tests read.
+const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/delimited.toml");
 
 fn manifest() -> &'static Manifest {
     static M: OnceLock<Manifest> = OnceLock::new();
-    M.get_or_init(|| Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap())
+    M.get_or_init(|| {
+        let mut m = Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap();
+        // Two header lines (short inputs reach the data rows) and missing values for bad
+        // fields, the policy with the most paths.
+        let layout = m.delimited.as_mut().expect("a delimited manifest");
+        layout.header_lines = 2;
+        layout.bad_fields = BadFieldPolicy::Missing;
+        m
+    })
 }
 
 fuzz_target!(|data: &[u8]| {

@@ -6,35 +6,8 @@ use std::sync::OnceLock;
 use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-const MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "fuzz"
-format = "mcap"
-[sensors]
-emg_rate_hz = 1000.0
-encoder_rate_hz = 100.0
-emg_adc_bits = 16
-emg_volts_per_count = 0.0001
-[mcap]
-emg_topic = "/emg/raw"
-joint_state_topic = "/joint_states"
-time_source = "log_time"
-knee_joint = "knee"
-motor_joint = "exo_motor"
-spring_joint = "exo_spring"
-[[channels]]
-name = "emg_rf"
-muscle = "rectus_femoris"
-[[subjects]]
-id = "S"
-[[trials]]
-subject = "S"
-id = "T"
-task = "flexion"
-role = "calibration"
-path = "T.mcap"
-"#;
+// The ingest tests' manifest, so that the fuzzer reads what the tests read.
+const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/mcap.toml");
 
 fn manifest() -> &'static Manifest {
     static M: OnceLock<Manifest> = OnceLock::new();

@@ -7,32 +7,8 @@ use emgpipe_ingest::opensim_reader::{read_opensim_trial, OpenSimTexts};
 use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-const MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "fuzz"
-format = "opensim"
-[sensors]
-emg_rate_hz = 100.0
-[opensim]
-envelope_file = "emg.sto"
-envelope_normalization = "fuzz"
-kinematics_file = "ik.sto"
-knee_angle = { column = "knee_angle_r", unit = "deg", sign = -1.0 }
-dynamics_file = "id.sto"
-knee_moment_column = "knee_angle_r_moment"
-[[channels]]
-name = "a"
-muscle = "rectus_femoris"
-[[subjects]]
-id = "S"
-[[trials]]
-subject = "S"
-id = "T"
-task = "gait"
-role = "calibration"
-path = "T"
-"#;
+// The ingest tests' manifest, so that the fuzzer reads what the tests read.
+const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/opensim.toml");
 
 fn manifest() -> &'static Manifest {
     static M: OnceLock<Manifest> = OnceLock::new();

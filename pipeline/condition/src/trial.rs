@@ -1,7 +1,7 @@
 //! One trial from raw samples to model inputs on the encoder clock: envelopes, knee
 //! kinematics, and the measured human torque of paper 000 Eq. 12–13.
 
-use emgpipe_ingest::RawTrial;
+use emgpipe_ingest::{RawEnvelope, RawTrial};
 use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
 use emgpipe_model::Muscle;
 
@@ -179,52 +179,63 @@ pub fn derivatives(
     }
 }
 
-/// Conditions one raw trial. Errors name what is wrong and where.
-pub fn condition_trial(
+/// The encoder grid a trial is conditioned onto, and which of its samples were filled.
+struct EncoderGrid<'a> {
+    /// The encoders' sample indices as logged (with gaps).
+    logged_index: &'a [i64],
+    rate_hz: f64,
+    /// Gaps up to this many samples are filled linearly.
+    max_gap: i64,
+    /// Samples on the full grid.
+    len: usize,
+    /// Per grid sample: filled by interpolation in some series.
+    interpolated: Vec<bool>,
+}
+
+impl EncoderGrid<'_> {
+    /// A series logged with the encoders, filled onto the grid ([`fill_grid`]); its filled
+    /// samples are marked interpolated.
+    fn fill(&mut self, values: &[Option<f64>], what: &str) -> Result<Vec<f64>, String> {
+        let (filled, gaps) =
+            fill_grid(self.logged_index, values, self.max_gap, what, self.rate_hz)?;
+        if filled.len() != self.len {
+            return Err(format!("{what} and knee angle cover different samples"));
+        }
+        self.interpolated
+            .iter_mut()
+            .zip(gaps)
+            .for_each(|(a, b)| *a |= b);
+        Ok(filled)
+    }
+}
+
+/// The torques of paper 000 Eq. 12–13 and the measured one.
+struct Torques {
+    exo_torque_nm: Option<Vec<f64>>,
+    gravity_torque_nm: Option<Vec<f64>>,
+    human_torque_nm: Option<Vec<f64>>,
+}
+
+/// Eq. 13's τ_e = K_s·θ_s and τ_g, their sum τ̂_h (with Eq. 12's inertial and damping terms
+/// when configured); an external knee moment (inverse dynamics, a torque sensor) is the measured
+/// torque itself and takes precedence, since Eq. 12–13 estimate the same quantity from the
+/// exoskeleton.
+fn torques(
     raw: &RawTrial,
     trial: &Trial,
     subject: Option<&Subject>,
     sensors: &Sensors,
-    channels: &[EmgChannel],
     config: &ConditionConfig,
-) -> Result<ConditionedTrial, String> {
+    grid: &mut EncoderGrid,
+    (knee, velocity, acceleration): (&[f64], &[f64], &[f64]),
+) -> Result<Torques, String> {
     let enc = &raw.encoder;
-    let rate = enc.rate_hz;
-    if enc.sample_index.is_empty() {
-        return Err("no encoder samples".into());
-    }
-    let max_gap = (config.max_interpolated_gap_s * rate).floor() as i64;
-    let (knee, mut interpolated) = fill_grid(
-        &enc.sample_index,
-        &enc.knee_angle_rad,
-        max_gap,
-        "knee angle",
-        rate,
-    )?;
-    let first_index = enc.sample_index[0];
-    let n = knee.len();
-    let sample_index: Vec<i64> = (0..n as i64).map(|k| k + first_index).collect();
-    let t0 = enc.time_s[0];
-    let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
-
-    let (velocity, acceleration) = knee_derivatives(&knee, rate, config)?;
-
     let exo_torque_nm = match (
         sensors.series_stiffness_nm_per_rad,
         enc.spring_deflection_rad.iter().any(|v| v.is_some()),
     ) {
         (Some(k_s), true) => {
-            let (spring, gaps) = fill_grid(
-                &enc.sample_index,
-                &enc.spring_deflection_rad,
-                max_gap,
-                "spring deflection",
-                rate,
-            )?;
-            if spring.len() != n {
-                return Err("spring deflection and knee angle cover different samples".into());
-            }
-            interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
+            let spring = grid.fill(&enc.spring_deflection_rad, "spring deflection")?;
             Some(spring.iter().map(|s| k_s * s).collect::<Vec<_>>())
         }
         _ => None,
@@ -250,7 +261,7 @@ pub fn condition_trial(
     };
     let eq13_torque_nm = match (&exo_torque_nm, &gravity_torque_nm) {
         (Some(e), Some(g)) => Some(
-            (0..n)
+            (0..knee.len())
                 .map(|k| {
                     // Eq. 12's inertial and damping terms when configured, else Eq. 13.
                     let dynamic = config.inertia_kg_m2.unwrap_or(0.0) * acceleration[k]
@@ -261,37 +272,41 @@ pub fn condition_trial(
         ),
         _ => None,
     };
+    let human_torque_nm = if enc.knee_moment_nm.iter().any(|v| v.is_some()) {
+        Some(grid.fill(&enc.knee_moment_nm, "knee moment")?)
+    } else {
+        eq13_torque_nm
+    };
+    Ok(Torques {
+        exo_torque_nm,
+        gravity_torque_nm,
+        human_torque_nm,
+    })
+}
 
-    // An external knee moment (inverse dynamics, a torque sensor) is the measured torque itself;
-    // it takes precedence over Eq. 12–13, which estimate the same quantity from the exoskeleton.
-    let mut human_torque_nm = eq13_torque_nm;
-    if enc.knee_moment_nm.iter().any(|v| v.is_some()) {
-        let (moment, gaps) = fill_grid(
-            &enc.sample_index,
-            &enc.knee_moment_nm,
-            max_gap,
-            "knee moment",
-            rate,
-        )?;
-        if moment.len() != n {
-            return Err("knee moment and knee angle cover different samples".into());
-        }
-        interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
-        human_torque_nm = Some(moment);
-    }
+/// The second joints (hip, ankle) and the per-trial musculotendon geometry where the source
+/// has them, with their rates by the knee's differentiator.
+struct JointGeometry {
+    second_joint_rad: [Option<Vec<f64>>; 2],
+    second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2],
+    mtu_length_m: [Option<Vec<f64>>; MUSCLES],
+    mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES],
+    knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
+}
 
+fn joint_geometry(
+    raw: &RawTrial,
+    config: &ConditionConfig,
+    grid: &mut EncoderGrid,
+) -> Result<JointGeometry, String> {
+    let enc = &raw.encoder;
+    let rate = grid.rate_hz;
     let mut second_joint_rad: [Option<Vec<f64>>; 2] = Default::default();
     for (j, series) in enc.second_joint_rad.iter().enumerate() {
-        if series.is_empty() {
-            continue;
+        if !series.is_empty() {
+            let label = ["hip flexion angle", "ankle angle"][j];
+            second_joint_rad[j] = Some(grid.fill(series, label)?);
         }
-        let label = ["hip flexion angle", "ankle angle"][j];
-        let (angles, gaps) = fill_grid(&enc.sample_index, series, max_gap, label, rate)?;
-        if angles.len() != n {
-            return Err(format!("{label} and knee angle cover different samples"));
-        }
-        interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
-        second_joint_rad[j] = Some(angles);
     }
     let mut second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2] = Default::default();
     for (j, angles) in second_joint_rad.iter().enumerate() {
@@ -327,14 +342,8 @@ pub fn condition_trial(
                 &mut knee_moment_arm_m,
             ),
         ] {
-            let what = format!("{} {label}", unit.unit);
             let series: Vec<Option<f64>> = values.iter().map(|v| Some(*v)).collect();
-            let (filled, gaps) = fill_grid(&enc.sample_index, &series, max_gap, &what, rate)?;
-            if filled.len() != n {
-                return Err(format!("{what} and knee angle cover different samples"));
-            }
-            interpolated.iter_mut().zip(gaps).for_each(|(a, b)| *a |= b);
-            slot[muscle.index()] = Some(filled);
+            slot[muscle.index()] = Some(grid.fill(&series, &format!("{} {label}", unit.unit))?);
         }
     }
     let mut mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES] = Default::default();
@@ -344,123 +353,150 @@ pub fn condition_trial(
             mtu_velocity_m_per_s[m] = Some(derivatives(length, &what, rate, config)?.0);
         }
     }
+    Ok(JointGeometry {
+        second_joint_rad,
+        second_joint_velocity_rad_per_s,
+        mtu_length_m,
+        mtu_velocity_m_per_s,
+        knee_moment_arm_m,
+    })
+}
 
-    let mut envelope_v: [Option<Vec<f64>>; MUSCLES] = Default::default();
-    let mut envelope_channel: [Option<String>; MUSCLES] = Default::default();
-    let mut declared_normalization: [Option<String>; MUSCLES] = Default::default();
-    let grid = Grid {
-        time_s: &time_s,
-        max_gap_s: config.max_interpolated_gap_s,
-    };
-    if !raw.emg.channels.is_empty() {
-        let chain = EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz)
-            .map_err(|e| e.to_string())?;
-        let runs = contiguous_runs(&raw.emg.sample_index);
-        let mapped: Vec<(usize, &String, Muscle)> = raw
-            .emg
-            .channels
-            .iter()
-            .enumerate()
-            .filter_map(|(c, name)| {
-                let muscle = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name)?;
-                Some((c, name, muscle))
-            })
-            .collect();
-        for &(c, name, _) in &mapped {
-            for &(a, b) in &runs {
-                if let Some(bad) = raw.emg.values_v[c][a..b]
-                    .iter()
-                    .position(|v| !v.is_finite())
-                {
-                    return Err(format!(
-                        "EMG channel {name}: non-finite value at t = {:.4} s",
-                        raw.emg.time_s[a + bad]
-                    ));
-                }
-            }
-        }
-        // One allocation per channel (`vec![v; m]` would clone `v` without its capacity).
-        let mut times: Vec<Vec<f64>> = (0..mapped.len())
-            .map(|_| Vec::with_capacity(raw.emg.time_s.len()))
-            .collect();
-        let mut values: Vec<Vec<f64>> = vec![Vec::new(); mapped.len()];
+/// Each known muscle's envelope on the grid [V], the channel it came from, and the
+/// normalization a processed envelope declared.
+#[derive(Default)]
+struct Envelopes {
+    envelope_v: [Option<Vec<f64>>; MUSCLES],
+    envelope_channel: [Option<String>; MUSCLES],
+    declared_normalization: [Option<String>; MUSCLES],
+}
+
+/// Raw EMG through the chain of paper 000 §2.1 ([`EmgChain`]), each contiguous run's channels
+/// together in SIMD lanes, resampled onto the encoder grid.
+fn emg_envelopes(
+    raw: &RawTrial,
+    sensors: &Sensors,
+    config: &ConditionConfig,
+    grid: &Grid,
+    interpolated: &mut [bool],
+    out: &mut Envelopes,
+) -> Result<(), String> {
+    let chain =
+        EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz).map_err(|e| e.to_string())?;
+    let runs = contiguous_runs(&raw.emg.sample_index);
+    let mapped: Vec<(usize, &String, Muscle)> = raw
+        .emg
+        .channels
+        .iter()
+        .enumerate()
+        .filter_map(|(c, name)| {
+            let muscle = raw.emg.muscles[c].as_deref().and_then(Muscle::from_name)?;
+            Some((c, name, muscle))
+        })
+        .collect();
+    for &(c, name, _) in &mapped {
         for &(a, b) in &runs {
-            // The channels of one run share their clock: filtered together, in SIMD lanes.
-            let segments: Vec<&[f64]> = mapped
+            if let Some(bad) = raw.emg.values_v[c][a..b]
                 .iter()
-                .map(|&(c, _, _)| &raw.emg.values_v[c][a..b])
-                .collect();
-            for (k, env) in chain.envelopes(&segments).into_iter().enumerate() {
-                let env = match env {
-                    Ok(env) => env,
-                    // A fragment between two dropped blocks is too short to filter; it joins the
-                    // gap, which the interpolation limit then judges.
-                    Err(FilterError::TooShort { .. }) => continue,
-                    Err(e) => {
-                        return Err(format!(
-                            "EMG channel {}, segment at t = {:.3} s: {e}",
-                            mapped[k].1, raw.emg.time_s[a]
-                        ))
-                    }
-                };
-                times[k].extend_from_slice(&raw.emg.time_s[a..b]);
-                if values[k].is_empty() {
-                    // The usual trial without gaps: one segment, taken over without a copy.
-                    values[k] = env;
-                } else {
-                    values[k].extend(env);
+                .position(|v| !v.is_finite())
+            {
+                return Err(format!(
+                    "EMG channel {name}: non-finite value at t = {:.4} s",
+                    raw.emg.time_s[a + bad]
+                ));
+            }
+        }
+    }
+    // One allocation per channel (`vec![v; m]` would clone `v` without its capacity).
+    let mut times: Vec<Vec<f64>> = (0..mapped.len())
+        .map(|_| Vec::with_capacity(raw.emg.time_s.len()))
+        .collect();
+    let mut values: Vec<Vec<f64>> = vec![Vec::new(); mapped.len()];
+    for &(a, b) in &runs {
+        // The channels of one run share their clock: filtered together, in SIMD lanes.
+        let segments: Vec<&[f64]> = mapped
+            .iter()
+            .map(|&(c, _, _)| &raw.emg.values_v[c][a..b])
+            .collect();
+        for (k, env) in chain.envelopes(&segments).into_iter().enumerate() {
+            let env = match env {
+                Ok(env) => env,
+                // A fragment between two dropped blocks is too short to filter; it joins the
+                // gap, which the interpolation limit then judges.
+                Err(FilterError::TooShort { .. }) => continue,
+                Err(e) => {
+                    return Err(format!(
+                        "EMG channel {}, segment at t = {:.3} s: {e}",
+                        mapped[k].1, raw.emg.time_s[a]
+                    ))
                 }
-            }
-        }
-        for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
-            let sampled = grid.resample(
-                name,
-                &times[k],
-                &values[k],
-                raw.emg.rate_hz,
-                &mut interpolated,
-            )?;
-            envelope_v[muscle.index()] = Some(sampled);
-            envelope_channel[muscle.index()] = Some(name.clone());
-        }
-    }
-    if let Some(env) = &raw.envelope {
-        // Processed envelopes pass through: no filtering, their declared normalization kept.
-        for (c, name) in env.channels.iter().enumerate() {
-            let Some(muscle) = env.muscles[c].as_deref().and_then(Muscle::from_name) else {
-                continue;
             };
-            if let Some(k) = env.values[c].iter().position(|v| !v.is_finite()) {
-                return Err(format!(
-                    "envelope channel {name}: non-finite value at t = {:.4} s",
-                    env.time_s[k]
-                ));
+            times[k].extend_from_slice(&raw.emg.time_s[a..b]);
+            if values[k].is_empty() {
+                // The usual trial without gaps: one segment, taken over without a copy.
+                values[k] = env;
+            } else {
+                values[k].extend(env);
             }
-            let mut times = Vec::with_capacity(env.time_s.len());
-            let mut values = Vec::with_capacity(env.time_s.len());
-            for (a, b) in contiguous_runs(&env.sample_index) {
-                times.extend_from_slice(&env.time_s[a..b]);
-                values.extend(env.values[c][a..b].iter().map(|v| {
-                    if config.clamp_envelope_at_zero {
-                        v.max(0.0)
-                    } else {
-                        *v
-                    }
-                }));
-            }
-            if env.rate_hz > 2.0 * rate {
-                return Err(format!(
-                    "envelope channel {name}: {} Hz onto a {rate} Hz clock would alias; resampling down is not supported",
-                    env.rate_hz
-                ));
-            }
-            let sampled = grid.resample(name, &times, &values, env.rate_hz, &mut interpolated)?;
-            envelope_v[muscle.index()] = Some(sampled);
-            envelope_channel[muscle.index()] = Some(name.clone());
-            declared_normalization[muscle.index()] = Some(env.normalization.clone());
         }
     }
-    // A channel standing in for muscles without an electrode of their own (manifest `also_drives`).
+    for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
+        let sampled = grid.resample(name, &times[k], &values[k], raw.emg.rate_hz, interpolated)?;
+        out.envelope_v[muscle.index()] = Some(sampled);
+        out.envelope_channel[muscle.index()] = Some(name.clone());
+    }
+    Ok(())
+}
+
+/// Processed envelopes pass through: no filtering, their declared normalization kept; only
+/// resampled onto the grid (never down: that would alias).
+fn declared_envelopes(
+    env: &RawEnvelope,
+    config: &ConditionConfig,
+    grid: &Grid,
+    grid_rate_hz: f64,
+    interpolated: &mut [bool],
+    out: &mut Envelopes,
+) -> Result<(), String> {
+    for (c, name) in env.channels.iter().enumerate() {
+        let Some(muscle) = env.muscles[c].as_deref().and_then(Muscle::from_name) else {
+            continue;
+        };
+        if let Some(k) = env.values[c].iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "envelope channel {name}: non-finite value at t = {:.4} s",
+                env.time_s[k]
+            ));
+        }
+        let mut times = Vec::with_capacity(env.time_s.len());
+        let mut values = Vec::with_capacity(env.time_s.len());
+        for (a, b) in contiguous_runs(&env.sample_index) {
+            times.extend_from_slice(&env.time_s[a..b]);
+            values.extend(env.values[c][a..b].iter().map(|v| {
+                if config.clamp_envelope_at_zero {
+                    v.max(0.0)
+                } else {
+                    *v
+                }
+            }));
+        }
+        if env.rate_hz > 2.0 * grid_rate_hz {
+            return Err(format!(
+                "envelope channel {name}: {} Hz onto a {grid_rate_hz} Hz clock would alias; resampling down is not supported",
+                env.rate_hz
+            ));
+        }
+        let sampled = grid.resample(name, &times, &values, env.rate_hz, interpolated)?;
+        out.envelope_v[muscle.index()] = Some(sampled);
+        out.envelope_channel[muscle.index()] = Some(name.clone());
+        out.declared_normalization[muscle.index()] = Some(env.normalization.clone());
+    }
+    Ok(())
+}
+
+/// A channel standing in for muscles without an electrode of their own (manifest
+/// `also_drives`): its envelope is copied to each muscle that has none.
+fn also_drives(channels: &[EmgChannel], out: &mut Envelopes) -> Result<(), String> {
     for channel in channels {
         let Some(source) = channel.muscle.as_deref().and_then(Muscle::from_name) else {
             continue;
@@ -472,14 +508,86 @@ pub fn condition_trial(
                     channel.name
                 )
             })?;
-            if envelope_v[target.index()].is_none() {
-                envelope_v[target.index()] = envelope_v[source.index()].clone();
-                envelope_channel[target.index()] = envelope_channel[source.index()].clone();
-                declared_normalization[target.index()] =
-                    declared_normalization[source.index()].clone();
+            if out.envelope_v[target.index()].is_none() {
+                out.envelope_v[target.index()] = out.envelope_v[source.index()].clone();
+                out.envelope_channel[target.index()] = out.envelope_channel[source.index()].clone();
+                out.declared_normalization[target.index()] =
+                    out.declared_normalization[source.index()].clone();
             }
         }
     }
+    Ok(())
+}
+
+/// Conditions one raw trial onto its encoder grid: knee kinematics, the torques
+/// ([`torques`], Eq. 12–13), the joint geometry, the EMG envelopes (paper 000 §2.1) or the
+/// dataset's processed ones, and `also_drives`. Errors name what is wrong and where.
+pub fn condition_trial(
+    raw: &RawTrial,
+    trial: &Trial,
+    subject: Option<&Subject>,
+    sensors: &Sensors,
+    channels: &[EmgChannel],
+    config: &ConditionConfig,
+) -> Result<ConditionedTrial, String> {
+    let enc = &raw.encoder;
+    let rate = enc.rate_hz;
+    if enc.sample_index.is_empty() {
+        return Err("no encoder samples".into());
+    }
+    let max_gap = (config.max_interpolated_gap_s * rate).floor() as i64;
+    let (knee, interpolated) = fill_grid(
+        &enc.sample_index,
+        &enc.knee_angle_rad,
+        max_gap,
+        "knee angle",
+        rate,
+    )?;
+    let first_index = enc.sample_index[0];
+    let n = knee.len();
+    let sample_index: Vec<i64> = (0..n as i64).map(|k| k + first_index).collect();
+    let t0 = enc.time_s[0];
+    let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
+    let mut encoder_grid = EncoderGrid {
+        logged_index: &enc.sample_index,
+        rate_hz: rate,
+        max_gap,
+        len: n,
+        interpolated,
+    };
+
+    let (velocity, acceleration) = knee_derivatives(&knee, rate, config)?;
+    let torques = torques(
+        raw,
+        trial,
+        subject,
+        sensors,
+        config,
+        &mut encoder_grid,
+        (&knee, &velocity, &acceleration),
+    )?;
+    let geometry = joint_geometry(raw, config, &mut encoder_grid)?;
+
+    let mut interpolated = encoder_grid.interpolated;
+    let mut envelopes = Envelopes::default();
+    let grid = Grid {
+        time_s: &time_s,
+        max_gap_s: config.max_interpolated_gap_s,
+    };
+    if !raw.emg.channels.is_empty() {
+        emg_envelopes(
+            raw,
+            sensors,
+            config,
+            &grid,
+            &mut interpolated,
+            &mut envelopes,
+        )?;
+    }
+    if let Some(env) = &raw.envelope {
+        declared_envelopes(env, config, &grid, rate, &mut interpolated, &mut envelopes)?;
+    }
+    also_drives(channels, &mut envelopes)?;
 
     Ok(ConditionedTrial {
         subject_id: raw.subject_id.clone(),
@@ -492,17 +600,17 @@ pub fn condition_trial(
         knee_angle_rad: knee,
         knee_velocity_rad_per_s: velocity,
         knee_acceleration_rad_per_s2: acceleration,
-        exo_torque_nm,
-        gravity_torque_nm,
-        human_torque_nm,
-        second_joint_rad,
-        second_joint_velocity_rad_per_s,
-        mtu_length_m,
-        mtu_velocity_m_per_s,
-        knee_moment_arm_m,
-        envelope_v,
-        envelope_channel,
-        declared_normalization,
+        exo_torque_nm: torques.exo_torque_nm,
+        gravity_torque_nm: torques.gravity_torque_nm,
+        human_torque_nm: torques.human_torque_nm,
+        second_joint_rad: geometry.second_joint_rad,
+        second_joint_velocity_rad_per_s: geometry.second_joint_velocity_rad_per_s,
+        mtu_length_m: geometry.mtu_length_m,
+        mtu_velocity_m_per_s: geometry.mtu_velocity_m_per_s,
+        knee_moment_arm_m: geometry.knee_moment_arm_m,
+        envelope_v: envelopes.envelope_v,
+        envelope_channel: envelopes.envelope_channel,
+        declared_normalization: envelopes.declared_normalization,
     })
 }
 

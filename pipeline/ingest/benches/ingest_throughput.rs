@@ -40,34 +40,7 @@ const BLOCK: u64 = 40;
 const CHANNELS: [&str; 6] = ["emg_rf", "emg_vm", "emg_vl", "emg_bf", "emg_sm", "emg_st"];
 
 fn manifest() -> Manifest {
-    let mut text = String::from(
-        r#"
-manifest_version = 1
-[dataset]
-name = "bench"
-format = "mcap"
-[sensors]
-emg_rate_hz = 2000.0
-encoder_rate_hz = 1000.0
-emg_adc_bits = 16
-emg_volts_per_count = 0.000152587890625
-[mcap]
-emg_topic = "/emg/raw"
-joint_state_topic = "/joint_states"
-time_source = "header_stamp"
-knee_joint = "knee"
-motor_joint = "exo_motor"
-spring_joint = "exo_spring"
-[[subjects]]
-id = "S01"
-[[trials]]
-subject = "S01"
-id = "T01"
-task = "flexion"
-role = "calibration"
-path = "bench.mcap"
-"#,
-    );
+    let mut text = String::from(include_str!("../tests/fixtures/manifests/mcap_2khz.toml"));
     for (name, muscle) in CHANNELS.iter().zip([
         "rectus_femoris",
         "vastus_medialis",
@@ -303,7 +276,7 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(3600);
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("bench.mcap");
+    let path = dir.path().join("T01.mcap");
     let encoding = match std::env::var("EMGPIPE_BENCH_ENCODING").as_deref() {
         Ok("json") => MessageEncoding::Json,
         Ok("cdr") | Err(_) => MessageEncoding::Cdr,

@@ -22,8 +22,8 @@
 
 pub mod checks;
 pub mod delimited_reader;
-mod mcap_chunks;
 mod mcap_decode;
+mod mcap_guard;
 mod mcap_json;
 pub mod mcap_reader;
 pub mod opensim_reader;

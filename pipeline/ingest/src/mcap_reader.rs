@@ -9,8 +9,8 @@ use emgpipe_io::msgs::{
 use rayon::prelude::*;
 
 use crate::checks::{clipping_warning, gaps_in_index, require_finite};
-use crate::mcap_chunks::{check_chunk, chunk_records, messages_in, ChunkVerdict};
 use crate::mcap_decode::Decoded;
+use crate::mcap_guard::{check_chunk, chunk_records, contain_panic, messages_in, ChunkVerdict};
 use crate::trial::{Findings, RawEmg, RawEncoder, RawTrial};
 use crate::IngestError;
 
@@ -97,7 +97,7 @@ struct CheckedChunks<E> {
     decoded: Vec<(u64, ChunkMessages<E>)>,
 }
 
-/// Checks every chunk of the file (see [`crate::mcap_chunks`]) in parallel and, for each sound
+/// Checks every chunk of the file (see [`crate::mcap_guard`]) in parallel and, for each sound
 /// chunk `wanted` names (by start offset), decodes its messages on `topics` with `decode` from the
 /// content the check decompressed, so each chunk is decompressed once. The verdicts are taken in
 /// file order, so the first failure is the one a sequential check would report.
@@ -303,22 +303,6 @@ pub fn verify_chunks(bytes: &[u8]) -> Result<usize, (usize, String)> {
         Some(bad) => Err(bad),
         None => Ok(checked.verified.len()),
     }
-}
-
-/// Runs `f`, turning a panic inside the `mcap` crate into an error message. mcap 0.26 (the newest)
-/// panics on some corrupt record lengths inside a chunk (an unchecked `OPCODE_LEN_SIZE + len` in
-/// its chunk reader, `sans_io/linear_reader.rs:543`; found by `fuzz/fuzz_targets/mcap_trial.rs`).
-/// Ingest must not crash on a damaged file, so the panic is contained here; the default hook
-/// still prints it to stderr.
-fn contain_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
-        let detail = payload
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_default();
-        format!("corrupt record: the MCAP reader failed on it: {detail}")
-    })
 }
 
 /// Decodes the EMG and joint-state topics of one MCAP file into a [`RawTrial`].

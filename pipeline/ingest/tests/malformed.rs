@@ -15,37 +15,7 @@ use emgpipe_io::msgs::{EmgBatch, Header, JointState, Time};
 
 // ---------------------------------------------------------------- OpenSim storage
 
-const OPENSIM_MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "osim"
-format = "opensim"
-[sensors]
-emg_rate_hz = 100.0
-encoder_rate_hz = 100.0
-[opensim]
-envelope_file = "emg.sto"
-envelope_normalization = "test"
-kinematics_file = "ik.sto"
-knee_angle = { column = "knee_angle_r", unit = "deg", sign = -1.0 }
-dynamics_file = "id.sto"
-knee_moment_column = "knee_angle_r_moment"
-knee_moment_sign = -1.0
-[[channels]]
-name = "rect_fem_r"
-muscle = "rectus_femoris"
-[[channels]]
-name = "bifemlh_r"
-muscle = "biceps_femoris"
-[[subjects]]
-id = "S"
-[[trials]]
-subject = "S"
-id = "walk"
-task = "gait"
-role = "calibration"
-path = "walk"
-"#;
+const OPENSIM_MANIFEST: &str = include_str!("fixtures/manifests/opensim.toml");
 
 fn manifest(text: &str) -> Manifest {
     Manifest::from_toml(text, "test.toml".as_ref()).unwrap()
@@ -405,37 +375,7 @@ fn corpus_12_kinematics_and_dynamics_on_different_clocks() {
 
 // ---------------------------------------------------------------- delimited text
 
-const DELIMITED_MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "txt"
-format = "delimited"
-[sensors]
-emg_rate_hz = 1000.0
-emg_adc_bits = 14
-emg_volts_per_count = 0.0000005
-[delimited]
-delimiter = "\t"
-header_lines = 4
-columns = ["RF", "BF", "FX"]
-emg_unit = "mV"
-knee_angle = { column = "FX", unit = "deg" }
-header_style = "datalog"
-[[channels]]
-name = "RF"
-muscle = "rectus_femoris"
-[[channels]]
-name = "BF"
-muscle = "biceps_femoris"
-[[subjects]]
-id = "N01"
-[[trials]]
-subject = "N01"
-id = "mar"
-task = "gait"
-role = "unassigned"
-path = "1Nmar.txt"
-"#;
+const DELIMITED_MANIFEST: &str = include_str!("fixtures/manifests/delimited.toml");
 
 /// A DataLOG-style file: 4 header lines, 100 rows of RF, BF [mV] and FX [deg], CR LF.
 fn good_text() -> String {
@@ -604,33 +544,7 @@ fn corpus_19_clipping_at_the_adc_rails_is_a_warning() {
 
 // ---------------------------------------------------------------- MCAP
 
-const MCAP_MANIFEST: &str = r#"
-manifest_version = 1
-[dataset]
-name = "mc"
-format = "mcap"
-[sensors]
-emg_rate_hz = 1000.0
-encoder_rate_hz = 100.0
-[mcap]
-emg_topic = "/emg/raw"
-joint_state_topic = "/joint_states"
-time_source = "log_time"
-knee_joint = "knee"
-motor_joint = "exo_motor"
-spring_joint = "exo_spring"
-[[channels]]
-name = "emg_rf"
-muscle = "rectus_femoris"
-[[subjects]]
-id = "S01"
-[[trials]]
-subject = "S01"
-id = "T01"
-task = "flexion"
-role = "calibration"
-path = "T01.mcap"
-"#;
+const MCAP_MANIFEST: &str = include_str!("fixtures/manifests/mcap.toml");
 
 /// An MCAP file of 20 EMG batches (10 samples each) and 20 joint states, JSON encoded, written
 /// with the `mcap` crate; `emg_encoding` and `emg_payload` let a case break one thing.

@@ -16,34 +16,7 @@ use emgpipe_io::Manifest;
 const CHANNELS: [&str; 3] = ["emg_rf", "emg_vm", "emg_bf"];
 
 fn manifest() -> Manifest {
-    let mut text = String::from(
-        r#"
-manifest_version = 1
-[dataset]
-name = "parallel"
-format = "mcap"
-[sensors]
-emg_rate_hz = 2000.0
-encoder_rate_hz = 1000.0
-emg_adc_bits = 16
-emg_volts_per_count = 0.000152587890625
-[mcap]
-emg_topic = "/emg/raw"
-joint_state_topic = "/joint_states"
-time_source = "header_stamp"
-knee_joint = "knee"
-motor_joint = "exo_motor"
-spring_joint = "exo_spring"
-[[subjects]]
-id = "S01"
-[[trials]]
-subject = "S01"
-id = "T01"
-task = "flexion"
-role = "calibration"
-path = "T01.mcap"
-"#,
-    );
+    let mut text = String::from(include_str!("fixtures/manifests/mcap_2khz.toml"));
     for name in CHANNELS {
         text.push_str(&format!("[[channels]]\nname = \"{name}\"\n"));
     }

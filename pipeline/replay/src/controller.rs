@@ -34,8 +34,48 @@ pub struct Command {
     pub position_reference_rad: f64,
 }
 
+/// The controllers a study runs, knee-plant and VSwing ones alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControllerKind {
+    /// Paper 000 §5: stiffness from the STI, torque from the EMG-driven estimate.
+    TeleImpedance,
+    /// The measured human torque amplified by `gain` (paper 000 §7's comparison).
+    TorqueAmplification {
+        /// Assistance torque per unit of human torque.
+        gain: f64,
+    },
+    /// Transparent mode: the motor tracks zero interaction torque.
+    ZeroTorque,
+    /// Motor off: the knee plant's unassisted baseline.
+    Off,
+    /// VSwing with the actuator detached: that study's unassisted baseline.
+    Unassisted,
+    /// Paper 001's oscillator-based adaptive controller.
+    Ofac,
+}
+
+impl ControllerKind {
+    /// The name in the `controller` column and in run ids.
+    pub fn name(self) -> String {
+        match self {
+            ControllerKind::TeleImpedance => "tele_impedance".into(),
+            ControllerKind::TorqueAmplification { gain } => format!("torque_amplification_{gain}"),
+            ControllerKind::ZeroTorque => "zero_torque".into(),
+            ControllerKind::Off => "off".into(),
+            ControllerKind::Unassisted => "unassisted".into(),
+            ControllerKind::Ofac => "ofac".into(),
+        }
+    }
+
+    /// An unassisted run, the baseline its study's other runs are compared with.
+    pub fn is_baseline(self) -> bool {
+        matches!(self, ControllerKind::Off | ControllerKind::Unassisted)
+    }
+}
+
 pub trait Controller {
-    fn name(&self) -> String;
+    /// Which controller this is (its name in the tables).
+    fn kind(&self) -> ControllerKind;
     /// One controller period `dt` [s].
     fn command(&mut self, plant: &SeaKnee, observation: &Observation, dt: f64) -> Command;
 }
@@ -209,8 +249,8 @@ impl TeleImpedance {
 }
 
 impl Controller for TeleImpedance {
-    fn name(&self) -> String {
-        "tele_impedance".into()
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::TeleImpedance
     }
 
     fn command(&mut self, plant: &SeaKnee, o: &Observation, dt: f64) -> Command {
@@ -254,8 +294,8 @@ pub struct ZeroTorque {
 }
 
 impl Controller for ZeroTorque {
-    fn name(&self) -> String {
-        "zero_torque".into()
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::ZeroTorque
     }
 
     fn command(&mut self, plant: &SeaKnee, o: &Observation, _dt: f64) -> Command {
@@ -278,8 +318,8 @@ pub struct TorqueAmplification {
 }
 
 impl Controller for TorqueAmplification {
-    fn name(&self) -> String {
-        format!("torque_amplification_{}", self.gain)
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::TorqueAmplification { gain: self.gain }
     }
 
     fn command(&mut self, plant: &SeaKnee, o: &Observation, _dt: f64) -> Command {
@@ -300,8 +340,8 @@ impl Controller for TorqueAmplification {
 pub struct Off;
 
 impl Controller for Off {
-    fn name(&self) -> String {
-        "off".into()
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Off
     }
 
     fn command(&mut self, _plant: &SeaKnee, o: &Observation, _dt: f64) -> Command {

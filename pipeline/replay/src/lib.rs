@@ -36,6 +36,7 @@
 //! println!("{:?}", emgpipe_replay::study::RunSeries::from(series).summary());
 //! ```
 
+pub mod config;
 pub mod controller;
 /// The integrator and the observer live in the model crate (conditioning uses the observer
 /// too); re-exported so the replay's own paths stay.
@@ -55,8 +56,9 @@ use emgpipe_io::columns::{bool_values, f64_values, opt_f64_values, read_table, s
 use emgpipe_io::{sha256_file, write_parquet, IoError, OutputLayout, Provenance, Stage};
 use rayon::prelude::*;
 
+pub use config::{GainSource, ReplayConfig};
 pub use recorded::RecordedTrial;
-pub use study::{plan_and_run, GainSource, ReplayConfig, Run};
+pub use study::{plan_and_run, Run};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {

@@ -60,12 +60,12 @@ pub fn summary_table(runs: &[Run]) -> Result<RecordBatch, IoError> {
     let o = |f: fn(&Run) -> Option<f64>| runs.iter().map(f).collect::<Vec<Option<f64>>>();
     TableBuilder::new("replay_summary")
         .utf8("run_id", runs.iter().map(|r| r.run_id.as_str()))
-        .utf8("study", runs.iter().map(|r| r.study.as_str()))
+        .utf8("study", runs.iter().map(|r| r.study.name()))
         .utf8("input", runs.iter().map(|r| r.input.as_str()))
         .opt_utf8("subject_id", runs.iter().map(|r| r.subject_id.as_deref()))
         .opt_utf8("trial_id", runs.iter().map(|r| r.trial_id.as_deref()))
         .utf8("plant", runs.iter().map(|r| r.plant.as_str()))
-        .utf8("controller", runs.iter().map(|r| r.controller.as_str()))
+        .utf8("controller", runs.iter().map(|r| r.controller.name()))
         .opt_f64(
             "max_stiffness_nm_per_rad",
             o(|r| r.parameters.max_stiffness_nm_per_rad),

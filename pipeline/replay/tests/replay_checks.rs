@@ -52,8 +52,12 @@ fn zero_input_leaves_the_plant_at_rest() {
                 .chain(&s.exo_angle_rad)
                 .map(|q| (q - x0[0]).abs())
                 .fold(0.0, f64::max);
-            assert_eq!(moved, 0.0, "{}: the plant moved by {moved}", c.name());
-            assert!(s.motor_torque_nm.iter().all(|t| *t == 0.0), "{}", c.name());
+            assert_eq!(moved, 0.0, "{:?}: the plant moved by {moved}", c.kind());
+            assert!(
+                s.motor_torque_nm.iter().all(|t| *t == 0.0),
+                "{:?}",
+                c.kind()
+            );
         }
     }
 }
@@ -196,7 +200,9 @@ fn tele_impedance_carries_part_of_the_sit_to_stand_torque() {
 
 #[test]
 fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_of_share() {
-    use emgpipe_replay::study::{plan_and_run, ReplayConfig};
+    use emgpipe_replay::controller::ControllerKind;
+    use emgpipe_replay::study::{plan_and_run, Study};
+    use emgpipe_replay::ReplayConfig;
     let config = ReplayConfig::default();
     let total = std::sync::atomic::AtomicUsize::new(0);
     let runs = plan_and_run(&config, &[], &|_, n| {
@@ -208,10 +214,10 @@ fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_o
     assert_eq!(runs.len(), 16);
     let again = plan_and_run(&config, &[], &|_, _| {}).unwrap();
     assert_eq!(runs, again, "same configuration, same runs");
-    let find = |controller: &str, kmax: f64| {
+    let find = |controller: ControllerKind, kmax: f64| {
         runs.iter()
             .find(|r| {
-                r.study == "sit_to_stand"
+                r.study == Study::SitToStand
                     && r.controller == controller
                     && r.parameters.max_stiffness_nm_per_rad == Some(kmax)
             })
@@ -221,7 +227,7 @@ fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_o
     // Paper 000 §8: "about 30 % of the user's torque". Per-knee load (30 kg: the exoskeleton is
     // on one of the two legs that stand up), K_max 60 N·m/rad, k_f 0.034, a = 1 N·m.
     for kmax in [30.0, 60.0, 120.0] {
-        let s = find("tele_impedance", kmax);
+        let s = find(ControllerKind::TeleImpedance, kmax);
         println!(
             "K_max {kmax}: impulse share {:.1} %, peak ratio {:.1} %, human RMS reduction {:.1} %",
             100.0 * s.exo_impulse_share,
@@ -229,18 +235,21 @@ fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_o
             100.0 * s.human_rms_reduction.unwrap()
         );
     }
-    let s = find("tele_impedance", 60.0);
+    let s = find(ControllerKind::TeleImpedance, 60.0);
     assert!((0.2..0.4).contains(&s.exo_impulse_share), "{s:?}");
     assert!(s.human_rms_reduction.unwrap() > 0.1);
     // More stiffness range, more assistance (§8: "increasing the desired stiffness range").
-    assert!(find("tele_impedance", 120.0).exo_impulse_share > s.exo_impulse_share);
-    assert!(find("tele_impedance", 30.0).exo_impulse_share < s.exo_impulse_share);
+    assert!(find(ControllerKind::TeleImpedance, 120.0).exo_impulse_share > s.exo_impulse_share);
+    assert!(find(ControllerKind::TeleImpedance, 30.0).exo_impulse_share < s.exo_impulse_share);
     // Paper 000 §7 finds tele-impedance smoother than amplification. With a noise-free synthetic
     // τ̂_h that does not follow (amplification is then as smooth as τ_h itself): printed for
     // the notes, not asserted.
     let amplification = runs
         .iter()
-        .find(|r| r.study == "sit_to_stand" && r.controller.starts_with("torque_amplification"))
+        .find(|r| {
+            r.study == Study::SitToStand
+                && matches!(r.controller, ControllerKind::TorqueAmplification { .. })
+        })
         .unwrap()
         .summary;
     println!(
@@ -250,7 +259,10 @@ fn the_default_studies_run_in_parallel_reproducibly_and_give_the_paper_s_order_o
         s.rms_exo_torque_rate_nm_per_s
     );
     // VSwing runs carry their reduction against the detached actuator.
-    let ofac: Vec<_> = runs.iter().filter(|r| r.controller == "ofac").collect();
+    let ofac: Vec<_> = runs
+        .iter()
+        .filter(|r| r.controller == ControllerKind::Ofac)
+        .collect();
     assert_eq!(ofac.len(), 2);
     assert!(ofac
         .iter()

@@ -86,7 +86,7 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
     let ti = summary
         .runs
         .iter()
-        .find(|r| r.controller == "tele_impedance")
+        .find(|r| r.controller == emgpipe_replay::controller::ControllerKind::TeleImpedance)
         .unwrap();
     let series = read_table(
         &root

@@ -1,22 +1,24 @@
-//! The chunks of an MCAP file, checked before anything else reads them, and the message records
-//! inside a checked chunk.
+//! The guard between a damaged MCAP file and the `mcap` crate, which would otherwise take the
+//! whole process down. Ingest must not crash on a bad file: it rejects or truncates the trial
+//! and goes on with the others. Two failure modes, two guards:
 //!
-//! mcap 0.26 trusts length fields that a damaged file can make absurd, and then *allocates*
-//! them, which aborts the process (an allocation failure is not a catchable panic): the chunk's
-//! declared uncompressed size, and the length of a record inside the decompressed chunk (fuzz
-//! findings, `sans_io/linear_reader.rs:922`). So before a file is handed over, its top-level
-//! records are walked (MCAP spec: magic, then opcode u8, length u64 LE, body) and a Chunk (0x06:
-//! start and end time u64, uncompressed size u64, uncompressed CRC-32 u32, compression string,
-//! records u64 + bytes) is accepted only if it lies wholly inside the file, decompresses (same
-//! zstd / lz4 libraries as the crate) to exactly its declared size, matches its CRC when it has
-//! one, and holds records that tile its content. The first chunk that fails is where reading
-//! stops: a cut-off or damaged chunk is lost whole, as a compressed chunk must be. The walk stops
-//! quietly at a top-level record it cannot walk: judging that is the reader's job.
+//! 1. **Aborts**: mcap 0.26 trusts length fields that a damaged file can make absurd, and then
+//!    *allocates* them, which aborts the process (an allocation failure is not a catchable
+//!    panic): the chunk's declared uncompressed size, and the length of a record inside the
+//!    decompressed chunk (fuzz findings, `sans_io/linear_reader.rs:922`). So before a file is
+//!    handed over, its top-level records are walked (MCAP spec: magic, then opcode u8, length
+//!    u64 LE, body) and a Chunk (0x06: start and end time u64, uncompressed size u64,
+//!    uncompressed CRC-32 u32, compression string, records u64 + bytes) is accepted only if it
+//!    lies wholly inside the file, decompresses (same zstd / lz4 libraries as the crate) to
+//!    exactly its declared size, matches its CRC when it has one, and holds records that tile
+//!    its content ([`check_chunk`]). The first chunk that fails is where reading stops: a
+//!    cut-off or damaged chunk is lost whole, as a compressed chunk must be. The walk stops
+//!    quietly at a top-level record it cannot walk: judging that is the reader's job.
+//! 2. **Panics**: on some corrupt record lengths the crate panics instead ([`contain_panic`]).
 //!
 //! The walk is sequential and cheap (no decompression); the chunks are then checked
-//! independently ([`check_chunk`]), which lets the reader check them in parallel and decode the
-//! messages of each from the content the check decompressed ([`messages_in`]): each chunk is
-//! decompressed once.
+//! independently, which lets the reader check them in parallel and decode the messages of each
+//! from the content the check decompressed ([`messages_in`]): each chunk is decompressed once.
 
 use std::io::Read;
 
@@ -215,5 +217,21 @@ pub(crate) fn messages_in(
             }));
         }
         None
+    })
+}
+
+/// Runs `f`, turning a panic inside the `mcap` crate into an error message. mcap 0.26 (the newest)
+/// panics on some corrupt record lengths inside a chunk (an unchecked `OPCODE_LEN_SIZE + len` in
+/// its chunk reader, `sans_io/linear_reader.rs:543`; found by `fuzz/fuzz_targets/mcap_trial.rs`).
+/// Ingest must not crash on a damaged file, so the panic is contained here; the default hook
+/// still prints it to stderr.
+pub(crate) fn contain_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
+        let detail = payload
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        format!("corrupt record: the MCAP reader failed on it: {detail}")
     })
 }
