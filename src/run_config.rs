@@ -116,7 +116,7 @@ impl RunConfig {
             "# emgpipe run configuration: `emgpipe run --dataset … --config run.toml`.\n\
              # Every key is optional; a missing one keeps the value shown here. Each section has the\n\
              # format of its stage's own file (--condition-config, --calibration-config,\n\
-             # --replay-config). Field documentation: README.md and `cargo doc` of each stage crate.\n",
+             # --replay-config). Field documentation: docs/<stage>.md and `cargo doc` of each stage crate.\n",
         );
         let values = [
             toml::Table::try_from(&self.condition)?,

@@ -187,11 +187,13 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     // SAFETY (all loads and stores below): samples k < io.len (the caller's contract) and the
     // states are `Lane`s; each half of a `Lane` is the 32 bytes an unaligned 256-bit load or
     // store touches.
+    // SAFETY: `v` points at a `Lane` (a state or a sample below io.len); half h is in it.
     let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
     // state[s][h]: section s's two state registers for half h (lanes 4h..4h+4).
     let mut state: [[[__m256d; 2]; 2]; S] =
         std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
     each_sample!(io.len, backward, k, {
+        // SAFETY: k < io.len (the caller's contract).
         let mut input: [__m256d; 2] = std::array::from_fn(|h| load(unsafe { io.src.add(k) }, h));
         for ((c, unit), halves) in c.iter().zip(unit).zip(state.iter_mut()) {
             for (x, z) in input.iter_mut().zip(halves.iter_mut()) {
@@ -203,6 +205,7 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
                 if rectify {
                     y = _mm256_andnot_pd(sign, y);
                 }
+                // SAFETY: k < io.len and, when STORE, dst is valid for io.len samples.
                 unsafe { _mm256_storeu_pd(io.dst.add(k).cast::<f64>().add(4 * h), y) };
             }
         }
@@ -210,6 +213,7 @@ unsafe fn cascade_avx<const S: usize, const STORE: bool>(
     for (zs, halves) in z.iter_mut().zip(&state) {
         for (h, registers) in halves.iter().enumerate() {
             for (zk, register) in zs.iter_mut().zip(registers) {
+                // SAFETY: `zk` is a `Lane`; half h is in it.
                 unsafe { _mm256_storeu_pd(zk.as_mut_ptr().add(4 * h), *register) };
             }
         }
@@ -243,6 +247,7 @@ unsafe fn cascade_columns_avx<const S: usize>(
     let (c, unit) = coefficients_avx::<S>(sos);
     // SAFETY (loads and stores of half lanes): a `Lane` is eight contiguous f64; each half is
     // the 32 bytes an unaligned 256-bit load or store touches.
+    // SAFETY: `v` points at a `Lane` (a state or the offset); half h is in it.
     let load = |v: *const Lane, h: usize| unsafe { _mm256_loadu_pd(v.cast::<f64>().add(4 * h)) };
     let mut state: [[[__m256d; 2]; 2]; S] =
         std::array::from_fn(|s| std::array::from_fn(|h| [load(&z[s][0], h), load(&z[s][1], h)]));
@@ -348,6 +353,7 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
     let (c, unit) = coefficients_avx512::<S>(sos);
     // SAFETY (all loads and stores below): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
+    // SAFETY: `v` points at a `Lane` (a state or a sample below io.len).
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
     let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
     each_sample!(io.len, backward, k, {
@@ -360,11 +366,13 @@ unsafe fn cascade_avx512<const S: usize, const STORE: bool>(
             if rectify {
                 input = _mm512_abs_pd(input);
             }
+            // SAFETY: k < io.len and, when STORE, dst is valid for io.len samples.
             unsafe { _mm512_storeu_pd(io.dst.add(k).cast::<f64>(), input) };
         }
     });
     for s in 0..S {
         for (k, register) in state[s].iter().enumerate() {
+            // SAFETY: `z[s][k]` is a `Lane`, the 64 bytes the store writes.
             unsafe { _mm512_storeu_pd(z[s][k].as_mut_ptr(), *register) };
         }
     }
@@ -396,6 +404,7 @@ unsafe fn cascade_columns_avx512<const S: usize>(
     let (c, unit) = coefficients_avx512::<S>(sos);
     // SAFETY (loads and stores of lanes): a `Lane` is the 64 contiguous bytes a 512-bit
     // unaligned load or store touches.
+    // SAFETY: `v` points at a `Lane` (a state or the offset).
     let load = |v: *const Lane| unsafe { _mm512_loadu_pd(v.cast::<f64>()) };
     let mut state: [[__m512d; 2]; S] = std::array::from_fn(|s| [load(&z[s][0]), load(&z[s][1])]);
     let offset = load(offset);
@@ -556,7 +565,7 @@ unsafe fn run<const STORE: bool>(
     rectify: bool,
 ) {
     assert_eq!(sos.len(), z.len(), "one state pair per section");
-    // SAFETY (each arm): the caller's contract.
+    // SAFETY: every arm forwards the caller's contract unchanged.
     unsafe {
         match sos.len() {
             1 => dispatch::<1, STORE>(kernel, sos, io, z, backward, rectify),
