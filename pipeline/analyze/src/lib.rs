@@ -48,12 +48,16 @@ use mu::UncertaintyReading;
 use ofac::{DesignPoint, OfacDesign};
 use teleimpedance::{DampingSign, GainSide, TeleImpedanceLoop, TransferReading};
 
+/// Why the analysis could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum AnalyzeError {
+    /// Writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
+    /// The configuration is invalid; the message names the field.
     #[error("{0}")]
     Config(String),
+    /// The SDP solver failed on an LMI.
     #[error("the quadratic-stability SDP failed: {0}")]
     Solver(String),
 }
@@ -62,6 +66,7 @@ pub enum AnalyzeError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TeleImpedanceAnalysis {
+    /// Whether the tele-impedance analysis runs.
     pub enabled: bool,
     /// §6.2's constants (M_h = 60 kg, B_h = 2.5, I_e = 0.36, B_e = 0.607, K_s = 200, N = 100).
     pub plant: SeaKneeParameters,
@@ -69,7 +74,9 @@ pub struct TeleImpedanceAnalysis {
     pub damping_ratio_s: f64,
     /// k_f [rad/(N·m·s)] (§6.2: 0.034).
     pub sensitivity: f64,
+    /// Where K_c acts: at the link (Eq. 28) or before the gear (Eq. 20 as printed).
     pub gain_side: GainSide,
+    /// Eq. 23's first numerator: re-derived (with G_s) or as printed.
     pub transfer_reading: TransferReading,
     /// K_c values of the Bode curves (Fig. 11: 1–200 N·m/rad).
     pub bode_stiffnesses_nm_per_rad: Vec<f64>,
@@ -77,14 +84,19 @@ pub struct TeleImpedanceAnalysis {
     pub pole_stiffnesses_nm_per_rad: Vec<f64>,
     /// K_s values of the pole curves (Fig. 12).
     pub series_stiffnesses_nm_per_rad: Vec<f64>,
+    /// Lowest frequency of the Bode data [rad/s].
     pub omega_min_rad_per_s: f64,
+    /// Highest frequency [rad/s].
     pub omega_max_rad_per_s: f64,
+    /// Frequencies, log-spaced.
     pub omega_points: usize,
     /// §6.3: the K_c range whose quadratic stability is tested ([1, 1000] N·m/rad).
     pub lmi_min_stiffness_nm_per_rad: f64,
+    /// See `lmi_min_stiffness_nm_per_rad`.
     pub lmi_max_stiffness_nm_per_rad: f64,
     /// The bisection for the largest stable K_max searches up to this.
     pub lmi_search_limit_nm_per_rad: f64,
+    /// Bisection steps of that search.
     pub lmi_bisection_steps: usize,
     /// Gravity readings tested (Eq. 30 as printed, the flexion reading, none).
     pub lmi_gravity: Vec<Gravity>,
@@ -122,6 +134,7 @@ impl Default for TeleImpedanceAnalysis {
 }
 
 impl TeleImpedanceAnalysis {
+    /// The loop of these settings under one gravity and damping-sign reading.
     pub fn loop_for(&self, gravity: Gravity, damping_sign: DampingSign) -> TeleImpedanceLoop {
         TeleImpedanceLoop {
             plant: self.plant,
@@ -134,6 +147,7 @@ impl TeleImpedanceAnalysis {
         }
     }
 
+    /// Checks the settings, naming the field out of range.
     pub fn validate(&self) -> Result<(), String> {
         let p = &self.plant;
         for (name, v) in [
@@ -229,10 +243,15 @@ impl TeleImpedanceAnalysis {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinearPlant {
+    /// M_h^u [kg·m²].
     pub inertia_kg_m2: f64,
+    /// V_h^u [N·m·s/rad].
     pub damping_nm_s_per_rad: f64,
+    /// G_h^u [N·m/rad].
     pub stiffness_nm_per_rad: f64,
+    /// K_s′ at the joint [N·m/rad].
     pub spring_stiffness_nm_per_rad: f64,
+    /// B_s′ at the joint [N·m·s/rad].
     pub spring_damping_nm_s_per_rad: f64,
 }
 
@@ -253,7 +272,9 @@ impl LinearPlant {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OfacCase {
+    /// The case's name (ASCII letters, digits, `_`, `-`), in the tables and `[replay.vswing] design_case`.
     pub name: String,
+    /// The design problem of Eq. 14.
     pub design: OfacDesign,
     /// The plant, when not the VSwing model of `parameters` (Simulation II gives Table 2).
     #[serde(default)]
@@ -267,8 +288,11 @@ pub struct OfacCase {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Published {
+    /// α, when printed.
     pub alpha: Option<f64>,
+    /// β [s], when printed.
     pub beta_s: Option<f64>,
+    /// A(ω_f) of Eq. 5.
     pub mean_assistance: f64,
 }
 
@@ -276,9 +300,11 @@ pub struct Published {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OfacAnalysis {
+    /// Whether the OFAC analysis runs.
     pub enabled: bool,
     /// Table 1's VSwing values (the same struct as the replay's).
     pub parameters: VSwingParameters,
+    /// The design cases.
     pub cases: Vec<OfacCase>,
     /// Each case is designed once per reading of Δ listed here (the case's own `reading` is
     /// replaced), its map, optimum and μ curves tagged with the reading.
@@ -356,6 +382,7 @@ impl Default for OfacAnalysis {
 }
 
 impl OfacAnalysis {
+    /// Checks the settings, naming the case and field out of range.
     pub fn validate(&self) -> Result<(), String> {
         if self.enabled && (self.cases.is_empty() || self.readings.is_empty()) {
             return Err("analyze.ofac.cases and analyze.ofac.readings must not be empty".into());
@@ -400,14 +427,18 @@ impl OfacAnalysis {
     }
 }
 
+/// The `[analyze]` settings: paper 000's tele-impedance loop and paper 001's OFAC design.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct AnalyzeConfig {
+    /// Paper 000 §6.2–6.3.
     pub tele_impedance: TeleImpedanceAnalysis,
+    /// Paper 001.
     pub ofac: OfacAnalysis,
 }
 
 impl AnalyzeConfig {
+    /// Checks every setting once, before any work, naming the field.
     pub fn validate(&self) -> Result<(), String> {
         self.tele_impedance.validate()?;
         self.ofac.validate()
@@ -417,70 +448,112 @@ impl AnalyzeConfig {
 /// One Bode point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResponseRow {
+    /// `tele_impedance` or `ofac`.
     pub study: &'static str,
+    /// The transfer function: `x_h_over_x_eq`, `x_h_over_tau_h`, `x_h_over_tau_g`, `ofac_unassisted` or `ofac_assisted`.
     pub transfer: &'static str,
+    /// The OFAC case and reading, `<case>/<reading>`.
     pub case: Option<String>,
+    /// K_c [N·m/rad] (tele-impedance).
     pub active_stiffness_nm_per_rad: Option<f64>,
+    /// K_s [N·m/rad] (tele-impedance).
     pub series_stiffness_nm_per_rad: Option<f64>,
+    /// α (OFAC).
     pub alpha: Option<f64>,
+    /// β [s] (OFAC).
     pub beta_s: Option<f64>,
+    /// ω [rad/s].
     pub omega_rad_per_s: f64,
+    /// |H(jω)| [dB].
     pub magnitude_db: f64,
+    /// arg H(jω) [deg].
     pub phase_deg: f64,
 }
 
 /// The resonant peak of X_h/X_eq for one K_c (Fig. 11's reading).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeakRow {
+    /// K_c [N·m/rad].
     pub active_stiffness_nm_per_rad: f64,
+    /// The peak's frequency [rad/s].
     pub peak_omega_rad_per_s: f64,
+    /// The peak's height [dB].
     pub peak_db: f64,
 }
 
+/// One closed-loop pole of the tele-impedance loop (Fig. 12).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoleRow {
+    /// K_c [N·m/rad].
     pub active_stiffness_nm_per_rad: f64,
+    /// K_s [N·m/rad].
     pub series_stiffness_nm_per_rad: f64,
+    /// Real part [1/s].
     pub real: f64,
+    /// Imaginary part [rad/s].
     pub imag: f64,
+    /// Whether it belongs to the dominant pair (the two poles nearest the imaginary axis).
     pub dominant: bool,
+    /// ω_n of its pair [rad/s].
     pub natural_frequency_rad_per_s: f64,
+    /// ζ of its pair.
     pub damping_ratio: f64,
 }
 
+/// The quadratic stability of K_c ∈ [K_min, K_max] under one reading of the printed signs (§6.3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StabilityRow {
+    /// The gravity reading.
     pub gravity: Gravity,
+    /// The damping-sign reading.
     pub damping_sign: DampingSign,
+    /// Where K_c acts.
     pub gain_side: GainSide,
+    /// K_min [N·m/rad].
     pub min_stiffness_nm_per_rad: f64,
+    /// K_max [N·m/rad].
     pub max_stiffness_nm_per_rad: f64,
+    /// The LMI's verdict and its certificate.
     pub result: lmi::QuadraticStabilityResult,
     /// The largest K_max with [K_min, K_max] quadratically stable (None: not even K_min), and
     /// whether it hit the search limit.
     pub largest_stable_max_nm_per_rad: Option<f64>,
+    /// The bisection's upper limit [N·m/rad].
     pub search_limit_nm_per_rad: f64,
     /// The most destabilizing periodic switch between K_min and K_max found: (monodromy
     /// spectral radius, dwell at K_min, dwell at K_max).
     pub switching: (f64, f64, f64),
 }
 
+/// μ for robust stability and performance at one frequency of one design.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MuRow {
+    /// The OFAC case.
     pub case: String,
+    /// The reading of Δ.
     pub reading: UncertaintyReading,
+    /// α of the design.
     pub alpha: f64,
+    /// β [s] of the design.
     pub beta_s: f64,
+    /// ω [rad/s].
     pub omega_rad_per_s: f64,
+    /// μ_Δh(M₁₁ᵃ).
     pub robust_stability: f64,
+    /// μ_Δp(Mᵒ).
     pub robust_performance: f64,
 }
 
+/// The optimum of Eq. 14 for one case and reading.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DesignRow {
+    /// The OFAC case.
     pub case: String,
+    /// The reading of Δ.
     pub reading: UncertaintyReading,
+    /// The best feasible (α, β); `None` when none is.
     pub optimum: Option<DesignPoint>,
+    /// The paper's result for the case, when it prints one.
     pub published: Option<Published>,
     /// The paper's (α, β) evaluated under this case, when published.
     pub at_published: Option<DesignPoint>,
@@ -489,12 +562,19 @@ pub struct DesignRow {
 /// Everything [`analyze`] computes.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Analysis {
+    /// Bode data (Fig. 11; OFAC's admittances).
     pub responses: Vec<ResponseRow>,
+    /// Resonant peaks over K_c.
     pub peaks: Vec<PeakRow>,
+    /// Closed-loop poles over K_c and K_s (Fig. 12).
     pub poles: Vec<PoleRow>,
+    /// Quadratic stability per reading.
     pub stability: Vec<StabilityRow>,
+    /// μ curves of each optimum.
     pub mu: Vec<MuRow>,
+    /// Every grid point of each design: (case, reading, point).
     pub design_map: Vec<(String, UncertaintyReading, DesignPoint)>,
+    /// The optimum of each case and reading.
     pub designs: Vec<DesignRow>,
 }
 
@@ -681,7 +761,9 @@ pub fn analyze(config: &AnalyzeConfig) -> Result<Analysis, AnalyzeError> {
 /// What [`analyze_dataset`] wrote.
 #[derive(Debug, Clone)]
 pub struct AnalyzeSummary {
+    /// What was computed.
     pub analysis: Analysis,
+    /// The `analyze/` folder written.
     pub out_dir: PathBuf,
     /// Tables written.
     pub tables: usize,

@@ -66,6 +66,7 @@ impl Default for QuadraticStability {
 }
 
 impl QuadraticStability {
+    /// With at most `iterations` solver iterations (≥ 1).
     pub fn with_max_iterations(mut self, iterations: u32) -> Result<Self, String> {
         if iterations == 0 {
             return Err("max iterations must be ≥ 1".into());

@@ -32,14 +32,17 @@
 use nalgebra::{Complex, DMatrix};
 use serde::{Deserialize, Serialize};
 
+/// A complex number of f64.
 pub type C64 = Complex<f64>;
 
 /// Whether the δ's are real parameters or complex (dynamic) perturbations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Field {
+    /// Real parametric perturbations.
     #[default]
     Real,
+    /// Complex (dynamic) perturbations.
     Complex,
 }
 
@@ -58,11 +61,14 @@ pub enum Copies {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct UncertaintyReading {
+    /// Real or complex.
     pub field: Field,
+    /// Shared by the two copies or not.
     pub copies: Copies,
 }
 
 impl UncertaintyReading {
+    /// `<field>_<copies>`, e.g. `complex_repeated`.
     pub fn name(&self) -> String {
         format!(
             "{}_{}",
@@ -77,6 +83,7 @@ impl UncertaintyReading {
         )
     }
 
+    /// The four readings.
     pub fn all() -> [UncertaintyReading; 4] {
         let r = |field, copies| UncertaintyReading { field, copies };
         [
@@ -298,9 +305,13 @@ fn max_mobius(a: C64, b: C64, set: &PerturbationSet) -> f64 {
 /// unassisted and assisted impedances Dᵘ(jω), Dᵃ(jω), and the performance weight W_p(jω).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UncertainPair {
+    /// The weighted perturbation directions.
     pub q: [C64; 3],
+    /// Dᵘ(jω), the unassisted impedance.
     pub unassisted: C64,
+    /// Dᵃ(jω), the assisted impedance.
     pub assisted: C64,
+    /// W_p(jω).
     pub performance_weight: C64,
 }
 
@@ -407,7 +418,9 @@ impl UncertainPair {
 /// matrix rows/columns that share scalar δᵢ (a repeated scalar when longer than one).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Structure {
+    /// `groups[i]`: the rows and columns that share δᵢ.
     pub groups: Vec<Vec<usize>>,
+    /// `field[i]`: whether δᵢ is real or complex.
     pub field: Vec<Field>,
 }
 

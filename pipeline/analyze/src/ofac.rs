@@ -28,12 +28,16 @@ use emgpipe_replay::vswing::{Admittance, LinearVSwing};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FirstOrderWeight {
+    /// a of (a·s + b)/(s + c).
     pub numerator_s: f64,
+    /// b.
     pub numerator_1: f64,
+    /// c [rad/s].
     pub pole_rad_per_s: f64,
 }
 
 impl FirstOrderWeight {
+    /// The weight at `s`.
     pub fn at(&self, s: C64) -> C64 {
         (s * self.numerator_s + self.numerator_1) / (s + self.pole_rad_per_s)
     }
@@ -55,20 +59,29 @@ pub struct OfacDesign {
     pub performance_weight: FirstOrderWeight,
     /// W_p is multiplied by this (1; relaxed: 0.8).
     pub performance_weight_scale: f64,
+    /// The reading of Δ.
     pub reading: UncertaintyReading,
     /// Whether μ_Δh(M₁₁ᵃ) ≤ 1 and μ_Δp(Mᵒ) ≤ 1 are constraints (Eq. 14) or only reported.
     pub robust_constraints: bool,
+    /// Points of the band where PA and comfort are checked.
     pub band_points: usize,
+    /// Points of the μ grid.
     pub mu_points: usize,
+    /// Lowest μ frequency [rad/s].
     pub mu_min_rad_per_s: f64,
+    /// Highest μ frequency [rad/s].
     pub mu_max_rad_per_s: f64,
     /// Simpson intervals of Eq. 5.
     pub assistance_intervals: usize,
     /// The global grid over α and β.
     pub alpha_min: f64,
+    /// See `alpha_min`.
     pub alpha_max: f64,
+    /// Smallest β of the grid [s].
     pub beta_min_s: f64,
+    /// Largest β of the grid [s].
     pub beta_max_s: f64,
+    /// Grid points per axis.
     pub grid_points: usize,
 }
 
@@ -116,6 +129,7 @@ impl OfacDesign {
         }
     }
 
+    /// Checks the settings, naming the field out of range.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
@@ -178,6 +192,7 @@ impl OfacDesign {
         Ok(())
     }
 
+    /// The band's frequencies: ω_f·k/n for k = 1..n [rad/s].
     pub fn band_grid(&self) -> Vec<f64> {
         let n = self.band_points;
         (1..=n)
@@ -185,6 +200,7 @@ impl OfacDesign {
             .collect()
     }
 
+    /// The μ grid, log-spaced [rad/s].
     pub fn mu_grid(&self) -> Vec<f64> {
         crate::poly::log_grid(self.mu_min_rad_per_s, self.mu_max_rad_per_s, self.mu_points)
     }
@@ -230,7 +246,9 @@ pub fn stability_bounds(plant: &LinearVSwing, alpha: f64) -> (f64, f64) {
 /// Everything the design map holds for one (α, β).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DesignPoint {
+    /// α.
     pub alpha: f64,
+    /// β [s].
     pub beta_s: f64,
     /// Eq. 5.
     pub mean_assistance: f64,
@@ -246,6 +264,7 @@ pub struct DesignPoint {
     pub robust_stability_mu: f64,
     /// max over the μ grid of μ_Δp(Mᵒ).
     pub robust_performance_mu: f64,
+    /// Every constraint of Eq. 14 holds.
     pub feasible: bool,
 }
 

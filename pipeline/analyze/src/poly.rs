@@ -8,6 +8,7 @@
 
 use nalgebra::Complex;
 
+/// A complex number of f64.
 pub type C64 = Complex<f64>;
 
 /// c₀ + c₁·s + c₂·s² + … (ascending coefficients; trailing zeros trimmed).
@@ -15,6 +16,7 @@ pub type C64 = Complex<f64>;
 pub struct Poly(Vec<f64>);
 
 impl Poly {
+    /// The polynomial of `coefficients`, ascending.
     pub fn new(mut coefficients: Vec<f64>) -> Self {
         while coefficients.len() > 1 && coefficients.last() == Some(&0.0) {
             coefficients.pop();
@@ -25,6 +27,7 @@ impl Poly {
         Self(coefficients)
     }
 
+    /// The constant `c`.
     pub fn constant(c: f64) -> Self {
         Self::new(vec![c])
     }
@@ -39,10 +42,12 @@ impl Poly {
         Self::new(vec![c, b, a])
     }
 
+    /// The coefficients, ascending.
     pub fn coefficients(&self) -> &[f64] {
         &self.0
     }
 
+    /// The degree (0 for constants).
     pub fn degree(&self) -> usize {
         self.0.len() - 1
     }
@@ -55,6 +60,7 @@ impl Poly {
             .fold(C64::new(0.0, 0.0), |acc, &c| acc * s + c)
     }
 
+    /// The derivative.
     pub fn derivative(&self) -> Poly {
         if self.0.len() == 1 {
             return Poly::constant(0.0);
@@ -69,6 +75,7 @@ impl Poly {
         )
     }
 
+    /// The sum.
     pub fn add(&self, other: &Poly) -> Poly {
         let n = self.0.len().max(other.0.len());
         Poly::new(
@@ -78,10 +85,12 @@ impl Poly {
         )
     }
 
+    /// The difference.
     pub fn sub(&self, other: &Poly) -> Poly {
         self.add(&other.scale(-1.0))
     }
 
+    /// The product.
     pub fn mul(&self, other: &Poly) -> Poly {
         let mut out = vec![0.0; self.0.len() + other.0.len() - 1];
         for (i, a) in self.0.iter().enumerate() {
@@ -92,6 +101,7 @@ impl Poly {
         Poly::new(out)
     }
 
+    /// The product with `k`.
     pub fn scale(&self, k: f64) -> Poly {
         Poly::new(self.0.iter().map(|c| c * k).collect())
     }
@@ -149,11 +159,14 @@ impl Poly {
 /// num(s)/den(s).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TransferFunction {
+    /// num(s).
     pub numerator: Poly,
+    /// den(s).
     pub denominator: Poly,
 }
 
 impl TransferFunction {
+    /// H(s).
     pub fn at(&self, s: C64) -> C64 {
         self.numerator.eval(s) / self.denominator.eval(s)
     }
@@ -163,6 +176,7 @@ impl TransferFunction {
         self.at(C64::new(0.0, omega_rad_per_s))
     }
 
+    /// The denominator's roots.
     pub fn poles(&self) -> Vec<C64> {
         self.denominator.roots()
     }

@@ -12,6 +12,7 @@ fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
+/// The gravity reading's name in the tables.
 pub fn gravity_name(g: Gravity) -> &'static str {
     match g {
         Gravity::AsPrinted => "as_printed",
@@ -20,6 +21,7 @@ pub fn gravity_name(g: Gravity) -> &'static str {
     }
 }
 
+/// The damping-sign reading's name in the tables.
 pub fn damping_name(d: DampingSign) -> &'static str {
     match d {
         DampingSign::Eq32 => "eq32",
@@ -27,6 +29,7 @@ pub fn damping_name(d: DampingSign) -> &'static str {
     }
 }
 
+/// The gain side's name in the tables.
 pub fn gain_side_name(g: GainSide) -> &'static str {
     match g {
         GainSide::Link => "link",
@@ -34,6 +37,7 @@ pub fn gain_side_name(g: GainSide) -> &'static str {
     }
 }
 
+/// The `analysis_frequency_response` table.
 pub fn responses(rows: &[ResponseRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("analysis_frequency_response")
         .utf8("study", rows.iter().map(|r| r.study))
@@ -61,6 +65,7 @@ pub fn responses(rows: &[ResponseRow]) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `analysis_peaks` table.
 pub fn peaks(rows: &[PeakRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("analysis_peaks")
         .f64(
@@ -75,6 +80,7 @@ pub fn peaks(rows: &[PeakRow]) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `analysis_poles` table.
 pub fn poles(rows: &[PoleRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("analysis_poles")
         .f64(
@@ -99,6 +105,7 @@ pub fn poles(rows: &[PoleRow]) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `analysis_stability` table.
 pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("analysis_stability")
         .utf8("gravity", rows.iter().map(|r| gravity_name(r.gravity)))
@@ -176,6 +183,7 @@ pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `analysis_mu` table.
 pub fn mu(rows: &[MuRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("analysis_mu")
         .utf8("case", rows.iter().map(|r| r.case.as_str()))
@@ -197,6 +205,7 @@ pub fn mu(rows: &[MuRow]) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `analysis_design_map` table: every grid point of every design.
 pub fn design_map(
     rows: &[(String, crate::mu::UncertaintyReading, DesignPoint)],
 ) -> Result<RecordBatch, IoError> {
@@ -235,6 +244,7 @@ pub fn design_map(
         .finish()
 }
 
+/// The `analysis_design` table: the optimum of each case and reading.
 pub fn designs(rows: &[DesignRow]) -> Result<RecordBatch, IoError> {
     let opt = |f: fn(&DesignPoint) -> f64| -> Vec<Option<f64>> {
         rows.iter()

@@ -44,8 +44,10 @@ const GRAVITY_M_PER_S2: f64 = 9.81;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GainSide {
+    /// K_c at the link (n = 1).
     #[default]
     Link,
+    /// K_c before the gear (n = N).
     Motor,
 }
 
@@ -53,8 +55,10 @@ pub enum GainSide {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TransferReading {
+    /// With G_s in the first numerator.
     #[default]
     Rederived,
+    /// As printed, without it.
     AsPrinted,
 }
 
@@ -62,22 +66,29 @@ pub enum TransferReading {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DampingSign {
+    /// +M⁻¹·B_c: a damping (Eq. 32).
     #[default]
     Eq32,
+    /// −M⁻¹·B_c: an anti-damping (Eq. 36 as printed).
     Eq36AsPrinted,
 }
 
 /// The human–exoskeleton loop with the tele-impedance controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeleImpedanceLoop {
+    /// Eq. 18's constants.
     pub plant: SeaKneeParameters,
     /// b of B_c = b·K_c [s].
     pub damping_ratio_s: f64,
     /// k_f of Eq. 16/22 [rad/(N·m·s)].
     pub sensitivity: f64,
+    /// Where K_c acts.
     pub gain_side: GainSide,
+    /// Eq. 23's reading.
     pub reading: TransferReading,
+    /// The gravity reading.
     pub gravity: Gravity,
+    /// The damping-sign reading.
     pub damping_sign: DampingSign,
 }
 
@@ -216,10 +227,14 @@ impl TeleImpedanceLoop {
     }
 }
 
+/// The dominant pole pair of the loop: the two poles nearest the imaginary axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DominantPair {
+    /// The pair.
     pub poles: [C64; 2],
+    /// ω_n [rad/s].
     pub natural_frequency_rad_per_s: f64,
+    /// ζ.
     pub damping_ratio: f64,
 }
 

@@ -22,10 +22,15 @@ pub enum CalibrationSplit {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSettings {
+    /// The solver stops after this many iterations.
     pub max_iterations: u64,
+    /// … or when a step lowers the cost by less than this share of it (scipy's `ftol`).
     pub cost_tolerance: f64,
+    /// … or when the step is this small relative to x (scipy's `xtol`).
     pub step_tolerance: f64,
+    /// … or when the scaled gradient's largest entry is below this (scipy's `gtol`).
     pub gradient_tolerance: f64,
+    /// Scale the variables by the Jacobian's column norms (scipy's `x_scale='jac'`).
     pub jacobian_scaling: bool,
 }
 
@@ -69,9 +74,19 @@ pub enum ActivationDynamics {
     /// its poles in continuous time (each pole −cₖ raised to rate_hz / clock rate), so the same
     /// c1, c2 mean the same dynamics at 100 Hz and at 1 kHz. c1, c2 ∈ (−1, 0]: real poles (CEINMS
     /// subject files carry them per muscle; −0.5 each in the CEINMS-RT gait2392 file).
-    SecondOrder { c1: f64, c2: f64, rate_hz: f64 },
+    SecondOrder {
+        /// c1, the first pole's coefficient.
+        c1: f64,
+        /// c2, the second pole's coefficient.
+        c2: f64,
+        /// The rate c1 and c2 are given at [Hz].
+        rate_hz: f64,
+    },
     /// A first-order low-pass `τ·du/dt = e − u` (exact discretization on the trial's clock).
-    FirstOrder { time_constant_s: f64 },
+    FirstOrder {
+        /// τ [s].
+        time_constant_s: f64,
+    },
 }
 
 /// The electromechanical delay d: the envelopes drive the model at t − d. Fitted per subject by
@@ -84,8 +99,11 @@ pub enum ActivationDynamics {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DelaySearch {
+    /// Smallest delay of the grid [s].
     pub min_s: f64,
+    /// Largest delay of the grid [s].
     pub max_s: f64,
+    /// Grid step [s].
     pub step_s: f64,
     /// How far past `max_s` the search may follow a falling cost (≥ max_s; = max_s: never).
     pub limit_s: f64,
@@ -135,6 +153,7 @@ pub struct PriorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SettingsSelection {
+    /// Contiguous blocks each calibration trial is cut into; each is held out once.
     pub folds: usize,
     /// Candidate prior weights λ.
     pub prior_weights: Vec<f64>,
@@ -144,6 +163,7 @@ pub struct SettingsSelection {
     /// `c0_slack_fraction`); empty: `c0_slack_fraction` as configured.
     #[serde(default)]
     pub c0_slack_fractions: Vec<f64>,
+    /// How a candidate is picked from the folds' scores.
     pub rule: SelectionRule,
 }
 
@@ -177,6 +197,7 @@ pub enum SelectionRule {
 }
 
 impl SettingsSelection {
+    /// Whether there is more than one candidate to choose from.
     pub fn is_active(&self) -> bool {
         self.prior_weights.len() > 1
             || self.activation_dynamics.len() > 1
@@ -193,6 +214,7 @@ pub const PRESETS: [&str; 2] = ["karavas2015", "gait"];
 pub struct CalibrateConfig {
     /// Which preset the other fields started from (reported; `karavas2015` or `gait`).
     pub preset: String,
+    /// Which of the subject's trials are calibration trials.
     pub split: CalibrationSplit,
     /// Half-width of each parameter's box as a fraction of |nominal| (paper 000 §3.1: ±10 %).
     pub bound_fraction: f64,
@@ -207,10 +229,15 @@ pub struct CalibrateConfig {
     /// C0 and l_s^t enter only as C0 − l_s^t, so this is the tendon slack length's box that
     /// CEINMS calibrates (Pizzolato et al. 2015: ±5 %).
     pub c0_slack_fraction: Option<f64>,
+    /// Which units share one strength factor on Fmax.
     pub strength: StrengthTying,
+    /// The Gaussian prior on the normalized parameters.
     pub prior: PriorConfig,
+    /// The electromechanical delay grid.
     pub delay: DelaySearch,
+    /// The excitation-to-activation filter before Eq. 1.
     pub activation_dynamics: ActivationDynamics,
+    /// The settings chosen by cross-validation inside the calibration trials.
     pub selection: SettingsSelection,
     /// Parameters held at nominal: a symbol or name for all muscles (`"A"`), or one muscle's
     /// (`"rectus_femoris.C0"`). A parameter whose nominal is 0 has an empty ±10 % box and is
@@ -235,7 +262,9 @@ pub struct CalibrateConfig {
     /// Number of starts: the nominal values, then seeded uniform draws inside the box. The
     /// lowest final cost wins.
     pub starts: usize,
+    /// Seed of the random starts.
     pub seed: u64,
+    /// The solver's stopping rules.
     pub solver: SolverSettings,
     /// The model the parameters are fitted for. Only the rigid tendon can be differentiated
     /// exactly (see `emgpipe_model::rigid_tendon_flexion_torque`).
@@ -243,6 +272,7 @@ pub struct CalibrateConfig {
     /// A parameter is reported as poorly identified when its standard error exceeds this share
     /// of its box half-width, or when it correlates beyond `max_correlation` with another.
     pub max_relative_standard_error: f64,
+    /// See `max_relative_standard_error`.
     pub max_correlation: f64,
 }
 

@@ -147,37 +147,54 @@ pub fn set_prior(layout: &mut ParameterLayout, weight: f64, weight_sum: f64) {
 /// One solver run from one start.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StartResult {
+    /// Which start (0 is the nominal values).
     pub start: usize,
+    /// Cost ½‖r‖² (prior included) at the start.
     pub initial_cost: f64,
+    /// Cost at the solution.
     pub final_cost: f64,
     /// Unweighted torque RMSE at this start's solution.
     pub rmse_nm: f64,
+    /// Solver iterations.
     pub iterations: u64,
+    /// Cost evaluations.
     pub cost_evaluations: u64,
+    /// Jacobian (normal equations) evaluations.
     pub jacobian_evaluations: u64,
+    /// Why the solver stopped.
     pub termination: String,
+    /// Wall time of this start [s].
     pub wall_time_s: f64,
     /// The solution in normalized free parameters.
     pub normalized: DVector<f64>,
+    /// Cost and step per iteration.
     pub trace: Vec<TraceRow>,
 }
 
 /// One parameter's row of the calibration result.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParameterEstimate {
+    /// The unit.
     pub muscle: Muscle,
     /// Position in `PARAMETER_NAMES`.
     pub index: usize,
+    /// Nominal value, in physical units.
     pub nominal: f64,
+    /// Lower bound.
     pub lower: f64,
+    /// Upper bound.
     pub upper: f64,
+    /// Calibrated value.
     pub fitted: f64,
+    /// Whether the solver moved it (not held at nominal).
     pub free: bool,
     /// The solver column that moves it (shared by the units of a tied strength factor).
     pub column: Option<usize>,
+    /// Within a millionth of its box's width of a bound.
     pub at_bound: bool,
     /// Physical units; None for fixed parameters, infinite for unidentifiable ones.
     pub standard_error: Option<f64>,
+    /// Whether the data pin it down (standard error and correlations within the configured limits).
     pub identifiable: bool,
     /// Why a parameter is fixed or poorly identified, in words.
     pub note: Option<String>,
@@ -194,20 +211,27 @@ pub fn distinct_columns<'a>(rows: impl IntoIterator<Item = &'a ParameterEstimate
 /// Everything the calibration of one subject produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SubjectCalibration {
+    /// The subject.
     pub subject_id: String,
+    /// The calibration trials used.
     pub trials: Vec<String>,
+    /// Residuals fitted.
     pub samples: usize,
+    /// One result per start.
     pub starts: Vec<StartResult>,
     /// Index into `starts` of the lowest final cost.
     pub selected: usize,
+    /// Every parameter of every unit.
     pub parameters: Vec<ParameterEstimate>,
     /// (parameter key, parameter key, correlation) for every pair of free parameters.
     pub correlations: Vec<(String, String, f64)>,
+    /// Standard errors and correlations of the free parameters.
     pub uncertainty: Uncertainty,
     /// Unweighted RMSE of model against measured torque over the calibration samples.
     pub rmse_nm: f64,
     /// The model's units, in order, and their calibrated parameters.
     pub muscles: Vec<Muscle>,
+    /// See `muscles`.
     pub fitted: Vec<MuscleParameters>,
     /// ½·Σ precision·(x̃ − 1)² of the selected start: the prior's share of its final cost.
     pub prior_cost: f64,
@@ -402,6 +426,7 @@ pub fn run_start(
     })
 }
 
+/// RMSE of the model torque against the measured torque [N·m], without weights or prior.
 pub fn unweighted_rmse(problem: &KneeCalibrationProblem, normalized: &DVector<f64>) -> f64 {
     let measured = &problem.samples.measured_torque_nm;
     let squares: f64 = problem

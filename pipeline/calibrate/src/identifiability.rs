@@ -24,9 +24,11 @@ pub struct Uncertainty {
     /// Standard errors of the normalized parameters (multiply by |nominal| for physical units);
     /// infinite for parameters in the unidentifiable subspace.
     pub normalized_standard_error: Vec<f64>,
+    /// Correlations of the free parameters' estimates.
     pub correlation: DMatrix<f64>,
     /// `Σ w·r² / (m − n)`.
     pub residual_variance: f64,
+    /// Lag-1 autocorrelation of the residuals.
     pub lag1_autocorrelation: f64,
     /// The factor applied to the standard errors for serial correlation.
     pub serial_inflation: f64,

@@ -54,19 +54,25 @@ pub use problem::CalibrationSamples;
 pub use search::Timing;
 pub use timing::TrialInputs;
 
+/// Why calibration could not run at all (a subject that fails is listed in [`CalibrateSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
+    /// Reading or writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
+    /// The configuration or the nominal set is unusable; the message names the field.
     #[error("configuration: {0}")]
     Config(String),
 }
 
+/// What [`calibrate_dataset`] did.
 #[derive(Debug, Clone)]
 pub struct CalibrateSummary {
+    /// One calibration per subject that could be fitted.
     pub fits: Vec<SubjectCalibration>,
     /// Subjects (trial `*`) or single trials that could not be used, with the reason.
     pub rejected: Vec<Rejected>,
+    /// The `calibrate/` folder written.
     pub out_dir: PathBuf,
 }
 
@@ -324,8 +330,11 @@ pub fn calibrate_dataset(
 /// A subject's calibrated model as the later stages need it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FittedSubject {
+    /// The model's units, in order.
     pub muscles: Vec<Muscle>,
+    /// Their calibrated parameters.
     pub parameters: Vec<MuscleParameters>,
+    /// The delay, dynamics, prior weight and C0 box the subject was calibrated with.
     pub timing: Timing,
     /// The calibration trials (for baselines fitted on the same data).
     pub trials: Vec<String>,

@@ -42,7 +42,9 @@ pub struct CalibrationSamples {
     /// What the fixed multi-joint terms of Eq. 6 add at each sample, same layout; empty when
     /// every unit has the paper's knee-only form.
     pub offsets: Vec<GeometryOffset>,
+    /// θ per sample [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// dθ/dt per sample [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
     /// τ̂_h, the measured human torque (flexion positive).
     pub measured_torque_nm: Vec<f64>,
@@ -53,6 +55,7 @@ pub struct CalibrationSamples {
 }
 
 impl CalibrationSamples {
+    /// No samples yet, for a model of `units` units.
     pub fn new(units: usize) -> Self {
         Self {
             units,
@@ -60,10 +63,12 @@ impl CalibrationSamples {
         }
     }
 
+    /// Samples.
     pub fn len(&self) -> usize {
         self.measured_torque_nm.len()
     }
 
+    /// No samples.
     pub fn is_empty(&self) -> bool {
         self.measured_torque_nm.is_empty()
     }
@@ -113,11 +118,14 @@ pub struct ParameterLayout {
     pub muscles: Vec<Muscle>,
     /// Muscle-major: index `7·unit + k` with k in `PARAMETER_NAMES` order.
     pub nominal: Vec<f64>,
+    /// Lower bounds, same layout.
     pub lower: Vec<f64>,
+    /// Upper bounds, same layout.
     pub upper: Vec<f64>,
     /// The solver's columns: each moves the parameters it lists by one common factor of their
     /// nominal values (one parameter, or e.g. a muscle group's Fmax as one strength factor).
     pub columns: Vec<Vec<usize>>,
+    /// l_s^t of each unit [m].
     pub tendon_slack_lengths_m: Vec<f64>,
     /// Precision of the Gaussian prior on each column's normalized value (mean 1, the nominal;
     /// 0 without a prior), in cost units: the cost gains ½·Σ precision·(x̃ − 1)².
@@ -125,6 +133,7 @@ pub struct ParameterLayout {
 }
 
 impl ParameterLayout {
+    /// The model's units.
     pub fn units(&self) -> usize {
         self.muscles.len()
     }
@@ -178,8 +187,11 @@ impl ParameterLayout {
 
 /// The problem handed to the solver.
 pub struct KneeCalibrationProblem<'a> {
+    /// The residuals' inputs.
     pub samples: &'a CalibrationSamples,
+    /// Which parameters are free, their boxes and prior.
     pub layout: &'a ParameterLayout,
+    /// The model's options.
     pub options: ModelOptions,
     /// For each unit: (k, column) of its free parameters.
     columns: Vec<Vec<(usize, usize)>>,
@@ -191,6 +203,7 @@ fn muscle_parameters<T: Copy>(p: &[T], unit: usize) -> [T; 7] {
 }
 
 impl<'a> KneeCalibrationProblem<'a> {
+    /// The problem of `samples` with `layout`; panics if their unit counts differ.
     pub fn new(
         samples: &'a CalibrationSamples,
         layout: &'a ParameterLayout,

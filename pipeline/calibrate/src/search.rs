@@ -23,10 +23,13 @@ use crate::timing::{append_samples, model_excitations, TrialInputs};
 /// One cross-validated candidate: its settings and its held-out NRMSE on each fold.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
+    /// λ of the Gaussian prior [(N·m)²].
     pub prior_weight: f64,
+    /// The excitation-to-activation filter.
     pub dynamics: ActivationDynamics,
     /// C0's box as a share of the tendon slack length (`None`: the configured bounds).
     pub c0_slack_fraction: Option<f64>,
+    /// Held-out NRMSE on each fold.
     pub fold_nrmse: Vec<f64>,
 }
 
@@ -90,8 +93,11 @@ pub fn select(candidates: &[Candidate], rule: SelectionRule) -> usize {
 /// The settings a subject was finally calibrated with.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timing {
+    /// Electromechanical delay [s].
     pub delay_s: f64,
+    /// The excitation-to-activation filter.
     pub dynamics: ActivationDynamics,
+    /// λ of the Gaussian prior.
     pub prior_weight: f64,
     /// C0's box as a share of the tendon slack length, as calibrated (`None`: the configured
     /// bounds of C0 apply).
@@ -102,18 +108,26 @@ pub struct Timing {
 /// the NRMSE on the fold.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FoldScore {
+    /// The candidate's λ.
     pub prior_weight: f64,
+    /// The candidate's dynamics.
     pub dynamics: ActivationDynamics,
+    /// The candidate's C0 box.
     pub c0_slack_fraction: Option<f64>,
+    /// The fold held out.
     pub fold: usize,
+    /// The delay chosen on the other folds [s].
     pub delay_s: f64,
+    /// NRMSE on the held-out fold.
     pub held_out_nrmse: f64,
 }
 
 /// One point of the final delay search: the delay and its mean squared torque residual.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DelayPoint {
+    /// Delay [s].
     pub delay_s: f64,
+    /// Mean squared torque residual at the fitted parameters [(N·m)²].
     pub mean_squared_residual: f64,
 }
 
@@ -142,10 +156,15 @@ enum Rows {
 
 /// The inputs of one subject's calibration, with the geometry of its units.
 pub struct SubjectInputs<'a> {
+    /// The subject's calibration trials.
     pub trials: &'a [TrialInputs],
+    /// The model's units, in order.
     pub muscles: &'a [Muscle],
+    /// Each unit's geometry beyond Eq. 6's quadratic.
     pub geometry: Vec<crate::timing::UnitGeometry>,
+    /// The nominal parameter set.
     pub nominal: &'a ParameterSet,
+    /// The calibration's settings.
     pub config: &'a CalibrateConfig,
 }
 

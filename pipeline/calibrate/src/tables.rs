@@ -7,6 +7,7 @@ use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
 use crate::fit::SubjectCalibration;
 use crate::search::dynamics_label;
 
+/// The `calibration_parameters` table: one row per subject, unit and parameter.
 pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
         .iter()
@@ -35,6 +36,7 @@ pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoEr
         .finish()
 }
 
+/// The `calibration_correlations` table: one row per pair of free parameters.
 pub fn correlations_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
         .iter()
@@ -52,6 +54,7 @@ pub fn correlations_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, Io
         .finish()
 }
 
+/// The `calibration_trace` table: cost and step per iteration of every start.
 pub fn trace_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
         .iter()
@@ -84,6 +87,7 @@ pub fn trace_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> 
         .finish()
 }
 
+/// The `calibration_summary` table: one row per subject and start; `preset` is recorded.
 pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<RecordBatch, IoError> {
     let rows: Vec<_> = fits
         .iter()

@@ -11,11 +11,17 @@ use crate::problem::CalibrationSamples;
 /// One conditioned trial's columns at their full rate, the EMG of the model's units in order.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrialInputs {
+    /// The manifest's trial id.
     pub trial_id: String,
+    /// Sample times [s].
     pub time_s: Vec<f64>,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
+    /// τ̂_h, the measured human torque [N·m].
     pub human_torque_nm: Vec<f64>,
+    /// Samples filled by interpolation (left out of the residuals).
     pub interpolated: Vec<bool>,
     /// Second-joint angles, indexed by [`SecondJoint::index`]; `None` where the trial has none.
     pub second_joint_rad: [Option<Vec<f64>>; 2],
@@ -27,15 +33,18 @@ pub struct TrialInputs {
     /// Per unit (model order; empty for none): its length and knee moment arm where the
     /// dataset provides them (OpenSim MuscleAnalysis through the conditioned table).
     pub measured_geometry: Vec<Option<MeasuredGeometry>>,
+    /// Weight of the trial's residuals.
     pub weight: f64,
 }
 
 /// A unit's musculotendon length l_mt [m] and knee moment arm r = ∂l_mt/∂θ [m], per sample.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct MeasuredGeometry {
+    /// l_mt [m].
     pub mtu_length_m: Vec<f64>,
     /// dl_mt/dt [m/s]; empty when unknown (then the velocity is the knee's part alone).
     pub mtu_velocity_m_per_s: Vec<f64>,
+    /// r = ∂l_mt/∂θ [m].
     pub knee_moment_arm_m: Vec<f64>,
 }
 
@@ -53,7 +62,9 @@ pub struct MeasuredGeometry {
 /// measured dl_mt/dt − r_measured·dθ/dt.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UnitGeometry {
+    /// The fixed multi-joint terms of Eq. 6.
     pub extension: GeometryExtension,
+    /// The nominal C0–C2, the reference of measured geometry.
     pub nominal_knee: LengthPolynomial,
 }
 
@@ -94,10 +105,12 @@ impl TrialInputs {
         (n - 1) as f64 / (self.time_s[n - 1] - self.time_s[0])
     }
 
+    /// Samples.
     pub fn len(&self) -> usize {
         self.time_s.len()
     }
 
+    /// No samples.
     pub fn is_empty(&self) -> bool {
         self.time_s.is_empty()
     }

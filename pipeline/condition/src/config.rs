@@ -15,8 +15,11 @@ pub use crate::filter::PadType;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BandPass {
+    /// Lower cutoff [Hz].
     pub low_hz: f64,
+    /// Upper cutoff [Hz]; at or above Nyquist the filter becomes a high-pass at `low_hz`.
     pub high_hz: f64,
+    /// Butterworth order of the prototype (the band-pass has twice as many poles).
     pub order: usize,
 }
 
@@ -24,6 +27,7 @@ pub struct BandPass {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Notch {
+    /// Quality factor Q of each notch (centre frequency over −3 dB bandwidth).
     pub quality: f64,
     /// Multiples of the mains frequency to remove (1 = fundamental).
     pub harmonics: Vec<u32>,
@@ -33,11 +37,20 @@ pub struct Notch {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
 pub enum Envelope {
-    /// Zero-phase Butterworth low-pass of the rectified signal (linear envelope).
-    LowPass { cutoff_hz: f64, order: usize },
+    /// Zero-phase Butterworth low-pass of the rectified signal (linear envelope, paper 000
+    /// §2.1).
+    LowPass {
+        /// Cutoff [Hz].
+        cutoff_hz: f64,
+        /// Butterworth order.
+        order: usize,
+    },
     /// Moving RMS over the last `window_samples` samples (paper 001 Eq. 45, N = 100); causal,
     /// so it lags by about half a window.
-    MovingRms { window_samples: usize },
+    MovingRms {
+        /// N, the window [samples].
+        window_samples: usize,
+    },
 }
 
 /// Knee velocity and acceleration from the sampled angle.
@@ -51,7 +64,12 @@ pub enum Differentiation {
     /// as the first and second derivative of one local polynomial of `polyorder` (≥ 2) over
     /// `window_s` (rounded to an odd number of samples). E.g. 0.051 s and order 3 at 1 kHz
     /// passes knee motion up to about 10 Hz.
-    SavitzkyGolay { window_s: f64, polyorder: usize },
+    SavitzkyGolay {
+        /// The window [s].
+        window_s: f64,
+        /// The local polynomial's order.
+        polyorder: usize,
+    },
     /// The high-gain observer of paper 001 Eq. 47 (`emgpipe_model::observer`): velocity x̂₂,
     /// with `substeps` RK4 steps per sample and the angle interpolated linearly between
     /// samples; acceleration by central differences of x̂₂. Causal, so it lags (about
@@ -59,8 +77,11 @@ pub enum Differentiation {
     /// exoskeleton's controller sees, not the best offline estimate (use the zero-phase
     /// methods for calibration).
     HighGainObserver {
+        /// Observer gain γ (paper 001 Eq. 47).
         gamma: f64,
+        /// Observer time scale ε [s].
         epsilon: f64,
+        /// RK4 steps per sample.
         substeps: usize,
     },
 }
@@ -76,6 +97,7 @@ pub enum Normalization {
     PeakOverTrials,
 }
 
+/// The conditioning chain's settings: every field has a default, checked by [`ConditionConfig::validate_for`] before any trial runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConditionConfig {
@@ -84,8 +106,11 @@ pub struct ConditionConfig {
     /// first block's mean instead when the band-pass blocks DC, which changes the envelopes by
     /// rounding only (`EmgChain::offsets`).
     pub remove_dc: bool,
+    /// The band-pass of the raw EMG.
     pub band_pass: BandPass,
+    /// Notches at the mains frequency and its harmonics, when the manifest gives the mains frequency.
     pub notch: Option<Notch>,
+    /// How the rectified signal becomes an envelope.
     pub envelope: Envelope,
     /// Edge extension of the envelope low-pass at each segment's ends. `even` (mirror) by default:
     /// scipy's `odd` reflects the rectified signal about its single (noisy, often near-zero) end
@@ -94,6 +119,7 @@ pub struct ConditionConfig {
     /// Envelope values below zero (the ringing of a low-pass after a sharp drop) are set to 0: an
     /// activation is non-negative (paper 000 Eq. 1–2).
     pub clamp_envelope_at_zero: bool,
+    /// What each envelope is divided by.
     pub normalization: Normalization,
     /// Length of the window whose highest mean envelope in the MVC trial is the divisor. The
     /// peak-over-trials divisor is the single highest sample, so normalized values are in [0, 1].
@@ -106,6 +132,7 @@ pub struct ConditionConfig {
     pub kinematics_derivative: Differentiation,
     /// J and D of Eq. 12; when both are `None` the torque is Eq. 13 (quasi-static).
     pub inertia_kg_m2: Option<f64>,
+    /// D of Eq. 12 [N·m·s/rad].
     pub damping_nm_s_per_rad: Option<f64>,
 }
 

@@ -28,6 +28,7 @@ pub struct EmgChain {
 }
 
 impl EmgChain {
+    /// Designs the chain of `config` for EMG sampled at `rate_hz`, with notches when `mains_hz` is given.
     pub fn design(
         config: &ConditionConfig,
         rate_hz: f64,

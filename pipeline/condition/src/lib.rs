@@ -38,18 +38,25 @@ use rayon::prelude::*;
 pub use config::ConditionConfig;
 pub use trial::ConditionedTrial;
 
+/// Why conditioning could not run at all (a bad trial is listed in [`ConditionSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
 pub enum ConditionError {
+    /// Reading or writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
+    /// The configuration does not suit the dataset; the message names the field.
     #[error("configuration: {0}")]
     Config(String),
 }
 
+/// What [`condition_dataset`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConditionSummary {
+    /// Trials conditioned and written.
     pub conditioned: usize,
+    /// Trials that could not be conditioned, with the reason.
     pub rejected: Vec<Rejected>,
+    /// The `condition/` folder written.
     pub out_dir: PathBuf,
 }
 

@@ -8,11 +8,17 @@ use crate::trial::ConditionedTrial;
 /// One muscle's divisor and where it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Divisor {
+    /// The subject the divisor belongs to.
     pub subject_id: String,
+    /// The muscle whose envelopes it divides.
     pub muscle: Muscle,
+    /// The channel that recorded it.
     pub channel: String,
+    /// How it was found (the `normalization` setting's name).
     pub method: &'static str,
+    /// The divisor [V].
     pub divisor_v: f64,
+    /// The trial it was taken from.
     pub source_trial: String,
     /// For `declared`: what the source says the envelopes are normalized to.
     pub declared_reference: Option<String>,

@@ -7,6 +7,7 @@ use emgpipe_model::Muscle;
 use crate::normalize::Divisor;
 use crate::trial::ConditionedTrial;
 
+/// The `conditioned` table of one trial, its envelopes divided by `divisors` (`schemas/conditioned.json`).
 pub fn conditioned_table(
     t: &ConditionedTrial,
     divisors: &[Divisor],
@@ -70,6 +71,7 @@ pub fn conditioned_table(
     b.finish()
 }
 
+/// The `normalization` table: one row per subject and muscle.
 pub fn normalization_table(divisors: &[Divisor]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("normalization")
         .utf8("subject_id", divisors.iter().map(|d| d.subject_id.as_str()))

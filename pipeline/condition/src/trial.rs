@@ -14,17 +14,25 @@ const GRAVITY_M_PER_S2: f64 = 9.81;
 /// A conditioned trial before normalization: envelopes are still in volts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConditionedTrial {
+    /// The manifest's subject id.
     pub subject_id: String,
+    /// The manifest's trial id.
     pub trial_id: String,
+    /// The trial's task.
     pub task: String,
+    /// The encoder rate, the grid's rate [Hz].
     pub rate_hz: f64,
     /// The full encoder grid from the first logged sample; dropped samples are filled.
     pub sample_index: Vec<i64>,
+    /// Sample times on the grid [s].
     pub time_s: Vec<f64>,
     /// The sample was filled by interpolation (an encoder or EMG gap).
     pub interpolated: Vec<bool>,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
+    /// Knee angular acceleration [rad/s²].
     pub knee_acceleration_rad_per_s2: Vec<f64>,
     /// τ_e = K_s·θ_s; `None` without a spring encoder or K_s.
     pub exo_torque_nm: Option<Vec<f64>>,
@@ -42,7 +50,9 @@ pub struct ConditionedTrial {
     /// where the dataset provides them per trial (OpenSim MuscleAnalysis); `None` elsewhere,
     /// where Eq. 6–7's polynomial gives them.
     pub mtu_length_m: [Option<Vec<f64>>; MUSCLES],
+    /// The lengthening rate dl_mt/dt [m/s] (see `mtu_length_m`).
     pub mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES],
+    /// The knee moment arm r = ∂l_mt/∂θ [m] (see `mtu_length_m`).
     pub knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
     /// Envelope of each known muscle (indexed by [`Muscle::index`]) [V], `None` for muscles
     /// without a channel.

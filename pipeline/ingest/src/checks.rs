@@ -9,13 +9,16 @@ pub struct ClockReport {
     pub measured_rate_hz: f64,
     /// Runs of missing samples.
     pub gaps: usize,
+    /// Total duration of the gaps [s].
     pub gap_duration_s: f64,
     /// Start time and duration of the longest gap.
     pub longest_gap: Option<(f64, f64)>,
+    /// From the first to the last sample [s].
     pub duration_s: f64,
 }
 
 impl ClockReport {
+    /// A warning naming `what`'s gaps and the longest, or `None` without gaps.
     pub fn describe_gaps(&self, what: &str) -> Option<String> {
         let (at, longest) = self.longest_gap?;
         Some(format!(

@@ -41,34 +41,55 @@ use rayon::prelude::*;
 
 pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawTrial};
 
+/// Why ingest could not run at all (a bad trial is listed in [`IngestSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
+    /// The manifest does not fit its format; the message names the field.
     #[error("manifest: {message}")]
-    Manifest { message: String },
-    #[error("{file} (trial {trial}): {message}")]
-    Trial {
-        file: String,
-        trial: String,
+    Manifest {
+        /// What is wrong.
         message: String,
     },
+    /// A trial's file cannot be read as its format says.
+    #[error("{file} (trial {trial}): {message}")]
+    Trial {
+        /// The file, relative to the data root.
+        file: String,
+        /// The manifest's trial id.
+        trial: String,
+        /// What is wrong and where (channel, line, time).
+        message: String,
+    },
+    /// Writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
 }
 
+/// What [`ingest_dataset`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestSummary {
+    /// Trials read and written.
     pub accepted: usize,
+    /// Trials rejected, with the reason.
     pub rejected: Vec<Rejected>,
     /// Findings that did not stop a trial (listed per trial in `ingest_report.parquet`).
     pub warnings: usize,
     /// Samples over all EMG (or envelope) channels.
     pub emg_samples: usize,
+    /// Kinematics (encoder) samples.
     pub encoder_samples: usize,
+    /// The `ingest/` folder written.
     pub out_dir: PathBuf,
 }
 
+/// What [`ingest_dataset`] reports to its progress callback.
 pub enum IngestProgress {
-    Planned { trials: usize },
+    /// The number of trials it will read.
+    Planned {
+        /// Trials in the manifest.
+        trials: usize,
+    },
+    /// One trial finished, accepted or not.
     TrialDone,
 }
 
@@ -162,19 +183,26 @@ fn load_trial(manifest: &Manifest, data_root: &Path, trial: &Trial) -> Loaded {
 /// why it would be rejected.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialCheck {
+    /// The manifest's subject id.
     pub subject_id: String,
+    /// The manifest's trial id.
     pub trial_id: String,
     /// The files read, relative to the data root.
     pub files: Vec<String>,
+    /// What the reader measured, or why it would reject the trial.
     pub result: Result<TrialFindings, String>,
 }
 
 /// A readable trial's channels, samples, rates and warnings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialFindings {
+    /// EMG (or envelope) channels.
     pub channels: usize,
+    /// Samples per channel.
     pub emg_samples: usize,
+    /// Kinematics samples.
     pub kinematics_samples: usize,
+    /// Rates, gaps and warnings.
     pub findings: Findings,
 }
 

@@ -15,8 +15,11 @@ pub type NamedText<'a> = (&'a str, &'a str);
 
 /// The texts of one trial's files.
 pub struct OpenSimTexts<'a> {
+    /// The processed envelopes (`.sto`).
     pub envelope: NamedText<'a>,
+    /// The inverse kinematics (`.mot` or `.sto`).
     pub kinematics: NamedText<'a>,
+    /// The inverse dynamics, when the layout has them.
     pub dynamics: Option<NamedText<'a>>,
     /// MuscleAnalysis lengths and knee moment arms.
     pub muscle_analysis: Option<(NamedText<'a>, NamedText<'a>)>,

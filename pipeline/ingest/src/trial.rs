@@ -7,11 +7,15 @@ use emgpipe_io::{IoError, TableBuilder};
 /// Raw EMG of one trial: every channel on one sample clock.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawEmg {
+    /// Channel names, as the manifest gives them.
     pub channels: Vec<String>,
+    /// The muscle each channel records (`None`: not mapped).
     pub muscles: Vec<Option<String>>,
+    /// Sampling rate [Hz].
     pub rate_hz: f64,
     /// Sample numbers from 0; dropped blocks leave jumps.
     pub sample_index: Vec<i64>,
+    /// Sample times from the trial's first sample [s].
     pub time_s: Vec<f64>,
     /// values_v[channel][sample].
     pub values_v: Vec<Vec<f64>>,
@@ -20,11 +24,17 @@ pub struct RawEmg {
 /// Encoder samples of one trial.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawEncoder {
+    /// Sampling rate [Hz].
     pub rate_hz: f64,
+    /// Sample index from the first logged sample (dropped samples leave jumps).
     pub sample_index: Vec<i64>,
+    /// Sample times [s].
     pub time_s: Vec<f64>,
+    /// Knee angle [rad], flexion positive; `None` where a sample lacks it.
     pub knee_angle_rad: Vec<Option<f64>>,
+    /// Motor position on the link side [rad].
     pub motor_position_rad: Vec<Option<f64>>,
+    /// Series-spring deflection [rad].
     pub spring_deflection_rad: Vec<Option<f64>>,
     /// An external knee moment (inverse dynamics, a torque sensor), flexion positive.
     pub knee_moment_nm: Vec<Option<f64>>,
@@ -43,6 +53,7 @@ pub struct MeasuredGeometry {
     pub unit: String,
     /// The model muscle the manifest maps it to.
     pub muscle: String,
+    /// Musculotendon length [m], per sample.
     pub mtu_length_m: Vec<f64>,
     /// r = ∂l_mt/∂θ with θ knee flexion (this project's sign).
     pub knee_moment_arm_m: Vec<f64>,
@@ -62,12 +73,17 @@ impl RawEncoder {
 /// Envelopes a dataset provides already processed, on their own clock.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawEnvelope {
+    /// Channel names, as the dataset gives them.
     pub channels: Vec<String>,
+    /// The muscle each channel stands for (`None`: not mapped).
     pub muscles: Vec<Option<String>>,
     /// What the source declares the envelopes normalized to.
     pub normalization: String,
+    /// Sampling rate [Hz].
     pub rate_hz: f64,
+    /// Sample index from the first sample.
     pub sample_index: Vec<i64>,
+    /// Sample times [s].
     pub time_s: Vec<f64>,
     /// values[channel][sample], dimensionless.
     pub values: Vec<Vec<f64>>,
@@ -76,10 +92,15 @@ pub struct RawEnvelope {
 /// What validation found in a trial that did not stop it (for the ingest report).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Findings {
+    /// Problems that did not stop the trial, each naming where.
     pub warnings: Vec<String>,
+    /// The EMG rate measured from the timestamps [Hz].
     pub emg_rate_hz: Option<f64>,
+    /// The kinematics rate measured from the timestamps [Hz].
     pub kinematics_rate_hz: Option<f64>,
+    /// Runs of missing samples.
     pub gaps: usize,
+    /// Their total duration [s].
     pub gap_duration_s: f64,
     /// The longest clock's span.
     pub duration_s: Option<f64>,
@@ -94,14 +115,20 @@ impl Findings {
     }
 }
 
+/// One trial as ingest read it, before any processing.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawTrial {
+    /// The manifest's subject id.
     pub subject_id: String,
+    /// The manifest's trial id.
     pub trial_id: String,
+    /// The raw EMG (empty for datasets of processed envelopes).
     pub emg: RawEmg,
+    /// The encoders (or the OpenSim kinematics and dynamics).
     pub encoder: RawEncoder,
     /// Present when the source holds processed envelopes instead of (or besides) raw EMG.
     pub envelope: Option<RawEnvelope>,
+    /// What the checks found.
     pub findings: Findings,
 }
 
@@ -172,6 +199,7 @@ impl RawTrial {
             .f64(value_column, value)
     }
 
+    /// The `raw_encoder` table (`schemas/raw_encoder.json`).
     pub fn encoder_table(&self) -> Result<RecordBatch, IoError> {
         let n = self.encoder.time_s.len();
         TableBuilder::new("raw_encoder")

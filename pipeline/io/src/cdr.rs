@@ -10,7 +10,9 @@
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("CDR byte {offset}: {message}")]
 pub struct CdrError {
+    /// Where decoding failed, in bytes from the start of the message.
     pub offset: usize,
+    /// What was expected there.
     pub message: String,
 }
 
@@ -28,6 +30,7 @@ impl Default for CdrWriter {
 }
 
 impl CdrWriter {
+    /// An empty message with its encapsulation header (little-endian CDR).
     pub fn new() -> Self {
         Self {
             buffer: vec![0x00, 0x01, 0x00, 0x00],
@@ -40,27 +43,32 @@ impl CdrWriter {
         self.buffer.extend(std::iter::repeat_n(0u8, padding));
     }
 
+    /// Appends a `uint32`, aligned to 4 bytes.
     pub fn u32(&mut self, v: u32) {
         self.align(4);
         self.buffer.extend_from_slice(&v.to_le_bytes());
     }
 
+    /// Appends an `int32`, aligned to 4 bytes.
     pub fn i32(&mut self, v: i32) {
         self.align(4);
         self.buffer.extend_from_slice(&v.to_le_bytes());
     }
 
+    /// Appends a `float64`, aligned to 8 bytes.
     pub fn f64(&mut self, v: f64) {
         self.align(8);
         self.buffer.extend_from_slice(&v.to_le_bytes());
     }
 
+    /// Appends a `string`: its length with the terminating NUL, the bytes, the NUL.
     pub fn string(&mut self, v: &str) {
         self.u32(v.len() as u32 + 1);
         self.buffer.extend_from_slice(v.as_bytes());
         self.buffer.push(0);
     }
 
+    /// Appends a `string[]`: the count, then each string.
     pub fn strings(&mut self, v: &[String]) {
         self.u32(v.len() as u32);
         for s in v {
@@ -68,6 +76,7 @@ impl CdrWriter {
         }
     }
 
+    /// Appends a `float64[]`: the count, then the values.
     pub fn f64s(&mut self, v: &[f64]) {
         self.u32(v.len() as u32);
         if !v.is_empty() {
@@ -78,6 +87,7 @@ impl CdrWriter {
         }
     }
 
+    /// Appends a `float32[]`: the count, then the values.
     pub fn f32s(&mut self, v: &[f32]) {
         self.u32(v.len() as u32);
         for x in v {
@@ -85,6 +95,7 @@ impl CdrWriter {
         }
     }
 
+    /// Appends an `int16[]`: the count, then the values.
     pub fn i16s(&mut self, v: &[i16]) {
         self.u32(v.len() as u32);
         for x in v {
@@ -92,6 +103,7 @@ impl CdrWriter {
         }
     }
 
+    /// The encoded message.
     pub fn finish(self) -> Vec<u8> {
         self.buffer
     }
@@ -106,6 +118,7 @@ pub struct CdrReader<'a> {
 }
 
 impl<'a> CdrReader<'a> {
+    /// A reader over `bytes`, after checking the encapsulation header.
     pub fn new(bytes: &'a [u8]) -> Result<Self, CdrError> {
         if bytes.len() < HEADER_LEN {
             return Err(CdrError {
@@ -167,14 +180,17 @@ impl<'a> CdrReader<'a> {
         Ok(out)
     }
 
+    /// Reads a `uint32`.
     pub fn u32(&mut self) -> Result<u32, CdrError> {
         Ok(u32::from_le_bytes(self.array()?))
     }
 
+    /// Reads an `int32`.
     pub fn i32(&mut self) -> Result<i32, CdrError> {
         Ok(i32::from_le_bytes(self.array()?))
     }
 
+    /// Reads a `float64`.
     pub fn f64(&mut self) -> Result<f64, CdrError> {
         Ok(f64::from_le_bytes(self.array()?))
     }
@@ -191,6 +207,7 @@ impl<'a> CdrReader<'a> {
         Ok(n)
     }
 
+    /// Reads a `string` (UTF-8, NUL-terminated).
     pub fn string(&mut self) -> Result<String, CdrError> {
         self.str().map(str::to_owned)
     }
@@ -272,17 +289,20 @@ impl<'a> CdrReader<'a> {
         Ok(n)
     }
 
+    /// Reads a `string[]`.
     pub fn strings(&mut self) -> Result<Vec<String>, CdrError> {
         // Each string needs at least its 4-byte length and the NUL.
         let n = self.length(5)?;
         (0..n).map(|_| self.string()).collect()
     }
 
+    /// Reads a `float64[]`.
     pub fn f64s(&mut self) -> Result<Vec<f64>, CdrError> {
         let n = self.length(8)?;
         (0..n).map(|_| self.f64()).collect()
     }
 
+    /// Reads a `float32[]`.
     pub fn f32s(&mut self) -> Result<Vec<f32>, CdrError> {
         let n = self.length(4)?;
         (0..n)
@@ -290,6 +310,7 @@ impl<'a> CdrReader<'a> {
             .collect()
     }
 
+    /// Reads an `int16[]`.
     pub fn i16s(&mut self) -> Result<Vec<i16>, CdrError> {
         let n = self.length(2)?;
         (0..n)
@@ -300,7 +321,9 @@ impl<'a> CdrReader<'a> {
 
 /// A message with a CDR form.
 pub trait CdrMessage: Sized {
+    /// Appends the message's fields in ROS 2 order.
     fn write_cdr(&self, w: &mut CdrWriter);
+    /// Reads the message's fields in ROS 2 order.
     fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError>;
 }
 

@@ -131,9 +131,11 @@ pub fn subject_root(root: &Path, subject_id: &str) -> PathBuf {
 /// list the rejections.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stamp {
+    /// The stage's name (`ingest`, `condition`, …).
     pub stage: String,
     /// SHA-256 (hex) of the upstream key, the stage's configuration and the version.
     pub key: String,
+    /// The emgpipe version that wrote the stamp.
     pub emgpipe_version: String,
     /// `(trial id, reason)` of each rejected trial (`*` for the whole subject).
     pub rejected: Vec<(String, String)>,

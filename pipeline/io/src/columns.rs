@@ -58,6 +58,7 @@ pub fn opt_f64_values(
     Ok(typed::<Float64Array>(batch, name, origin)?.iter().collect())
 }
 
+/// The `i64` column `name` of `batch`; `origin` names the file in errors.
 pub fn i64_values(batch: &RecordBatch, name: &str, origin: &str) -> Result<Vec<i64>, String> {
     let a = typed::<Int64Array>(batch, name, origin)?;
     if a.null_count() > 0 {

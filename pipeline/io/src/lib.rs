@@ -47,20 +47,42 @@ pub use table::TableBuilder;
 /// print it a second time.
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
+    /// A file could not be read, written or renamed.
     #[error("{path}: {error}")]
-    Io { path: String, error: std::io::Error },
+    Io {
+        /// The file.
+        path: String,
+        /// What the system reported.
+        error: std::io::Error,
+    },
+    /// A Parquet file could not be read or written.
     #[error("{path}: Parquet: {error}")]
     Parquet {
+        /// The file.
         path: String,
+        /// What the Parquet library reported.
         error: parquet::errors::ParquetError,
     },
+    /// A file's content is unusable; the message says why.
     #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A table's columns differ from its schema file.
     #[error("table {table} does not match schemas/{table}.json: {message}")]
-    SchemaDrift { table: String, message: String },
+    SchemaDrift {
+        /// The table.
+        table: String,
+        /// Which columns differ, and how.
+        message: String,
+    },
 }
 
 impl IoError {
+    /// [`IoError::Io`] naming `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         IoError::Io {
             path: path.display().to_string(),
@@ -68,6 +90,7 @@ impl IoError {
         }
     }
 
+    /// [`IoError::Parquet`] naming `path`.
     pub fn parquet(path: &Path, source: parquet::errors::ParquetError) -> Self {
         IoError::Parquet {
             path: path.display().to_string(),

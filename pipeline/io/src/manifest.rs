@@ -12,27 +12,40 @@ use crate::IoError;
 /// Newest manifest format version this build reads.
 pub const MANIFEST_VERSION: u32 = 1;
 
+/// A dataset: its format and sensors, its channels, subjects and trials (`manifest.toml`; `datasets/README.md` documents every key).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
+    /// The manifest format's version (1).
     pub manifest_version: u32,
+    /// Name, format and origin of the dataset.
     pub dataset: DatasetInfo,
+    /// Sampling rates and sensor constants.
     pub sensors: Sensors,
+    /// How MCAP trials are laid out (format `mcap`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mcap: Option<McapLayout>,
+    /// How OpenSim trials are laid out (format `opensim`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub opensim: Option<OpenSimLayout>,
+    /// How delimited-text trials are laid out (format `delimited`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delimited: Option<DelimitedLayout>,
+    /// The EMG (or envelope) channels and the muscles they record.
     pub channels: Vec<EmgChannel>,
+    /// The subjects and their anthropometrics.
     pub subjects: Vec<Subject>,
+    /// Every trial, with its file, task and role.
     pub trials: Vec<Trial>,
 }
 
+/// What the dataset is and where it came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetInfo {
+    /// The dataset's name (the default output root is `outputs/<name>`).
     pub name: String,
+    /// A sentence for people.
     #[serde(default)]
     pub description: String,
     /// `mcap`, `opensim` or `delimited`.
@@ -49,23 +62,30 @@ pub struct DatasetInfo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sensors {
+    /// EMG sampling rate [Hz].
     pub emg_rate_hz: f64,
+    /// Encoder (kinematics) rate [Hz]; the EMG rate when absent.
     #[serde(default)]
     pub encoder_rate_hz: Option<f64>,
     /// ADC resolution; rails are at ±2^(bits−1) counts.
     #[serde(default)]
     pub emg_adc_bits: Option<u32>,
+    /// Volts per ADC count, for EMG logged in counts.
     #[serde(default)]
     pub emg_volts_per_count: Option<f64>,
     /// Amplifier gain (V at the ADC per V at the skin).
     #[serde(default)]
     pub emg_gain: Option<f64>,
+    /// Mains frequency [Hz], for the notch filters.
     #[serde(default)]
     pub mains_hz: Option<f64>,
+    /// Knee encoder resolution [counts per revolution].
     #[serde(default)]
     pub knee_encoder_counts_per_rev: Option<u64>,
+    /// Motor encoder resolution [counts per revolution].
     #[serde(default)]
     pub motor_encoder_counts_per_rev: Option<u64>,
+    /// Spring encoder resolution [counts per revolution].
     #[serde(default)]
     pub spring_encoder_counts_per_rev: Option<u64>,
     /// N of paper 000 §6.1 (θ_e = θ_m / N).
@@ -90,20 +110,27 @@ pub enum TimeSource {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct McapLayout {
+    /// The topic of the EMG messages.
     pub emg_topic: String,
+    /// The topic of the `sensor_msgs/JointState` messages.
     pub joint_state_topic: String,
+    /// The topic of the exoskeleton's commands, when logged.
     #[serde(default)]
     pub exo_command_topic: Option<String>,
+    /// Which clock the samples are timed by.
     pub time_source: TimeSource,
     /// JointState joint names of the knee, motor and spring encoders.
     pub knee_joint: String,
+    /// See `knee_joint`.
     pub motor_joint: String,
+    /// See `knee_joint`.
     pub spring_joint: String,
     /// The knee encoder as flexion-positive radians: `knee = sign · position + offset`
     /// (defaults 1 and 0: the project's logger already writes that; a trial's
     /// `knee_angle_sign` overrides the sign).
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub knee_angle_sign: f64,
+    /// See `knee_angle_sign` [deg].
     #[serde(default, skip_serializing_if = "is_zero")]
     pub knee_angle_offset_deg: f64,
     /// JointState names of the hip flexion and ankle angles [rad] (flexion and dorsiflexion
@@ -111,6 +138,7 @@ pub struct McapLayout {
     /// has no second-joint angles.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hip_flexion_joint: Option<String>,
+    /// See `hip_flexion_joint`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ankle_angle_joint: Option<String>,
 }
@@ -127,11 +155,14 @@ fn is_zero(x: &f64) -> bool {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AngleUnit {
+    /// Degrees.
     Deg,
+    /// Radians.
     Rad,
 }
 
 impl AngleUnit {
+    /// `value` in this unit, in radians.
     pub fn to_radians(self, value: f64) -> f64 {
         match self {
             AngleUnit::Deg => value.to_radians(),
@@ -143,14 +174,18 @@ impl AngleUnit {
 /// Unit of a voltage column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum VoltageUnit {
+    /// Volts.
     V,
+    /// Millivolts.
     #[serde(rename = "mV")]
     MilliVolt,
+    /// Microvolts.
     #[serde(rename = "uV")]
     MicroVolt,
 }
 
 impl VoltageUnit {
+    /// Volts per unit.
     pub fn volts_per_unit(self) -> f64 {
         match self {
             VoltageUnit::V => 1.0,
@@ -159,6 +194,7 @@ impl VoltageUnit {
         }
     }
 
+    /// The unit's symbol (`V`, `mV`, `uV`).
     pub fn symbol(self) -> &'static str {
         match self {
             VoltageUnit::V => "V",
@@ -181,12 +217,15 @@ fn default_rate_tolerance() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KneeAngleColumn {
+    /// The column's label.
     pub column: String,
+    /// The column's unit.
     pub unit: AngleUnit,
     /// +1 when the column grows with flexion, −1 when flexion is negative (OpenSim's `knee_angle_r`).
     /// A trial's `knee_angle_sign` overrides it.
     #[serde(default = "one")]
     pub sign: f64,
+    /// Added after the sign [deg].
     #[serde(default)]
     pub offset_deg: f64,
 }
@@ -202,6 +241,7 @@ pub struct OpenSimLayout {
     pub envelope_normalization: String,
     /// Inverse-kinematics file holding the knee angle.
     pub kinematics_file: String,
+    /// The knee angle column of the kinematics file.
     pub knee_angle: KneeAngleColumn,
     /// The hip flexion angle (flexion positive) in the kinematics file, for the multi-joint
     /// geometry of rectus femoris and the long hamstrings; `sign` makes the column flexion
@@ -218,6 +258,7 @@ pub struct OpenSimLayout {
     /// Inverse-dynamics file holding the knee moment, if any.
     #[serde(default)]
     pub dynamics_file: Option<String>,
+    /// The knee moment's column in the dynamics file.
     #[serde(default)]
     pub knee_moment_column: Option<String>,
     /// +1 when the moment column is flexion positive (the model's convention), −1 when it is
@@ -238,7 +279,9 @@ pub struct OpenSimLayout {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MuscleAnalysisFiles {
+    /// The lengths file name.
     pub length_file: String,
+    /// The moment arms file name.
     pub knee_moment_arm_file: String,
     /// Turns the file's moment arm into this project's r = ∂l_mt/∂θ (θ knee flexion). +1 for
     /// OpenSim's `knee_angle_r`: OpenSim's moment arm is −∂l_mt/∂q and q = −θ there.
@@ -284,14 +327,18 @@ pub struct DelimitedLayout {
     /// A time column in seconds; without one, rows are at `sensors.emg_rate_hz`.
     #[serde(default)]
     pub time_column: Option<String>,
+    /// The EMG columns' unit.
     pub emg_unit: VoltageUnit,
+    /// The knee angle column, when the files have one.
     #[serde(default)]
     pub knee_angle: Option<KneeAngleColumn>,
+    /// What the header declares about units, to check.
     #[serde(default = "default_header_style")]
     pub header_style: HeaderStyle,
     /// `reject` (default) or `missing`: what a non-numeric field does.
     #[serde(default)]
     pub bad_fields: BadFieldPolicy,
+    /// Largest relative difference between the time column's rate and `sensors.emg_rate_hz`.
     #[serde(default = "default_rate_tolerance")]
     pub rate_tolerance: f64,
 }
@@ -318,7 +365,9 @@ impl DelimitedLayout {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EmgChannel {
+    /// The channel's name in the files or messages.
     pub name: String,
+    /// The model muscle it records (`None`: read but not used).
     #[serde(default)]
     pub muscle: Option<String>,
     /// Further model muscles this channel's envelope stands in for, when they have no electrode of
@@ -327,15 +376,19 @@ pub struct EmgChannel {
     pub also_drives: Vec<String>,
 }
 
+/// A subject and the anthropometrics of Eq. 13.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Subject {
+    /// The subject's id, unique in the manifest.
     pub id: String,
+    /// Body mass [kg].
     #[serde(default)]
     pub body_mass_kg: Option<f64>,
     /// m_sh + m_lseg of Eq. 13 are given separately when known.
     #[serde(default)]
     pub shank_mass_kg: Option<f64>,
+    /// See `shank_mass_kg`.
     #[serde(default)]
     pub exo_lower_segment_mass_kg: Option<f64>,
     /// l_COM of Eq. 13 [m].
@@ -343,27 +396,36 @@ pub struct Subject {
     pub com_distance_m: Option<f64>,
 }
 
+/// A trial: one file (or OpenSim folder) of one subject doing one task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Trial {
+    /// The subject's id.
     pub subject: String,
+    /// The trial's id, unique per subject.
     pub id: String,
+    /// The trial's number in its protocol (Table 1 numbers them), when it has one.
     #[serde(default)]
     pub number: Option<i32>,
     /// `flexion`, `extension`, `mvc_extension`, `mvc_flexion`, `gait`, `other`.
     pub task: String,
     /// `calibration`, `validation`, `normalization` or `unassigned`.
     pub role: String,
+    /// `seated`, `standing` or `other` (the default), as the protocol describes the trial.
     #[serde(default = "default_posture")]
     pub posture: String,
+    /// The knee angle at which the shank is vertical [deg] (the zero of Eq. 13's sine).
     #[serde(default)]
     pub shank_vertical_knee_angle_deg: Option<f64>,
+    /// The exoskeleton's equilibrium angle during the trial [deg], when it holds one.
     #[serde(default)]
     pub exo_equilibrium_deg: Option<f64>,
+    /// The exoskeleton's stiffness during the trial [N·m/rad], when it holds one.
     #[serde(default)]
     pub exo_stiffness_nm_per_rad: Option<f64>,
     /// Source file, relative to the data root.
     pub path: String,
+    /// The message encoding, when a trial's file differs from the rest.
     #[serde(default)]
     pub encoding: Option<MessageEncoding>,
     /// Overrides the layout's knee-angle sign for this trial (the UCI goniometer was mounted
@@ -377,11 +439,13 @@ fn default_posture() -> String {
 }
 
 impl Manifest {
+    /// Reads and checks a manifest file.
     pub fn from_path(path: &Path) -> Result<Self, IoError> {
         let text = std::fs::read_to_string(path).map_err(|e| IoError::io(path, e))?;
         Self::from_toml(&text, path)
     }
 
+    /// Parses and checks a manifest; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, IoError> {
         let invalid = |message: String| IoError::Invalid {
             path: origin.display().to_string(),
@@ -417,10 +481,12 @@ impl Manifest {
         Ok(manifest)
     }
 
+    /// The manifest as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("manifests serialize")
     }
 
+    /// The subject with id `id`.
     pub fn subject(&self, id: &str) -> Option<&Subject> {
         self.subjects.iter().find(|s| s.id == id)
     }

@@ -11,11 +11,14 @@ use crate::cdr::{CdrError, CdrMessage, CdrReader, CdrWriter};
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Time {
+    /// Seconds.
     pub sec: i32,
+    /// Nanoseconds within the second.
     pub nanosec: u32,
 }
 
 impl Time {
+    /// The time `nanos` after the epoch.
     pub fn from_nanos(nanos: u64) -> Self {
         Self {
             sec: (nanos / 1_000_000_000) as i32,
@@ -23,6 +26,7 @@ impl Time {
         }
     }
 
+    /// Nanoseconds since the epoch.
     pub fn to_nanos(self) -> i128 {
         self.sec as i128 * 1_000_000_000 + self.nanosec as i128
     }
@@ -31,46 +35,62 @@ impl Time {
 /// `std_msgs/msg/Header`.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Header {
+    /// When the sample was taken.
     pub stamp: Time,
+    /// The sensor's frame (unused by ingest).
     pub frame_id: String,
 }
 
 /// `sensor_msgs/msg/JointState`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {
+    /// The stamp of the positions.
     pub header: Header,
+    /// The joints' names.
     pub name: Vec<String>,
+    /// Positions [rad], in the order of `name`.
     pub position: Vec<f64>,
+    /// Velocities [rad/s] (may be empty).
     pub velocity: Vec<f64>,
+    /// Efforts [N·m] (may be empty).
     pub effort: Vec<f64>,
 }
 
 /// `std_msgs/msg/MultiArrayDimension`.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct MultiArrayDimension {
+    /// The dimension's label (e.g. `samples`, `channels`).
     pub label: String,
+    /// Its length.
     pub size: u32,
+    /// Its stride in elements.
     pub stride: u32,
 }
 
 /// `std_msgs/msg/MultiArrayLayout`.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct MultiArrayLayout {
+    /// The dimensions, outermost first.
     pub dim: Vec<MultiArrayDimension>,
+    /// Elements before the first.
     pub data_offset: u32,
 }
 
 /// `std_msgs/msg/Float64MultiArray`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Float64MultiArray {
+    /// How `data` is laid out.
     pub layout: MultiArrayLayout,
+    /// The values.
     pub data: Vec<f64>,
 }
 
 /// `std_msgs/msg/Float32MultiArray` (read by ingest; same layout as the 64-bit one).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Float32MultiArray {
+    /// How `data` is laid out.
     pub layout: MultiArrayLayout,
+    /// The values.
     pub data: Vec<f32>,
 }
 
@@ -81,14 +101,20 @@ pub struct Float32MultiArray {
 /// Volts at the ADC input are `counts × volts_per_count`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct EmgBatch {
+    /// The stamp of the block's first sample.
     pub header: Header,
+    /// Sampling rate [Hz].
     pub sample_rate_hz: f64,
+    /// The channels, in the order of each sample's counts.
     pub channel_names: Vec<String>,
+    /// Volts per ADC count.
     pub volts_per_count: f64,
+    /// ADC counts, sample-major: `counts[k · channels + c]`.
     pub counts: Vec<i16>,
 }
 
 impl EmgBatch {
+    /// Samples per channel in the block.
     pub fn samples(&self) -> usize {
         if self.channel_names.is_empty() {
             0
@@ -109,6 +135,7 @@ pub enum MessageEncoding {
 }
 
 impl MessageEncoding {
+    /// The MCAP channel's `message_encoding` (`cdr` or `json`).
     pub fn message_encoding(self) -> &'static str {
         match self {
             MessageEncoding::Cdr => "cdr",
@@ -116,6 +143,7 @@ impl MessageEncoding {
         }
     }
 
+    /// The MCAP schema's `encoding` (`ros2msg` or `jsonschema`).
     pub fn schema_encoding(self) -> &'static str {
         match self {
             MessageEncoding::Cdr => "ros2msg",
@@ -123,6 +151,7 @@ impl MessageEncoding {
         }
     }
 
+    /// The encoding a channel's `message_encoding` names, if known.
     pub fn parse(name: &str) -> Option<Self> {
         match name {
             "cdr" => Some(MessageEncoding::Cdr),
@@ -135,12 +164,15 @@ impl MessageEncoding {
 /// Failure to encode or decode one message.
 #[derive(Debug, thiserror::Error)]
 pub enum CodecError {
+    /// The CDR bytes do not decode.
     #[error("{0}")]
     Cdr(#[from] CdrError),
+    /// The JSON does not decode.
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
 }
 
+/// A message in `encoding`.
 pub fn encode<T: Serialize + CdrMessage>(
     message: &T,
     encoding: MessageEncoding,
@@ -155,6 +187,7 @@ pub fn encode<T: Serialize + CdrMessage>(
     })
 }
 
+/// A message from its bytes in `encoding`.
 pub fn decode<T: for<'de> Deserialize<'de> + CdrMessage>(
     bytes: &[u8],
     encoding: MessageEncoding,
@@ -290,12 +323,16 @@ impl CdrMessage for EmgBatch {
 
 /// A message type's schema: its registry name and its definition in each encoding.
 pub struct MessageSchema {
+    /// The registry name, e.g. `emgpipe_msgs/msg/EmgBatch`.
     pub name: &'static str,
+    /// The `.msg` definition (for `ros2msg` schemas).
     pub ros2msg: &'static str,
+    /// The JSON Schema (for `jsonschema` schemas).
     pub jsonschema: &'static str,
 }
 
 impl MessageSchema {
+    /// The schema data an MCAP file of `encoding` carries.
     pub fn data(&self, encoding: MessageEncoding) -> &'static str {
         match encoding {
             MessageEncoding::Cdr => self.ros2msg,

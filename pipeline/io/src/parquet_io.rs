@@ -23,7 +23,9 @@ pub const TOOL_VERSION: &str = concat!("emgpipe ", env!("CARGO_PKG_VERSION"));
 /// An input file and its content hash.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct InputDigest {
+    /// The file, relative to the output root or the data root.
     pub path: String,
+    /// Its SHA-256, hex.
     pub sha256: String,
 }
 
@@ -31,12 +33,16 @@ pub struct InputDigest {
 /// No wall-clock time is recorded, so identical inputs and configuration give identical bytes.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
+    /// The stage that wrote the file.
     pub stage: String,
+    /// The stage's resolved configuration.
     pub config: serde_json::Value,
+    /// Every input read, in order.
     pub inputs: Vec<InputDigest>,
 }
 
 impl Provenance {
+    /// Provenance of `stage` with `config` and no inputs yet.
     pub fn new(stage: &str, config: serde_json::Value) -> Self {
         Self {
             stage: stage.to_string(),
@@ -45,6 +51,7 @@ impl Provenance {
         }
     }
 
+    /// The provenance with one more input.
     pub fn with_input(mut self, path: impl Into<String>, sha256: impl Into<String>) -> Self {
         self.inputs.push(InputDigest {
             path: path.into(),

@@ -10,12 +10,17 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct FieldSpec {
+    /// The column's name.
     pub name: String,
+    /// Its Arrow type: `utf8`, `float64`, `int64`, `int32` or `bool`.
     #[serde(rename = "type")]
     pub data_type: String,
+    /// Whether it may hold nulls.
     pub nullable: bool,
+    /// Its physical unit, when it has one.
     #[serde(default)]
     pub unit: Option<String>,
+    /// What it holds.
     pub description: String,
     /// A field written once per item of a per-file list (`"channel"`: one column per EMG
     /// channel of the trial): `name` is then a template with `{channel}` where the item goes,
@@ -56,10 +61,15 @@ impl FieldSpec {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TableSchema {
+    /// The table's name (the schema file's stem).
     pub name: String,
+    /// The schema's version, written into every file.
     pub version: u32,
+    /// What the table holds.
     pub description: String,
+    /// How files of the table are partitioned, e.g. `subject=<id>/trial=<id>.parquet`.
     pub partitioning: String,
+    /// The columns.
     pub fields: Vec<FieldSpec>,
 }
 
@@ -155,7 +165,9 @@ fn data_type(name: &str) -> DataType {
 /// One item of a repeated field: its name (e.g. the channel) and extra field metadata.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RepeatedItem {
+    /// The item's name (e.g. the channel), the column's suffix.
     pub item: String,
+    /// Field metadata of the item's column.
     pub metadata: Vec<(String, String)>,
 }
 

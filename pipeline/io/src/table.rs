@@ -17,6 +17,7 @@ pub struct TableBuilder {
 }
 
 impl TableBuilder {
+    /// A builder for `table`, checked against `schemas/<table>.json` by [`TableBuilder::finish`].
     pub fn new(table: &str) -> Self {
         Self {
             schema: arrow_schema(table),
@@ -32,11 +33,13 @@ impl TableBuilder {
         }
     }
 
+    /// Adds a column.
     pub fn column(mut self, name: &str, array: ArrayRef) -> Self {
         self.columns.push((name.to_string(), array));
         self
     }
 
+    /// Adds a UTF-8 column.
     pub fn utf8<S: AsRef<str>>(self, name: &str, values: impl IntoIterator<Item = S>) -> Self {
         // Straight into the array's buffers: no String per row (a long table has tens of
         // millions of rows).
@@ -49,6 +52,7 @@ impl TableBuilder {
         self.utf8(name, std::iter::repeat_n(value, len))
     }
 
+    /// Adds a nullable UTF-8 column.
     pub fn opt_utf8<S: AsRef<str>>(
         self,
         name: &str,
@@ -64,30 +68,37 @@ impl TableBuilder {
         self.column(name, Arc::new(builder.finish()))
     }
 
+    /// Adds an `f64` column.
     pub fn f64(self, name: &str, values: Vec<f64>) -> Self {
         self.column(name, Arc::new(Float64Array::from(values)))
     }
 
+    /// Adds a nullable `f64` column.
     pub fn opt_f64(self, name: &str, values: Vec<Option<f64>>) -> Self {
         self.column(name, Arc::new(Float64Array::from(values)))
     }
 
+    /// Adds an `i64` column.
     pub fn i64(self, name: &str, values: Vec<i64>) -> Self {
         self.column(name, Arc::new(Int64Array::from(values)))
     }
 
+    /// Adds a nullable `i64` column.
     pub fn opt_i64(self, name: &str, values: Vec<Option<i64>>) -> Self {
         self.column(name, Arc::new(Int64Array::from(values)))
     }
 
+    /// Adds a nullable `i32` column.
     pub fn opt_i32(self, name: &str, values: Vec<Option<i32>>) -> Self {
         self.column(name, Arc::new(Int32Array::from(values)))
     }
 
+    /// Adds a boolean column.
     pub fn bool(self, name: &str, values: Vec<bool>) -> Self {
         self.column(name, Arc::new(BooleanArray::from(values)))
     }
 
+    /// The record batch, or the schema drift: a missing, extra, mistyped or wrongly nullable column.
     pub fn finish(self) -> Result<RecordBatch, IoError> {
         let table = self
             .schema

@@ -25,12 +25,16 @@ use crate::muscle::{GradientConstants, ModelOptions};
 pub struct SampleLanes<V> {
     /// u_i(t), the unit's excitation.
     pub excitation: V,
+    /// θ, the knee flexion angle.
     pub knee_angle_rad: V,
+    /// dθ/dt.
     pub knee_velocity_rad_per_s: V,
     /// The fixed multi-joint terms of Eq. 6 ([`crate::GeometryOffset`]'s fields), 0 in the
     /// paper's knee-only form.
     pub offset_length_m: V,
+    /// See `offset_length_m`.
     pub offset_moment_arm_m: V,
+    /// See `offset_length_m`.
     pub offset_length_rate_m_per_s: V,
 }
 

@@ -59,8 +59,11 @@ impl LengthPolynomial {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolynomialTerm {
+    /// a, the power of the knee angle θ.
     pub knee_power: u8,
+    /// b, the power of the second joint's angle φ.
     pub joint_power: u8,
+    /// c [m/rad^(a+b)].
     pub coefficient: f64,
 }
 
@@ -79,6 +82,7 @@ pub struct GeometryExtension {
     /// The second joint; `None` for a knee-only polynomial of degree > 2.
     #[serde(default)]
     pub joint: Option<SecondJoint>,
+    /// The fixed terms c_ab·θ^a·φ^b.
     #[serde(default)]
     pub terms: Vec<PolynomialTerm>,
 }
@@ -91,8 +95,11 @@ pub struct GeometryExtension {
 /// contraction velocity (RMS), which moves f(v) of Eq. 2 by tens of percent.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GeometryOffset {
+    /// Added to Eq. 6's length [m].
     pub length_m: f64,
+    /// Added to Eq. 7's moment arm [m].
     pub moment_arm_m: f64,
+    /// The second joint's part of dl_mt/dt [m/s].
     pub length_rate_m_per_s: f64,
 }
 
@@ -106,6 +113,7 @@ impl GeometryOffset {
 }
 
 impl GeometryExtension {
+    /// No terms: the paper's quadratic in the knee angle.
     pub fn is_empty(&self) -> bool {
         self.terms.is_empty()
     }
@@ -185,10 +193,13 @@ impl GeometryExtension {
 /// The result of fitting Eq. 6's multi-joint extension to sampled geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GeometryFit {
+    /// C0–C2 of the fit.
     pub knee: LengthPolynomial,
+    /// The fit's other terms.
     pub extension: GeometryExtension,
     /// Root-mean-square differences over the fitted samples [m].
     pub length_rms_m: f64,
+    /// See `length_rms_m`.
     pub moment_arm_rms_m: f64,
 }
 

@@ -7,7 +7,9 @@ use crate::muscle::{ModelOptions, Muscle, MuscleGroup, MuscleState, MuscleTendon
 /// paper's six in [`Muscle::PAPER`] order by default; gait sets add the gastrocnemii and others).
 #[derive(Debug, Clone, PartialEq)]
 pub struct KneeModel {
+    /// The muscle–tendon units spanning the knee.
     pub units: Vec<MuscleTendonUnit>,
+    /// Modelling choices shared by every unit.
     pub options: ModelOptions,
 }
 

@@ -58,6 +58,7 @@ pub trait Lanes:
     type Mask: Copy;
     /// Lanes per value (at most [`MAX_LANES`]).
     const LANES: usize;
+    /// Every lane `v`.
     fn splat(v: f64) -> Self;
     /// The value whose lane `l` is `f(l)`.
     fn gather(f: impl FnMut(usize) -> f64) -> Self;
@@ -65,14 +66,21 @@ pub trait Lanes:
     fn load(values: &[f64]) -> Self;
     /// Writes the lanes to `out[..LANES]`.
     fn store(self, out: &mut [f64]);
+    /// √x per lane (IEEE-754 correctly rounded).
     fn sqrt(self) -> Self;
+    /// ⌊x⌋ per lane.
     fn floor(self) -> Self;
     /// |x|: the sign bit cleared.
     fn abs(self) -> Self;
+    /// x > y per lane.
     fn gt(self, other: Self) -> Self::Mask;
+    /// x ≥ y per lane.
     fn ge(self, other: Self) -> Self::Mask;
+    /// x < y per lane.
     fn lt(self, other: Self) -> Self::Mask;
+    /// x ≤ y per lane.
     fn le(self, other: Self) -> Self::Mask;
+    /// Both masks set, per lane.
     fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     /// `if_true` where the mask is set, `if_false` elsewhere, lane by lane.
     fn select(mask: Self::Mask, if_true: Self, if_false: Self) -> Self;
@@ -91,6 +99,7 @@ pub struct F64x4(pub [f64; 4]);
 pub struct Mask4(pub [bool; 4]);
 
 impl F64x4 {
+    /// The value whose lane `l` is `f(l)`.
     #[inline(always)]
     pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
         Self(std::array::from_fn(f))
@@ -599,7 +608,9 @@ pub fn with_widest_lanes<R>(portable: bool, f: impl LaneTask<Output = R>) -> R {
 /// Implementations mark `run` `#[inline(always)]`: only then is it compiled inside
 /// [`with_widest_lanes`]'s AVX2 function, where the `Avx4` operations become instructions.
 pub trait LaneTask {
+    /// What the task returns.
     type Output;
+    /// The work, on lanes of type `V`.
     fn run<V: Lanes>(self) -> Self::Output;
 }
 

@@ -18,15 +18,25 @@ use crate::Scalar;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Muscle {
+    /// Rectus femoris: knee extensor, also a hip flexor.
     RectusFemoris,
+    /// Vastus medialis: knee extensor.
     VastusMedialis,
+    /// Vastus lateralis: knee extensor.
     VastusLateralis,
+    /// Biceps femoris (long head): knee flexor, also a hip extensor.
     BicepsFemoris,
+    /// Semimembranosus: knee flexor, also a hip extensor.
     Semimembranosus,
+    /// Semitendinosus: knee flexor, also a hip extensor.
     Semitendinosus,
+    /// Vastus intermedius: knee extensor (no surface electrode reaches it).
     VastusIntermedius,
+    /// Biceps femoris short head: knee flexor, uniarticular.
     BicepsFemorisShortHead,
+    /// Gastrocnemius medialis: knee flexor, also an ankle plantar flexor.
     GastrocnemiusMedialis,
+    /// Gastrocnemius lateralis: knee flexor, also an ankle plantar flexor.
     GastrocnemiusLateralis,
 }
 
@@ -34,7 +44,9 @@ pub enum Muscle {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MuscleGroup {
+    /// Extends the knee.
     Extensor,
+    /// Flexes the knee.
     Flexor,
 }
 
@@ -50,6 +62,7 @@ pub enum SecondJoint {
 }
 
 impl SecondJoint {
+    /// Both second joints, in index order.
     pub const ALL: [SecondJoint; 2] = [SecondJoint::HipFlexion, SecondJoint::AnkleAngle];
 
     /// The snake_case name used in files, tables (`<name>_rad`) and manifests.
@@ -60,10 +73,12 @@ impl SecondJoint {
         }
     }
 
+    /// The joint whose [`SecondJoint::name`] is `name`.
     pub fn from_name(name: &str) -> Option<SecondJoint> {
         SecondJoint::ALL.into_iter().find(|j| j.name() == name)
     }
 
+    /// The joint's index in per-joint arrays.
     pub fn index(self) -> usize {
         self as usize
     }
@@ -140,12 +155,14 @@ impl Muscle {
         }
     }
 
+    /// The muscle named `name` (its snake_case name or its abbreviation, e.g. `rf`).
     pub fn from_name(name: &str) -> Option<Muscle> {
         Muscle::KNOWN
             .into_iter()
             .find(|m| m.name() == name || m.abbreviation().eq_ignore_ascii_case(name))
     }
 
+    /// Which side of the knee the muscle acts on.
     pub fn group(self) -> MuscleGroup {
         match self {
             Muscle::RectusFemoris
@@ -223,6 +240,7 @@ pub const PARAMETER_NAMES: [&str; 7] = [
 pub const PARAMETER_SYMBOLS: [&str; 7] = ["Fmax", "psi_o", "lo_m", "A", "C0", "C1", "C2"];
 
 impl MuscleParameters {
+    /// The parameters in [`PARAMETER_NAMES`] order.
     pub fn to_array(&self) -> [f64; 7] {
         [
             self.max_isometric_force_n,
@@ -235,6 +253,7 @@ impl MuscleParameters {
         ]
     }
 
+    /// The parameters from an array in [`PARAMETER_NAMES`] order.
     pub fn from_array(values: [f64; 7]) -> Self {
         Self {
             max_isometric_force_n: values[0],
@@ -271,9 +290,11 @@ pub enum TendonModel {
 pub struct ModelOptions {
     /// γ of Eq. 4, the fractional change of optimal fiber length with activation (15 %, paper 000).
     pub optimal_length_activation_gain: f64,
+    /// How the tendon is modelled.
     pub tendon: TendonModel,
     /// Whether f(v) of Eq. 2 uses the fiber velocity; off, f(v) ≡ 1 (isometric reading).
     pub use_force_velocity: bool,
+    /// The force–length and force–velocity curves' shapes.
     pub curves: CurveShapes,
 }
 
@@ -291,7 +312,9 @@ impl Default for ModelOptions {
 /// A muscle with its calibrated parameters and its fixed inputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuscleTendonUnit {
+    /// Which muscle.
     pub muscle: Muscle,
+    /// Its calibrated parameters (the seven of Eq. 1–7).
     pub parameters: MuscleParameters,
     /// l_s^t [m], a fixed input (not calibrated in paper 000).
     pub tendon_slack_length_m: f64,
@@ -573,6 +596,7 @@ pub struct GradientConstants {
 }
 
 impl GradientConstants {
+    /// The constants of one unit's gradient, from its seven parameters.
     pub fn new(parameters: &[f64; 7], options: &ModelOptions) -> Self {
         let (sin_pennation, cos_pennation) = parameters[1].sin_cos();
         Self {

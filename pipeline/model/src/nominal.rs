@@ -21,14 +21,23 @@ use crate::params::{MuscleRecord, ParameterSet};
 /// One muscle's properties as a CEINMS subject file gives them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CeinmsMuscle {
+    /// The unit's name, e.g. `vas_lat_r`.
     pub name: String,
+    /// `maxIsometricForce` [N].
     pub max_isometric_force_n: f64,
+    /// `strengthCoefficient` (1 when absent): the force scales by it.
     pub strength_coefficient: f64,
+    /// `pennationAngle` [deg].
     pub pennation_deg: f64,
+    /// `optimalFiberLength` [m].
     pub optimal_fiber_length_m: f64,
+    /// `tendonSlackLength` [m].
     pub tendon_slack_length_m: f64,
+    /// The activation filter's C1, when given.
     pub activation_c1: Option<f64>,
+    /// The activation filter's C2, when given.
     pub activation_c2: Option<f64>,
+    /// The activation's shape factor (A of Eq. 1), when given.
     pub shape_factor: Option<f64>,
 }
 
@@ -131,8 +140,11 @@ pub struct CeinmsUpdate {
     pub unit: String,
     /// Fmax [N], calibrated: written as `strengthCoefficient` = Fmax / `maxIsometricForce`.
     pub max_force_n: f64,
+    /// ψ at optimal fiber length [deg], calibrated.
     pub pennation_deg: f64,
+    /// Optimal fiber length [m], calibrated.
     pub optimal_fiber_length_m: f64,
+    /// Tendon slack length [m]: the nominal value shifted opposite to C0's calibrated shift.
     pub tendon_slack_length_m: f64,
 }
 
@@ -202,12 +214,16 @@ pub fn write_ceinms_subject(
 /// A CSV table of numbers with a header row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepTable {
+    /// The file it was read from, for errors.
     pub origin: String,
+    /// The column names.
     pub header: Vec<String>,
+    /// The rows, each as long as the header.
     pub rows: Vec<Vec<f64>>,
 }
 
 impl SweepTable {
+    /// Parses a CSV with a header row; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, String> {
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         let header: Vec<String> = lines
@@ -237,6 +253,7 @@ impl SweepTable {
         })
     }
 
+    /// The column named `name`.
     pub fn column(&self, name: &str) -> Result<Vec<f64>, String> {
         let c = self
             .header
@@ -258,9 +275,13 @@ fn sweep_column(joint: SecondJoint) -> &'static str {
 /// Fit quality of one unit's geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GeometryReport {
+    /// The unit.
     pub muscle: Muscle,
+    /// The sweep file its geometry was fitted to.
     pub sweep: String,
+    /// RMS difference of the fitted length from the sweep's [m].
     pub length_rms_m: f64,
+    /// RMS difference of the fitted moment arm from the sweep's [m].
     pub moment_arm_rms_m: f64,
 }
 

@@ -55,10 +55,12 @@ impl HighGainObserver {
         Ok(self)
     }
 
+    /// γ of Eq. 47.
     pub fn gamma(&self) -> f64 {
         self.gamma
     }
 
+    /// ε of Eq. 47 [s].
     pub fn epsilon(&self) -> f64 {
         self.epsilon
     }

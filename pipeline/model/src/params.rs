@@ -10,31 +10,51 @@ use crate::muscle::{ModelOptions, Muscle, MuscleParameters, MuscleTendonUnit};
 /// The gait2392 set shipped with the crate (`data/nominal_gait2392.toml`).
 pub const GAIT2392_TOML: &str = include_str!("../data/nominal_gait2392.toml");
 
+/// Why a parameter set could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ParameterSetError {
+    /// The file could not be read.
     #[error("cannot read parameter set {path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// What the system reported.
         source: std::io::Error,
     },
+    /// The text is not a valid set; the message names the muscle and field.
     #[error("parameter set {origin}: {message}")]
-    Invalid { origin: String, message: String },
+    Invalid {
+        /// The file (or `built-in gait2392`).
+        origin: String,
+        /// What is wrong, naming the muscle and field.
+        message: String,
+    },
 }
 
 /// One muscle's row of a parameter file, in the file's units (pennation in degrees).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MuscleRecord {
+    /// The model muscle.
     pub muscle: Muscle,
+    /// The unit's name in its source (e.g. gait2392's `rect_fem_r`).
     #[serde(default)]
     pub source_name: Option<String>,
+    /// Fmax [N].
     pub max_isometric_force_n: f64,
+    /// ψ_o, the pennation at optimal fiber length [deg].
     pub pennation_at_optimal_deg: f64,
+    /// l_o^m [m].
     pub optimal_fiber_length_m: f64,
+    /// A of Eq. 1, the shape of the excitation–activation curve (−3 < A < 0).
     pub activation_shape: f64,
+    /// C0 of Eq. 6 [m].
     pub length_c0_m: f64,
+    /// C1 of Eq. 6 [m/rad].
     pub length_c1_m_per_rad: f64,
+    /// C2 of Eq. 6 [m/rad²].
     pub length_c2_m_per_rad2: f64,
+    /// l_s^t [m].
     pub tendon_slack_length_m: f64,
     /// Eq. 6's fixed multi-joint terms (see [`GeometryExtension`]); absent: the paper's
     /// quadratic in the knee angle alone.
@@ -47,9 +67,12 @@ pub struct MuscleRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParameterSet {
+    /// The set's name, recorded in the calibration's provenance.
     pub name: String,
+    /// Where the values come from.
     #[serde(default)]
     pub description: String,
+    /// One record per unit.
     pub muscle: Vec<MuscleRecord>,
 }
 
@@ -59,11 +82,13 @@ fn positive(x: f64) -> bool {
 }
 
 impl ParameterSet {
+    /// The shipped gait2392 set (paper 000's six muscles).
     pub fn gait2392() -> Self {
         Self::from_toml(GAIT2392_TOML, "built-in gait2392")
             .expect("the shipped parameter file is valid")
     }
 
+    /// Reads and checks a parameter file.
     pub fn from_path(path: &Path) -> Result<Self, ParameterSetError> {
         let text = std::fs::read_to_string(path).map_err(|source| ParameterSetError::Io {
             path: path.display().to_string(),
@@ -140,6 +165,7 @@ impl ParameterSet {
         Ok(())
     }
 
+    /// The record of `muscle`, if the set has it.
     pub fn record(&self, muscle: Muscle) -> Option<&MuscleRecord> {
         self.muscle.iter().find(|r| r.muscle == muscle)
     }
@@ -161,6 +187,7 @@ impl ParameterSet {
         Ok(std::array::from_fn(|i| self.muscle[i].parameters()))
     }
 
+    /// The tendon slack lengths of the paper's six, in [`Muscle::PAPER`] order.
     pub fn paper_tendon_slack_lengths_m(&self) -> Result<[f64; 6], ParameterSetError> {
         self.require_paper_six()?;
         Ok(std::array::from_fn(|i| {
@@ -216,6 +243,7 @@ impl MuscleRecord {
         }
     }
 
+    /// The record as a model unit (pennation in radians).
     pub fn unit(&self) -> MuscleTendonUnit {
         MuscleTendonUnit {
             muscle: self.muscle,

@@ -17,8 +17,11 @@ pub type Sweep = Vec<f64>;
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SeaSweep {
+    /// K_max values [N·m/rad].
     pub max_stiffness_nm_per_rad: Sweep,
+    /// k_f values of Eq. 16.
     pub sensitivity: Sweep,
+    /// K_s values [N·m/rad].
     pub series_stiffness_nm_per_rad: Sweep,
 }
 
@@ -26,28 +29,38 @@ pub struct SeaSweep {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SitToStandStudy {
+    /// Whether the study runs.
     pub enabled: bool,
     /// Eq. 18's constants. The default carries half of §6.2's 60 kg: the exoskeleton is worn on
     /// one leg and both legs stand up, and the per-knee user torque of §7 (about 80 N·m) is what
     /// m_h·g·l·sin q gives for 30 kg (peak 103 N·m), not for 60 kg (206 N·m).
     pub plant: SeaKneeParameters,
+    /// Which way gravity acts on the human link.
     pub gravity: Gravity,
+    /// The knee angle seated [deg].
     pub seated_deg: f64,
+    /// The knee angle standing [deg].
     pub standing_deg: f64,
+    /// When the rise starts [s].
     pub start_s: f64,
+    /// How long the minimum-jerk rise takes [s].
     pub rise_duration_s: f64,
+    /// Length of the replay [s].
     pub total_s: f64,
     /// The tracking human's feedback (see [`TrackingHuman`]).
     pub human_stiffness_nm_per_rad: f64,
+    /// See `human_stiffness_nm_per_rad`.
     pub human_damping_nm_s_per_rad: f64,
     /// STI = |τ_h| / this, capped at 1.
     pub sti_torque_scale_nm: f64,
     /// The chair carries the body until seat-off, handing it over in this time (see
     /// [`TrackingHuman`]); 0 = no chair.
     pub weight_transfer_s: f64,
+    /// The tele-impedance controller's settings.
     pub tele_impedance: TeleImpedanceSettings,
     /// τ_ref = gain·τ̂_h for the torque-amplification baseline.
     pub amplification_gain: f64,
+    /// Values swept, each run with every combination.
     pub sweep: SeaSweep,
 }
 
@@ -84,8 +97,10 @@ impl Default for SitToStandStudy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum VelocitySetting {
+    /// The high-gain observer of paper 001 Eq. 47 on the measured stroke (the default, as the paper).
     #[default]
     HighGainObserver,
+    /// The exact stroke rate (an idealized sensor).
     Exact,
 }
 
@@ -101,11 +116,15 @@ pub enum GainSource {
     Designed,
 }
 
+/// Values swept in the VSwing study.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VSwingSweep {
+    /// α values of OFAC.
     pub alpha: Sweep,
+    /// β values [s].
     pub beta_s: Sweep,
+    /// K_s values of the spring [N/m].
     pub spring_stiffness_n_per_m: Sweep,
 }
 
@@ -113,11 +132,15 @@ pub struct VSwingSweep {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VSwingStudy {
+    /// Whether the study runs.
     pub enabled: bool,
+    /// The VSwing's constants (paper 001 Table 1).
     pub parameters: VSwingParameters,
+    /// The knee trajectory the human follows.
     pub trajectory: Harmonic,
     /// Length of the replay in periods of the harmonic.
     pub periods: f64,
+    /// The plant models replayed (linear Eq. 26–31, nonlinear two-link).
     pub models: Vec<VSwingModel>,
     /// `configured` takes `alpha`, `beta_s` below; `designed` replaces them by the analyze
     /// stage's optimum of Eq. 14 (see [`GainSource`]).
@@ -127,11 +150,17 @@ pub struct VSwingStudy {
     /// With `gains = "designed"`: the reading of Δ whose design to take (`complex_repeated`
     /// reproduces the paper's Simulation I; docs/analysis.md).
     pub design_reading: String,
+    /// α of OFAC (paper 001: 1.078).
     pub alpha: f64,
+    /// β of OFAC [s] (paper 001: 0.024 s).
     pub beta_s: f64,
+    /// Where OFAC's stroke rate comes from.
     pub velocity: VelocitySetting,
+    /// γ of the observer (paper 001 Eq. 47).
     pub observer_gamma: f64,
+    /// ε of the observer [s].
     pub observer_epsilon: f64,
+    /// Values swept, each run with every combination.
     pub sweep: VSwingSweep,
 }
 
@@ -160,17 +189,26 @@ impl Default for VSwingStudy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordedStudy {
+    /// Whether the study runs (it needs `validate/series`).
     pub enabled: bool,
+    /// Eq. 18's constants.
     pub plant: SeaKneeParameters,
+    /// Which way gravity acts on the human link.
     pub gravity: Gravity,
+    /// What the replayed human does (see [`AppliedTorque`]).
     pub applied: AppliedTorque,
+    /// Stiffness of the human's tracking of the recorded angle [N·m/rad].
     pub tracking_stiffness_nm_per_rad: f64,
+    /// Damping of that tracking [N·m·s/rad].
     pub tracking_damping_nm_s_per_rad: f64,
     /// K_min/K_max, k_f, a, … The STI extremes are replaced by the subject's own (min and max
     /// of its replayed trials' STI, §7) unless `sti_from_subject` is false.
     pub tele_impedance: TeleImpedanceSettings,
+    /// Take the STI extremes from the subject's replayed trials.
     pub sti_from_subject: bool,
+    /// τ_ref = gain·τ̂_h for the torque-amplification baseline.
     pub amplification_gain: f64,
+    /// Values swept, each run with every combination.
     pub sweep: SeaSweep,
 }
 
@@ -199,8 +237,11 @@ pub struct ReplayConfig {
     pub controller_rate_hz: f64,
     /// RK4 steps per controller period.
     pub substeps: usize,
+    /// The synthetic sit-to-stand study.
     pub sit_to_stand: SitToStandStudy,
+    /// The VSwing study of paper 001.
     pub vswing: VSwingStudy,
+    /// The recorded-trials study.
     pub recorded: RecordedStudy,
     /// Series of at most this many runs are written (summaries always); runs beyond it, in the
     /// order of the summary table, keep only their summary row.

@@ -16,7 +16,9 @@ use crate::plant::{SeaKnee, State};
 /// What a controller sees at one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Observation {
+    /// Time from the start of the replay [s].
     pub time_s: f64,
+    /// The plant's state [q, q̇, θ_e, θ̇_e].
     pub state: State,
     /// τ̂_h: the EMG-driven model's estimate of the human torque (Eq. 9), flexion positive.
     pub human_torque_estimate_nm: f64,
@@ -29,8 +31,11 @@ pub struct Observation {
 pub struct Command {
     /// τ_e at the link side, after the actuator limit.
     pub motor_torque_nm: f64,
+    /// τ_ref, the spring torque asked of the torque loop [N·m].
     pub torque_reference_nm: f64,
+    /// K_ref, the stiffness of the virtual impedance [N·m/rad].
     pub stiffness_reference_nm_per_rad: f64,
+    /// θ_ref, the virtual impedance's equilibrium [rad].
     pub position_reference_rad: f64,
 }
 
@@ -73,6 +78,7 @@ impl ControllerKind {
     }
 }
 
+/// A knee controller run at the controller rate.
 pub trait Controller {
     /// Which controller this is (its name in the tables).
     fn kind(&self) -> ControllerKind;
@@ -86,8 +92,11 @@ pub trait Controller {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActuatorLimits {
+    /// Largest spring torque [N·m].
     pub elastic_torque_nm: f64,
+    /// Largest spring deflection [rad].
     pub elastic_deflection_rad: f64,
+    /// Largest motor torque at the link, after the gear [N·m].
     pub motor_torque_link_nm: f64,
 }
 
@@ -117,8 +126,11 @@ impl ActuatorLimits {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TorqueLoop {
+    /// k_p.
     pub proportional_gain: f64,
+    /// k_d [s].
     pub derivative_gain_s: f64,
+    /// The actuator's limits.
     pub limits: ActuatorLimits,
 }
 
@@ -155,8 +167,10 @@ impl TorqueLoop {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DeadBand {
+    /// Keep θ_ref.
     #[default]
     Hold,
+    /// Reset θ_ref to the exoskeleton's position.
     Follow,
 }
 
@@ -166,9 +180,11 @@ pub enum DeadBand {
 pub struct TeleImpedanceSettings {
     /// Task stiffness range [K_min, K_max] the STI is mapped onto (§5 "stiffness mapping").
     pub min_stiffness_nm_per_rad: f64,
+    /// See `min_stiffness_nm_per_rad`.
     pub max_stiffness_nm_per_rad: f64,
     /// STI extremes of the subject (from the calibration trials): STI_min ↦ K_min, STI_max ↦ K_max.
     pub sti_min: f64,
+    /// See `sti_min`.
     pub sti_max: f64,
     /// b of B_c = b·K_c (0.01 s, §5).
     pub damping_ratio_s: f64,
@@ -176,10 +192,13 @@ pub struct TeleImpedanceSettings {
     pub sensitivity: f64,
     /// a of Eq. 16 [N·m]: 1 N·m (§7).
     pub dead_band_nm: f64,
+    /// What θ_ref does inside the dead band.
     pub dead_band: DeadBand,
     /// The exoskeleton's range of motion: θ_ref is kept inside it (0–120°, §4).
     pub min_angle_rad: f64,
+    /// See `min_angle_rad`.
     pub max_angle_rad: f64,
+    /// The inner torque loop.
     pub torque_loop: TorqueLoop,
 }
 
@@ -204,11 +223,13 @@ impl Default for TeleImpedanceSettings {
 /// Paper 000 §5: Eq. 11 (stiffness), Eq. 16 (equilibrium), Eq. 15 (torque reference).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TeleImpedance {
+    /// The controller's settings.
     pub settings: TeleImpedanceSettings,
     position_reference_rad: Option<f64>,
 }
 
 impl TeleImpedance {
+    /// The controller of `settings`, or an error naming the setting out of range.
     pub fn new(settings: TeleImpedanceSettings) -> Result<Self, String> {
         let s = &settings;
         if s.sti_max.is_nan() || s.sti_min.is_nan() || s.sti_max <= s.sti_min {
@@ -290,6 +311,7 @@ impl Controller for TeleImpedance {
 /// Transparent mode: the torque loop holds the spring torque at zero.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ZeroTorque {
+    /// The inner torque loop.
     pub torque_loop: TorqueLoop,
 }
 
@@ -313,7 +335,9 @@ impl Controller for ZeroTorque {
 /// tele-impedance with).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueAmplification {
+    /// Assistance torque per unit of τ̂_h.
     pub gain: f64,
+    /// The inner torque loop.
     pub torque_loop: TorqueLoop,
 }
 

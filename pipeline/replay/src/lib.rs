@@ -60,10 +60,13 @@ pub use config::{GainSource, ReplayConfig};
 pub use recorded::RecordedTrial;
 pub use study::{plan_and_run, Run};
 
+/// Why the replay could not run at all (a bad recorded trial is listed in [`ReplaySummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
+    /// Reading or writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
+    /// The configuration (or the design table it names) is unusable; the message says which.
     #[error("{0}")]
     Config(String),
 }
@@ -71,15 +74,22 @@ pub enum ReplayError {
 /// A recorded trial that could not be replayed, and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RejectedTrial {
+    /// The series file, relative to the output root.
     pub path: String,
+    /// Why it could not be read.
     pub reason: String,
 }
 
+/// What [`replay_dataset`] did.
 #[derive(Debug, Clone)]
 pub struct ReplaySummary {
+    /// Every run, sorted by id.
     pub runs: Vec<Run>,
+    /// Recorded trials that could not be read.
     pub rejected: Vec<RejectedTrial>,
+    /// The `replay/` folder written.
     pub out_dir: PathBuf,
+    /// Runs whose time series were written (`max_series` caps it).
     pub series_written: usize,
 }
 

@@ -24,6 +24,7 @@ pub enum VSwingModel {
 }
 
 impl VSwingModel {
+    /// The model's name in the `plant` column.
     pub fn name(self) -> &'static str {
         match self {
             Self::Linear => "vswing_linear",
@@ -61,6 +62,7 @@ impl Default for Ofac {
 }
 
 impl Ofac {
+    /// With α (finite).
     pub fn with_alpha(mut self, alpha: f64) -> Result<Self, String> {
         if !alpha.is_finite() {
             return Err(format!("OFAC α must be finite, got {alpha}"));
@@ -69,6 +71,7 @@ impl Ofac {
         Ok(self)
     }
 
+    /// With β [s] (finite).
     pub fn with_beta(mut self, beta_s: f64) -> Result<Self, String> {
         if !beta_s.is_finite() {
             return Err(format!("OFAC β must be finite, got {beta_s}"));
@@ -77,15 +80,18 @@ impl Ofac {
         Ok(self)
     }
 
+    /// With the source of the stroke rate.
     pub fn with_velocity(mut self, velocity: VelocitySource) -> Self {
         self.velocity = velocity;
         self
     }
 
+    /// α.
     pub fn alpha(&self) -> f64 {
         self.alpha
     }
 
+    /// β [s].
     pub fn beta_s(&self) -> f64 {
         self.beta_s
     }
@@ -97,8 +103,11 @@ impl Ofac {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Harmonic {
+    /// The mean knee angle [deg].
     pub mean_deg: f64,
+    /// The amplitude [deg].
     pub amplitude_deg: f64,
+    /// ω [rad/s].
     pub angular_frequency_rad_per_s: f64,
 }
 
@@ -123,6 +132,7 @@ impl Harmonic {
         [self.mean_deg.to_radians() - a * c, a * w * s, a * w * w * c]
     }
 
+    /// One period [s].
     pub fn period_s(&self) -> f64 {
         std::f64::consts::TAU / self.angular_frequency_rad_per_s
     }
@@ -131,8 +141,11 @@ impl Harmonic {
 /// One VSwing replay, one row per controller step.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct VSwingSeries {
+    /// Time [s].
     pub time_s: Vec<f64>,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
     /// x_h: actuator stroke from its length at standing.
     pub stroke_m: Vec<f64>,

@@ -80,11 +80,14 @@ pub enum Gravity {
 /// The plant of Eq. 18.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeaKnee {
+    /// Eq. 18's constants.
     pub parameters: SeaKneeParameters,
+    /// Which way gravity acts on the human link.
     pub gravity: Gravity,
 }
 
 impl SeaKnee {
+    /// The plant of `parameters`, gravity flexing the knee.
     pub fn new(parameters: SeaKneeParameters) -> Self {
         Self {
             parameters,

@@ -8,13 +8,18 @@ use crate::replay::{Human, HumanOutput};
 /// (Flash & Hogan 1985): position, velocity, acceleration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MinimumJerk {
+    /// Start angle [rad].
     pub from_rad: f64,
+    /// End angle [rad].
     pub to_rad: f64,
+    /// Start time [s].
     pub start_s: f64,
+    /// Duration [s].
     pub duration_s: f64,
 }
 
 impl MinimumJerk {
+    /// Angle [rad], velocity [rad/s] and acceleration [rad/s²] at time `t`.
     pub fn at(&self, t: f64) -> (f64, f64, f64) {
         let s = ((t - self.start_s) / self.duration_s).clamp(0.0, 1.0);
         let d = self.to_rad - self.from_rad;
@@ -40,11 +45,17 @@ impl MinimumJerk {
 /// STI ≈ 0, so K_ref ≈ K_min, as paper 000 Fig. 15 shows at the free seated posture).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingHuman {
+    /// The plant whose human link is tracked.
     pub plant: SeaKnee,
+    /// The trajectory tracked.
     pub trajectory: MinimumJerk,
+    /// Proportional feedback on the tracking error [N·m/rad].
     pub stiffness_nm_per_rad: f64,
+    /// Derivative feedback [N·m·s/rad].
     pub damping_nm_s_per_rad: f64,
+    /// STI = |τ_h| / this, capped at 1 [N·m].
     pub sti_torque_scale_nm: f64,
+    /// The chair's hand-over before seat-off [s]; 0 = no chair.
     pub weight_transfer_s: f64,
 }
 

@@ -18,10 +18,13 @@ use serde::{Deserialize, Serialize};
 use crate::plant::{SeaKnee, State};
 use crate::replay::{Human, HumanOutput};
 
+/// What the replayed human applies to the plant (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AppliedTorque {
+    /// τ_h = τ̂_h, as paper 000 §6.2.
     Estimate,
+    /// The human makes the plant follow the recorded knee angle (the default).
     #[default]
     TrackRecordedAngle,
 }
@@ -29,12 +32,17 @@ pub enum AppliedTorque {
 /// One validated trial's series (`validate/series/subject=<id>/trial=<id>.parquet`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedTrial {
+    /// The subject.
     pub subject_id: String,
+    /// The trial.
     pub trial_id: String,
+    /// Sample times [s].
     pub time_s: Vec<f64>,
+    /// Recorded knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
     /// τ̂_h of the calibrated model.
     pub torque_estimate_nm: Vec<f64>,
+    /// The STI of Eq. 10 along the trial.
     pub stiffness_trend_index: Vec<f64>,
 }
 
@@ -117,6 +125,7 @@ impl RecordedTrial {
         })
     }
 
+    /// From the first to the last sample [s].
     pub fn duration_s(&self) -> f64 {
         self.time_s[self.time_s.len() - 1] - self.time_s[0]
     }
@@ -148,6 +157,7 @@ pub struct RecordedTrialHuman {
 }
 
 impl RecordedTrialHuman {
+    /// The human of `trial` on `plant`, tracking with the given stiffness and damping when `applied` says so.
     pub fn new(
         trial: RecordedTrial,
         plant: SeaKnee,

@@ -13,12 +13,14 @@ pub struct HumanOutput {
     pub torque_nm: f64,
     /// τ̂_h the controller sees (the EMG-driven model's estimate).
     pub torque_estimate_nm: f64,
+    /// The STI the controller sees.
     pub stiffness_trend_index: f64,
     /// Torque of the environment on the human link, not counted as the human's (the chair
     /// before seat-off); applied to the plant with `torque_nm`.
     pub environment_torque_nm: f64,
 }
 
+/// The human side of a replay: what it applies and what the controller is told.
 pub trait Human {
     /// At time `t` with the plant in `state` and the exoskeleton applying `spring_torque_nm`.
     fn output(&mut self, time_s: f64, state: &State, spring_torque_nm: f64) -> HumanOutput;
@@ -29,8 +31,11 @@ pub trait Human {
 /// the recording's rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedHuman {
+    /// The recording's rate [Hz].
     pub rate_hz: f64,
+    /// τ̂_h per sample [N·m].
     pub torque_nm: Vec<f64>,
+    /// STI per sample.
     pub stiffness_trend_index: Vec<f64>,
 }
 
@@ -50,21 +55,31 @@ impl Human for RecordedHuman {
 /// One replay's time series, one row per controller step.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ReplaySeries {
+    /// Time [s].
     pub time_s: Vec<f64>,
+    /// Human-link (knee) angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
+    /// Exoskeleton-link angle [rad].
     pub exo_angle_rad: Vec<f64>,
+    /// θ_ref [rad].
     pub position_reference_rad: Vec<f64>,
+    /// K_ref [N·m/rad].
     pub stiffness_reference_nm_per_rad: Vec<f64>,
+    /// τ_ref [N·m].
     pub torque_reference_nm: Vec<f64>,
     /// τ_e at the link side.
     pub motor_torque_nm: Vec<f64>,
     /// τ_s = K_s·θ_s, the torque the exoskeleton applies to the knee.
     pub exo_torque_nm: Vec<f64>,
+    /// τ_h applied to the plant [N·m].
     pub human_torque_nm: Vec<f64>,
     /// τ̂_h and STI as the controller saw them.
     pub human_torque_estimate_nm: Vec<f64>,
+    /// See `human_torque_estimate_nm`.
     pub stiffness_trend_index: Vec<f64>,
+    /// θ_s, the spring's deflection [rad].
     pub spring_deflection_rad: Vec<f64>,
 }
 

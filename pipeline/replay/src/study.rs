@@ -31,32 +31,54 @@ use crate::vswing::{VSwing, VSwingParameters};
 /// The swept values of one run (None where the parameter does not apply).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct RunParameters {
+    /// K_max [N·m/rad] (knee-plant runs).
     pub max_stiffness_nm_per_rad: Option<f64>,
+    /// k_f of Eq. 16 (knee-plant runs).
     pub sensitivity: Option<f64>,
+    /// K_s: [N·m/rad] on the knee plant, [N/m] on VSwing.
     pub series_stiffness: Option<f64>,
+    /// α (OFAC runs).
     pub alpha: Option<f64>,
+    /// β [s] (OFAC runs).
     pub beta_s: Option<f64>,
 }
 
 /// A run's time series in the columns of `schemas/replay_series.json` (None = not applicable).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RunSeries {
+    /// Time [s].
     pub time_s: Vec<f64>,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
+    /// τ_h, the human's torque [N·m].
     pub human_torque_nm: Vec<f64>,
+    /// The exoskeleton's torque on the knee [N·m].
     pub exo_torque_nm: Vec<f64>,
+    /// τ̂_h the controller saw.
     pub human_torque_estimate_nm: Option<Vec<f64>>,
+    /// The STI the controller saw.
     pub stiffness_trend_index: Option<Vec<f64>>,
+    /// The human's torque without assistance at the same motion (VSwing).
     pub unassisted_human_torque_nm: Option<Vec<f64>>,
+    /// Exoskeleton-link angle [rad].
     pub exo_angle_rad: Option<Vec<f64>>,
+    /// θ_ref [rad].
     pub position_reference_rad: Option<Vec<f64>>,
+    /// K_ref [N·m/rad].
     pub stiffness_reference_nm_per_rad: Option<Vec<f64>>,
+    /// τ_ref [N·m].
     pub torque_reference_nm: Option<Vec<f64>>,
+    /// τ_e at the link [N·m].
     pub motor_torque_nm: Option<Vec<f64>>,
+    /// θ_s [rad].
     pub spring_deflection_rad: Option<Vec<f64>>,
+    /// VSwing actuator stroke [m].
     pub actuator_stroke_m: Option<Vec<f64>>,
+    /// VSwing motor position [m].
     pub motor_position_m: Option<Vec<f64>>,
+    /// VSwing spring deflection [m].
     pub spring_deflection_m: Option<Vec<f64>>,
 }
 
@@ -101,10 +123,15 @@ impl RunSeries {
 /// Figures of merit of one run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct RunSummary {
+    /// Length of the run [s].
     pub duration_s: f64,
+    /// Peak |τ_h| [N·m].
     pub peak_human_torque_nm: f64,
+    /// RMS τ_h [N·m].
     pub rms_human_torque_nm: f64,
+    /// Peak |τ_exo| [N·m].
     pub peak_exo_torque_nm: f64,
+    /// RMS τ_exo [N·m].
     pub rms_exo_torque_nm: f64,
     /// ∫|τ_exo| / (∫|τ_exo| + ∫|τ_h|).
     pub exo_impulse_share: f64,
@@ -118,6 +145,7 @@ pub struct RunSummary {
     /// 1 − RMS τ_h / RMS τ_h of the unassisted baseline (motor off for the knee plant, the
     /// actuator detached for VSwing), filled in when the baseline ran.
     pub human_rms_reduction: Option<f64>,
+    /// 1 − peak |τ_h| / the baseline's peak |τ_h|.
     pub human_peak_reduction: Option<f64>,
     /// Where the unassisted torque is known (VSwing): the share of the human's torque impulse
     /// spent against the unassisted torque's direction — over-assistance the user must resist.
@@ -217,14 +245,23 @@ impl Study {
 pub struct Run {
     /// Unique and stable: `<study>/<input>/<plant>/<controller>/<parameters>`, filesystem-safe.
     pub run_id: String,
+    /// Which study made the run.
     pub study: Study,
+    /// The input: `minimum_jerk`, `harmonic` or `<subject>_<trial>`.
     pub input: String,
+    /// The subject, for recorded runs.
     pub subject_id: Option<String>,
+    /// The trial, for recorded runs.
     pub trial_id: Option<String>,
+    /// The plant model: `sea_knee`, `vswing_linear` or `vswing_nonlinear`.
     pub plant: String,
+    /// The controller.
     pub controller: ControllerKind,
+    /// The swept values of the run.
     pub parameters: RunParameters,
+    /// The time series.
     pub series: RunSeries,
+    /// The figures of merit.
     pub summary: RunSummary,
 }
 

@@ -12,6 +12,7 @@ fn optional(values: &Option<Vec<f64>>, n: usize) -> Vec<Option<f64>> {
     }
 }
 
+/// The `replay_series` table of one run (`schemas/replay_series.json`).
 pub fn series_table(run: &Run) -> Result<RecordBatch, IoError> {
     let s = &run.series;
     let n = s.time_s.len();
@@ -55,6 +56,7 @@ pub fn series_table(run: &Run) -> Result<RecordBatch, IoError> {
         .finish()
 }
 
+/// The `replay_summary` table: one row per run.
 pub fn summary_table(runs: &[Run]) -> Result<RecordBatch, IoError> {
     let m = |f: fn(&Run) -> f64| runs.iter().map(f).collect::<Vec<f64>>();
     let o = |f: fn(&Run) -> Option<f64>| runs.iter().map(f).collect::<Vec<Option<f64>>>();

@@ -68,9 +68,11 @@ pub struct VSwingParameters {
     pub knee_damping_nm_s_per_rad: f64,
     /// a₁, b₁: the actuator's thigh attachment, along and off the thigh.
     pub thigh_attachment_along_m: f64,
+    /// See `thigh_attachment_along_m`.
     pub thigh_attachment_offset_m: f64,
     /// a₂, b₂: the actuator's shank attachment.
     pub shank_attachment_along_m: f64,
+    /// See `shank_attachment_along_m`.
     pub shank_attachment_offset_m: f64,
     /// K_s of the FUM-LSEA spring.
     pub spring_stiffness_n_per_m: f64,
@@ -103,7 +105,9 @@ impl Default for VSwingParameters {
 /// e₁, ė₁, ë₁ (thigh from vertical).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkMotion {
+    /// e₂, ė₂, ë₂: the shank's angle from the vertical and its rates.
     pub shank: [f64; 3],
+    /// e₁, ė₁, ë₁: the thigh's.
     pub thigh: [f64; 3],
 }
 
@@ -185,10 +189,12 @@ pub fn is_stable((m, v, g): Admittance) -> bool {
 /// The VSwing model: geometry, inverse dynamics and the actuator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VSwing {
+    /// The constants.
     pub parameters: VSwingParameters,
 }
 
 impl VSwing {
+    /// The VSwing of `parameters`.
     pub fn new(parameters: VSwingParameters) -> Self {
         Self { parameters }
     }

@@ -24,6 +24,7 @@ th{background:#f3f3f3}td:first-child,td:nth-child(2){text-align:left}tr.selected
 tr.at-bound td:last-child{color:#b35900}tr.poorly-identified td:last-child{color:#b00}tr.fixed{color:#888}\
 figure{margin:1.5em 0}figcaption{font-size:0.85em;color:#555}small{color:#777;font-weight:normal}";
 
+/// A complete HTML page: the shared style sheet, `title`, and `body` (already HTML).
 pub fn page(title: &str, body: &str) -> String {
     format!(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head><body>{body}<footer><p><small>emgpipe {} — generated from the stages' Parquet outputs.</small></p></footer></body></html>\n",

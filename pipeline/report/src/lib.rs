@@ -33,10 +33,14 @@ use plots::{decimate, Line};
 /// The published mean NRMSE over the test trials, paper 000 §3.2.
 pub const PUBLISHED_MEAN_NRMSE: f64 = 0.124;
 
+/// Where [`report_dataset`] wrote the report.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReportSummary {
+    /// The cohort page, `report/index.html`.
     pub index: PathBuf,
+    /// The short Markdown summary, `report/summary.md`.
     pub markdown: PathBuf,
+    /// One page per calibrated subject, `report/<subject>.html`.
     pub subject_pages: Vec<PathBuf>,
     /// Validation figures drawn.
     pub figures: usize,

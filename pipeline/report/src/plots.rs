@@ -100,8 +100,11 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
 
 /// One line of a figure.
 pub struct Line<'a> {
+    /// The legend entry.
     pub label: &'a str,
+    /// The points, in data coordinates.
     pub points: Vec<(f64, f64)>,
+    /// The stroke colour.
     pub color: RGBColor,
 }
 
@@ -311,7 +314,9 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
 
 /// One panel of a [`stacked_figure`].
 pub struct Panel<'a> {
+    /// The y-axis label, with its unit.
     pub y_desc: &'a str,
+    /// The lines drawn in the panel.
     pub lines: Vec<Line<'a>>,
 }
 

@@ -11,13 +11,19 @@ use rand_distr::{Distribution, Normal, StandardNormal};
 pub struct EmgChannels {
     /// RMS at the ADC of the muscle's own signal at full excitation [V].
     pub full_excitation_rms_v: [f64; 6],
+    /// The electrode's DC offset [V].
     pub dc_offset_v: [f64; 6],
+    /// Mains hum amplitude at the ADC [V].
     pub hum_amplitude_v: [f64; 6],
+    /// Mains hum phase [rad].
     pub hum_phase_rad: [f64; 6],
+    /// RMS of the amplifier and sensor noise [V].
     pub sensor_noise_rms_v: [f64; 6],
+    /// Amplitude of the motion artifacts at movement onsets and stops [V].
     pub artifact_amplitude_v: [f64; 6],
     /// crosstalk[c][j]: fraction of muscle j's signal picked up by channel c.
     pub crosstalk: [[f64; 6]; 6],
+    /// Mains frequency [Hz].
     pub mains_hz: f64,
 }
 

@@ -21,6 +21,7 @@ pub struct CoContraction {
 }
 
 impl CoContraction {
+    /// Each muscle's lowest excitation while the knee needs `required_torque_nm`: the tonic level, plus the antagonists' share (at most 0.5).
     pub fn floors(&self, required_torque_nm: f64) -> [f64; 6] {
         let mut floors = self.tonic;
         for m in Muscle::PAPER {
@@ -41,8 +42,11 @@ impl CoContraction {
 /// The required torque lies outside what the muscles can produce at this angle and velocity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Infeasible {
+    /// The torque asked for [N·m].
     pub required_nm: f64,
+    /// The lowest torque the muscles can give here [N·m].
     pub achievable_min_nm: f64,
+    /// The highest torque the muscles can give here [N·m].
     pub achievable_max_nm: f64,
 }
 

@@ -46,16 +46,26 @@ use crate::logger::LoggerSpec;
 use crate::protocol::{table1_trials, TrialSpec};
 use crate::subject::SyntheticSubject;
 
+/// Why a cohort could not be generated.
 #[derive(Debug, thiserror::Error)]
 pub enum SimulationError {
     #[error(
         "subject {subject}, trial {trial}: the required torque is beyond the true model's muscles"
     )]
-    Infeasible { subject: String, trial: String },
+    /// A trial asks for a torque the subject's true muscles cannot give.
+    Infeasible {
+        /// The subject.
+        subject: String,
+        /// The trial.
+        trial: String,
+    },
+    /// Writing an MCAP file or the manifest failed.
     #[error("{0}")]
     Output(String),
+    /// Writing a ground-truth table failed.
     #[error(transparent)]
     Io(#[from] emgpipe_io::IoError),
+    /// The configuration is invalid; the message names the field.
     #[error("invalid configuration: {0}")]
     Config(String),
 }
@@ -64,7 +74,9 @@ pub enum SimulationError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum EncodingChoice {
+    /// ROS 2 CDR for every subject.
     Cdr,
+    /// JSON for every subject.
     Json,
     /// CDR for odd-numbered subjects, JSON for even: one cohort exercises both readers.
     Alternate,
@@ -81,15 +93,22 @@ impl EncodingChoice {
     }
 }
 
+/// What [`generate`] makes: how many subjects, how they are drawn and how they are logged.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SimulateConfig {
+    /// Seed of every random draw: the same seed gives the same bytes.
     pub seed: u64,
+    /// Subjects in the cohort.
     pub subjects: usize,
+    /// MCAP message encoding.
     pub encoding: EncodingChoice,
     /// Half-width of the uniform draw of each true parameter around nominal (0.08 = ±8 %).
     pub parameter_spread: f64,
+    /// Amplifier gain (V at the ADC per V at the skin).
     pub emg_gain: f64,
+    /// Mains frequency of the hum [Hz].
     pub mains_hz: f64,
+    /// The manifest's dataset name.
     pub dataset_name: String,
     /// Write `ground_truth/signals/` (the noise-free signals of every trial, about 30 MB per
     /// subject). The parameter and subject tables are always written.
@@ -114,17 +133,31 @@ impl Default for SimulateConfig {
 /// What a generation wrote.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CohortSummary {
+    /// Subjects generated.
     pub subjects: usize,
+    /// Trials written.
     pub trials: usize,
+    /// Bytes of MCAP written.
     pub bytes_written: u64,
+    /// The `manifest.toml` written.
     pub manifest_path: PathBuf,
 }
 
 /// Progress events for a caller's progress bar.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Progress {
-    Planned { trials: usize },
-    TrialDone { subject: String, trial: String },
+    /// The number of trials it will write.
+    Planned {
+        /// Trials in the cohort.
+        trials: usize,
+    },
+    /// One trial written.
+    TrialDone {
+        /// The subject.
+        subject: String,
+        /// The trial.
+        trial: String,
+    },
 }
 
 /// SplitMix64 finalizer: independent, reproducible streams for each subject and trial.
@@ -230,6 +263,7 @@ impl SimulateConfig {
     }
 }
 
+/// Generates the synthetic cohort of `config` into `out_dir`: one MCAP file per trial, `manifest.toml` and the ground truth.
 pub fn generate(
     config: &SimulateConfig,
     out_dir: &Path,

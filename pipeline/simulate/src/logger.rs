@@ -20,16 +20,27 @@ use crate::SimulationError;
 /// Sensor and logger constants, recorded in the dataset manifest.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoggerSpec {
+    /// EMG sampling rate [Hz].
     pub emg_rate_hz: f64,
+    /// Encoder sampling rate [Hz].
     pub encoder_rate_hz: f64,
+    /// EMG samples per channel in one `EmgBatch`.
     pub emg_samples_per_message: usize,
+    /// ADC resolution [bits].
     pub emg_adc_bits: u32,
+    /// Volts per ADC count at the ADC input.
     pub emg_volts_per_count: f64,
+    /// Knee encoder resolution [counts per revolution].
     pub knee_encoder_counts_per_rev: u64,
+    /// Motor encoder resolution [counts per revolution].
     pub motor_encoder_counts_per_rev: u64,
+    /// Spring encoder resolution [counts per revolution].
     pub spring_encoder_counts_per_rev: u64,
+    /// N of paper 000 §6.1 (θ_e = θ_m / N).
     pub gear_ratio: f64,
+    /// K_s of the series elastic actuator [N·m/rad].
     pub series_stiffness_nm_per_rad: f64,
+    /// Rate of the exoskeleton command messages [Hz].
     pub exo_command_rate_hz: f64,
     /// Standard deviation of the encoder timestamps around the ideal clock [s].
     pub stamp_jitter_s: f64,
@@ -61,11 +72,17 @@ impl Default for LoggerSpec {
     }
 }
 
+/// The topic of the EMG batches.
 pub const EMG_TOPIC: &str = "/emg/raw";
+/// The topic of the joint states.
 pub const JOINT_STATE_TOPIC: &str = "/joint_states";
+/// The topic of the exoskeleton's commands.
 pub const EXO_COMMAND_TOPIC: &str = "/exo/command";
+/// The knee encoder's joint name.
 pub const KNEE_JOINT: &str = "knee";
+/// The motor encoder's joint name.
 pub const MOTOR_JOINT: &str = "exo_motor";
+/// The spring encoder's joint name.
 pub const SPRING_JOINT: &str = "exo_spring";
 
 fn quantize(value: f64, counts_per_rev: u64) -> f64 {

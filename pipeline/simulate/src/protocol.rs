@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 pub const TABLE1_STIFFNESS_NM_PER_RAD: [f64; 10] =
     [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 100.0, 150.0, 200.0];
 
+/// The tasks of paper 000's Table 1 protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Task {
@@ -21,6 +22,7 @@ pub enum Task {
 }
 
 impl Task {
+    /// The task's name in the manifest.
     pub fn name(self) -> &'static str {
         match self {
             Task::Flexion => "flexion",
@@ -30,6 +32,7 @@ impl Task {
         }
     }
 
+    /// `standing` or `seated`.
     pub fn posture(self) -> &'static str {
         match self {
             Task::Flexion | Task::MvcFlexion => "standing",
@@ -45,6 +48,7 @@ impl Task {
         }
     }
 
+    /// An isometric maximum voluntary contraction.
     pub fn is_mvc(self) -> bool {
         matches!(self, Task::MvcExtension | Task::MvcFlexion)
     }
@@ -53,11 +57,15 @@ impl Task {
 /// One trial of the protocol.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialSpec {
+    /// The trial's id.
     pub id: String,
     /// Table 1 number (1–40); `None` for MVC trials.
     pub number: Option<i32>,
+    /// What the subject does.
     pub task: Task,
+    /// The exoskeleton's equilibrium angle [rad].
     pub exo_equilibrium_rad: f64,
+    /// The exoskeleton's stiffness [N·m/rad].
     pub exo_stiffness_nm_per_rad: f64,
 }
 
@@ -108,16 +116,22 @@ pub fn table1_trials() -> Vec<TrialSpec> {
 /// minimum-jerk return, rest; plus a slow, small postural sway that starts from rest.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KneeMotion {
+    /// Angle at rest [rad].
     pub start_rad: f64,
+    /// Angle at the hold [rad].
     pub peak_rad: f64,
+    /// Rest before and after the excursion [s].
     pub rest_s: f64,
+    /// Duration of each minimum-jerk move [s].
     pub move_s: f64,
+    /// Hold at the peak [s].
     pub hold_s: f64,
     /// (amplitude rad, frequency Hz, phase rad) of the sway components.
     pub sway: Vec<(f64, f64, f64)>,
 }
 
 impl KneeMotion {
+    /// The trial's duration [s].
     pub fn duration_s(&self) -> f64 {
         2.0 * self.rest_s + 2.0 * self.move_s + self.hold_s
     }

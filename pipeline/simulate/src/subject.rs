@@ -12,11 +12,16 @@ const FOOT_MASS_FRACTION: f64 = 0.0145;
 const LEG_COM_FRACTION: f64 = 0.433;
 const LEG_GYRATION_FRACTION: f64 = 0.302;
 
+/// A synthetic subject: true parameters and anthropometrics drawn around nominal.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SyntheticSubject {
+    /// The subject's id.
     pub id: String,
+    /// The true parameters of the paper's six muscles, in [`Muscle::PAPER`] order.
     pub true_parameters: [MuscleParameters; 6],
+    /// Their tendon slack lengths [m].
     pub tendon_slack_lengths_m: [f64; 6],
+    /// Body mass [kg].
     pub body_mass_kg: f64,
     /// Shank and foot, m_sh of Eq. 13.
     pub shank_mass_kg: f64,
@@ -76,6 +81,7 @@ impl SyntheticSubject {
         (self.shank_mass_kg + self.exo_lower_segment_mass_kg) * 9.81 * self.com_distance_m
     }
 
+    /// The true parameters of `muscle`.
     pub fn parameters_of(&self, muscle: Muscle) -> &MuscleParameters {
         &self.true_parameters[muscle.index()]
     }

@@ -13,29 +13,43 @@ use crate::SimulationError;
 /// Noise-free signals on the encoder clock.
 #[derive(Debug, Clone, Default)]
 pub struct TrialSignals {
+    /// The encoder rate [Hz].
     pub rate_hz: f64,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
+    /// Knee angular acceleration [rad/s²].
     pub knee_acceleration_rad_per_s2: Vec<f64>,
+    /// The exoskeleton's equilibrium angle [rad].
     pub exo_equilibrium_rad: Vec<f64>,
+    /// The exoskeleton's stiffness [N·m/rad].
     pub exo_stiffness_nm_per_rad: Vec<f64>,
     /// τ_e = K_s θ_s: the load the exoskeleton puts on the knee.
     pub exo_torque_nm: Vec<f64>,
+    /// τ_g of Eq. 13 [N·m].
     pub gravity_torque_nm: Vec<f64>,
+    /// The human torque τ_h the muscles produce [N·m].
     pub human_torque_nm: Vec<f64>,
+    /// The true model's torque (Eq. 9) [N·m].
     pub model_torque_nm: Vec<f64>,
+    /// The stiffness trend index of Eq. 11 [N·m].
     pub stiffness_trend_index_nm: Vec<f64>,
+    /// Excitations u_i, the processed EMG, per sample (0–1).
     pub excitation: Vec<[f64; 6]>,
+    /// Activations a_i of Eq. 1, per sample.
     pub activation: Vec<[f64; 6]>,
     /// Times of movement onsets and stops (motion artifacts happen there).
     pub movement_events_s: Vec<f64>,
 }
 
 impl TrialSignals {
+    /// Samples.
     pub fn len(&self) -> usize {
         self.knee_angle_rad.len()
     }
 
+    /// No samples.
     pub fn is_empty(&self) -> bool {
         self.knee_angle_rad.is_empty()
     }

@@ -7,6 +7,7 @@ use emgpipe_model::{Muscle, ParameterSet, PARAMETER_NAMES, PARAMETER_SYMBOLS};
 use crate::subject::SyntheticSubject;
 use crate::trial::TrialSignals;
 
+/// The `ground_truth_parameters` table: every subject's true parameters.
 pub fn parameters_table(
     subjects: &[SyntheticSubject],
     nominal: &ParameterSet,
@@ -42,6 +43,7 @@ pub fn parameters_table(
         .finish()
 }
 
+/// The `ground_truth_subjects` table: every subject's anthropometrics.
 pub fn subjects_table(
     subjects: &[SyntheticSubject],
     series_stiffness_nm_per_rad: f64,
@@ -65,6 +67,7 @@ pub fn subjects_table(
         .finish()
 }
 
+/// The `ground_truth_signals` table of one trial: its noise-free signals.
 pub fn signals_table(
     subject_id: &str,
     trial_id: &str,

@@ -16,17 +16,29 @@ use polars::prelude::*;
 /// One row of `validation_summary`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SummaryRow {
+    /// What the row aggregates over: `subject_task`, `subject`, `task` or `cohort`.
     pub level: &'static str,
+    /// The subject, on `subject_task` and `subject` rows.
     pub subject_id: Option<String>,
+    /// The task, on `subject_task` and `task` rows.
     pub task: Option<String>,
+    /// Held-out trials aggregated.
     pub trials: i64,
+    /// Mean NRMSE (Eq. 14) of the calibrated model, as a fraction.
     pub nrmse_mean: f64,
+    /// Its sample standard deviation (`None` for a single trial).
     pub nrmse_sd: Option<f64>,
+    /// Median NRMSE.
     pub nrmse_median: f64,
+    /// Smallest NRMSE.
     pub nrmse_min: f64,
+    /// Largest NRMSE.
     pub nrmse_max: f64,
+    /// Mean RMSE [N·m].
     pub rmse_mean_nm: f64,
+    /// Mean coefficient of determination R².
     pub r_squared_mean: f64,
+    /// Mean NRMSE of the nominal (uncalibrated) model.
     pub nominal_nrmse_mean: f64,
     /// Mean NRMSE of the linear regression baseline on the same trials.
     pub baseline_nrmse_mean: f64,

@@ -25,11 +25,13 @@ pub const DELAYS_S: [f64; 21] = [
 /// A fitted baseline.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinearBaseline {
+    /// The envelopes' delay behind the torque [s], chosen on the calibration trials.
     pub delay_s: f64,
     /// For each regressor: the position of its envelope among the model's units, and the unit.
     pub channels: Vec<(usize, Muscle)>,
     /// One weight per channel [N·m per unit of envelope].
     pub weights: Vec<f64>,
+    /// The regression's constant term [N·m].
     pub intercept_nm: f64,
 }
 

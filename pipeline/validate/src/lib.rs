@@ -41,13 +41,17 @@ pub use trial::{validate_trial, TrialValidation};
 pub enum ValidationSplit {
     /// Trials whose manifest role is `validation` (the odd-numbered Table 1 trials).
     ManifestRole,
+    /// Trials with an odd trial number (the Table 1 protocol alternates calibration and validation).
     OddNumbered,
+    /// These trial ids.
     Trials(Vec<String>),
 }
 
+/// What [`validate_dataset`] scores, and how.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ValidateConfig {
+    /// Which trials are held out.
     pub split: ValidationSplit,
     /// Largest lag searched for the lag-optimal correlation. 0.25 s covers the electromechanical
     /// delay of surface EMG (tens of ms) and the group delay a causal envelope would add.
@@ -81,24 +85,35 @@ impl ValidateConfig {
     }
 }
 
+/// Why validation could not run at all (a trial that fails is listed in [`ValidateSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
 pub enum ValidateError {
+    /// Reading or writing a table failed.
     #[error(transparent)]
     Io(#[from] IoError),
+    /// An input table or the configuration is unusable; the message names it.
     #[error("{0}")]
     Input(String),
+    /// The polars aggregation over the metrics table failed.
     #[error("aggregating {path}: {source}")]
     Aggregate {
+        /// The metrics table.
         path: String,
+        /// What polars reported.
         source: polars::error::PolarsError,
     },
 }
 
+/// What [`validate_dataset`] did.
 #[derive(Debug, Clone)]
 pub struct ValidateSummary {
+    /// Every validated trial, sorted by subject and trial.
     pub trials: Vec<TrialValidation>,
+    /// The per-subject, per-task and cohort aggregates.
     pub summary: Vec<aggregate::SummaryRow>,
+    /// Subjects (trial `*`) and trials that could not be validated, with the reason.
     pub rejected: Vec<Rejected>,
+    /// The `validate/` folder written.
     pub out_dir: PathBuf,
 }
 

@@ -10,9 +10,12 @@
 
 use serde::Serialize;
 
+/// How well a predicted torque follows the measured one on one trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Metrics {
+    /// Samples compared (those where both torques are finite).
     pub samples: usize,
+    /// Root-mean-square error [N·m].
     pub rmse_nm: f64,
     /// max − min of the measured torque.
     pub range_nm: f64,
@@ -22,12 +25,14 @@ pub struct Metrics {
     pub nrmse_as_printed: f64,
     /// 1 − SS_res / SS_tot about the measured mean.
     pub r_squared: f64,
+    /// Largest absolute error [N·m].
     pub peak_abs_error_nm: f64,
     /// Pearson correlation at zero lag.
     pub correlation: f64,
     /// The lag (s) of the model behind the measurement that maximizes the correlation, within
     /// ±max lag; positive: the model responds later.
     pub best_lag_s: f64,
+    /// The correlation at that lag.
     pub best_lag_correlation: f64,
 }
 

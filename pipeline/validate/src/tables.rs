@@ -11,6 +11,7 @@ fn optional(values: &[f64]) -> Vec<Option<f64>> {
     values.iter().map(|v| v.is_finite().then_some(*v)).collect()
 }
 
+/// The `validation_series` table of one trial (`schemas/validation_series.json`).
 pub fn series_table(v: &TrialValidation) -> Result<RecordBatch, IoError> {
     let n = v.inputs.time_s.len();
     let mut b = TableBuilder::new("validation_series")
@@ -39,6 +40,7 @@ pub fn series_table(v: &TrialValidation) -> Result<RecordBatch, IoError> {
     b.finish()
 }
 
+/// The `validation_metrics` table: one row per validated trial.
 pub fn metrics_table(trials: &[TrialValidation]) -> Result<RecordBatch, IoError> {
     let m = |f: fn(&TrialValidation) -> f64| trials.iter().map(f).collect::<Vec<f64>>();
     TableBuilder::new("validation_metrics")
@@ -73,6 +75,7 @@ pub fn metrics_table(trials: &[TrialValidation]) -> Result<RecordBatch, IoError>
         .finish()
 }
 
+/// The `validation_summary` table: the aggregates.
 pub fn summary_table(rows: &[SummaryRow]) -> Result<RecordBatch, IoError> {
     TableBuilder::new("validation_summary")
         .utf8("level", rows.iter().map(|r| r.level))

@@ -12,9 +12,13 @@ use crate::metrics::{metrics, Metrics};
 pub struct TrialInputs {
     /// The trial's columns as calibration reads them (envelopes of the model's units).
     pub raw: emgpipe_calibrate::TrialInputs,
+    /// The model's muscles, in the order of the envelope columns.
     pub muscles: Vec<Muscle>,
+    /// Sample times [s].
     pub time_s: Vec<f64>,
+    /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
+    /// Knee angular velocity [rad/s].
     pub knee_velocity_rad_per_s: Vec<f64>,
     /// τ_measured = τ_g + τ_e (Eq. 13), or the external moment.
     pub measured_torque_nm: Vec<f64>,
@@ -95,19 +99,31 @@ pub fn model_series(
 /// Everything validation says about one trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialValidation {
+    /// The manifest's subject id.
     pub subject_id: String,
+    /// The manifest's trial id.
     pub trial_id: String,
+    /// The manifest's trial number, when it has one.
     pub trial_number: Option<i32>,
+    /// The trial's task (e.g. `flexion`, `gait`).
     pub task: String,
+    /// The conditioned inputs the torques were computed from.
     pub inputs: TrialInputs,
+    /// The calibrated model's torque (Eq. 9) [N·m].
     pub model_torque_nm: Vec<f64>,
+    /// The nominal model's torque (paper 000's form: no delay, no activation dynamics) [N·m].
     pub nominal_model_torque_nm: Vec<f64>,
+    /// The stiffness trend index of Eq. 11 along the trial [N·m].
     pub stiffness_trend_index_nm: Vec<f64>,
+    /// The calibrated model against the measured torque.
     pub metrics: Metrics,
+    /// The nominal model against the measured torque.
     pub nominal_metrics: Metrics,
     /// The linear regression baseline's torque and metrics (see [`crate::baseline`]).
     pub baseline_torque_nm: Vec<f64>,
+    /// The linear baseline against the measured torque.
     pub baseline_metrics: Metrics,
+    /// The linear baseline's delay [s].
     pub baseline_delay_s: f64,
 }
 

@@ -63,6 +63,7 @@ pub fn step_to_bound(
     (t, hits)
 }
 
+/// Whether every `x[i]` lies in `[lower[i], upper[i]]`.
 pub fn in_bounds(x: &DVector<f64>, lower: &DVector<f64>, upper: &DVector<f64>) -> bool {
     x.iter()
         .zip(lower.iter().zip(upper.iter()))

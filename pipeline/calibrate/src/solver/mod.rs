@@ -22,6 +22,7 @@ pub use trf::{TraceRow, TrfState, TrustRegionReflective};
 /// `½‖r‖²`, `JᵀJ` and `Jᵀr` of a least-squares problem at one point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NormalEquations {
+    /// `½‖r‖²`.
     pub cost: f64,
     /// `JᵀJ`, n×n.
     pub gram: DMatrix<f64>,
@@ -43,7 +44,9 @@ pub trait BoundedLeastSquares {
 /// A problem given by its residual vector and dense Jacobian: the form of small test problems
 /// and of `scipy.optimize.least_squares`.
 pub struct DenseProblem<R, J> {
+    /// `x ↦ r(x)`.
     pub residuals: R,
+    /// `x ↦ J(x)`, m×n.
     pub jacobian: J,
 }
 

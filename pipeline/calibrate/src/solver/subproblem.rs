@@ -20,6 +20,7 @@ pub struct Decomposed {
 }
 
 impl Decomposed {
+    /// The eigendecomposition of the symmetric `b`.
     pub fn new(b: &DMatrix<f64>) -> Self {
         let eigen = SymmetricEigen::new(b.clone());
         let largest = eigen

@@ -64,7 +64,9 @@ pub type TrfState = IterState<DVector<f64>, DVector<f64>, (), DMatrix<f64>, (), 
 /// One accepted (or final) iteration, for the convergence trace.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TraceRow {
+    /// The iteration (0 for the starting point).
     pub iteration: u64,
+    /// The cost after it.
     pub cost: f64,
     /// ‖Δx‖ of the accepted step (0 for the starting point).
     pub step_norm: f64,
@@ -225,6 +227,7 @@ impl TrustRegionReflective {
         self.jacobian_evaluations
     }
 
+    /// Cost evaluations so far.
     pub fn cost_evaluations(&self) -> u64 {
         self.evaluations
     }

@@ -35,18 +35,40 @@ pub use savgol::SavitzkyGolay;
 /// Second-order sections `[b0, b1, b2, a0, a1, a2]` with `a0 = 1`, applied in order.
 pub type Sos = Vec<[f64; 6]>;
 
+/// Why a filter could not be designed or applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FilterError {
+    /// A filter order of zero.
     #[error("filter order must be at least 1")]
     Order,
+    /// A cutoff outside (0, Nyquist), or band edges out of order.
     #[error("critical frequencies must satisfy 0 < f < fs/2 = {nyquist_hz} Hz (and low < high); got {given}")]
-    Frequency { given: String, nyquist_hz: f64 },
+    Frequency {
+        /// The frequencies given.
+        given: String,
+        /// Half the sample rate [Hz].
+        nyquist_hz: f64,
+    },
+    /// A notch quality factor that is not positive.
     #[error("notch quality factor must be positive, got {0}")]
     Quality(f64),
+    /// A signal not longer than the zero-phase padding.
     #[error("a signal of {len} samples is too short for zero-phase filtering with padlen {padlen} (it needs more than padlen samples)")]
-    TooShort { len: usize, padlen: usize },
+    TooShort {
+        /// The signal's samples.
+        len: usize,
+        /// The padding's samples.
+        padlen: usize,
+    },
+    /// A signal shorter than the Savitzky–Golay window.
     #[error("a signal of {len} samples is shorter than the {window}-sample Savitzky–Golay window")]
-    ShorterThanWindow { len: usize, window: usize },
+    ShorterThanWindow {
+        /// The signal's samples.
+        len: usize,
+        /// The window's samples.
+        window: usize,
+    },
+    /// Any other design failure, described.
     #[error("{0}")]
     Design(String),
 }

@@ -21,8 +21,11 @@ use super::lanes::LANES;
 /// (a sub-range of `window`, in the channel's sample indices).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Piece {
+    /// The channel the window is cut from.
     pub channel: usize,
+    /// The samples filtered, in channel coordinates (the kept range plus the overlap on cut sides).
     pub window: Range<usize>,
+    /// The samples whose outputs are kept, in channel coordinates.
     pub kept: Range<usize>,
 }
 

@@ -142,8 +142,11 @@ impl LaneSource for Columns<'_> {
 /// One filter of a chain: zero-phase with the given padding, the output optionally rectified
 /// (full-wave) before the next filter.
 pub struct ZeroPhaseStage<'a> {
+    /// The second-order sections.
     pub sos: &'a Sos,
+    /// The edge extension, as `sosfiltfilt`'s `padtype`.
     pub padtype: PadType,
+    /// Full-wave rectify the output before the next stage.
     pub rectify: bool,
     /// [`warm_up_samples`] of `sos` (computed once per design, not per segment).
     pub warm_up: usize,

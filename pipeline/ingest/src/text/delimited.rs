@@ -6,6 +6,7 @@ pub use emgpipe_io::manifest::BadFieldPolicy;
 
 use super::{number, numbered_lines, TextError};
 
+/// How [`parse_delimited`] reads a file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DelimitedOptions<'a> {
     /// The field separator; `None` splits on runs of whitespace.
@@ -14,21 +15,27 @@ pub struct DelimitedOptions<'a> {
     pub header_lines: usize,
     /// Column names when the file has no label row.
     pub columns: Option<&'a [String]>,
+    /// What a field that is not a number becomes.
     pub bad_fields: BadFieldPolicy,
 }
 
+/// A parsed delimited file: labelled numeric columns.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Delimited {
     /// The skipped header lines, for format-specific checks (declared units, counts).
     pub header: Vec<String>,
+    /// The column labels, in file order.
     pub labels: Vec<String>,
     /// `columns[c][row]`; `None` for an empty (or, by policy, undecodable) field.
     pub columns: Vec<Vec<Option<f64>>>,
+    /// The file line (1-based) of each data row.
     pub row_lines: Vec<usize>,
+    /// Fields that became missing values, each with its line and column.
     pub warnings: Vec<String>,
 }
 
 impl Delimited {
+    /// The column labelled `label`.
     pub fn column(&self, label: &str) -> Option<&[Option<f64>]> {
         self.labels
             .iter()

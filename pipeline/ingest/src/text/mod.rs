@@ -13,8 +13,11 @@ pub mod storage;
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("line {line}{}: {message}", column.as_ref().map(|c| format!(", column {c}")).unwrap_or_default())]
 pub struct TextError {
+    /// The line (1-based).
     pub line: usize,
+    /// The column, where the error is in one.
     pub column: Option<String>,
+    /// What is wrong.
     pub message: String,
 }
 

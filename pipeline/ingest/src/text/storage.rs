@@ -13,10 +13,12 @@
 
 use super::{number, numbered_lines, TextError};
 
+/// A parsed OpenSim storage file (`.sto`, `.mot`): header keys and labelled columns.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Storage {
     /// The first header line (e.g. `Coordinates`).
     pub name: String,
+    /// The `version=` header value, when present.
     pub version: Option<u32>,
     /// `inDegrees=yes|no`; `None` when the header does not say.
     pub in_degrees: Option<bool>,
@@ -33,6 +35,7 @@ pub struct Storage {
 }
 
 impl Storage {
+    /// The column labelled `label`.
     pub fn column(&self, label: &str) -> Option<&[f64]> {
         self.labels
             .iter()
@@ -40,10 +43,12 @@ impl Storage {
             .map(|i| self.columns[i].as_slice())
     }
 
+    /// The `time` column [s].
     pub fn time_s(&self) -> &[f64] {
         &self.columns[0]
     }
 
+    /// Data rows.
     pub fn rows(&self) -> usize {
         self.row_lines.len()
     }
