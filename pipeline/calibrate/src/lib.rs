@@ -9,7 +9,7 @@
 //! - [`fit::calibrate_subject`]: the pure core, samples in, [`fit::SubjectCalibration`] out
 //!   (starts, parameters, standard errors, identifiability).
 //! - [`calibrate_dataset`]: the I/O edge that reads `condition/conditioned/…`, calibrates
-//!   subjects in parallel and writes the four `calibration_*` tables.
+//!   subjects in parallel and writes the five `calibration_*` tables.
 //!
 //! ```no_run
 //! use emgpipe_calibrate::{calibrate_dataset, CalibrateConfig};
@@ -17,8 +17,7 @@
 //! let manifest = emgpipe_io::Manifest::from_path("datasets/sample/manifest.toml".as_ref())?;
 //! let summary = calibrate_dataset(
 //!     &manifest,
-//!     "outputs/sample/condition".as_ref(),
-//!     "outputs/sample/calibrate".as_ref(),
+//!     &emgpipe_io::OutputLayout::new("outputs/sample"),
 //!     &ParameterSet::gait2392(),
 //!     &CalibrateConfig::default(),
 //!     &|_subject| {},
