@@ -719,15 +719,12 @@ pub fn main() -> ExitCode {
             dataset,
             out,
             selection,
-        } if selection.cohort_mode() => stage_cohort(
-            &dataset,
-            out,
+        } => stage_or_cohort(
+            (&dataset, out, &selection),
             cohort::Stage::Ingest,
-            run_config::RunConfig::default(),
-            emgpipe_model::ParameterSet::gait2392(),
-            &selection,
+            || Ok((run_config::RunConfig::default(), gait2392())),
+            ingest_command,
         ),
-        Command::Ingest { dataset, out, .. } => ingest_command(&dataset, out),
         Command::Check {
             dataset,
             conditioning,
@@ -741,57 +738,55 @@ pub fn main() -> ExitCode {
             .resolve()
             .and_then(|(manifest, _, _)| conditioning.load(&manifest))
             .and_then(|config| {
-                if selection.cohort_mode() {
-                    let config = run_config::RunConfig {
-                        condition: config,
-                        ..Default::default()
-                    };
-                    let nominal = emgpipe_model::ParameterSet::gait2392();
-                    let stage = cohort::Stage::Condition;
-                    stage_cohort(&dataset, out, stage, config, nominal, &selection)
-                } else {
-                    condition_command(&dataset, out, &config)
-                }
+                stage_or_cohort(
+                    (&dataset, out, &selection),
+                    cohort::Stage::Condition,
+                    || {
+                        let condition = config.clone();
+                        let run = run_config::RunConfig {
+                            condition,
+                            ..Default::default()
+                        };
+                        Ok((run, gait2392()))
+                    },
+                    |dataset, out| condition_command(dataset, out, &config),
+                )
             }),
         Command::Calibrate {
             dataset,
             out,
             calibration,
             selection,
-        } if selection.cohort_mode() => calibration.load().and_then(|(config, nominal)| {
-            let config = run_config::RunConfig {
-                calibration: config,
-                ..Default::default()
-            };
-            let stage = cohort::Stage::Calibrate;
-            stage_cohort(&dataset, out, stage, config, nominal, &selection)
-        }),
-        Command::Calibrate {
-            dataset,
-            out,
-            calibration,
-            ..
-        } => calibrate_command(&dataset, out, &calibration),
+        } => stage_or_cohort(
+            (&dataset, out, &selection),
+            cohort::Stage::Calibrate,
+            || {
+                let (calibration, nominal) = calibration.load()?;
+                let run = run_config::RunConfig {
+                    calibration,
+                    ..Default::default()
+                };
+                Ok((run, nominal))
+            },
+            |dataset, out| calibrate_command(dataset, out, &calibration),
+        ),
         Command::Validate {
             dataset,
             out,
             nominal,
             selection,
-        } if selection.cohort_mode() => match &nominal {
-            Some(path) => emgpipe_model::ParameterSet::from_path(path).map_err(Into::into),
-            None => Ok(emgpipe_model::ParameterSet::gait2392()),
-        }
-        .and_then(|nominal| {
-            let config = run_config::RunConfig::default();
-            let stage = cohort::Stage::Validate;
-            stage_cohort(&dataset, out, stage, config, nominal, &selection)
-        }),
-        Command::Validate {
-            dataset,
-            out,
-            nominal,
-            ..
-        } => validate_command(&dataset, out, nominal.as_deref()),
+        } => stage_or_cohort(
+            (&dataset, out, &selection),
+            cohort::Stage::Validate,
+            || {
+                let set = match &nominal {
+                    Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
+                    None => gait2392(),
+                };
+                Ok((run_config::RunConfig::default(), set))
+            },
+            |dataset, out| validate_command(dataset, out, nominal.as_deref()),
+        ),
         Command::Report { dataset, out } => report_command(&dataset, out),
         Command::Replay {
             dataset,
@@ -799,17 +794,19 @@ pub fn main() -> ExitCode {
             replay,
             selection,
         } => replay.load().and_then(|config| {
-            if selection.cohort_mode() {
-                let config = run_config::RunConfig {
-                    replay: config,
-                    ..Default::default()
-                };
-                let nominal = emgpipe_model::ParameterSet::gait2392();
-                let stage = cohort::Stage::Replay;
-                stage_cohort(&dataset, out, stage, config, nominal, &selection)
-            } else {
-                replay_command(&dataset, out, &config)
-            }
+            stage_or_cohort(
+                (&dataset, out, &selection),
+                cohort::Stage::Replay,
+                || {
+                    let replay = config.clone();
+                    let run = run_config::RunConfig {
+                        replay,
+                        ..Default::default()
+                    };
+                    Ok((run, gait2392()))
+                },
+                |dataset, out| replay_command(dataset, out, &config),
+            )
         }),
         Command::Run {
             dataset,
@@ -1506,6 +1503,28 @@ fn run_cohort(
 }
 
 /// One stage for the selected subjects, in their roots under `<root>/subjects/`.
+/// A stage command on the whole output root (`whole`), or, with `--subjects`, `--shard` or
+/// `--force`, subject by subject through the cohort machinery with the settings `cohort`
+/// loads (only then: the single-root path loads its own, in its own order).
+fn stage_or_cohort(
+    (dataset, out, selection): (&DatasetArgs, Option<PathBuf>, &SelectionArgs),
+    stage: cohort::Stage,
+    cohort: impl FnOnce() -> Result<(run_config::RunConfig, emgpipe_model::ParameterSet)>,
+    whole: impl FnOnce(&DatasetArgs, Option<PathBuf>) -> Result<ExitCode>,
+) -> Result<ExitCode> {
+    if selection.cohort_mode() {
+        let (config, nominal) = cohort()?;
+        stage_cohort(dataset, out, stage, config, nominal, selection)
+    } else {
+        whole(dataset, out)
+    }
+}
+
+/// The nominal parameter set shipped with the model crate.
+fn gait2392() -> emgpipe_model::ParameterSet {
+    emgpipe_model::ParameterSet::gait2392()
+}
+
 fn stage_cohort(
     dataset: &DatasetArgs,
     out: Option<PathBuf>,

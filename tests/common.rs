@@ -21,6 +21,17 @@ pub fn run_ok(args: &[&str]) -> String {
     run_expecting(args, 0)
 }
 
+/// The README's main job, `emgpipe run --dataset datasets/sample`, into `out`; returns stdout.
+pub fn run_sample(out: &Path) -> String {
+    run_ok(&[
+        "run",
+        "--dataset",
+        "datasets/sample",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 /// Runs the binary and returns stdout, failing the test unless it exits with `code`
 /// (2 = some trial or subject was rejected).
 pub fn run_expecting(args: &[&str], code: i32) -> String {

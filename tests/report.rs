@@ -11,13 +11,13 @@ use std::collections::BTreeSet;
 fn run_on_the_sample_writes_a_complete_report() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sample");
-    let stdout = run_ok(&[
-        "run",
-        "--dataset",
-        "datasets/sample",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let stdout = run_sample(&out);
+    // Every trial of both subjects ingested.
+    assert_eq!(stdout.matches("ingest 42 trials").count(), 2, "{stdout}");
+    for table in ["raw_emg", "raw_encoder"] {
+        let files = files_with_extension(&out.join("ingest").join(table), "parquet");
+        assert_eq!(files.len(), 84, "{table}");
+    }
     let index = out.join("report/index.html");
     assert!(
         stdout.contains(&format!("open: {}", index.display())),

@@ -117,25 +117,3 @@ fn json_subject_reads_back() {
         MessageEncoding::Json,
     );
 }
-
-#[test]
-fn the_sample_ingests_completely() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
-    let stdout = run_ok(&[
-        "run",
-        "--dataset",
-        "datasets/sample",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(stdout.matches("ingest 42 trials").count(), 2, "{stdout}");
-    assert_eq!(
-        files_with_extension(&out.join("ingest/raw_emg"), "parquet").len(),
-        84
-    );
-    assert_eq!(
-        files_with_extension(&out.join("ingest/raw_encoder"), "parquet").len(),
-        84
-    );
-}

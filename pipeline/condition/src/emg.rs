@@ -435,10 +435,12 @@ mod tests {
         };
         // Six of one length (one group, two spare lanes), one shorter (alone: the scalar path),
         // one too short.
+        // Under Miri (which interprets every operation) a tenth of the samples.
+        let (long, shorter) = if cfg!(miri) { (400, 250) } else { (4000, 2500) };
         let mut segments: Vec<Vec<f64>> = (0..6)
-            .map(|c| channel(11 + c, 4000, c as f64 * 1e-4))
+            .map(|c| channel(11 + c, long, c as f64 * 1e-4))
             .collect();
-        segments.push(channel(20, 2500, 0.0));
+        segments.push(channel(20, shorter, 0.0));
         segments.push(channel(21, 30, 0.0));
         let views: Vec<&[f64]> = segments.iter().map(|s| s.as_slice()).collect();
         let rms = ConditionConfig {

@@ -43,6 +43,23 @@ fn peak_window_mean(x: &[f64], window: usize) -> f64 {
     best / w as f64
 }
 
+impl Divisor {
+    /// `divisor_v` found by `method` in `trial`'s envelope of `muscle`.
+    fn of(trial: &ConditionedTrial, muscle: Muscle, method: &'static str, divisor_v: f64) -> Self {
+        Divisor {
+            subject_id: trial.subject_id.clone(),
+            muscle,
+            channel: trial.envelope_channel[muscle.index()]
+                .clone()
+                .unwrap_or_default(),
+            method,
+            divisor_v,
+            source_trial: trial.trial_id.clone(),
+            declared_reference: None,
+        }
+    }
+}
+
 /// Divisors for one subject's trials: for each muscle, the largest `window_s` mean of its
 /// envelope in its group's MVC trial(s), or its highest sample over all trials; envelopes the
 /// dataset declares normalized keep divisor 1. A window mean rather than the
@@ -63,15 +80,8 @@ pub fn divisors(
                 .map(|r| (*t, r))
         }) {
             out.push(Divisor {
-                subject_id: trial.subject_id.clone(),
-                muscle,
-                channel: trial.envelope_channel[muscle.index()]
-                    .clone()
-                    .unwrap_or_default(),
-                method: "declared",
-                divisor_v: 1.0,
-                source_trial: trial.trial_id.clone(),
                 declared_reference: Some(reference.clone()),
+                ..Divisor::of(trial, muscle, "declared", 1.0)
             });
             continue;
         }
@@ -98,17 +108,7 @@ pub fn divisors(
         };
         if let Some((peak, trial)) = found {
             if peak > 0.0 {
-                out.push(Divisor {
-                    subject_id: trial.subject_id.clone(),
-                    muscle,
-                    channel: trial.envelope_channel[muscle.index()]
-                        .clone()
-                        .unwrap_or_default(),
-                    method: name,
-                    divisor_v: peak,
-                    source_trial: trial.trial_id.clone(),
-                    declared_reference: None,
-                });
+                out.push(Divisor::of(trial, muscle, name, peak));
             }
         }
     }

@@ -277,14 +277,7 @@ pub fn read_delimited_trial(
         emg.time_s.iter_mut().for_each(|t| *t -= origin);
         encoder.time_s.iter_mut().for_each(|t| *t -= origin);
     }
-    Ok(RawTrial {
-        subject_id: trial.subject.clone(),
-        trial_id: trial.id.clone(),
-        emg,
-        encoder,
-        envelope: None,
-        findings,
-    })
+    Ok(RawTrial::of_emg(trial, emg, encoder, findings))
 }
 
 #[cfg(test)]

@@ -483,14 +483,7 @@ pub fn read_mcap_trial(
         }
     }
     emg.rate_hz = manifest.sensors.emg_rate_hz;
-    Ok(RawTrial {
-        subject_id: trial.subject.clone(),
-        trial_id: trial.id.clone(),
-        emg,
-        encoder,
-        envelope: None,
-        findings,
-    })
+    Ok(RawTrial::of_emg(trial, emg, encoder, findings))
 }
 
 fn assemble_emg(

@@ -133,6 +133,23 @@ pub struct RawTrial {
 }
 
 impl RawTrial {
+    /// The raw EMG and encoders of the manifest's `trial` (no processed envelopes).
+    pub fn of_emg(
+        trial: &emgpipe_io::manifest::Trial,
+        emg: RawEmg,
+        encoder: RawEncoder,
+        findings: Findings,
+    ) -> Self {
+        RawTrial {
+            subject_id: trial.subject.clone(),
+            trial_id: trial.id.clone(),
+            emg,
+            encoder,
+            envelope: None,
+            findings,
+        }
+    }
+
     /// The `raw_emg` table: one row per sample, one value column per channel (its channel and
     /// muscle in the column's metadata).
     pub fn emg_table(&self) -> Result<RecordBatch, IoError> {

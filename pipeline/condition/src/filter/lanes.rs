@@ -714,7 +714,8 @@ mod tests {
             s[0] = 1.0 + f64::EPSILON;
             s[2] = 1.0 - f64::EPSILON / 2.0;
         }
-        let n = 777;
+        // Miri interprets every operation: a shorter signal still crosses every code path.
+        let n = if cfg!(miri) { 41 } else { 777 };
         let channels: Vec<Vec<f64>> = (0..LANES)
             .map(|l| crate::test_noise(l as u64 + 1, n, |_| 1e-3))
             .collect();
@@ -790,7 +791,8 @@ mod tests {
         let offset: Lane = std::array::from_fn(|l| l as f64 * 1e-4 - 2e-4);
         // Fewer columns than lanes, lengths off the eight-sample step, and the state carried
         // from one call into the next.
-        let cases = [(6, [100, 37]), (8, [8, 3]), (1, [0, 64]), (3, [1001, 999])];
+        let long = if cfg!(miri) { [61, 59] } else { [1001, 999] };
+        let cases = [(6, [100, 37]), (8, [8, 3]), (1, [0, 64]), (3, long)];
         for ((count, lengths), kernel) in cases
             .into_iter()
             .flat_map(|case| Kernel::available().into_iter().map(move |k| (case, k)))

@@ -593,7 +593,8 @@ mod tests {
             vec![iirnotch(50.0, 30.0, 2000.0).unwrap()],
             butter(10, Band::Bandpass(5.0, 300.0), 2000.0).unwrap(),
         ];
-        let x = lanes_of(3001);
+        // Under Miri (which interprets every operation) fewer samples, still past every padlen.
+        let x = lanes_of(if cfg!(miri) { 301 } else { 3001 });
         for sos in &designs {
             for padtype in [PadType::Odd, PadType::Even, PadType::Constant] {
                 let stage = [ZeroPhaseStage {
