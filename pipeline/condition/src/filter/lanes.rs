@@ -607,9 +607,12 @@ pub(crate) fn sosfilt_lanes(
         }
         return;
     }
+    // One pointer for both: `as_ptr` then `as_mut_ptr` would invalidate the first (a fresh
+    // unique borrow of `x`), which Miri reports as undefined behaviour under Stacked Borrows.
+    let p = x.as_mut_ptr();
     let io = Io {
-        src: x.as_ptr(),
-        dst: x.as_mut_ptr(),
+        src: p.cast_const(),
+        dst: p,
         len: x.len(),
     };
     // SAFETY: src and dst are `x`, valid for `x.len()` samples.
@@ -754,9 +757,10 @@ mod tests {
                 for (name, stored, state_only) in every_kernel() {
                     let mut got = x.clone();
                     let mut z = z0.clone();
+                    let p = got.as_mut_ptr();
                     let io = Io {
-                        src: got.as_ptr(),
-                        dst: got.as_mut_ptr(),
+                        src: p.cast_const(),
+                        dst: p,
                         len: n,
                     };
                     // SAFETY: src and dst are `got`, n samples; the kernel runs on this CPU.
