@@ -569,7 +569,15 @@ mod tests {
             sos,
             padtype,
             rectify,
-            warm_up: warm_up.unwrap_or_else(|| warm_up_samples(sos)),
+            // Under Miri the warm-up is not measured (millions of interpreted steps): these
+            // tests' segments fit in one block, where the warm-up length does not matter.
+            warm_up: warm_up.unwrap_or_else(|| {
+                if cfg!(miri) {
+                    100
+                } else {
+                    warm_up_samples(sos)
+                }
+            }),
         })
         .collect()
     }
@@ -597,11 +605,18 @@ mod tests {
         let x = lanes_of(if cfg!(miri) { 301 } else { 3001 });
         for sos in &designs {
             for padtype in [PadType::Odd, PadType::Even, PadType::Constant] {
+                // One block: the warm-up length does not change the result (not measured
+                // under Miri, where it would take millions of interpreted steps).
+                let warm_up = if cfg!(miri) {
+                    100
+                } else {
+                    warm_up_samples(sos)
+                };
                 let stage = [ZeroPhaseStage {
                     sos,
                     padtype,
                     rectify: false,
-                    warm_up: warm_up_samples(sos),
+                    warm_up,
                 }];
                 let want = exact(&stage, &x);
                 for kernel in Kernel::available() {
