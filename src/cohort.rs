@@ -19,7 +19,9 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::run_config::RunConfig;
 
-/// The stages a subject goes through, in order.
+/// The stages a subject goes through, in order: the subset of [`emgpipe_io::Stage`] that runs
+/// per subject (analyze and report run once, at the merge). Its own enum so that the matches
+/// over it stay exhaustive; folder names come from the layout's stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
     Ingest,
@@ -38,14 +40,21 @@ impl Stage {
         Stage::Replay,
     ];
 
-    pub fn name(self) -> &'static str {
+    /// The output folder's stage.
+    pub fn output(self) -> emgpipe_io::Stage {
+        use emgpipe_io::Stage as Out;
         match self {
-            Stage::Ingest => "ingest",
-            Stage::Condition => "condition",
-            Stage::Calibrate => "calibrate",
-            Stage::Validate => "validate",
-            Stage::Replay => "replay",
+            Stage::Ingest => Out::Ingest,
+            Stage::Condition => Out::Condition,
+            Stage::Calibrate => Out::Calibrate,
+            Stage::Validate => Out::Validate,
+            Stage::Replay => Out::Replay,
         }
+    }
+
+    /// The folder name under an output root, and the stamp's name.
+    pub fn name(self) -> &'static str {
+        self.output().name()
     }
 }
 
