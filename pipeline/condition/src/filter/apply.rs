@@ -2,7 +2,9 @@
 
 use super::{FilterError, Sos};
 
-/// Filters `x` through the cascade in place (direct form II transposed, as scipy's `sosfilt`),
+/// Filters `x` through the cascade in place (direct form II transposed, as scipy's `sosfilt`,
+/// in a factored form, the gain taken out in front, where the numerators allow, as every
+/// Butterworth design's do; docs/condition.md),
 /// starting from and updating the per-section state `zi`.
 pub fn sosfilt(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
     sosfilt_directed(sos, x, zi, false);
@@ -10,7 +12,8 @@ pub fn sosfilt(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
 
 /// One section, one sample, direct form II transposed as scipy's `sosfilt`
 /// (`y = b0·x + z0`, `z0 ← b1·x − a1·y + z1`, `z1 ← b2·x − a2·y`) with fused multiply-adds:
-/// `y = fma(b0, x, z0)`, `z0 ← fma(−a1, y, fma(b1, x, z1))`, `z1 ← fma(−a2, y, b2·x)`.
+/// `y = fma(b0, x, z0)`, `z0 ← fma(−a1, y, fma(b1, x, z1))`, `z1 ← fma(−a2, y, b2·x)`. The
+/// general form, for cascades that are not [`factored`].
 ///
 /// Why fused: each multiply-add is one IEEE-754 rounding instead of two, so the result is the
 /// same on every CPU (hardware FMA, or libm's exact software `fma` where there is none), and the
@@ -24,6 +27,54 @@ pub(crate) fn section_step(section: &[f64; 6], state: &mut [f64; 2], input: f64)
     let y = b0.mul_add(input, state[0]);
     state[0] = (-a1).mul_add(y, b1.mul_add(input, state[1]));
     state[1] = (-a2).mul_add(y, b2 * input);
+    y
+}
+
+/// Whether a cascade runs in the factored form ([`unit_step`]): the first section's numerator
+/// is `g·[1, β, 1]` (`b2 = b0 = g`, a normal number) and every later one is `[1, b1, 1]`. Every
+/// Butterworth design of `butter` has this shape (scipy's `zpk2sos` puts the whole gain into the
+/// first section and leaves the others' zeros at ±1: `[1, ±2, 1]`), as does `iirnotch`'s
+/// single section.
+///
+/// Why: in the general form the first section's output `y = fma(b0, x, z0)` is a multiply-add
+/// on the recursion `z0 → y → z0`, which makes it the slowest link of a cascade (two dependent
+/// multiply-adds per sample, 8 cycles on current x86 cores); with the gain taken out in front
+/// (`u = g·x`, outside every recursion) each section's output is an add (`y = u + z0`) and
+/// each section needs three coefficients instead of five, which frees vector registers. The
+/// lane kernels are latency- and register-bound, so this is what makes them fast on AVX2. The
+/// states are the general form's (`b1·x = β·u` in exact arithmetic), so `sosfilt_zi` and the
+/// steady-state starts apply unchanged; the outputs differ from the general form's by rounding
+/// only (the product `g·x` is rounded once before the add, and `β = b1/b0` is exact for
+/// Butterworth sections, where `b1 = ±2·b0`).
+pub(crate) fn factored(sos: &[[f64; 6]]) -> bool {
+    let Some(first) = sos.first() else {
+        return false;
+    };
+    first[0] == first[2]
+        && first[0].is_normal()
+        && sos[1..].iter().all(|s| s[0] == 1.0 && s[2] == 1.0)
+}
+
+/// The factored form's coefficients of a [`factored`] cascade: the gain `g` and, per section,
+/// `[β, −a1, −a2]` (`β = b1/g` for the first section, `b1` for the rest).
+pub(crate) fn factored_coefficients<const S: usize>(sos: &[[f64; 6]]) -> (f64, [[f64; 3]; S]) {
+    let gain = sos[0][0];
+    let sections = std::array::from_fn(|s| {
+        let [b0, b1, _, _, a1, a2] = sos[s];
+        [if s == 0 { b1 / b0 } else { b1 }, -a1, -a2]
+    });
+    (gain, sections)
+}
+
+/// One section of a [`factored`] cascade, one sample: the unit-numerator section `[1, β, 1]`
+/// on the scaled input `u` (the first section's input is `g·x`, each later one's the previous
+/// output): `y = u + z0`, `z0 ← fma(−a1, y, fma(β, u, z1))`, `z1 ← fma(−a2, y, u)`.
+#[inline(always)]
+pub(crate) fn unit_step(c: &[f64; 3], state: &mut [f64; 2], u: f64) -> f64 {
+    let [beta, minus_a1, minus_a2] = *c;
+    let y = u + state[0];
+    state[0] = minus_a1.mul_add(y, beta.mul_add(u, state[1]));
+    state[1] = minus_a2.mul_add(y, u);
     y
 }
 
@@ -81,31 +132,43 @@ fn sosfilt_any(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]], backward: bool) {
 /// for 4 sections). Same operations in the same order per section: identical results.
 #[inline(always)]
 fn sosfilt_sample_major<'a, const S: usize>(
-    sos: &Sos,
+    sos: &[[f64; 6]],
     x: impl Iterator<Item = &'a mut f64>,
     zi: &mut [[f64; 2]],
 ) {
-    let c: [[f64; 6]; S] = std::array::from_fn(|s| sos[s]);
     let mut z: [[f64; 2]; S] = std::array::from_fn(|s| zi[s]);
-    for v in x {
-        let mut input = *v;
-        for s in 0..S {
-            input = section_step(&c[s], &mut z[s], input);
+    if factored(sos) {
+        let (gain, c) = factored_coefficients::<S>(sos);
+        for v in x {
+            let mut input = gain * *v;
+            for s in 0..S {
+                input = unit_step(&c[s], &mut z[s], input);
+            }
+            *v = input;
         }
-        *v = input;
+    } else {
+        let c: [[f64; 6]; S] = std::array::from_fn(|s| sos[s]);
+        for v in x {
+            let mut input = *v;
+            for s in 0..S {
+                input = section_step(&c[s], &mut z[s], input);
+            }
+            *v = input;
+        }
     }
     zi.copy_from_slice(&z);
 }
 
-/// Long cascades: one section at a time over the whole signal.
+/// Long cascades: one section at a time over the whole signal, each section in the form it
+/// takes on its own (as the lane kernels run long cascades).
 #[inline(always)]
 fn sosfilt_section_major(sos: &Sos, x: &mut [f64], zi: &mut [[f64; 2]]) {
     for (section, state) in sos.iter().zip(zi.iter_mut()) {
-        let mut z = *state;
-        for v in x.iter_mut() {
-            *v = section_step(section, &mut z, *v);
-        }
-        *state = z;
+        sosfilt_sample_major::<1>(
+            std::slice::from_ref(section),
+            x.iter_mut(),
+            std::slice::from_mut(state),
+        );
     }
 }
 

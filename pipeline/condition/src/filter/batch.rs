@@ -16,7 +16,7 @@ use super::hugepages::output_buffer;
 use super::interleave::{deinterleave, Lane, LANES};
 use super::kernel::Kernel;
 use super::packing::Piece;
-use super::stream::{Columns, ZeroPhaseChain, ZeroPhaseStage};
+use super::stream::{Columns, Drain, ZeroPhaseChain, ZeroPhaseStage};
 use super::FilterError;
 
 /// Output channels from this size up are written with streaming stores.
@@ -95,13 +95,12 @@ fn run_pieces(
             offset,
         };
         let mut written_by_lane = [0usize; LANES];
-        let mut drain = |i: usize, block: &[Lane]| {
-            let mut out = KeptOutputs {
-                kept: &kept,
-                dests: group_dests,
-                written: &mut written_by_lane,
-            };
-            out.write(kernel, i, block, streaming);
+        let mut drain = KeptOutputs {
+            kept: &kept,
+            dests: group_dests,
+            written: &mut written_by_lane,
+            kernel,
+            streaming,
         };
         ZeroPhaseChain::new(stages, kernel).run(window, &source, &mut drain)?;
         for (p, count) in group.iter().zip(written_by_lane) {
@@ -112,17 +111,21 @@ fn run_pieces(
 }
 
 /// Where a lane group's outputs go: lane `l` keeps window samples `kept[l]` into `dests[l]`
-/// (the kept range's slots), counting them in `written[l]`.
+/// (the kept range's slots), counting them in `written[l]`; written with `kernel`,
+/// `streaming` as [`deinterleave`].
 struct KeptOutputs<'a, 'b> {
     kept: &'a [Range<usize>],
     dests: &'a mut [&'b mut [MaybeUninit<f64>]],
     written: &'a mut [usize; LANES],
+    kernel: Kernel,
+    streaming: bool,
 }
 
-impl KeptOutputs<'_, '_> {
+impl Drain for KeptOutputs<'_, '_> {
     /// Writes the outputs `i..i + block.len()` (window coordinates) of each lane that falls in
-    /// its kept range; `streaming` as [`deinterleave`].
-    fn write(&mut self, kernel: Kernel, i: usize, block: &[Lane], streaming: bool) {
+    /// its kept range.
+    fn write(&mut self, i: usize, block: &[Lane]) {
+        let (kernel, streaming) = (self.kernel, self.streaming);
         // Between consecutive kept-range ends every lane keeps all or nothing.
         let end = i + block.len();
         let mut cuts: Vec<usize> = self
@@ -149,5 +152,26 @@ impl KeptOutputs<'_, '_> {
             }
             deinterleave(kernel, &block[a - i..b - i], &mut targets, streaming);
         }
+    }
+
+    /// The kept slots of window samples `range`, when no kept range starts or ends inside it.
+    fn columns(&mut self, range: Range<usize>) -> Option<[Option<&mut [MaybeUninit<f64>]>; LANES]> {
+        let inside = |r: &Range<usize>| r.start <= range.start && range.end <= r.end;
+        let outside = |r: &Range<usize>| r.end <= range.start || range.end <= r.start;
+        if !self.kept.iter().all(|r| inside(r) || outside(r)) {
+            return None;
+        }
+        let mut targets: [Option<&mut [MaybeUninit<f64>]>; LANES] = Default::default();
+        for (l, (target, (dest, r))) in targets
+            .iter_mut()
+            .zip(self.dests.iter_mut().zip(self.kept))
+            .enumerate()
+        {
+            if inside(r) {
+                *target = Some(&mut dest[range.start - r.start..range.end - r.start]);
+                self.written[l] += range.len();
+            }
+        }
+        Some(targets)
     }
 }

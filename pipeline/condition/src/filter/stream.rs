@@ -5,8 +5,9 @@
 //! backward, so a chain of two filters streams the data through memory four times; for a trial
 //! of minutes the interleaved signal is tens of megabytes and the sweeps, not the arithmetic,
 //! set the speed. Here every filter's forward pass runs block by block and carries its state
-//! exactly; its backward pass over a block starts a little *after* the block, at the end of
-//! the forward output computed so far, from the steady state of the sample there (as
+//! exactly; its backward pass (once it can finish [`WARM_UPS_PER_PASS`] warm-ups' worth of
+//! outputs, a block or a few) starts a little *after* them, at the end of the forward output
+//! computed so far, from the steady state of the sample there (as
 //! `sosfiltfilt` starts at a signal's end) instead of from the state the far future would have
 //! left. That start is forgotten geometrically: after [`warm_up_samples`] samples, chosen from
 //! the cascade's own zero-input response, its effect is below 1e-17 of the signal's local
@@ -26,18 +27,26 @@
 //! the difference at 1e-12 and check that too short a warm-up fails that bound).
 
 use super::apply::{section_step, sosfilt_zi, sosfiltfilt_padlen};
-use super::interleave::{interleave, Lane};
+use super::interleave::{interleave, Lane, LANES};
 use super::kernel::Kernel;
-use super::lanes::{sosfilt_columns, sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state};
+use super::lanes::{
+    direct_to_columns, sosfilt_columns, sosfilt_lanes, sosfilt_lanes_into, sosfilt_lanes_state,
+    sosfilt_lanes_to_columns,
+};
 use super::{FilterError, PadType, Sos};
+use std::mem::MaybeUninit;
 use std::ops::Range;
 
-/// Samples per block: 16 384 samples of eight lanes are 1 MiB, so a filter's window (block,
-/// warm-up and padding) stays within a 2 MiB L2.
-pub const BLOCK: usize = 16_384;
+/// Samples per block: 24 576 samples of eight lanes are 1.5 MiB, so a filter's window (block,
+/// the band-pass's warm-up and padding) stays within a 2 MiB L2 (Intel); on AMD Zen 4/5 (1 MiB
+/// of L2) it spills to L3, which costs less than more warm-ups per sample would. Measured on
+/// AMD EPYC (Zen 5), the whole chain: 3 % faster with AVX and 4 % with AVX-512 than 16 384
+/// (alternated runs), 32 768 and 40 960 alike, 65 536 slower. A constant, so the outputs are
+/// the same on every machine.
+pub const BLOCK: usize = 24_576;
 
 /// Samples the last filter hands to `drain` at a time: 128 KiB, so its output buffer stays
-/// small beside the blocks in L2, and writing the outputs (streaming stores, bound by memory)
+/// small beside the blocks, and writing the outputs (streaming stores, bound by memory)
 /// alternates with filtering in short bursts instead of one long one; 3–7 % faster than a whole
 /// block at a time (alternated runs; 1 024 to 8 192 all alike, 256 slower).
 const DRAIN_CHUNK: usize = 2048;
@@ -76,6 +85,16 @@ pub fn warm_up_samples(sos: &Sos) -> usize {
     }
     worst + worst / 10
 }
+
+/// A filter's backward pass over a long segment waits until it can finish at least this many
+/// warm-ups' worth of outputs ([`warm_up_samples`]), so that the warm-up, which it runs and
+/// throws away, costs at most a quarter of the pass. Why: the 6 Hz envelope filter's warm-up at
+/// 2 kHz (~7 300 samples) ran behind every block, +45 % on that pass with blocks of 16 384
+/// samples. Measured on AMD EPYC (Zen 5) with such blocks, the whole chain: 4 warm-ups 4 % faster
+/// with AVX and 7 % with AVX-512 than a pass per block, 6 or 8 no faster than 4 (alternated
+/// runs). The forward output it waits on lives in L3, not L2; that cost less than the warm-ups.
+/// A constant, so the outputs are the same on every machine.
+const WARM_UPS_PER_PASS: usize = 4;
 
 /// Where a chain's input comes from, sample by sample in lanes.
 pub trait LaneSource {
@@ -139,6 +158,28 @@ impl LaneSource for Columns<'_> {
     }
 }
 
+/// Where a chain's outputs go ([`ZeroPhaseChain::run`]).
+pub trait Drain {
+    /// Receives the chain's output samples `i..i + block.len()`.
+    fn write(&mut self, i: usize, block: &[Lane]);
+
+    /// Where output samples `range` go, lane by lane (`None` for a lane that keeps none of
+    /// them), when every lane keeps either all of them or none. The last filter then writes
+    /// them there itself, where its kernel can ([`direct_to_columns`]), instead of handing
+    /// them to [`Drain::write`]. The default: `None`, always through `write`.
+    fn columns(&mut self, range: Range<usize>) -> Option<[Option<&mut [MaybeUninit<f64>]>; LANES]> {
+        let _ = range;
+        None
+    }
+}
+
+/// A closure receives every output through [`Drain::write`].
+impl<F: FnMut(usize, &[Lane])> Drain for F {
+    fn write(&mut self, i: usize, block: &[Lane]) {
+        self(i, block);
+    }
+}
+
 /// One filter of a chain: zero-phase with the given padding, the output optionally rectified
 /// (full-wave) before the next filter.
 pub struct ZeroPhaseStage<'a> {
@@ -167,6 +208,8 @@ struct Stage<'a> {
     edge: usize,
     zi: Vec<[f64; 2]>,
     warm_up: usize,
+    /// The fewest outputs a backward pass finishes before the end ([`WARM_UPS_PER_PASS`]).
+    batch: usize,
     /// The first edge + 1 input samples, for the left padding.
     head: Vec<Lane>,
     /// The last edge + 1 input samples seen, for the right padding.
@@ -232,6 +275,7 @@ impl<'a> ZeroPhaseChain<'a> {
                 edge: sosfiltfilt_padlen(s.sos),
                 zi: sosfilt_zi(s.sos),
                 warm_up: s.warm_up,
+                batch: WARM_UPS_PER_PASS * s.warm_up,
                 head: pooled(),
                 tail: pooled(),
                 forward: None,
@@ -252,12 +296,13 @@ impl<'a> ZeroPhaseChain<'a> {
     /// last few of each block, which are read twice); `drain(i, block)` receives the chain's
     /// output samples `i..i + block.len()`, each once, in runs that go backward within a block
     /// (`drain` must not assume any order). The same error as `sosfiltfilt` when the segment
-    /// is not longer than a filter's padlen.
+    /// is not longer than a filter's padlen. A [`Drain`] that names its destinations
+    /// ([`Drain::columns`]) gets the same values written there directly.
     pub fn run(
         mut self,
         n: usize,
         source: &dyn LaneSource,
-        drain: &mut dyn FnMut(usize, &[Lane]),
+        drain: &mut dyn Drain,
     ) -> Result<(), FilterError> {
         if let Some(s) = self.stages.iter().find(|s| n <= s.edge) {
             return Err(FilterError::TooShort {
@@ -295,7 +340,7 @@ impl Stage<'_> {
         rest: &mut [Stage<'_>],
         n: usize,
         out: &mut Vec<Lane>,
-        drain: &mut dyn FnMut(usize, &[Lane]),
+        drain: &mut dyn Drain,
     ) {
         match rest.split_first_mut() {
             Some((next, later)) => {
@@ -413,15 +458,30 @@ impl Stage<'_> {
         kernel: Kernel,
         n: usize,
         out: &mut Vec<Lane>,
-        drain: &mut dyn FnMut(usize, &[Lane]),
+        drain: &mut dyn Drain,
     ) {
         let Some((from, count, mut state)) = self.backward_warm_up(kernel, n) else {
             return;
         };
         let final_part = &self.fwd[..count];
+        let direct = direct_to_columns(kernel, self.sos);
         let mut end = count;
         while end > 0 {
             let start = end.saturating_sub(DRAIN_CHUNK);
+            if direct {
+                if let Some(mut columns) = drain.columns(from + start..from + end) {
+                    sosfilt_lanes_to_columns(
+                        kernel,
+                        self.sos,
+                        &final_part[start..end],
+                        &mut columns,
+                        &mut state,
+                        self.rectify,
+                    );
+                    end = start;
+                    continue;
+                }
+            }
             out.clear();
             out.reserve(end - start);
             let spare = &mut out.spare_capacity_mut()[..end - start];
@@ -436,7 +496,7 @@ impl Stage<'_> {
             );
             // SAFETY: sosfilt_lanes_into wrote all of them.
             unsafe { out.set_len(end - start) };
-            drain(from + start, out);
+            drain.write(from + start, out);
             end = start;
         }
         self.fwd.drain(..count);
@@ -457,7 +517,7 @@ impl Stage<'_> {
         } else {
             self.consumed.saturating_sub(self.warm_up)
         };
-        if keep_end <= from {
+        if keep_end <= from || (!self.finished && keep_end - from < self.batch) {
             return None;
         }
         let count = keep_end - from;
@@ -530,7 +590,7 @@ mod tests {
     fn streamed(stages: &[ZeroPhaseStage], x: &[Lane], kernel: Kernel) -> Vec<Lane> {
         let mut out: Vec<Option<Lane>> = vec![None; x.len()];
         ZeroPhaseChain::new(stages, kernel)
-            .run(x.len(), &x, &mut |i, block| {
+            .run(x.len(), &x, &mut |i: usize, block: &[Lane]| {
                 for (slot, v) in out[i..i + block.len()].iter_mut().zip(block) {
                     assert!(slot.replace(*v).is_none(), "each output arrives once");
                 }
@@ -668,6 +728,72 @@ mod tests {
         assert!(difference > 1e-6, "{difference:e}");
     }
 
+    /// A drain that names its destinations: lanes `0..kept` of every sample into columns,
+    /// the rest dropped.
+    struct ToColumns {
+        columns: Vec<Vec<MaybeUninit<f64>>>,
+        direct: usize,
+    }
+
+    impl Drain for ToColumns {
+        fn write(&mut self, i: usize, block: &[Lane]) {
+            for (column, l) in self.columns.iter_mut().zip(0..) {
+                for (slot, v) in column[i..i + block.len()].iter_mut().zip(block) {
+                    slot.write(v[l]);
+                }
+            }
+        }
+
+        fn columns(
+            &mut self,
+            range: Range<usize>,
+        ) -> Option<[Option<&mut [MaybeUninit<f64>]>; LANES]> {
+            self.direct += range.len();
+            let mut columns = self.columns.iter_mut();
+            Some(std::array::from_fn(|_| {
+                columns.next().map(|c| &mut c[range.clone()])
+            }))
+        }
+    }
+
+    #[test]
+    fn a_drain_that_names_its_columns_gets_the_same_bits() {
+        // Several blocks and a length off the four-sample step; six of the eight lanes kept.
+        let (bp, notch, lp) = emg_chain();
+        let chain = stages(&bp, &notch, &lp, None);
+        let n = if cfg!(miri) { 1001 } else { 3 * BLOCK + 1003 };
+        let x = lanes_of(n);
+        for kernel in Kernel::available() {
+            let want = streamed(&chain, &x, kernel);
+            let mut drain = ToColumns {
+                columns: vec![vec![MaybeUninit::new(f64::NAN); n]; 6],
+                direct: 0,
+            };
+            ZeroPhaseChain::new(&chain, kernel)
+                .run(n, &&x[..], &mut drain)
+                .unwrap();
+            // The envelope filter (two sections) runs straight into the columns with AVX.
+            assert_eq!(
+                drain.direct > 0,
+                direct_to_columns(kernel, &lp),
+                "{}",
+                kernel.name()
+            );
+            for (l, column) in drain.columns.iter().enumerate() {
+                for (k, v) in column.iter().enumerate() {
+                    // SAFETY: every slot was initialised (NaN) and then written.
+                    let got = unsafe { v.assume_init() };
+                    assert_eq!(
+                        got.to_bits(),
+                        want[k][l].to_bits(),
+                        "{} kernel, lane {l}, sample {k}",
+                        kernel.name()
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn warm_ups_follow_the_slowest_poles() {
         let (bp, notch, lp) = emg_chain();
@@ -689,8 +815,11 @@ mod tests {
         let (bp, notch, lp) = emg_chain();
         let chain = stages(&bp, &notch, &lp, None);
         let x = lanes_of(20);
-        let result =
-            ZeroPhaseChain::new(&chain, Kernel::best()).run(x.len(), &&x[..], &mut |_, _| {});
+        let result = ZeroPhaseChain::new(&chain, Kernel::best()).run(
+            x.len(),
+            &&x[..],
+            &mut |_: usize, _: &[Lane]| {},
+        );
         assert!(matches!(result, Err(FilterError::TooShort { len: 20, .. })));
         // Two sections: padlen 3·(2·2 + 1) = 15, so 15 samples are too few and 16 enough, as
         // in the scalar path.
@@ -702,7 +831,11 @@ mod tests {
         }];
         let run = |n: usize| {
             let zeros = vec![[0.0; LANES]; n];
-            ZeroPhaseChain::new(&lp, Kernel::best()).run(n, &&zeros[..], &mut |_, _| {})
+            ZeroPhaseChain::new(&lp, Kernel::best()).run(
+                n,
+                &&zeros[..],
+                &mut |_: usize, _: &[Lane]| {},
+            )
         };
         assert!(matches!(
             run(15),
