@@ -389,7 +389,7 @@ unsafe fn cascade_columns_avx<const S: usize, const FACTORED: bool>(
         std::array::from_fn(|h| unsafe { _mm256_loadu_pd(offset.as_ptr().add(4 * h)) });
     let sources = sources(columns, 4);
     // SAFETY: z holds S pairs (checked by `sosfilt_columns`).
-    let mut state = unsafe { load_states_avx::<S>(z) };
+    let [mut low, mut high] = unsafe { load_states_avx::<S>(z) };
     // Samples k..k + 4 of every column, transposed and offset: four samples of two halves.
     let gather = |k: usize| -> [[__m256d; 2]; 4] {
         // rows[h][i]: four samples of column 4h + i.
@@ -420,15 +420,13 @@ unsafe fn cascade_columns_avx<const S: usize, const FACTORED: bool>(
         // SAFETY: sample k < whole lies within dst; each half of a `Lane` is 32 bytes.
         unsafe { _mm256_storeu_pd(dst.add(k).cast::<f64>().add(4 * h), y) }
     };
-    let [mut low, mut high] = state;
     for k in (0..whole).step_by(4) {
         for (j, [l, h]) in gather(k).into_iter().enumerate() {
             store(k + j, 0, cascade.step(&mut low, l));
             store(k + j, 1, cascade.step(&mut high, h));
         }
     }
-    state = [low, high];
-    store_states_avx(&state, z);
+    store_states_avx(&[low, high], z);
 }
 
 /// [`cascade_avx`] backward over `len` samples of `src` (both halves per sample, so at most two
