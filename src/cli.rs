@@ -722,7 +722,7 @@ pub fn main() -> ExitCode {
         } => stage_or_cohort(
             (&dataset, out, &selection),
             cohort::Stage::Ingest,
-            || Ok((run_config::RunConfig::default(), gait2392())),
+            || one_stage_run(|_| ()),
             ingest_command,
         ),
         Command::Check {
@@ -741,14 +741,7 @@ pub fn main() -> ExitCode {
                 stage_or_cohort(
                     (&dataset, out, &selection),
                     cohort::Stage::Condition,
-                    || {
-                        let condition = config.clone();
-                        let run = run_config::RunConfig {
-                            condition,
-                            ..Default::default()
-                        };
-                        Ok((run, gait2392()))
-                    },
+                    || one_stage_run(|run| run.condition = config.clone()),
                     |dataset, out| condition_command(dataset, out, &config),
                 )
             }),
@@ -797,14 +790,7 @@ pub fn main() -> ExitCode {
             stage_or_cohort(
                 (&dataset, out, &selection),
                 cohort::Stage::Replay,
-                || {
-                    let replay = config.clone();
-                    let run = run_config::RunConfig {
-                        replay,
-                        ..Default::default()
-                    };
-                    Ok((run, gait2392()))
-                },
+                || one_stage_run(|run| run.replay = config.clone()),
                 |dataset, out| replay_command(dataset, out, &config),
             )
         }),
@@ -1518,6 +1504,16 @@ fn stage_or_cohort(
     } else {
         whole(dataset, out)
     }
+}
+
+/// A cohort run's settings when a stage command was given only its own stage's configuration
+/// (`set` puts it in): the defaults for every other stage and the shipped nominal set.
+fn one_stage_run(
+    set: impl FnOnce(&mut run_config::RunConfig),
+) -> Result<(run_config::RunConfig, emgpipe_model::ParameterSet)> {
+    let mut run = run_config::RunConfig::default();
+    set(&mut run);
+    Ok((run, gait2392()))
 }
 
 /// The nominal parameter set shipped with the model crate.

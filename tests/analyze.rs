@@ -21,15 +21,14 @@ fn analyze_writes_its_tables_and_reproduces_simulation_1() {
     let out = dir.path().join("root");
     let stdout = run_ok(&["analyze", "--out", out.to_str().unwrap()]);
     assert!(stdout.contains("analysis tables:"), "{stdout}");
-    for table in [
-        "analysis_frequency_response",
-        "analysis_peaks",
-        "analysis_poles",
-        "analysis_stability",
-        "analysis_mu",
-        "analysis_design_map",
-        "analysis_design",
-    ] {
+    // Every analysis table that schemas/ documents is written (seven of them).
+    let tables: Vec<&str> = emgpipe_io::schema::SCHEMA_FILES
+        .iter()
+        .map(|(name, _)| *name)
+        .filter(|name| name.starts_with("analysis_"))
+        .collect();
+    assert_eq!(tables.len(), 7, "{tables:?}");
+    for table in tables {
         assert!(
             out.join(format!("analyze/{table}.parquet")).exists(),
             "{table}"

@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use std::path::Path;
 
 #[test]
 fn a_missing_manifest_is_named_once_with_the_os_error() {
@@ -194,13 +195,7 @@ fn a_typo_in_the_manifest_and_a_missing_trial_file_are_named() {
         std::fs::read_to_string(repo_root().join("datasets/sample/manifest.toml")).unwrap();
     let typo = dir.path().join("typo.toml");
     std::fs::write(&typo, manifest.replace("emg_rate_hz", "emg_rate_hz_typo")).unwrap();
-    let (code, _, stderr) = run_capture(&[
-        "ingest",
-        "--dataset",
-        typo.to_str().unwrap(),
-        "--out",
-        dir.path().join("a").to_str().unwrap(),
-    ]);
+    let (code, _, stderr) = run_capture(&stage_args("ingest", &typo, &dir.path().join("a"), &[]));
     assert_eq!(code, Some(1), "{stderr}");
     assert!(
         stderr.contains("typo.toml") && stderr.contains("emg_rate_hz_typo"),
@@ -259,13 +254,12 @@ fn an_output_path_that_is_a_file_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let blocker = dir.path().join("outputs");
     std::fs::write(&blocker, "not a folder").unwrap();
-    let (code, _, stderr) = run_capture(&[
+    let (code, _, stderr) = run_capture(&stage_args(
         "ingest",
-        "--dataset",
-        "datasets/sample",
-        "--out",
-        blocker.to_str().unwrap(),
-    ]);
+        Path::new("datasets/sample"),
+        &blocker,
+        &[],
+    ));
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains(blocker.to_str().unwrap()), "{stderr}");
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
@@ -296,30 +290,19 @@ fn the_run_file_is_printed_by_config_defaults_and_checked_by_run() {
     )
     .unwrap();
     let out = dir.path().join("out");
-    let (code, _, stderr) = run_capture(&[
-        "run",
-        "--dataset",
-        "datasets/sample",
-        "--config",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let run_with_bad_config = |more: &[&str]| {
+        let bad = bad.to_str().unwrap();
+        let base = ["run", "--dataset", "datasets/sample", "--config", bad];
+        run_capture(&[&base[..], more].concat())
+    };
+    let (code, _, stderr) = run_with_bad_config(&["--out", out.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{stderr}");
     assert!(
         stderr.contains("run.toml: [condition] kinematics_cutoff_hz = 600 Hz"),
         "{stderr}"
     );
     assert!(!out.exists());
-    let (code, _, stderr) = run_capture(&[
-        "run",
-        "--dataset",
-        "datasets/sample",
-        "--config",
-        bad.to_str().unwrap(),
-        "--condition-config",
-        bad.to_str().unwrap(),
-    ]);
+    let (code, _, stderr) = run_with_bad_config(&["--condition-config", bad.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("cannot be used with"), "{stderr}");
 }

@@ -54,25 +54,13 @@ fn run_in(args: &[&str]) -> String {
 fn run_command(dataset: &Path, root: &Path) -> Command {
     let mut command = emgpipe();
     command
-        .args([
-            "run",
-            "--dataset",
-            dataset.to_str().unwrap(),
-            "--out",
-            root.to_str().unwrap(),
-        ])
+        .args(stage_args("run", dataset, root, &[]))
         .current_dir(repo_root());
     command
 }
 
 fn cohort_run(dataset: &Path, root: &Path, extra: &[&str]) -> String {
-    let mut args = vec![
-        "run",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        root.to_str().unwrap(),
-    ];
+    let mut args = stage_args("run", dataset, root, &[]);
     args.extend_from_slice(extra);
     run_in(&args)
 }
@@ -108,13 +96,7 @@ fn shards_then_merge_equal_one_process_and_the_stage_by_stage_run() {
         assert!(stdout.contains("emgpipe merge"), "{stdout}");
     }
     assert!(!sharded.join("calibrate").exists());
-    let merged = run_in(&[
-        "merge",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        sharded.to_str().unwrap(),
-    ]);
+    let merged = run_in(&stage_args("merge", &dataset, &sharded, &[]));
     assert!(merged.contains("merge: 2 subjects"), "{merged}");
     assert_same_tree(&whole, &sharded, "three shards + merge against one process");
 
@@ -331,13 +313,7 @@ fn a_bad_selection_is_named_before_any_work() {
         (vec!["--shard", "2/2"], "must be below the count"),
         (vec!["--shard", "x"], "expected index/count"),
     ] {
-        let mut full = vec![
-            "run",
-            "--dataset",
-            dataset.to_str().unwrap(),
-            "--out",
-            root.to_str().unwrap(),
-        ];
+        let mut full = stage_args("run", &dataset, &root, &[]);
         full.extend(args);
         let output = Command::new(env!("CARGO_BIN_EXE_emgpipe"))
             .args(&full)
@@ -412,13 +388,7 @@ fn stage_commands_on_subjects_chain_and_merge_to_the_run() {
         !staged.join("report").exists(),
         "a stage command merged on its own"
     );
-    run_ok(&[
-        "merge",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        staged.to_str().unwrap(),
-    ]);
+    run_ok(&stage_args("merge", &dataset, &staged, &[]));
     assert_same_tree(
         &whole,
         &staged,

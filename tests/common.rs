@@ -21,15 +21,28 @@ pub fn run_ok(args: &[&str]) -> String {
     run_expecting(args, 0)
 }
 
-/// The README's main job, `emgpipe run --dataset datasets/sample`, into `out`; returns stdout.
-pub fn run_sample(out: &Path) -> String {
-    run_ok(&[
-        "run",
+/// `command --dataset <dataset> --out <out>` and then `more`: how every stage command, `run`,
+/// `merge` and `slurm` start.
+pub fn stage_args<'a>(
+    command: &'a str,
+    dataset: &'a Path,
+    out: &'a Path,
+    more: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![
+        command,
         "--dataset",
-        "datasets/sample",
+        dataset.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ])
+    ];
+    args.extend_from_slice(more);
+    args
+}
+
+/// The README's main job, `emgpipe run --dataset datasets/sample`, into `out`; returns stdout.
+pub fn run_sample(out: &Path) -> String {
+    run_ok(&stage_args("run", Path::new("datasets/sample"), out, &[]))
 }
 
 /// Runs the binary and returns stdout, failing the test unless it exits with `code`

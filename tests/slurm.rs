@@ -83,28 +83,22 @@ fn a_four_shard_array_and_its_merge_job_equal_one_process() {
     let dataset = small_cohort(data.path());
     let out = tempfile::tempdir().unwrap();
     let reference = out.path().join("reference");
-    run_ok(&[
-        "run",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        reference.to_str().unwrap(),
-    ]);
+    run_ok(&stage_args("run", &dataset, &reference, &[]));
 
     let root = out.path().join("slurm");
-    let said = run_ok(&[
+    let said = run_ok(&stage_args(
         "slurm",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        root.to_str().unwrap(),
-        "--shards",
-        "4",
-        "--cpus-per-task",
-        "1",
-        "--time",
-        "00:20:00",
-    ]);
+        &dataset,
+        &root,
+        &[
+            "--shards",
+            "4",
+            "--cpus-per-task",
+            "1",
+            "--time",
+            "00:20:00",
+        ],
+    ));
     assert!(said.contains("sbatch --parsable"), "{said}");
     assert!(said.contains("--dependency=afterok:$jid"), "{said}");
     let array = root.join("slurm/array.sbatch");

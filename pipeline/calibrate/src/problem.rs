@@ -259,11 +259,7 @@ impl<'a> KneeCalibrationProblem<'a> {
     ) -> (DMatrix<f64>, DVector<f64>) {
         with_widest_lanes(
             false,
-            JacobianRows {
-                problem: self,
-                normalized_free,
-                range: (start, end),
-            },
+            Chunk::<Rows>::new(self, normalized_free, (start, end)),
         )
     }
 
@@ -282,11 +278,7 @@ impl<'a> KneeCalibrationProblem<'a> {
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
         with_widest_lanes(
             portable,
-            ChunkEquations {
-                problem: self,
-                normalized_free,
-                range: (start, end),
-            },
+            Chunk::<Equations>::new(self, normalized_free, (start, end)),
         )
     }
 
@@ -433,14 +425,7 @@ impl<'a> KneeCalibrationProblem<'a> {
         self.chunks()
             .into_par_iter()
             .map(|range| {
-                with_widest_lanes(
-                    false,
-                    ChunkTorques {
-                        problem: self,
-                        normalized_free,
-                        range,
-                    },
-                )
+                with_widest_lanes(false, Chunk::<Torques>::new(self, normalized_free, range))
             })
             .collect()
     }
@@ -506,14 +491,38 @@ impl<'a> KneeCalibrationProblem<'a> {
     }
 }
 
-/// [`KneeCalibrationProblem::chunk_equations`] as a task for [`with_widest_lanes`].
-struct ChunkEquations<'p, 'a> {
+/// One chunk of samples under one parameter vector, as a task for [`with_widest_lanes`]:
+/// `J` names what is computed of it ([`Equations`], [`Torques`] or [`Rows`]).
+struct Chunk<'p, 'a, J> {
     problem: &'p KneeCalibrationProblem<'a>,
     normalized_free: &'p DVector<f64>,
     range: (usize, usize),
+    job: std::marker::PhantomData<J>,
 }
 
-impl LaneTask for ChunkEquations<'_, '_> {
+impl<'p, 'a, J> Chunk<'p, 'a, J> {
+    fn new(
+        problem: &'p KneeCalibrationProblem<'a>,
+        normalized_free: &'p DVector<f64>,
+        range: (usize, usize),
+    ) -> Self {
+        Self {
+            problem,
+            normalized_free,
+            range,
+            job: std::marker::PhantomData,
+        }
+    }
+}
+
+/// [`KneeCalibrationProblem::chunk_equations`]: `JᵀJ`, `Jᵀr` and `rᵀr` of the chunk.
+struct Equations;
+/// [`KneeCalibrationProblem::torques_in`]: the model's and the measured torques.
+struct Torques;
+/// [`KneeCalibrationProblem::jacobian_rows`]: the Jacobian rows and residuals themselves.
+struct Rows;
+
+impl LaneTask for Chunk<'_, '_, Equations> {
     type Output = (DMatrix<f64>, DVector<f64>, f64);
     #[inline(always)]
     fn run<V: Lanes>(self) -> Self::Output {
@@ -523,14 +532,7 @@ impl LaneTask for ChunkEquations<'_, '_> {
     }
 }
 
-/// [`KneeCalibrationProblem::torques_in`] as a task for [`with_widest_lanes`].
-struct ChunkTorques<'p, 'a> {
-    problem: &'p KneeCalibrationProblem<'a>,
-    normalized_free: &'p DVector<f64>,
-    range: (usize, usize),
-}
-
-impl LaneTask for ChunkTorques<'_, '_> {
+impl LaneTask for Chunk<'_, '_, Torques> {
     type Output = (Vec<f64>, Vec<f64>);
     #[inline(always)]
     fn run<V: Lanes>(self) -> Self::Output {
@@ -539,14 +541,7 @@ impl LaneTask for ChunkTorques<'_, '_> {
     }
 }
 
-/// [`KneeCalibrationProblem::jacobian_rows`] as a task for [`with_widest_lanes`].
-struct JacobianRows<'p, 'a> {
-    problem: &'p KneeCalibrationProblem<'a>,
-    normalized_free: &'p DVector<f64>,
-    range: (usize, usize),
-}
-
-impl LaneTask for JacobianRows<'_, '_> {
+impl LaneTask for Chunk<'_, '_, Rows> {
     type Output = (DMatrix<f64>, DVector<f64>);
     #[inline(always)]
     fn run<V: Lanes>(self) -> Self::Output {

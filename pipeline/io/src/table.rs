@@ -159,13 +159,17 @@ mod tests {
             .opt_f64("motor_position_rad", vec![None])
     }
 
-    #[test]
-    fn a_complete_table_matches_its_schema() {
-        let batch = encoder("time_s")
-            .opt_f64("spring_deflection_rad", vec![None])
+    /// The columns after `spring_deflection_rad`, all null.
+    fn rest(builder: TableBuilder) -> TableBuilder {
+        builder
             .opt_f64("knee_moment_nm", vec![None])
             .opt_f64("hip_flexion_rad", vec![None])
             .opt_f64("ankle_angle_rad", vec![None])
+    }
+
+    #[test]
+    fn a_complete_table_matches_its_schema() {
+        let batch = rest(encoder("time_s").opt_f64("spring_deflection_rad", vec![None]))
             .finish()
             .unwrap();
         assert_eq!(batch.schema(), arrow_schema("raw_encoder"));
@@ -178,11 +182,7 @@ mod tests {
             missing.contains("raw_encoder") && missing.contains("spring_deflection_rad"),
             "{missing}"
         );
-        let renamed = encoder("t")
-            .opt_f64("spring_deflection_rad", vec![None])
-            .opt_f64("knee_moment_nm", vec![None])
-            .opt_f64("hip_flexion_rad", vec![None])
-            .opt_f64("ankle_angle_rad", vec![None])
+        let renamed = rest(encoder("t").opt_f64("spring_deflection_rad", vec![None]))
             .finish()
             .unwrap_err()
             .to_string();
@@ -190,11 +190,7 @@ mod tests {
             renamed.contains("column t where the schema has time_s"),
             "{renamed}"
         );
-        let retyped = encoder("time_s")
-            .i64("spring_deflection_rad", vec![1])
-            .opt_f64("knee_moment_nm", vec![None])
-            .opt_f64("hip_flexion_rad", vec![None])
-            .opt_f64("ankle_angle_rad", vec![None])
+        let retyped = rest(encoder("time_s").i64("spring_deflection_rad", vec![1]))
             .finish()
             .unwrap_err()
             .to_string();
@@ -202,20 +198,19 @@ mod tests {
             retyped.contains("spring_deflection_rad is Int64"),
             "{retyped}"
         );
-        let nulls = TableBuilder::new("raw_encoder")
-            .opt_utf8("subject_id", vec![None::<&str>])
-            .utf8_repeat("trial_id", "T", 1)
-            .i64("sample_index", vec![0])
-            .f64("time_s", vec![0.0])
-            .opt_f64("knee_angle_rad", vec![None])
-            .opt_f64("motor_position_rad", vec![None])
-            .opt_f64("spring_deflection_rad", vec![None])
-            .opt_f64("knee_moment_nm", vec![None])
-            .opt_f64("hip_flexion_rad", vec![None])
-            .opt_f64("ankle_angle_rad", vec![None])
-            .finish()
-            .unwrap_err()
-            .to_string();
+        let nulls = rest(
+            TableBuilder::new("raw_encoder")
+                .opt_utf8("subject_id", vec![None::<&str>])
+                .utf8_repeat("trial_id", "T", 1)
+                .i64("sample_index", vec![0])
+                .f64("time_s", vec![0.0])
+                .opt_f64("knee_angle_rad", vec![None])
+                .opt_f64("motor_position_rad", vec![None])
+                .opt_f64("spring_deflection_rad", vec![None]),
+        )
+        .finish()
+        .unwrap_err()
+        .to_string();
         assert!(nulls.contains("subject_id has nulls"), "{nulls}");
     }
 }

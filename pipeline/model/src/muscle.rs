@@ -806,6 +806,31 @@ mod tests {
         points
     }
 
+    /// τ and ∂τ/∂p at one operating point, by the 7-component dual number: the reference the
+    /// hand gradient is held to, itself held to central differences.
+    fn dual_torque(
+        p: &[f64; 7],
+        unit: &MuscleTendonUnit,
+        options: &ModelOptions,
+        (u, q, qd, offset): (f64, f64, f64, GeometryOffset),
+    ) -> (f64, nalgebra::SVector<f64, 7>) {
+        let dual: [DualSVec64<7>; 7] =
+            std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
+        let torque = rigid_tendon_flexion_torque(
+            &dual,
+            unit.tendon_slack_length_m,
+            options,
+            u,
+            q,
+            qd,
+            offset,
+        );
+        let gradient = torque
+            .eps
+            .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
+        (torque.re, gradient)
+    }
+
     #[test]
     fn generic_kernel_equals_evaluate() {
         let model = ParameterSet::gait2392().model(ModelOptions::default());
@@ -844,20 +869,8 @@ mod tests {
             }
             p[1] = p[1].max(0.05);
             for (u, q, qd, offset) in operating_points() {
-                let dual: [DualSVec64<7>; 7] =
-                    std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
-                let reference = rigid_tendon_flexion_torque(
-                    &dual,
-                    unit.tendon_slack_length_m,
-                    &model.options,
-                    u,
-                    q,
-                    qd,
-                    offset,
-                );
-                let expected = reference
-                    .eps
-                    .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
+                let (reference, expected) =
+                    dual_torque(&p, unit, &model.options, (u, q, qd, offset));
                 let (torque, gradient) = rigid_tendon_flexion_torque_gradient(
                     &p,
                     unit.tendon_slack_length_m,
@@ -867,7 +880,7 @@ mod tests {
                     qd,
                     offset,
                 );
-                assert!((torque - reference.re).abs() <= 1e-12 * reference.re.abs().max(1e-3));
+                assert!((torque - reference).abs() <= 1e-12 * reference.abs().max(1e-3));
                 let scale = expected.amax().max(1e-9);
                 for k in 0..7 {
                     assert!(
@@ -890,20 +903,7 @@ mod tests {
         for unit in &model.units {
             let p = unit.parameters.to_array();
             for (u, q, qd, offset) in operating_points() {
-                let dual: [DualSVec64<7>; 7] =
-                    std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
-                let torque = rigid_tendon_flexion_torque(
-                    &dual,
-                    unit.tendon_slack_length_m,
-                    &model.options,
-                    u,
-                    q,
-                    qd,
-                    offset,
-                );
-                let gradient = torque
-                    .eps
-                    .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
+                let (torque, gradient) = dual_torque(&p, unit, &model.options, (u, q, qd, offset));
                 for k in 0..7 {
                     let h = 1e-6 * p[k].abs().max(1e-2);
                     let at = |delta: f64| {
@@ -924,7 +924,7 @@ mod tests {
                     // ε·|τ|/h; kinks of f(v) at ṽ = 0 and of the passive curve at l̃ = 1 are
                     // avoided by the operating points.
                     let tolerance =
-                        1e-5 * fd.abs().max(gradient[k].abs()) + 1e-12 * torque.re.abs() / h;
+                        1e-5 * fd.abs().max(gradient[k].abs()) + 1e-12 * torque.abs() / h;
                     assert!(
                         (gradient[k] - fd).abs() <= tolerance,
                         "{:?} ∂τ/∂{} at u={u} q={q} qd={qd}: dual {} vs fd {fd}",

@@ -11,16 +11,13 @@ use crate::html::escape;
 use crate::plots::{design_map_figure, xy_figure, Line, MapCell, Panel};
 use crate::{number, Table};
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(0, 0, 0),
-];
+use crate::palette::{BLACK, GREY, TAB10};
+
+/// `tab10`'s first seven, then black.
+const PALETTE: [RGBColor; 8] = {
+    let t = TAB10;
+    [t[0], t[1], t[2], t[3], t[4], t[5], t[6], BLACK]
+};
 
 /// K_c values drawn on the Bode figure (those of the table that are in this list).
 const BODE_STIFFNESSES: [f64; 7] = [1.0, 5.0, 10.0, 20.0, 35.0, 100.0, 200.0];
@@ -314,7 +311,7 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
             Line {
                 label: "1",
                 points: vec![(-2.0, 1.0), (3.0, 1.0)],
-                color: RGBColor(150, 150, 150),
+                color: GREY,
             },
         ];
         if lines[0].points.is_empty() {

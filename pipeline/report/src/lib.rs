@@ -16,6 +16,7 @@
 
 mod analysis_page;
 pub mod html;
+mod palette;
 pub mod plots;
 mod replay_page;
 
@@ -90,26 +91,13 @@ const TORQUE_SERIES: [(&str, &str); 4] = [
 const LONG_TRIAL_S: f64 = 15.0;
 const ZOOM_S: f64 = 10.0;
 
-const TORQUE_COLORS: [RGBColor; 4] = [
-    RGBColor(0, 0, 0),
-    RGBColor(214, 39, 40),
-    RGBColor(150, 150, 150),
-    RGBColor(44, 160, 44),
-];
-const ANGLE_COLOR: RGBColor = RGBColor(31, 119, 180);
+const TORQUE_COLORS: [RGBColor; 4] = [palette::BLACK, palette::RED, palette::GREY, palette::GREEN];
+const ANGLE_COLOR: RGBColor = palette::BLUE;
 /// One per known muscle, by `Muscle::index` (the paper's six keep their colors).
-const MUSCLE_COLORS: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-    RGBColor(127, 127, 127),
-    RGBColor(214, 39, 40),
-];
+const MUSCLE_COLORS: [RGBColor; 10] = {
+    let t = palette::TAB10;
+    [t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[7], t[3]]
+};
 
 fn write_page(path: &Path, title: &str, body: &str) -> Result<(), String> {
     write_bytes_atomic(path, page(title, body).as_bytes()).map_err(|e| e.to_string())

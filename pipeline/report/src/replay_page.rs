@@ -11,12 +11,7 @@ use crate::html::escape;
 use crate::plots::{decimate, stacked_figure, Line, Panel};
 use crate::{number, percent, Table};
 
-const BLACK: RGBColor = RGBColor(0, 0, 0);
-const RED: RGBColor = RGBColor(214, 39, 40);
-const BLUE: RGBColor = RGBColor(31, 119, 180);
-const GREY: RGBColor = RGBColor(150, 150, 150);
-const GREEN: RGBColor = RGBColor(44, 160, 44);
-const ORANGE: RGBColor = RGBColor(255, 127, 14);
+use crate::palette::{BLACK, BLUE, GREEN, GREY, ORANGE, RED};
 
 struct Series {
     table: Table,
