@@ -7,7 +7,9 @@
 //! channels cut into 24 overlapping windows that fill them, `filter::packing`) on one thread,
 //! and two such trials on one thread and on all threads (trials in parallel, rayon, as the
 //! pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain.
-//! Every run of either side allocates its outputs afresh. The lane and scalar outputs must agree
+//! Every run of either side allocates its outputs afresh. The peer then runs in rounds
+//! (`EMGPIPE_BENCH_ROUNDS`, default 5), each after a fresh timing of the lane path, and the
+//! last line gives the per-core ratio's median and range over the rounds. The lane and scalar outputs must agree
 //! to 1e-12 of the envelope's peak (they differ by rounding only: the lane path runs long
 //! segments in windows and cache-sized blocks, `filter::stream`, and takes its offset from
 //! the first block, `EmgChain::envelopes`) and scipy's to 1e-9 before the ratios are printed.
@@ -77,18 +79,17 @@ fn main() {
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let (scalar, scalar_out) = best(&|| views.iter().map(|c| chain.envelope(c).unwrap()).collect());
-    let (one, envelopes) = {
-        let p = pool(1);
-        best(&|| {
-            p.install(|| {
-                chain
-                    .envelopes(&views)
-                    .into_iter()
-                    .map(|r| r.unwrap())
-                    .collect()
-            })
+    let single = pool(1);
+    let lanes = || -> Vec<Vec<f64>> {
+        single.install(|| {
+            chain
+                .envelopes(&views)
+                .into_iter()
+                .map(|r| r.unwrap())
+                .collect()
         })
     };
+    let (one, envelopes) = best(&lanes);
     // Segments longer than a block run blocked (filter::stream): equal to the scalar path to
     // rounding (the 6 Hz filter's rounding noise, ~1e-13 of the peak), not bit for bit.
     let lane_vs_scalar = max_difference(&envelopes, &scalar_out);
@@ -139,63 +140,95 @@ fn main() {
         two_trials_one / two_trials_all
     );
 
+    // The peer runs in rounds that alternate with the lane path's timing: a shared VM's slow
+    // minutes then hit both sides of a round, and the rounds' spread shows in one run.
+    let rounds: usize = std::env::var("EMGPIPE_BENCH_ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5)
+        .max(1);
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("emg.f64");
     let output = dir.path().join("env.f64");
     let bytes: Vec<u8> = x.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(&input, bytes).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/condition_scipy.py");
-    let result = Command::new("python3")
-        .arg(&script)
-        .arg(&input)
-        .arg(CHANNELS.to_string())
-        .arg(samples.to_string())
-        .arg(RATE.to_string())
-        .arg(&output)
-        .output();
-    let o = match result {
-        Ok(o) if o.status.success() => o,
-        Ok(o) => {
-            println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
-            return;
+    let mut ratios = Vec::new();
+    let mut lanes_seconds = one;
+    for round in 1..=rounds {
+        if round > 1 {
+            lanes_seconds = best(&lanes).0;
         }
-        Err(e) => {
-            println!("scipy peer skipped: {e}");
-            return;
+        let result = Command::new("python3")
+            .arg(&script)
+            .arg(&input)
+            .arg(CHANNELS.to_string())
+            .arg(samples.to_string())
+            .arg(RATE.to_string())
+            .arg(&output)
+            .output();
+        let o = match result {
+            Ok(o) if o.status.success() => o,
+            Ok(o) => {
+                println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
+                return;
+            }
+            Err(e) => {
+                println!("scipy peer skipped: {e}");
+                return;
+            }
+        };
+        let text = String::from_utf8_lossy(&o.stdout);
+        let scipy: f64 = text
+            .lines()
+            .find_map(|l| l.strip_prefix("scipy_seconds "))
+            .and_then(|s| s.trim().parse().ok())
+            .expect("scipy_seconds");
+        if round == 1 {
+            if let Some(versions) = text.lines().find(|l| l.starts_with("scipy ")) {
+                println!("{versions}");
+            }
+            let theirs: Vec<f64> = std::fs::read(&output)
+                .unwrap()
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+                .collect();
+            let scale = theirs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let worst = envelopes
+                .iter()
+                .flatten()
+                .zip(&theirs)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f64, f64::max);
+            println!(
+                "agreement: max |emgpipe − scipy| = {:.2e} of the envelope's peak",
+                worst / scale
+            );
+            assert!(worst <= 1e-9 * scale, "outputs differ: {worst}");
+            println!(
+                "scipy, 1 core     : {scipy:7.3} s  {:6.1} M samples/s",
+                total / scipy / 1e6
+            );
+            println!(
+                "ratio: {:.1}× scipy per core (lanes, 1 thread; scalar {:.1}×), {:.1}× with {threads} threads",
+                scipy / one,
+                scipy / scalar,
+                scipy / all
+            );
         }
-    };
-    let text = String::from_utf8_lossy(&o.stdout);
-    print!("{text}");
-    let scipy: f64 = text
-        .lines()
-        .find_map(|l| l.strip_prefix("scipy_seconds "))
-        .and_then(|s| s.trim().parse().ok())
-        .expect("scipy_seconds");
-    let theirs: Vec<f64> = std::fs::read(&output)
-        .unwrap()
-        .chunks_exact(8)
-        .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
-        .collect();
-    let ours: Vec<f64> = envelopes.into_iter().flatten().collect();
-    let scale = theirs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let worst = ours
-        .iter()
-        .zip(&theirs)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, f64::max);
+        ratios.push(scipy / lanes_seconds);
+        println!(
+            "round {round}/{rounds}: lanes {:6.1} M samples/s, scipy {:5.1} M samples/s: {:.1}× per core",
+            total / lanes_seconds / 1e6,
+            total / scipy / 1e6,
+            scipy / lanes_seconds
+        );
+    }
+    ratios.sort_by(f64::total_cmp);
     println!(
-        "agreement: max |emgpipe − scipy| = {:.2e} of the envelope's peak",
-        worst / scale
-    );
-    assert!(worst <= 1e-9 * scale, "outputs differ: {worst}");
-    println!(
-        "scipy, 1 core     : {scipy:7.3} s  {:6.1} M samples/s",
-        total / scipy / 1e6
-    );
-    println!(
-        "ratio: {:.1}× scipy per core (lanes, 1 thread; scalar {:.1}×), {:.1}× with {threads} threads",
-        scipy / one,
-        scipy / scalar,
-        scipy / all
+        "per core over {rounds} alternated rounds: median {:.1}×, {:.1}–{:.1}×",
+        ratios[(ratios.len() - 1) / 2].midpoint(ratios[ratios.len() / 2]),
+        ratios[0],
+        ratios[ratios.len() - 1]
     );
 }
