@@ -930,14 +930,18 @@ fn default_root(manifest: &emgpipe_io::Manifest) -> PathBuf {
     PathBuf::from("outputs").join(&manifest.dataset.name)
 }
 
-/// The upstream outputs a stage reads: each a file under the root and the command that
-/// writes it. A missing one is an error (exit 1) that names the file and that command.
-fn require_upstream(
+/// A stage command's manifest and output root (`--out`, or the manifest's default), once the
+/// upstream outputs it reads are there: `needs` lists each as a file under the root and the
+/// command that writes it. A missing one is an error (exit 1) that names the file and that
+/// command.
+fn stage_inputs(
     stage: &str,
-    root: &std::path::Path,
     dataset: &DatasetArgs,
+    out: Option<PathBuf>,
     needs: &[(&str, &str)],
-) -> Result<()> {
+) -> Result<(emgpipe_io::Manifest, PathBuf)> {
+    let (manifest, _, _) = dataset.resolve()?;
+    let root = out.unwrap_or_else(|| default_root(&manifest));
     for (file, command) in needs {
         let path = root.join(file);
         if !path.exists() {
@@ -954,7 +958,7 @@ fn require_upstream(
             );
         }
     }
-    Ok(())
+    Ok((manifest, root))
 }
 
 /// The manifest's model-muscle names (channels, `also_drives`, MuscleAnalysis units) that the
@@ -1752,12 +1756,10 @@ fn calibrate_stage(
     config: &emgpipe_calibrate::CalibrateConfig,
     nominal: &emgpipe_model::ParameterSet,
 ) -> Result<(ExitCode, usize)> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
-    require_upstream(
+    let (manifest, root) = stage_inputs(
         "calibrate",
-        &root,
         dataset,
+        out,
         &[("condition/normalization.parquet", "condition")],
     )?;
     let started = Instant::now();
@@ -1806,12 +1808,10 @@ fn condition_command(
     out: Option<PathBuf>,
     config: &emgpipe_condition::ConditionConfig,
 ) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
-    require_upstream(
+    let (manifest, root) = stage_inputs(
         "condition",
-        &root,
         dataset,
+        out,
         &[("ingest/trial_manifest.parquet", "ingest")],
     )?;
     let started = Instant::now();
@@ -1848,12 +1848,10 @@ fn validate_command(
     out: Option<PathBuf>,
     nominal: Option<&std::path::Path>,
 ) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
-    require_upstream(
+    let (manifest, root) = stage_inputs(
         "validate",
-        &root,
         dataset,
+        out,
         &[
             ("condition/normalization.parquet", "condition"),
             ("calibrate/calibration_parameters.parquet", "calibrate"),
@@ -1906,12 +1904,10 @@ fn replay_command(
     out: Option<PathBuf>,
     config: &emgpipe_replay::ReplayConfig,
 ) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
-    require_upstream(
+    let (_, root) = stage_inputs(
         "replay",
-        &root,
         dataset,
+        out,
         &[("validate/validation_metrics.parquet", "validate")],
     )?;
     let started = Instant::now();
@@ -1979,12 +1975,10 @@ fn replay_command(
 }
 
 fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
-    require_upstream(
+    let (manifest, root) = stage_inputs(
         "report",
-        &root,
         dataset,
+        out,
         &[
             ("calibrate/calibration_summary.parquet", "calibrate"),
             ("validate/validation_summary.parquet", "validate"),
