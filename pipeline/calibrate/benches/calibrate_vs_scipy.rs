@@ -19,7 +19,6 @@
 
 use std::io::Write;
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use argmin::core::{Executor, State};
@@ -334,22 +333,13 @@ fn run_case(
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/calibrate_scipy.py");
-    let output = Command::new("python3")
-        .arg(&script)
-        .arg(dir.path())
-        .output();
-    let output = match output {
-        Ok(o) if o.status.success() => o,
-        Ok(o) => {
-            println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
-            return;
-        }
-        Err(e) => {
-            println!("scipy peer not run (python3: {e})");
+    let line = match emgpipe_io::machine::python_peer(&script, &[dir.path()]) {
+        Ok(line) => line,
+        Err(why) => {
+            println!("scipy peer {why}");
             return;
         }
     };
-    let line = String::from_utf8_lossy(&output.stdout);
     let peer: serde_json::Value =
         serde_json::from_str(line.trim()).expect("scipy peer prints JSON");
     let cost_scipy = peer["cost"].as_f64().unwrap();

@@ -19,7 +19,6 @@
 //! ```
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -159,26 +158,20 @@ fn main() {
         if round > 1 {
             lanes_seconds = best(&lanes).0;
         }
-        let result = Command::new("python3")
-            .arg(&script)
-            .arg(&input)
-            .arg(CHANNELS.to_string())
-            .arg(samples.to_string())
-            .arg(RATE.to_string())
-            .arg(&output)
-            .output();
-        let o = match result {
-            Ok(o) if o.status.success() => o,
-            Ok(o) => {
-                println!("scipy peer failed: {}", String::from_utf8_lossy(&o.stderr));
-                return;
-            }
-            Err(e) => {
-                println!("scipy peer skipped: {e}");
+        let args = [
+            input.clone().into_os_string(),
+            CHANNELS.to_string().into(),
+            samples.to_string().into(),
+            RATE.to_string().into(),
+            output.clone().into_os_string(),
+        ];
+        let text = match emgpipe_io::machine::python_peer(&script, &args) {
+            Ok(text) => text,
+            Err(why) => {
+                println!("scipy peer {why}");
                 return;
             }
         };
-        let text = String::from_utf8_lossy(&o.stdout);
         let scipy: f64 = text
             .lines()
             .find_map(|l| l.strip_prefix("scipy_seconds "))

@@ -24,7 +24,6 @@
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use emgpipe_ingest::ingest_dataset;
@@ -353,9 +352,8 @@ fn main() {
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/ingest_python.py");
-    match Command::new("python3").arg(&script).arg(&path).output() {
-        Ok(o) if o.status.success() => {
-            let text = String::from_utf8_lossy(&o.stdout);
+    match emgpipe_io::machine::python_peer(&script, &[&path]) {
+        Ok(text) => {
             print!("{text}");
             if let Some(seconds) = text
                 .lines()
@@ -369,13 +367,6 @@ fn main() {
                 );
             }
         }
-        Ok(o) => println!(
-            "python peer skipped: {}",
-            String::from_utf8_lossy(&o.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ),
-        Err(e) => println!("python peer skipped: {e}"),
+        Err(why) => println!("python peer {why}"),
     }
 }

@@ -2,9 +2,31 @@
 //! cache sizes and the kernel release. Speed differs in kind between machines (AVX-512 on
 //! Intel, AVX2 only on many AMD EPYC nodes, 512 KiB or 2 MiB of L2), so every benchmark prints
 //! this beside its ratios and the docs keep one table per kind. Linux only (`/proc`, `/sys`);
-//! elsewhere the fields say `unknown`.
+//! elsewhere the fields say `unknown`. Also the benchmarks' way of running their Python peers
+//! ([`python_peer`]).
 
+use std::ffi::OsStr;
 use std::fs;
+use std::path::Path;
+use std::process::Command;
+
+/// Runs `python3 script args…` and returns its standard output. `Err` says why there is no
+/// peer result, for the benchmark to print and carry on without a ratio: python3 is missing
+/// (`not run (python3: …)`), or the script failed (`failed: ` and the last line of its
+/// standard error, where Python puts the exception: numpy or scipy not installed, say).
+pub fn python_peer<S: AsRef<OsStr>>(script: &Path, args: &[S]) -> Result<String, String> {
+    match Command::new("python3").arg(script).args(args).output() {
+        Ok(o) if o.status.success() => Ok(String::from_utf8_lossy(&o.stdout).into_owned()),
+        Ok(o) => Err(format!(
+            "failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        )),
+        Err(e) => Err(format!("not run (python3: {e})")),
+    }
+}
 
 /// `cpu: AMD EPYC (avx2 fma) · L1d 32 KiB, L2 512 KiB, L3 32 MiB · kernel 6.8.0`.
 pub fn describe() -> String {
@@ -85,6 +107,27 @@ mod tests {
         if cfg!(target_os = "linux") {
             assert!(!line.contains("cpu: unknown"), "{line}");
             assert!(line.contains("L1d "), "{line}");
+        }
+    }
+
+    /// The peer's output on success, and on a failing script the exception's line (CI has
+    /// python3; where it is missing the answer must say so instead).
+    #[test]
+    fn a_python_peer_gives_its_output_or_the_reason_it_has_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.py");
+        let bad = dir.path().join("bad.py");
+        std::fs::write(&good, "import sys\nprint('peer', sys.argv[1])\n").unwrap();
+        std::fs::write(&bad, "raise ValueError('no scipy here')\n").unwrap();
+        match super::python_peer(&good, &["42"]) {
+            Ok(text) => {
+                assert_eq!(text, "peer 42\n");
+                assert_eq!(
+                    super::python_peer(&bad, &[] as &[&str]),
+                    Err("failed: ValueError: no scipy here".into())
+                );
+            }
+            Err(why) => assert!(why.starts_with("not run (python3: "), "{why}"),
         }
     }
 }
