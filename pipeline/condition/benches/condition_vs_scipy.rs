@@ -9,10 +9,11 @@
 //! pipeline runs them); scipy (`benches/condition_scipy.py`, one core) runs the same chain.
 //! Every run of either side allocates its outputs afresh. The peer then runs in rounds
 //! (`EMGPIPE_BENCH_ROUNDS`, default 5), each after a fresh timing of the lane path, and the
-//! last line gives the per-core ratio's median and range over the rounds. The lane and scalar outputs must agree
-//! to 1e-12 of the envelope's peak (they differ by rounding only: the lane path runs long
-//! segments in windows and cache-sized blocks, `filter::stream`, and takes its offset from
-//! the first block, `EmgChain::envelopes`) and scipy's to 1e-9 before the ratios are printed.
+//! last line gives the per-core ratio's median and range over the rounds. The lane and scalar
+//! outputs must agree to 1e-12 of the envelope's peak (they differ by rounding only: the lane
+//! path runs long segments in windows and cache-sized blocks, `filter::stream`, and takes its
+//! offset from the first block, `EmgChain::envelopes`) and scipy's to 1e-9 before the ratios
+//! are printed.
 //!
 //! ```sh
 //! cargo bench -p emgpipe-condition --bench condition_vs_scipy

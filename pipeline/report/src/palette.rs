@@ -1,5 +1,5 @@
-//! The report's colors, in one place: matplotlib's `tab10` (the category colors of most
-//! published gait and EMG figures, and distinguishable in print), plus black for measured
+//! The report's colors, in one place: matplotlib's default category colors, `tab10`, so that
+//! the pages look like the figures a lab already draws in Python, plus black for measured
 //! references and a grey, lighter than `tab10`'s, for guides and baselines.
 
 use plotters::style::RGBColor;
