@@ -8,13 +8,12 @@ use std::path::Path;
 fn a_missing_manifest_is_named_once_with_the_os_error() {
     let out = tempfile::tempdir().unwrap();
     let output = emgpipe()
-        .args([
+        .args(stage_args(
             "condition",
-            "--dataset",
-            "no/such/manifest.toml",
-            "--out",
-            out.path().to_str().unwrap(),
-        ])
+            Path::new("no/such/manifest.toml"),
+            out.path(),
+            &[],
+        ))
         .current_dir(repo_root())
         .output()
         .unwrap();

@@ -55,13 +55,12 @@ fn trial_table(root: &Path, stage: Stage, table: &str, subject: &str, trial: &st
 fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
-    run_ok(&[
+    run_ok(&stage_args(
         "run",
-        "--dataset",
-        "tests/fixtures/ceinmsrt-excerpt.toml",
-        "--out",
-        root.to_str().unwrap(),
-    ]);
+        Path::new("tests/fixtures/ceinmsrt-excerpt.toml"),
+        root,
+        &[],
+    ));
     let data = repo_root().join("tests/fixtures/ceinmsrt-excerpt/data/walk36");
     let knee_deg = storage_column(&data.join("ik.sto"), "knee_angle_r");
     let moment = storage_column(&data.join("id.sto"), "knee_angle_r_moment");
@@ -147,13 +146,12 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     assert_eq!(str_column(&metrics, "trial_id"), ["walk45"]);
     // The calibrated torque as OpenSim storage, in id.sto's column and sign: read back (by the
     // independent reader above) it is the validation series' model torque, sign flipped back.
-    let stdout = run_ok(&[
+    let stdout = run_ok(&stage_args(
         "export",
-        "--dataset",
-        "tests/fixtures/ceinmsrt-excerpt.toml",
-        "--out",
-        root.to_str().unwrap(),
-    ]);
+        Path::new("tests/fixtures/ceinmsrt-excerpt.toml"),
+        root,
+        &[],
+    ));
     assert!(
         stdout.contains("1 held-out trials as OpenSim storage"),
         "{stdout}"
@@ -196,13 +194,12 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
     let stdout = run_expecting(
-        &[
+        &stage_args(
             "run",
-            "--dataset",
-            "tests/fixtures/uci-excerpt.toml",
-            "--out",
-            root.to_str().unwrap(),
-        ],
+            Path::new("tests/fixtures/uci-excerpt.toml"),
+            root,
+            &[],
+        ),
         2,
     );
     assert!(
