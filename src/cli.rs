@@ -1109,8 +1109,7 @@ fn partition_ids(path: &std::path::Path) -> (String, String) {
 fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     use emgpipe_io::columns::f64_values;
     use emgpipe_io::export::{storage_text, table_to_mcap};
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
+    let (manifest, root) = stage_inputs("export", dataset, out, &[])?;
     let export = root.join("export");
     let read =
         |path: &std::path::Path| emgpipe_io::export::read_table(path).map_err(anyhow::Error::msg);
@@ -1555,8 +1554,8 @@ fn merge_command(
     analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
 ) -> Result<ExitCode> {
-    let (manifest, _, _) = dataset.resolve()?;
-    let root = out.unwrap_or_else(|| default_root(&manifest));
+    // Its upstream is a folder of subjects, checked below with its own advice.
+    let (manifest, root) = stage_inputs("merge", dataset, out, &[])?;
     if !emgpipe_io::cohort::subjects_dir(&root).is_dir() {
         anyhow::bail!(
             "merge reads {}, which is missing: run `emgpipe run --dataset {} --out {}` (or its shards) first",

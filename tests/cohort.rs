@@ -60,9 +60,7 @@ fn run_command(dataset: &Path, root: &Path) -> Command {
 }
 
 fn cohort_run(dataset: &Path, root: &Path, extra: &[&str]) -> String {
-    let mut args = stage_args("run", dataset, root, &[]);
-    args.extend_from_slice(extra);
-    run_in(&args)
+    run_in(&stage_args("run", dataset, root, extra))
 }
 
 /// The subject lines of a run: `S01` → the stages it did and skipped.
@@ -313,8 +311,7 @@ fn a_bad_selection_is_named_before_any_work() {
         (vec!["--shard", "2/2"], "must be below the count"),
         (vec!["--shard", "x"], "expected index/count"),
     ] {
-        let mut full = stage_args("run", &dataset, &root, &[]);
-        full.extend(args);
+        let full = stage_args("run", &dataset, &root, &args);
         let output = Command::new(env!("CARGO_BIN_EXE_emgpipe"))
             .args(&full)
             .output()
