@@ -92,13 +92,16 @@ fn main() {
             "--out",
             data.to_str().unwrap(),
         ]);
-        let (stdout, run_s, rss_mb) = timed(&[
-            "run",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let run = || {
+            timed(&[
+                "run",
+                "--dataset",
+                data.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+        };
+        let (stdout, run_s, rss_mb) = run();
         let bytes = folder_bytes(&data);
         println!(
             "{n:>4} subjects: run {run_s:6.1} s ({:.2} s per subject), peak RSS {rss_mb:7.1} MB; simulate {simulate_s:.1} s ({:.0} MB of MCAP)\n      {}",
@@ -107,13 +110,7 @@ fn main() {
             stage_times(&stdout)
         );
         // A second run finds every stamp up to date.
-        let (again, rerun_s, _) = timed(&[
-            "run",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let (again, rerun_s, _) = run();
         assert!(again.contains(&format!("0 done, {n} skipped")), "{again}");
         println!("      rerun with nothing to do: {rerun_s:.1} s");
         results.push((n, run_s, rss_mb));

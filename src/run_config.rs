@@ -216,23 +216,23 @@ mod tests {
         )
         .unwrap();
         check_design_source(&c.replay, &c.analyze).unwrap();
+        let refused = |c: &RunConfig, needles: &[&str]| {
+            let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
+            for needle in needles {
+                assert!(e.contains(needle), "{needle:?} not in: {e}");
+            }
+        };
         c.replay.vswing.design_case = "simulation_9".into();
-        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
-        assert!(
-            e.contains("design_case = \"simulation_9\"") && e.contains("simulation_1_relaxed"),
-            "{e}"
+        refused(
+            &c,
+            &["design_case = \"simulation_9\"", "simulation_1_relaxed"],
         );
         c.replay.vswing.design_case = "simulation_1".into();
         c.replay.vswing.design_reading = "real_imaginary".into();
-        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
-        assert!(
-            e.contains("design_reading") && e.contains("complex_repeated"),
-            "{e}"
-        );
+        refused(&c, &["design_reading", "complex_repeated"]);
         c.replay.vswing.design_reading = "complex_repeated".into();
         c.analyze.ofac.enabled = false;
-        let e = check_design_source(&c.replay, &c.analyze).unwrap_err();
-        assert!(e.contains("ofac.enabled"), "{e}");
+        refused(&c, &["ofac.enabled"]);
         // Configured gains need nothing of the analysis.
         c.replay.vswing.gains = emgpipe_replay::GainSource::Configured;
         check_design_source(&c.replay, &c.analyze).unwrap();

@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use std::path::PathBuf;
 
 fn bool_column(batch: &arrow_array::RecordBatch, name: &str) -> Vec<bool> {
     batch
@@ -20,7 +21,7 @@ fn analyze_writes_its_tables_and_reproduces_simulation_1() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("root");
     let stdout = run_ok(&["analyze", "--out", out.to_str().unwrap()]);
-    assert!(stdout.contains("analysis tables:"), "{stdout}");
+    assert_contains(&stdout, "analysis tables:");
     // Every analysis table that schemas/ documents is written (seven of them).
     let tables: Vec<&str> = emgpipe_io::schema::SCHEMA_FILES
         .iter()
@@ -67,32 +68,35 @@ fn analyze_writes_its_tables_and_reproduces_simulation_1() {
     assert!((f64_column(&d, "mean_assistance_at_published")[row] - 0.4203).abs() < 1e-4);
 }
 
-#[test]
-fn a_bad_analysis_setting_is_named_before_any_work() {
+/// `emgpipe analyze --out <root> --config run.toml` with `config` as the run file, in a fresh
+/// temporary folder (returned, to keep it) holding both; the root is not made beforehand.
+fn analyze_with(config: &str) -> (tempfile::TempDir, PathBuf, std::process::Output) {
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("run.toml");
-    std::fs::write(
-        &config,
-        "[analyze.tele_impedance]\nomega_points = 3\n[analyze.ofac]\nenabled = true\n",
-    )
-    .unwrap();
+    let run_file = dir.path().join("run.toml");
+    std::fs::write(&run_file, config).unwrap();
     let out = dir.path().join("root");
     let output = emgpipe()
-        .args([
-            "analyze",
-            "--out",
-            out.to_str().unwrap(),
-            "--config",
-            config.to_str().unwrap(),
-        ])
+        .arg("analyze")
+        .arg("--out")
+        .arg(&out)
+        .arg("--config")
+        .arg(&run_file)
         .current_dir(repo_root())
         .output()
         .unwrap();
+    (dir, out, output)
+}
+
+#[test]
+fn a_bad_analysis_setting_is_named_before_any_work() {
+    let (_dir, out, output) = analyze_with(
+        "[analyze.tele_impedance]\nomega_points = 3\n[analyze.ofac]\nenabled = true\n",
+    );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains("analyze.tele_impedance.omega_points must be ≥ 10, got 3"),
-        "{stderr}"
+    assert_contains(
+        &stderr,
+        "analyze.tele_impedance.omega_points must be ≥ 10, got 3",
     );
     assert!(!out.exists(), "a bad setting wrote outputs");
 }
@@ -101,24 +105,18 @@ fn a_bad_analysis_setting_is_named_before_any_work() {
 /// overflows at long dwell times; the analysis still finishes and says what it found.
 #[test]
 fn the_motor_side_gain_reading_finishes() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("run.toml");
-    std::fs::write(
-        &config,
+    let (_dir, out, output) = analyze_with(
         "[analyze.tele_impedance]\ngain_side = \"motor\"\n[analyze.ofac]\nenabled = false\n",
-    )
-    .unwrap();
-    let out = dir.path().join("root");
-    let stdout = run_ok(&[
-        "analyze",
-        "--out",
-        out.to_str().unwrap(),
-        "--config",
-        config.to_str().unwrap(),
-    ]);
+    );
+    let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
-        stdout.contains("gravity as_printed, damping eq32): not quadratically stable"),
-        "{stdout}"
+        output.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_contains(
+        &stdout,
+        "gravity as_printed, damping eq32): not quadratically stable",
     );
     let s = read_one(&out.join("analyze/analysis_stability.parquet"));
     assert!(str_column(&s, "gain_side").iter().all(|g| g == "motor"));
@@ -183,7 +181,7 @@ fn the_vswing_replay_takes_the_designed_gains() {
         "the design table is an input of the replay: {inputs}"
     );
     let config = &kv.iter().find(|(k, _)| k == "emgpipe.config").unwrap().1;
-    assert!(config.contains("\"gains\":\"designed\""), "{config}");
+    assert_contains(config, "\"gains\":\"designed\"");
 
     // `emgpipe replay` with a run file's [vswing] section: its exit code and stderr.
     let replay_config = dir.path().join("replay.toml");

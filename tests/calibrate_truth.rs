@@ -100,17 +100,11 @@ fn calibration_recovers_identifiable_parameters_and_reaches_the_noise_floor() {
     // symmetry makes it unidentifiable (fixed by default, see CalibrateConfig::fixed).
     let mut clean = CalibrationSamples::new(6);
     for (i, t) in trials.iter().enumerate() {
-        let g = read_one(&cohort.join(format!(
-            "ground_truth/signals/subject=S01/trial={}.parquet",
-            t.id
-        )));
+        let g = ground_truth(&cohort, "S01", &t.id);
         let q = f64_column(&g, "knee_angle_rad");
         let qd = f64_column(&g, "knee_velocity_rad_per_s");
         let tau = f64_column(&g, "model_torque_nm");
-        let u: Vec<Vec<f64>> = Muscle::PAPER
-            .iter()
-            .map(|m| f64_column(&g, &format!("excitation_{}", m.name())))
-            .collect();
+        let u = muscle_columns(&g, "excitation_");
         let t = f64_column(&g, "time_s");
         for k in (0..q.len()).step_by(emgpipe_calibrate::decimation(&t, config.residual_rate_hz)) {
             let at: Vec<f64> = u.iter().map(|e| e[k]).collect();

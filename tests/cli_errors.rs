@@ -19,7 +19,7 @@ fn a_missing_manifest_is_named_once_with_the_os_error() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("no/such/manifest.toml"), "{stderr}");
+    assert_contains(&stderr, "no/such/manifest.toml");
     assert_eq!(stderr.matches("(os error 2)").count(), 1, "{stderr}");
 }
 
@@ -216,15 +216,12 @@ fn a_typo_in_the_manifest_and_a_missing_trial_file_are_named() {
         std::fs::copy(&entry, &target).unwrap();
     }
     let out = dir.path().join("b");
-    let (code, stdout, stderr) = run_capture(&[
+    let (code, stdout, stderr) = run_capture(&stage_args(
         "ingest",
-        "--dataset",
-        missing.to_str().unwrap(),
-        "--data-root",
-        root.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &missing,
+        &out,
+        &["--data-root", root.to_str().unwrap()],
+    ));
     assert_eq!(code, Some(2), "{stdout}{stderr}");
     assert!(
         stdout.contains("S01/T01") && stdout.contains("T01.mcap"),
@@ -260,7 +257,7 @@ fn an_output_path_that_is_a_file_fails_cleanly() {
         &[],
     ));
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(stderr.contains(blocker.to_str().unwrap()), "{stderr}");
+    assert_contains(&stderr, blocker.to_str().unwrap());
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(left.len(), 1, "{left:?}");
     assert_eq!(std::fs::read_to_string(&blocker).unwrap(), "not a folder");
@@ -278,7 +275,7 @@ fn the_run_file_is_printed_by_config_defaults_and_checked_by_run() {
         table.keys().collect::<Vec<_>>(),
         ["analyze", "calibration", "condition", "replay"]
     );
-    assert!(defaults.contains("# [condition]"), "{defaults}");
+    assert_contains(&defaults, "# [condition]");
     let bad = dir.path().join("run.toml");
     std::fs::write(
         &bad,
@@ -296,14 +293,14 @@ fn the_run_file_is_printed_by_config_defaults_and_checked_by_run() {
     };
     let (code, _, stderr) = run_with_bad_config(&["--out", out.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(
-        stderr.contains("run.toml: [condition] kinematics_cutoff_hz = 600 Hz"),
-        "{stderr}"
+    assert_contains(
+        &stderr,
+        "run.toml: [condition] kinematics_cutoff_hz = 600 Hz",
     );
     assert!(!out.exists());
     let (code, _, stderr) = run_with_bad_config(&["--condition-config", bad.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(stderr.contains("cannot be used with"), "{stderr}");
+    assert_contains(&stderr, "cannot be used with");
 }
 
 /// `emgpipe check` reads every trial as ingest would and writes nothing: a missing file is a
@@ -333,11 +330,11 @@ fn check_lists_every_problem_and_writes_nothing() {
         stdout.contains("REJECTED S06/walk45") && stdout.contains("walk45/id.sto"),
         "{stdout}"
     );
-    assert!(
-        stdout.contains("ok       S06/walk36: 5 channels × 400 samples at 100.0 Hz"),
-        "{stdout}"
+    assert_contains(
+        &stdout,
+        "ok       S06/walk36: 5 channels × 400 samples at 100.0 Hz",
     );
-    assert!(stdout.contains("nothing was written"), "{stdout}");
+    assert_contains(&stdout, "nothing was written");
     assert_eq!(walk(dir.path()).len(), before, "check wrote files");
     assert!(!data.join("ingest").exists());
 
@@ -351,8 +348,8 @@ fn check_lists_every_problem_and_writes_nothing() {
     .unwrap();
     let (code, _, stderr) = run_capture(&["check", "--dataset", manifest.to_str().unwrap()]);
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(
-        stderr.contains("channel vas_lat_r: unknown muscle \"vastus_lateralus\""),
-        "{stderr}"
+    assert_contains(
+        &stderr,
+        "channel vas_lat_r: unknown muscle \"vastus_lateralus\"",
     );
 }

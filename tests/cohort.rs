@@ -6,7 +6,7 @@ mod common;
 use common::*;
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -75,27 +75,33 @@ fn subject_lines(stdout: &str) -> BTreeMap<String, String> {
         .collect()
 }
 
-#[test]
-fn shards_then_merge_equal_one_process_and_the_stage_by_stage_run() {
+/// The small cohort in a temporary folder (kept alive by the first value) and an empty
+/// temporary output folder.
+fn cohort_dirs() -> (tempfile::TempDir, PathBuf, tempfile::TempDir) {
     let data = tempfile::tempdir().unwrap();
     let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    (data, dataset, tempfile::tempdir().unwrap())
+}
+
+#[test]
+fn shards_then_merge_equal_one_process_and_the_stage_by_stage_run() {
+    let (_data, dataset, out) = cohort_dirs();
     let whole = out.path().join("whole");
     let sharded = out.path().join("sharded");
     let staged = out.path().join("staged");
 
     let stdout = cohort_run(&dataset, &whole, &[]);
-    assert!(stdout.contains("2 done, 0 skipped"), "{stdout}");
+    assert_contains(&stdout, "2 done, 0 skipped");
     assert!(whole.join("report/index.html").exists(), "{stdout}");
 
     // Three shards of two subjects: one has nothing to do; none merges on its own.
     for shard in ["0/3", "1/3", "2/3"] {
         let stdout = cohort_run(&dataset, &sharded, &["--shard", shard]);
-        assert!(stdout.contains("emgpipe merge"), "{stdout}");
+        assert_contains(&stdout, "emgpipe merge");
     }
     assert!(!sharded.join("calibrate").exists());
     let merged = run_in(&stage_args("merge", &dataset, &sharded, &[]));
-    assert!(merged.contains("merge: 2 subjects"), "{merged}");
+    assert_contains(&merged, "merge: 2 subjects");
     assert_same_tree(&whole, &sharded, "three shards + merge against one process");
 
     // The stage commands on the whole root, as before cohort runs: the same values in every
@@ -146,16 +152,14 @@ fn shards_then_merge_equal_one_process_and_the_stage_by_stage_run() {
 
 #[test]
 fn a_rerun_skips_and_a_change_redoes_exactly_what_depends_on_it() {
-    let data = tempfile::tempdir().unwrap();
-    let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    let (_data, dataset, out) = cohort_dirs();
     let root = out.path().join("root");
     cohort_run(&dataset, &root, &[]);
     let before = tree(&root);
 
     let again = cohort_run(&dataset, &root, &[]);
-    assert!(again.contains("0 done, 2 skipped"), "{again}");
-    assert!(again.contains("merge: up to date"), "{again}");
+    assert_contains(&again, "0 done, 2 skipped");
+    assert_contains(&again, "merge: up to date");
     for (id, line) in subject_lines(&again) {
         assert!(line.starts_with("skipped (up to date)"), "{id}: {line}");
     }
@@ -204,12 +208,12 @@ fn a_rerun_skips_and_a_change_redoes_exactly_what_depends_on_it() {
             && !lines["S02"].contains("skipped"),
         "{touched}"
     );
-    assert!(touched.contains("merge: 2 subjects"), "{touched}");
+    assert_contains(&touched, "merge: 2 subjects");
 
     // --force redoes everything and gives the same bytes.
     let settled = tree(&root);
     let forced = cohort_run(&dataset, &root, &[&replay[..], &["--force"]].concat());
-    assert!(forced.contains("2 done, 0 skipped"), "{forced}");
+    assert_contains(&forced, "2 done, 0 skipped");
     assert!(settled == tree(&root), "--force changed bytes");
 }
 
@@ -223,9 +227,7 @@ fn next(state: &mut u64) -> u64 {
 
 #[test]
 fn a_kill_at_random_points_then_a_rerun_gives_the_uninterrupted_bytes() {
-    let data = tempfile::tempdir().unwrap();
-    let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    let (_data, dataset, out) = cohort_dirs();
     let reference = out.path().join("reference");
     let started = Instant::now();
     cohort_run(&dataset, &reference, &[]);
@@ -264,9 +266,7 @@ fn a_kill_at_random_points_then_a_rerun_gives_the_uninterrupted_bytes() {
 
 #[test]
 fn two_runs_on_one_root_both_finish_with_the_bytes_of_one() {
-    let data = tempfile::tempdir().unwrap();
-    let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    let (_data, dataset, out) = cohort_dirs();
     let reference = out.path().join("reference");
     cohort_run(&dataset, &reference, &[]);
     let root = out.path().join("shared");
@@ -296,15 +296,13 @@ fn two_runs_on_one_root_both_finish_with_the_bytes_of_one() {
         .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
         .collect();
     // One of them did each subject; the other waited for it and skipped it.
-    assert!(said.contains("waiting"), "{said}");
+    assert_contains(&said, "waiting");
     assert_same_tree(&reference, &root, "two concurrent runs against one");
 }
 
 #[test]
 fn a_bad_selection_is_named_before_any_work() {
-    let data = tempfile::tempdir().unwrap();
-    let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    let (_data, dataset, out) = cohort_dirs();
     let root = out.path().join("root");
     for (args, needle) in [
         (vec!["--subjects", "S01,S09"], "\"S09\" is not a subject"),
@@ -325,9 +323,7 @@ fn a_bad_selection_is_named_before_any_work() {
 
 #[test]
 fn stage_commands_on_subjects_chain_and_merge_to_the_run() {
-    let data = tempfile::tempdir().unwrap();
-    let dataset = small_cohort(data.path());
-    let out = tempfile::tempdir().unwrap();
+    let (_data, dataset, out) = cohort_dirs();
     let whole = out.path().join("whole");
     let staged = out.path().join("staged");
     cohort_run(&dataset, &whole, &[]);
@@ -362,10 +358,7 @@ fn stage_commands_on_subjects_chain_and_merge_to_the_run() {
     // A stage whose upstream a subject lacks fails that subject, naming the command to run.
     stage("ingest", "S01", 0);
     let said = stage("condition", "S01,S02", 2);
-    assert!(
-        said.contains("run `emgpipe ingest --subjects S02`"),
-        "{said}"
-    );
+    assert_contains(&said, "run `emgpipe ingest --subjects S02`");
     assert!(
         staged.join("subjects/subject=S01/condition").is_dir(),
         "{said}"
@@ -377,7 +370,7 @@ fn stage_commands_on_subjects_chain_and_merge_to_the_run() {
 
     // Done again, a stage that is up to date is skipped; the rest chain from the stamps.
     let said = stage("ingest", "S01,S02", 0);
-    assert!(said.contains("S01: skipped (up to date)"), "{said}");
+    assert_contains(&said, "S01: skipped (up to date)");
     for command in ["condition", "calibrate", "validate", "replay"] {
         stage(command, "S01,S02", 0);
     }

@@ -64,7 +64,8 @@ pub fn run_expecting(args: &[&str], code: i32) -> String {
     String::from_utf8_lossy(&output.stdout).into_owned()
 }
 
-pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
+/// Every file below `dir`, sorted.
+pub fn all_files(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -72,7 +73,7 @@ pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
             let path = entry.unwrap().path();
             if path.is_dir() {
                 stack.push(path);
-            } else if path.extension().is_some_and(|e| e == extension) {
+            } else {
                 out.push(path);
             }
         }
@@ -81,9 +82,31 @@ pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
     out
 }
 
+pub fn files_with_extension(dir: &Path, extension: &str) -> Vec<PathBuf> {
+    all_files(dir)
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == extension))
+        .collect()
+}
+
 pub fn read_one(path: &Path) -> RecordBatch {
     let batches = emgpipe_io::read_parquet(path).unwrap();
     arrow_select::concat::concat_batches(&batches[0].schema(), &batches).unwrap()
+}
+
+/// The simulated cohort's ground truth (`ground_truth/signals`) of one trial.
+pub fn ground_truth(cohort: &Path, subject: &str, trial: &str) -> RecordBatch {
+    read_one(&cohort.join(format!(
+        "ground_truth/signals/subject={subject}/trial={trial}.parquet"
+    )))
+}
+
+/// The per-muscle columns `<prefix><muscle>` (`excitation_`, `emg_`), in `Muscle::PAPER` order.
+pub fn muscle_columns(batch: &RecordBatch, prefix: &str) -> Vec<Vec<f64>> {
+    emgpipe_model::Muscle::PAPER
+        .iter()
+        .map(|m| f64_column(batch, &format!("{prefix}{}", m.name())))
+        .collect()
 }
 
 pub fn f64_column(batch: &RecordBatch, name: &str) -> Vec<f64> {
@@ -128,13 +151,7 @@ pub fn simulated_cohort(seed: u64, stage: &str) -> (tempfile::TempDir, PathBuf, 
         "--out",
         cohort.to_str().unwrap(),
     ]);
-    let stdout = run_ok(&[
-        stage,
-        "--dataset",
-        cohort.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let stdout = run_ok(&stage_args(stage, &cohort, &out, &[]));
     (dir, cohort, out, stdout)
 }
 
@@ -199,25 +216,14 @@ pub fn small_cohort(dir: &Path) -> PathBuf {
 
 /// Every file under `root` and its bytes, but the lock files (empty, there to be locked).
 pub fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if !path
-                .file_name()
-                .unwrap()
-                .to_string_lossy()
-                .ends_with(".lock")
-            {
-                let relative = path.strip_prefix(root).unwrap().to_path_buf();
-                out.insert(relative, std::fs::read(&path).unwrap());
-            }
-        }
-    }
-    out
+    all_files(root)
+        .into_iter()
+        .filter(|p| !p.to_string_lossy().ends_with(".lock"))
+        .map(|p| {
+            let bytes = std::fs::read(&p).unwrap();
+            (p.strip_prefix(root).unwrap().to_path_buf(), bytes)
+        })
+        .collect()
 }
 
 pub fn assert_same_tree(a: &Path, b: &Path, what: &str) {
@@ -227,4 +233,10 @@ pub fn assert_same_tree(a: &Path, b: &Path, what: &str) {
     for (path, bytes) in &ta {
         assert!(bytes == &tb[path], "{what}: {} differs", path.display());
     }
+}
+
+/// Fails, showing the whole text, unless `text` contains `needle`.
+#[track_caller]
+pub fn assert_contains(text: &str, needle: &str) {
+    assert!(text.contains(needle), "{needle:?} not in:\n{text}");
 }

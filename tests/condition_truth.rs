@@ -9,7 +9,7 @@ use emgpipe_model::Muscle;
 #[test]
 fn conditioned_envelopes_track_true_excitations() {
     let (_guard, cohort, out, stdout) = simulated_cohort(5, "run");
-    assert!(stdout.contains("condition 42,"), "{stdout}");
+    assert_contains(&stdout, "condition 42,");
 
     let manifest = emgpipe_io::Manifest::from_path(&cohort.join("manifest.toml")).unwrap();
     let mut e_all = vec![Vec::new(); 6];
@@ -20,10 +20,7 @@ fn conditioned_envelopes_track_true_excitations() {
             "condition/conditioned/subject=S01/trial={}.parquet",
             trial.id
         )));
-        let t = read_one(&cohort.join(format!(
-            "ground_truth/signals/subject=S01/trial={}.parquet",
-            trial.id
-        )));
+        let t = ground_truth(&cohort, "S01", &trial.id);
         let index = i64_column(&c, "sample_index");
         let truth_q = f64_column(&t, "knee_angle_rad");
         let q = f64_column(&c, "knee_angle_rad");

@@ -6,6 +6,7 @@ use common::*;
 
 use std::path::{Path, PathBuf};
 
+use arrow_array::RecordBatch;
 use emgpipe_io::{OutputLayout, Stage};
 
 fn shared(dataset: &str) -> Option<PathBuf> {
@@ -51,6 +52,17 @@ fn trial_table(root: &Path, stage: Stage, table: &str, subject: &str, trial: &st
     OutputLayout::new(root).trial_table_path(stage, table, subject, trial)
 }
 
+/// One trial's `condition/conditioned` table under `root`.
+fn conditioned(root: &Path, subject: &str, trial: &str) -> RecordBatch {
+    read_one(&trial_table(
+        root,
+        Stage::Condition,
+        "conditioned",
+        subject,
+        trial,
+    ))
+}
+
 #[test]
 fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     let out = tempfile::tempdir().unwrap();
@@ -67,13 +79,7 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     let semimem = storage_column(&data.join("emgFilt.sto"), "semimem_r");
     let rect_fem = storage_column(&data.join("emgFilt.sto"), "rect_fem_r");
 
-    let c = read_one(&trial_table(
-        root,
-        Stage::Condition,
-        "conditioned",
-        "S06",
-        "walk36",
-    ));
+    let c = conditioned(root, "S06", "walk36");
     let q = f64_column(&c, "knee_angle_rad");
     let tau = f64_column(&c, "human_torque_nm");
     assert_eq!(q.len(), knee_deg.len());
@@ -152,10 +158,7 @@ fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
         root,
         &[],
     ));
-    assert!(
-        stdout.contains("1 held-out trials as OpenSim storage"),
-        "{stdout}"
-    );
+    assert_contains(&stdout, "1 held-out trials as OpenSim storage");
     let sto = root.join("export/sto/S06/walk45_knee_moment.sto");
     let series = read_one(&trial_table(
         root,
@@ -202,9 +205,9 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
         ),
         2,
     );
-    assert!(
-        stdout.contains("no calibration trial with a measured torque: stops here"),
-        "{stdout}"
+    assert_contains(
+        &stdout,
+        "no calibration trial with a measured torque: stops here",
     );
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
     let warnings = str_column(&report, "warnings");
@@ -215,13 +218,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
         "{warnings:?}"
     );
     for (subject, trial) in [("N01", "mar"), ("N03", "pie")] {
-        let c = read_one(&trial_table(
-            root,
-            Stage::Condition,
-            "conditioned",
-            subject,
-            trial,
-        ));
+        let c = conditioned(root, subject, trial);
         assert_uci_envelopes_in_unit_range(&c, &format!("{subject}/{trial}"));
         for m in ["vastus_lateralis", "semimembranosus"] {
             assert!(f64_column(&c, &format!("emg_{m}"))
@@ -230,16 +227,7 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
         }
     }
     // 3Npie: the goniometer reads flexion negative; the manifest's per-trial sign fixes it.
-    let q = f64_column(
-        &read_one(&trial_table(
-            root,
-            Stage::Condition,
-            "conditioned",
-            "N03",
-            "pie",
-        )),
-        "knee_angle_rad",
-    );
+    let q = f64_column(&conditioned(root, "N03", "pie"), "knee_angle_rad");
     let max_flexion = q.iter().cloned().fold(f64::MIN, f64::max).to_degrees();
     assert!(max_flexion > 20.0, "{max_flexion}");
 }
@@ -251,15 +239,12 @@ fn ceinms_full_data_calibrates_on_one_walk_and_validates_on_the_other() {
     };
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
-    let stdout = run_ok(&[
+    let stdout = run_ok(&stage_args(
         "run",
-        "--dataset",
-        "datasets/ceinmsrt-lowerlimb.toml",
-        "--data-root",
-        data.to_str().unwrap(),
-        "--out",
-        root.to_str().unwrap(),
-    ]);
+        Path::new("datasets/ceinmsrt-lowerlimb.toml"),
+        root,
+        &["--data-root", data.to_str().unwrap()],
+    ));
     println!("{stdout}");
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
     assert_eq!(str_column(&report, "status"), ["accepted", "accepted"]);
@@ -285,18 +270,14 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
     let data = data.to_str().unwrap();
-    let root_s = root.to_str().unwrap();
+    // One output root for every stage.
     for stage in ["ingest", "condition"] {
-        run_ok(&[
+        run_ok(&stage_args(
             stage,
-            "--dataset",
-            "datasets/uci-lowerlimb.toml",
-            "--data-root",
-            data,
-            // One output root for every stage.
-            "--out",
-            root_s,
-        ]);
+            Path::new("datasets/uci-lowerlimb.toml"),
+            root,
+            &["--data-root", data],
+        ));
     }
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
     assert!(str_column(&report, "status")
@@ -322,22 +303,16 @@ fn uci_full_data_ingests_and_conditions_every_trial() {
     let manifest_path = strict.path().join("uci.toml");
     std::fs::write(&manifest_path, manifest).unwrap();
     let stdout = run_expecting(
-        &[
+        &stage_args(
             "ingest",
-            "--dataset",
-            manifest_path.to_str().unwrap(),
-            "--data-root",
-            data,
-            "--out",
-            strict.path().to_str().unwrap(),
-        ],
+            &manifest_path,
+            strict.path(),
+            &["--data-root", data],
+        ),
         2,
     );
-    assert!(stdout.contains("rejected 1 trials:"), "{stdout}");
-    assert!(
-        stdout.contains("N01/mar: SEMG_DB1/N_TXT/1Nmar.txt (trial mar): line 5690, column FX: \"7.5V\" is not a number"),
-        "{stdout}"
-    );
+    assert_contains(&stdout, "rejected 1 trials:");
+    assert_contains(&stdout, "N01/mar: SEMG_DB1/N_TXT/1Nmar.txt (trial mar): line 5690, column FX: \"7.5V\" is not a number");
 }
 
 /// A CSV of numbers with a header, read independently of the project's sweep reader.
@@ -471,7 +446,7 @@ fn gait_model_beats_the_linear_baseline_on_both_splits() {
             100.0 * baseline,
             1e3 * delay
         );
-        assert!(stdout.contains("linear baseline"), "{stdout}");
+        assert_contains(&stdout, "linear baseline");
         assert!(
             nrmse < baseline,
             "{calibrated} → {held_out}: {nrmse} vs baseline {baseline}"
@@ -505,7 +480,7 @@ fn calibrated_subject_goes_back_into_its_ceinms_file(data: &Path, root: &Path) {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(stdout.contains("10 calibrated units"), "{stdout}");
+    assert_contains(&stdout, "10 calibrated units");
     let before = read_ceinms_subject(&std::fs::read_to_string(&template).unwrap(), "t").unwrap();
     let after = read_ceinms_subject(&std::fs::read_to_string(&out).unwrap(), "o").unwrap();
     assert_eq!(before.len(), after.len());
@@ -680,19 +655,19 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
     )
     .unwrap();
     let run = |manifest: &Path, data_root: &Path, out: &Path| {
-        run_ok(&[
+        run_ok(&stage_args(
             "run",
-            "--dataset",
-            manifest.to_str().unwrap(),
-            "--data-root",
-            data_root.to_str().unwrap(),
-            "--nominal",
-            "datasets/ceinmsrt-nominal.toml",
-            "--calibration-config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+            manifest,
+            out,
+            &[
+                "--data-root",
+                data_root.to_str().unwrap(),
+                "--nominal",
+                "datasets/ceinmsrt-nominal.toml",
+                "--calibration-config",
+                config.to_str().unwrap(),
+            ],
+        ));
         let metrics = read_one(&out.join("validate/validation_metrics.parquet"));
         (
             f64_column(&metrics, "nrmse")[0],
@@ -706,13 +681,7 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
         &data,
         &root.join("polynomial"),
     );
-    let c = read_one(&trial_table(
-        &out,
-        Stage::Condition,
-        "conditioned",
-        "S06",
-        "walk45",
-    ));
+    let c = conditioned(&out, "S06", "walk45");
     assert_eq!(
         f64_column(&c, "mtu_length_gastrocnemius_lateralis_m"),
         csv_columns(&data.join("derived/walk45_lmt_ma_knee.csv"))["lmt_lat_gas_r"]

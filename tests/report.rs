@@ -90,7 +90,7 @@ fn run_on_the_sample_writes_a_complete_report() {
         );
     }
     let summary = std::fs::read_to_string(report.join("summary.md")).unwrap();
-    assert!(summary.contains("| cohort | all | all | 40 |"), "{summary}");
+    assert_contains(&summary, "| cohort | all | all | 40 |");
 
     // The analysis page: linked from the index and the replay page, its figures drawn, the
     // paper's claims next to what the analysis found.

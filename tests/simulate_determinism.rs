@@ -4,20 +4,12 @@
 mod common;
 use common::*;
 
-fn tree_bytes(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
-    let mut files = files_with_extension(dir, "mcap");
-    files.extend(files_with_extension(dir, "parquet"));
-    files.extend(files_with_extension(dir, "toml"));
-    files.sort();
-    files
-        .into_iter()
-        .map(|p| {
-            (
-                p.strip_prefix(dir).unwrap().to_path_buf(),
-                std::fs::read(&p).unwrap(),
-            )
-        })
-        .collect()
+/// `emgpipe simulate <args> --out <out>`.
+fn simulate(out: &std::path::Path, args: &[&str]) {
+    let mut all = vec!["simulate"];
+    all.extend_from_slice(args);
+    all.extend(["--out", out.to_str().unwrap()]);
+    run_ok(&all);
 }
 
 #[test]
@@ -26,16 +18,8 @@ fn same_seed_gives_byte_identical_outputs_and_another_seed_does_not() {
     let run = |seed: &str| {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("cohort");
-        run_ok(&[
-            "simulate",
-            "--subjects",
-            "1",
-            "--seed",
-            seed,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        tree_bytes(&out)
+        simulate(&out, &["--subjects", "1", "--seed", seed]);
+        tree(&out)
     };
     let a = run("11");
     let b = run("11");
@@ -59,21 +43,16 @@ fn the_committed_sample_is_reproduced_by_its_documented_command() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sample");
     // The command datasets/README.md gives for the sample.
-    run_ok(&[
-        "simulate",
-        "--subjects",
-        "2",
-        "--seed",
-        "2015",
-        "--no-truth-signals",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let regenerated = tree_bytes(&out);
-    let committed = tree_bytes(&sample);
-    let names =
-        |t: &[(std::path::PathBuf, Vec<u8>)]| t.iter().map(|x| x.0.clone()).collect::<Vec<_>>();
-    assert_eq!(names(&regenerated), names(&committed));
+    simulate(
+        &out,
+        &["--subjects", "2", "--seed", "2015", "--no-truth-signals"],
+    );
+    let regenerated = tree(&out);
+    let committed = tree(&sample);
+    assert!(
+        regenerated.keys().eq(committed.keys()),
+        "the regenerated sample has other files than the committed one"
+    );
     for ((path, new), (_, old)) in regenerated.iter().zip(&committed) {
         if path.file_name().unwrap() == "manifest.toml" {
             // The dataset name comes from the output folder name, which is the same here.

@@ -62,19 +62,13 @@ fn truth_equals_the_model_and_sensors_measure_eq13_within_quantization() {
         .iter()
         .filter(|t| !t.task.starts_with("mvc"))
     {
-        let truth = read_one(&cohort.join(format!(
-            "ground_truth/signals/subject={}/trial={}.parquet",
-            trial.subject, trial.id
-        )));
+        let truth = ground_truth(&cohort, &trial.subject, &trial.id);
         let q = f64_column(&truth, "knee_angle_rad");
         let qd = f64_column(&truth, "knee_velocity_rad_per_s");
         let model_torque = f64_column(&truth, "model_torque_nm");
         let human = f64_column(&truth, "human_torque_nm");
         let quasi_static = f64_column(&truth, "quasi_static_torque_nm");
-        let u: Vec<Vec<f64>> = Muscle::PAPER
-            .iter()
-            .map(|m| f64_column(&truth, &format!("excitation_{}", m.name())))
-            .collect();
+        let u = muscle_columns(&truth, "excitation_");
         for k in (0..q.len()).step_by(7) {
             let excitations: [f64; 6] = std::array::from_fn(|i| u[i][k]);
             let state = model.evaluate(&excitations, q[k], qd[k]);

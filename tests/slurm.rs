@@ -99,16 +99,13 @@ fn a_four_shard_array_and_its_merge_job_equal_one_process() {
             "00:20:00",
         ],
     ));
-    assert!(said.contains("sbatch --parsable"), "{said}");
-    assert!(said.contains("--dependency=afterok:$jid"), "{said}");
+    assert_contains(&said, "sbatch --parsable");
+    assert_contains(&said, "--dependency=afterok:$jid");
     let array = root.join("slurm/array.sbatch");
     let merge = root.join("slurm/merge.sbatch");
     let script = std::fs::read_to_string(&array).unwrap();
-    assert!(script.contains("#SBATCH --array=0-3"), "{script}");
-    assert!(
-        script.contains("--shard \"${SLURM_ARRAY_TASK_ID}/4\""),
-        "{script}"
-    );
+    assert_contains(&script, "#SBATCH --array=0-3");
+    assert_contains(&script, "--shard \"${SLURM_ARRAY_TASK_ID}/4\"");
 
     let array_job = sbatch(&["--parsable", array.to_str().unwrap()]);
     let merge_job = sbatch(&[

@@ -1,26 +1,17 @@
 //! Delimited-text parsing (every delimiter and policy) and the delimited trial reader.
 #![no_main]
 
-use std::sync::OnceLock;
-
 use emgpipe_ingest::text::delimited::{parse_delimited, BadFieldPolicy, DelimitedOptions};
-use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-// The ingest tests' manifest, so that the fuzzer reads what the tests read.
-const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/delimited.toml");
+mod fixtures;
 
-fn manifest() -> &'static Manifest {
-    static M: OnceLock<Manifest> = OnceLock::new();
-    M.get_or_init(|| {
-        let mut m = Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap();
-        // Two header lines (short inputs reach the data rows) and missing values for bad
-        // fields, the policy with the most paths.
-        let layout = m.delimited.as_mut().expect("a delimited manifest");
-        layout.header_lines = 2;
-        layout.bad_fields = BadFieldPolicy::Missing;
-        m
-    })
+/// Two header lines (short inputs reach the data rows) and missing values for bad fields, the
+/// policy with the most paths.
+fn most_paths(m: &mut emgpipe_io::Manifest) {
+    let layout = m.delimited.as_mut().expect("a delimited manifest");
+    layout.header_lines = 2;
+    layout.bad_fields = BadFieldPolicy::Missing;
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -43,6 +34,6 @@ fuzz_target!(|data: &[u8]| {
             },
         },
     );
-    let m = manifest();
+    let m = fixtures::manifest("delimited", most_paths);
     let _ = emgpipe_ingest::delimited_reader::read_delimited_trial(&text, m, &m.trials[0]);
 });

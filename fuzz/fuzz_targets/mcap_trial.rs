@@ -3,16 +3,9 @@
 
 use std::sync::OnceLock;
 
-use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-// The ingest tests' manifest, so that the fuzzer reads what the tests read.
-const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/mcap.toml");
-
-fn manifest() -> &'static Manifest {
-    static M: OnceLock<Manifest> = OnceLock::new();
-    M.get_or_init(|| Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap())
-}
+mod fixtures;
 
 fuzz_target!(|data: &[u8]| {
     // libfuzzer-sys aborts on any panic, even one caught: ingest contains the panics of the
@@ -20,6 +13,6 @@ fuzz_target!(|data: &[u8]| {
     // escapes read_mcap_trial still aborts through libfuzzer-sys's catch_unwind.
     static QUIET: OnceLock<()> = OnceLock::new();
     QUIET.get_or_init(|| std::panic::set_hook(Box::new(|_| {})));
-    let m = manifest();
+    let m = fixtures::manifest("mcap", |_| {});
     let _ = emgpipe_ingest::mcap_reader::read_mcap_trial(data, m, &m.trials[0]);
 });

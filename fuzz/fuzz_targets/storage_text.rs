@@ -1,19 +1,10 @@
 //! OpenSim storage parsing and the OpenSim trial reader on arbitrary text.
 #![no_main]
 
-use std::sync::OnceLock;
-
 use emgpipe_ingest::opensim_reader::{read_opensim_trial, OpenSimTexts};
-use emgpipe_io::Manifest;
 use libfuzzer_sys::fuzz_target;
 
-// The ingest tests' manifest, so that the fuzzer reads what the tests read.
-const MANIFEST: &str = include_str!("../../pipeline/ingest/tests/fixtures/manifests/opensim.toml");
-
-fn manifest() -> &'static Manifest {
-    static M: OnceLock<Manifest> = OnceLock::new();
-    M.get_or_init(|| Manifest::from_toml(MANIFEST, "fuzz.toml".as_ref()).unwrap())
-}
+mod fixtures;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
@@ -23,7 +14,7 @@ fuzz_target!(|data: &[u8]| {
     let parts: Vec<&str> = text.splitn(5, '\u{c}').collect();
     let pick = |i: usize| parts.get(i).copied().unwrap_or(&text);
     let with_geometry = data.first().is_some_and(|b| b % 2 == 1);
-    let m = manifest();
+    let m = fixtures::manifest("opensim", |_| {});
     let _ = read_opensim_trial(
         &OpenSimTexts {
             envelope: ("T/emg.sto", pick(0)),

@@ -36,7 +36,7 @@ pub mod teleimpedance;
 use std::cmp::Ordering;
 use std::path::PathBuf;
 
-use emgpipe_io::{write_parquet, IoError, OutputLayout, Provenance, Stage};
+use emgpipe_io::{IoError, OutputLayout, Provenance, Stage};
 use emgpipe_replay::plant::{Gravity, SeaKneeParameters};
 use emgpipe_replay::vswing::{VSwing, VSwingParameters};
 use nalgebra::DMatrix;
@@ -796,11 +796,7 @@ pub fn analyze_dataset(
         ("analysis_design", tables::designs(&analysis.designs)?),
     ];
     for (name, table) in &tables {
-        write_parquet(
-            &layout.table_path(Stage::Analyze, name),
-            std::slice::from_ref(table),
-            &provenance,
-        )?;
+        layout.write_table(Stage::Analyze, name, table, &provenance)?;
     }
     Ok(AnalyzeSummary {
         analysis,

@@ -369,21 +369,10 @@ impl UncertainPair {
                 return 0.0;
             }
         }
-        let mut lo = 0.0;
         if g(hi) < 1.0 {
             return mu_a;
         }
-        for _ in 0..200 {
-            let mid = 0.5 * (lo + hi);
-            if g(mid) >= 1.0 {
-                hi = mid;
-            } else {
-                lo = mid;
-            }
-            if hi - lo <= 1e-12 * hi {
-                break;
-            }
-        }
+        let (_, hi) = emgpipe_model::roots::bisect(0.0, hi, 200, 1e-12, |k| g(k) >= 1.0);
         (1.0 / hi).max(mu_a)
     }
 
@@ -494,28 +483,14 @@ pub fn lower_bound_search(m: &DMatrix<C64>, structure: &Structure, starts: usize
         let mut angles: Vec<f64> = (0..groups)
             .map(|_| uniform() * std::f64::consts::TAU)
             .collect();
-        let mut current = value(&angles);
-        let mut step = std::f64::consts::PI / 2.0;
-        while step > 1e-6 {
-            let mut improved = false;
-            for g in 0..groups {
-                for dir in [1.0, -1.0] {
-                    let old = angles[g];
-                    angles[g] = old + dir * step;
-                    let v = value(&angles);
-                    if v > current {
-                        current = v;
-                        improved = true;
-                    } else {
-                        angles[g] = old;
-                    }
-                }
-            }
-            if !improved {
-                step *= 0.5;
-            }
-        }
-        best = best.max(current);
+        let found = compass_search(
+            &mut angles,
+            std::f64::consts::PI / 2.0,
+            1e-6,
+            value,
+            |v, c| v > c,
+        );
+        best = best.max(found);
     }
     best
 }
@@ -537,17 +512,31 @@ pub fn upper_bound_d_scaling(m: &DMatrix<C64>, structure: &Structure) -> f64 {
             .iter()
             .fold(0.0f64, |a, b| a.max(*b))
     };
-    let mut x = vec![0.0; structure.groups.len()];
-    let mut current = sigma(&x);
-    let mut step = 2.0;
-    while step > 1e-7 {
+    let mut log_d = vec![0.0; structure.groups.len()];
+    compass_search(&mut log_d, 2.0, 1e-7, sigma, |v, c| v < c)
+}
+
+/// Compass (coordinate) search (Kolda, Lewis & Torczon 2003, "Optimization by direct search",
+/// SIAM Review 45(3) §3): tries `x[g] ± step` for each coordinate in turn, keeps a move whose
+/// value `improves` on the current one, halves the step after a sweep without a kept move, and
+/// stops once the step is at most `min_step`. Returns the value at the final `x`. Derivative-free,
+/// because σ̄ and the spectral radius are not smooth where eigenvalues or singular values cross.
+fn compass_search(
+    x: &mut [f64],
+    mut step: f64,
+    min_step: f64,
+    value: impl Fn(&[f64]) -> f64,
+    improves: impl Fn(f64, f64) -> bool,
+) -> f64 {
+    let mut current = value(x);
+    while step > min_step {
         let mut improved = false;
         for g in 0..x.len() {
             for dir in [1.0, -1.0] {
                 let old = x[g];
                 x[g] = old + dir * step;
-                let v = sigma(&x);
-                if v < current {
+                let v = value(x);
+                if improves(v, current) {
                     current = v;
                     improved = true;
                 } else {

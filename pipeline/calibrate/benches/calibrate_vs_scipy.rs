@@ -163,10 +163,7 @@ fn write_f64(path: &Path, values: impl IntoIterator<Item = f64>) {
 
 fn main() {
     println!("{}", emgpipe_io::machine::describe());
-    let m: usize = std::env::var("EMGPIPE_BENCH_SAMPLES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(100_000);
+    let m: usize = emgpipe_io::machine::bench_setting("EMGPIPE_BENCH_SAMPLES", 100_000);
     let cases = std::env::var("EMGPIPE_BENCH_CASES").unwrap_or_else(|_| "paper,gait".into());
     for case in cases.split(',') {
         match case {

@@ -41,9 +41,7 @@ use std::path::{Path, PathBuf};
 
 use emgpipe_io::columns::{bool_values, f64_values, read_table, str_values};
 use emgpipe_io::manifest::Trial;
-use emgpipe_io::{
-    sha256_file, write_parquet, IoError, Manifest, OutputLayout, Provenance, Rejected, Stage,
-};
+use emgpipe_io::{sha256_file, IoError, Manifest, OutputLayout, Provenance, Rejected, Stage};
 use emgpipe_model::{Muscle, MuscleParameters, ParameterSet, PARAMETER_NAMES};
 use rayon::prelude::*;
 
@@ -313,11 +311,7 @@ pub fn calibrate_dataset(
         ("calibration_selection", tables::selection_table(&fits)?),
     ];
     for (name, batch) in tables {
-        write_parquet(
-            &layout.table_path(Stage::Calibrate, name),
-            &[batch],
-            &provenance,
-        )?;
+        layout.write_table(Stage::Calibrate, name, &batch, &provenance)?;
     }
     Ok(CalibrateSummary {
         fits,

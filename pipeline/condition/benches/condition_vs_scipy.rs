@@ -42,10 +42,7 @@ fn max_difference(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
 }
 
 fn main() {
-    let seconds: usize = std::env::var("EMGPIPE_BENCH_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(600);
+    let seconds: usize = emgpipe_io::machine::bench_setting("EMGPIPE_BENCH_SECONDS", 600);
     let samples = seconds * RATE as usize;
     let x = synthetic_emg(CHANNELS, samples);
     let chain = chain::chain();
@@ -142,11 +139,7 @@ fn main() {
 
     // The peer runs in rounds that alternate with the lane path's timing: a shared VM's slow
     // minutes then hit both sides of a round, and the rounds' spread shows in one run.
-    let rounds: usize = std::env::var("EMGPIPE_BENCH_ROUNDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(5)
-        .max(1);
+    let rounds: usize = emgpipe_io::machine::bench_setting("EMGPIPE_BENCH_ROUNDS", 5usize).max(1);
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("emg.f64");
     let output = dir.path().join("env.f64");

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use emgpipe_io::check::{non_negative, positive};
 use emgpipe_io::Manifest;
 
 pub use crate::filter::PadType;
@@ -180,13 +181,6 @@ impl ConditionConfig {
         let sensors = &manifest.sensors;
         let emg_rate = sensors.emg_rate_hz;
         let encoder_rate = sensors.encoder_rate_hz.unwrap_or(emg_rate);
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} = {v}: must be a finite number > 0"))
-            }
-        };
         let order = |name: &str, n: usize| {
             if (1..=MAX_FILTER_ORDER).contains(&n) {
                 Ok(())
@@ -251,12 +245,7 @@ impl ConditionConfig {
             }
         }
         positive("normalization_window_s", self.normalization_window_s)?;
-        if !(self.max_interpolated_gap_s.is_finite() && self.max_interpolated_gap_s >= 0.0) {
-            return Err(format!(
-                "max_interpolated_gap_s = {}: must be a finite number ≥ 0",
-                self.max_interpolated_gap_s
-            ));
-        }
+        non_negative("max_interpolated_gap_s", self.max_interpolated_gap_s)?;
         below_nyquist(
             "kinematics_cutoff_hz",
             self.kinematics_cutoff_hz,
@@ -294,9 +283,7 @@ impl ConditionConfig {
             ("damping_nm_s_per_rad", self.damping_nm_s_per_rad),
         ] {
             if let Some(v) = v {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(format!("{name} = {v}: must be a finite number ≥ 0"));
-                }
+                non_negative(name, v)?;
             }
         }
         Ok(())

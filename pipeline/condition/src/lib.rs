@@ -195,11 +195,8 @@ pub fn condition_dataset(
         })?;
         all_divisors.extend(divisors);
     }
-    write_parquet(
-        &layout.table_path(Stage::Condition, "normalization"),
-        &[tables::normalization_table(&all_divisors)?],
-        &provenance,
-    )?;
+    let table = tables::normalization_table(&all_divisors)?;
+    layout.write_table(Stage::Condition, "normalization", &table, &provenance)?;
     Ok(ConditionSummary {
         conditioned: done.len(),
         rejected,

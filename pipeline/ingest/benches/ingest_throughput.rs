@@ -270,10 +270,7 @@ fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> Strin
 
 fn main() {
     println!("{}", emgpipe_io::machine::describe());
-    let seconds: u64 = std::env::var("EMGPIPE_BENCH_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(3600);
+    let seconds: u64 = emgpipe_io::machine::bench_setting("EMGPIPE_BENCH_SECONDS", 3600);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("T01.mcap");
     let encoding = match std::env::var("EMGPIPE_BENCH_ENCODING").as_deref() {

@@ -100,17 +100,8 @@ pub fn read_delimited_trial(
     manifest: &Manifest,
     trial: &Trial,
 ) -> Result<RawTrial, IngestError> {
-    let layout = manifest
-        .delimited
-        .as_ref()
-        .ok_or_else(|| IngestError::Manifest {
-            message: "format is delimited but the manifest has no [delimited] section".into(),
-        })?;
-    let at = |message: String| IngestError::Trial {
-        file: trial.path.clone(),
-        trial: trial.id.clone(),
-        message,
-    };
+    let layout = IngestError::section(manifest.delimited.as_ref(), "delimited")?;
+    let at = |message: String| IngestError::trial(&trial.path, &trial.id, message);
     let delimiter = layout
         .delimiter_char()
         .map_err(|message| IngestError::Manifest { message })?;

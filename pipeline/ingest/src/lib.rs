@@ -65,6 +65,24 @@ pub enum IngestError {
     Io(#[from] IoError),
 }
 
+impl IngestError {
+    /// The manifest's `[<format>]` section, which a reader of that format cannot do without.
+    pub(crate) fn section<'m, T>(section: Option<&'m T>, format: &str) -> Result<&'m T, Self> {
+        section.ok_or_else(|| Self::Manifest {
+            message: format!("format is {format} but the manifest has no [{format}] section"),
+        })
+    }
+
+    /// A finding that stops `trial`, located in its `file`.
+    pub(crate) fn trial(file: &str, trial: &str, message: String) -> Self {
+        Self::Trial {
+            file: file.to_string(),
+            trial: trial.to_string(),
+            message,
+        }
+    }
+}
+
 /// What [`ingest_dataset`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestSummary {
@@ -348,16 +366,10 @@ pub fn ingest_dataset(
         .iter()
         .map(|o| o.inputs.first().map(|(_, d)| d.clone()))
         .collect();
-    write_parquet(
-        &layout.table_path(Stage::Ingest, "trial_manifest"),
-        &[trial_manifest_table(manifest, &digests)?],
-        &provenance,
-    )?;
-    write_parquet(
-        &layout.table_path(Stage::Ingest, "ingest_report"),
-        &[ingest_report_table(manifest, &outcomes)?],
-        &provenance,
-    )?;
+    let trials = trial_manifest_table(manifest, &digests)?;
+    layout.write_table(Stage::Ingest, "trial_manifest", &trials, &provenance)?;
+    let report = ingest_report_table(manifest, &outcomes)?;
+    layout.write_table(Stage::Ingest, "ingest_report", &report, &provenance)?;
     Ok(summary)
 }
 
@@ -371,6 +383,9 @@ fn ingest_report_table(manifest: &Manifest, outcomes: &[Outcome]) -> Result<Reco
             .iter()
             .map(|r| r.as_ref().and_then(|r| f(&r.3)))
             .collect()
+    };
+    let count = |f: fn(&(usize, usize, usize, Findings)) -> i64| -> Vec<i64> {
+        results.iter().map(|r| r.as_ref().map_or(0, f)).collect()
     };
     TableBuilder::new("ingest_report")
         .utf8("subject_id", t.iter().map(|x| x.subject.as_str()))
@@ -392,37 +407,13 @@ fn ingest_report_table(manifest: &Manifest, outcomes: &[Outcome]) -> Result<Reco
                 .iter()
                 .map(|o| o.result.as_ref().err().map(String::as_str)),
         )
-        .i64(
-            "emg_channels",
-            results
-                .iter()
-                .map(|r| r.as_ref().map_or(0, |r| r.0 as i64))
-                .collect(),
-        )
-        .i64(
-            "emg_samples",
-            results
-                .iter()
-                .map(|r| r.as_ref().map_or(0, |r| r.1 as i64))
-                .collect(),
-        )
+        .i64("emg_channels", count(|r| r.0 as i64))
+        .i64("emg_samples", count(|r| r.1 as i64))
         .opt_f64("emg_rate_hz", findings(|f| f.emg_rate_hz))
-        .i64(
-            "kinematics_samples",
-            results
-                .iter()
-                .map(|r| r.as_ref().map_or(0, |r| r.2 as i64))
-                .collect(),
-        )
+        .i64("kinematics_samples", count(|r| r.2 as i64))
         .opt_f64("kinematics_rate_hz", findings(|f| f.kinematics_rate_hz))
         .opt_f64("duration_s", findings(|f| f.duration_s))
-        .i64(
-            "gaps",
-            results
-                .iter()
-                .map(|r| r.as_ref().map_or(0, |r| r.3.gaps as i64))
-                .collect(),
-        )
+        .i64("gaps", count(|r| r.3.gaps as i64))
         .f64(
             "gap_duration_s",
             results

@@ -312,17 +312,8 @@ pub fn read_mcap_trial(
     trial: &Trial,
 ) -> Result<RawTrial, IngestError> {
     let file = trial.path.clone();
-    let layout: &McapLayout = manifest
-        .mcap
-        .as_ref()
-        .ok_or_else(|| IngestError::Manifest {
-            message: "format is mcap but the manifest has no [mcap] section".into(),
-        })?;
-    let at = |message: String| IngestError::Trial {
-        file: file.clone(),
-        trial: trial.id.clone(),
-        message,
-    };
+    let layout: &McapLayout = IngestError::section(manifest.mcap.as_ref(), "mcap")?;
+    let at = |message: String| IngestError::trial(&file, &trial.id, message);
     let mut findings = Findings::default();
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
     let channel_names: Vec<String> = manifest.channels.iter().map(|c| c.name.clone()).collect();

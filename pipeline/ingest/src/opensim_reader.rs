@@ -98,17 +98,8 @@ pub fn read_opensim_trial(
     manifest: &Manifest,
     trial: &Trial,
 ) -> Result<RawTrial, IngestError> {
-    let layout = manifest
-        .opensim
-        .as_ref()
-        .ok_or_else(|| IngestError::Manifest {
-            message: "format is opensim but the manifest has no [opensim] section".into(),
-        })?;
-    let at = |file: &str, message: String| IngestError::Trial {
-        file: file.to_string(),
-        trial: trial.id.clone(),
-        message,
-    };
+    let layout = IngestError::section(manifest.opensim.as_ref(), "opensim")?;
+    let at = |file: &str, message: String| IngestError::trial(file, &trial.id, message);
     let parse = |(file, text): (&str, &str)| -> Result<Storage, IngestError> {
         parse_storage(text).map_err(|e| at(file, e.to_string()))
     };

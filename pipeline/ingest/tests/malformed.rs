@@ -135,6 +135,16 @@ fn analysis_files(rows: usize) -> (String, String) {
     )
 }
 
+/// The error a reader gave, failing unless it contains every one of `needles`.
+#[track_caller]
+fn expect_error(result: Result<RawTrial, String>, needles: &[&str]) -> String {
+    let e = result.expect_err("the reader accepted the input");
+    for needle in needles {
+        assert!(e.contains(needle), "{needle:?} not in: {e}");
+    }
+    e
+}
+
 fn read_with_analysis(lengths: &str, arms: &str) -> Result<RawTrial, String> {
     let m = analysis_manifest();
     let files = good_osim();
@@ -182,27 +192,23 @@ fn muscle_analysis_lengths_and_moment_arms_read_per_unit_on_the_kinematics_clock
 #[test]
 fn muscle_analysis_faults_name_the_file_unit_and_line() {
     let (lengths, arms) = analysis_files(50);
-    let e = read_with_analysis(&lengths.replace("bifemlh_r", "semimem_r"), &arms).unwrap_err();
-    assert!(
-        e.contains("walk_MuscleAnalysis_Length.sto") && e.contains("missing column bifemlh_r"),
-        "{e}"
+    expect_error(
+        read_with_analysis(&lengths.replace("bifemlh_r", "semimem_r"), &arms),
+        &["walk_MuscleAnalysis_Length.sto", "missing column bifemlh_r"],
     );
-    let e = read_with_analysis(&lengths, &arms.replace("rect_fem_r", "vas_lat_r")).unwrap_err();
-    assert!(
-        e.contains("MomentArm_knee_angle_r.sto") && e.contains("rect_fem_r"),
-        "{e}"
+    expect_error(
+        read_with_analysis(&lengths, &arms.replace("rect_fem_r", "vas_lat_r")),
+        &["MomentArm_knee_angle_r.sto", "rect_fem_r"],
     );
     let bad = with_line(&lengths, 8 + 5, "0.05\t-0.1\t0.42");
-    let e = read_with_analysis(&bad, &arms).unwrap_err();
-    assert!(
-        e.contains("Length.sto") && e.contains("unit rect_fem_r") && e.contains("line 13"),
-        "{e}"
+    expect_error(
+        read_with_analysis(&bad, &arms),
+        &["Length.sto", "unit rect_fem_r", "line 13"],
     );
     let (short, short_arms) = analysis_files(40);
-    let e = read_with_analysis(&short, &short_arms).unwrap_err();
-    assert!(
-        e.contains("Length.sto") && e.contains("40 rows") && e.contains("not on one clock"),
-        "{e}"
+    expect_error(
+        read_with_analysis(&short, &short_arms),
+        &["Length.sto", "40 rows", "not on one clock"],
     );
 }
 
@@ -436,8 +442,10 @@ fn a_slower_knee_column_is_read_at_its_own_rate() {
         "emg_rate_hz = 1000.0",
         "emg_rate_hz = 1000.0\nencoder_rate_hz = 300.0",
     );
-    let e = read_text(&good_text(), &bad).unwrap_err();
-    assert!(e.contains("must divide the 1000 Hz row clock"), "{e}");
+    expect_error(
+        read_text(&good_text(), &bad),
+        &["must divide the 1000 Hz row clock"],
+    );
 }
 
 #[test]
@@ -453,42 +461,36 @@ fn corpus_13_bad_field_rejected_by_default() {
 #[test]
 fn corpus_14_a_channel_without_a_value_where_the_others_have_one() {
     let text = with_line(&good_text(), TEXT_FIRST_ROW + 9, "0.1\t\t3.0\r");
-    let e = read_text(&text, DELIMITED_MANIFEST).unwrap_err();
-    assert!(
-        e.contains("line 14: channel BF has no value where channel RF has one"),
-        "{e}"
+    expect_error(
+        read_text(&text, DELIMITED_MANIFEST),
+        &["line 14: channel BF has no value where channel RF has one"],
     );
 }
 
 #[test]
 fn corpus_15_extra_field() {
     let text = with_line(&good_text(), TEXT_FIRST_ROW + 2, "0.1\t0.2\t3.0\t9.9\r");
-    let e = read_text(&text, DELIMITED_MANIFEST).unwrap_err();
-    assert!(
-        e.contains("line 7: 4 fields, 3 columns are named (extra field \"9.9\")"),
-        "{e}"
+    expect_error(
+        read_text(&text, DELIMITED_MANIFEST),
+        &["line 7: 4 fields, 3 columns are named (extra field \"9.9\")"],
     );
 }
 
 #[test]
 fn corpus_16_declared_unit_mismatch() {
     let text = good_text().replacen("engineering units: mV", "engineering units: uV", 1);
-    let e = read_text(&text, DELIMITED_MANIFEST).unwrap_err();
-    assert!(
-        e.contains(
-            "unit mismatch: the header declares channel RF in uV, the manifest reads it in mV"
-        ),
-        "{e}"
+    expect_error(
+        read_text(&text, DELIMITED_MANIFEST),
+        &["unit mismatch: the header declares channel RF in uV, the manifest reads it in mV"],
     );
 }
 
 #[test]
 fn corpus_17_infinite_emg_sample() {
     let text = with_line(&good_text(), TEXT_FIRST_ROW + 20, "inf\t0.2\t3.0\r");
-    let e = read_text(&text, DELIMITED_MANIFEST).unwrap_err();
-    assert!(
-        e.contains("channel RF: inf at line 25 (t = 0.0200 s)"),
-        "{e}"
+    expect_error(
+        read_text(&text, DELIMITED_MANIFEST),
+        &["channel RF: inf at line 25 (t = 0.0200 s)"],
     );
 }
 
@@ -655,19 +657,17 @@ fn corpus_20_not_an_mcap_file() {
 
 #[test]
 fn corpus_21_unknown_message_encoding() {
-    let e = read_mcap(&mcap_file("protobuf", &batch_json, true)).unwrap_err();
-    assert!(
-        e.contains("topic /emg/raw: unsupported message encoding \"protobuf\""),
-        "{e}"
+    expect_error(
+        read_mcap(&mcap_file("protobuf", &batch_json, true)),
+        &["topic /emg/raw: unsupported message encoding \"protobuf\""],
     );
 }
 
 #[test]
 fn corpus_22_missing_topic() {
-    let e = read_mcap(&mcap_file("json", &batch_json, false)).unwrap_err();
-    assert!(
-        e.contains("no messages on the joint-state topic /joint_states"),
-        "{e}"
+    expect_error(
+        read_mcap(&mcap_file("json", &batch_json, false)),
+        &["no messages on the joint-state topic /joint_states"],
     );
 }
 
@@ -680,10 +680,9 @@ fn corpus_23_undecodable_message() {
             batch_json(k)
         }
     };
-    let e = read_mcap(&mcap_file("json", &payload, true)).unwrap_err();
-    assert!(
-        e.contains("topic /emg/raw, message 7 (log time 1070000000 ns)"),
-        "{e}"
+    expect_error(
+        read_mcap(&mcap_file("json", &payload, true)),
+        &["topic /emg/raw, message 7 (log time 1070000000 ns)"],
     );
 }
 
@@ -708,10 +707,9 @@ fn corpus_25_channel_names_change_mid_file() {
         }
         serde_json::to_vec(&v).unwrap()
     };
-    let e = read_mcap(&mcap_file("json", &payload, true)).unwrap_err();
-    assert!(
-        e.contains("EMG message 12 has channels [\"emg_vm\"], the first had [\"emg_rf\"]"),
-        "{e}"
+    expect_error(
+        read_mcap(&mcap_file("json", &payload, true)),
+        &["EMG message 12 has channels [\"emg_vm\"], the first had [\"emg_rf\"]"],
     );
 }
 

@@ -170,6 +170,16 @@ impl<'a> CdrReader<'a> {
         Ok(slice)
     }
 
+    /// The bytes of a sequence of `width`-byte primitives: its length, the alignment of its
+    /// first element (none for an empty sequence) and its elements. Returns the count and bytes.
+    fn primitive_sequence(&mut self, width: usize) -> Result<(usize, &'a [u8]), CdrError> {
+        let n = self.length(width)?;
+        if n > 0 {
+            self.align(width)?;
+        }
+        Ok((n, self.take(width * n)?))
+    }
+
     fn array<const N: usize>(&mut self) -> Result<[u8; N], CdrError> {
         self.align(N)?;
         let mut out = [0u8; N];
@@ -243,11 +253,7 @@ impl<'a> CdrReader<'a> {
     /// [`CdrReader::f64s`] appended to `out` (no allocation once `out` has room); returns the
     /// count.
     pub fn f64s_into(&mut self, out: &mut Vec<f64>) -> Result<usize, CdrError> {
-        let n = self.length(8)?;
-        if n > 0 {
-            self.align(8)?;
-        }
-        let raw = self.take(8 * n)?;
+        let (n, raw) = self.primitive_sequence(8)?;
         let little = self.little_endian;
         out.extend(raw.chunks_exact(8).map(|b| {
             let b: [u8; 8] = b.try_into().expect("chunks of 8");
@@ -262,20 +268,12 @@ impl<'a> CdrReader<'a> {
 
     /// Checks and skips a sequence of f64 as [`CdrReader::f64s`] would read it.
     pub fn skip_f64s(&mut self) -> Result<(), CdrError> {
-        let n = self.length(8)?;
-        if n > 0 {
-            self.align(8)?;
-        }
-        self.take(8 * n).map(|_| ())
+        self.primitive_sequence(8).map(|_| ())
     }
 
     /// [`CdrReader::i16s`] as `count as f64 · scale`, appended to `out`; returns the count.
     pub fn i16s_scaled_into(&mut self, scale: f64, out: &mut Vec<f64>) -> Result<usize, CdrError> {
-        let n = self.length(2)?;
-        if n > 0 {
-            self.align(2)?;
-        }
-        let raw = self.take(2 * n)?;
+        let (n, raw) = self.primitive_sequence(2)?;
         let little = self.little_endian;
         out.extend(raw.chunks_exact(2).map(|b| {
             let b = [b[0], b[1]];

@@ -8,6 +8,16 @@ use arrow_array::{Array, BooleanArray, Float64Array, Int64Array, StringArray};
 
 use crate::{read_parquet, IoError};
 
+/// The (x, y) pairs of two same-clock columns where both values are finite: nulls read back
+/// as NaN, so this is what a metric or a plot of two columns may use.
+pub fn finite_pairs(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
+    x.iter()
+        .zip(y)
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(&a, &b)| (a, b))
+        .collect()
+}
+
 /// A whole Parquet file as one batch.
 pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
     let batches = read_parquet(path)?;
@@ -81,4 +91,14 @@ pub fn str_values(
 ) -> Result<Vec<Option<String>>, String> {
     let a = typed::<StringArray>(batch, name, origin)?;
     Ok(a.iter().map(|v| v.map(str::to_string)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn finite_pairs_drop_a_pair_when_either_value_is_not_finite() {
+        let x = [0.0, 1.0, f64::NAN, 3.0, 4.0];
+        let y = [10.0, f64::INFINITY, 12.0, 13.0];
+        assert_eq!(super::finite_pairs(&x, &y), [(0.0, 10.0), (3.0, 13.0)]);
+    }
 }

@@ -100,6 +100,22 @@ impl OutputLayout {
         self.stage_dir(stage).join(format!("{table}.parquet"))
     }
 
+    /// Writes a stage-level table to [`table_path`](Self::table_path), atomically and with its
+    /// provenance (see [`write_parquet`](crate::write_parquet)).
+    pub fn write_table(
+        &self,
+        stage: Stage,
+        table: &str,
+        batch: &arrow_array::RecordBatch,
+        provenance: &crate::Provenance,
+    ) -> Result<(), crate::IoError> {
+        crate::write_parquet(
+            &self.table_path(stage, table),
+            std::slice::from_ref(batch),
+            provenance,
+        )
+    }
+
     /// `<root>/<stage>/<table>/subject=<id>/trial=<id>.parquet`: one trial's table.
     pub fn trial_table_path(
         &self,

@@ -20,6 +20,7 @@
 //! ```
 
 pub mod cdr;
+pub mod check;
 pub mod cohort;
 pub mod columns;
 pub mod export;

@@ -3,7 +3,7 @@
 //! Intel, AVX2 only on many AMD EPYC nodes, 512 KiB or 2 MiB of L2), so every benchmark prints
 //! this beside its ratios and the docs keep one table per kind. Linux only (`/proc`, `/sys`);
 //! elsewhere the fields say `unknown`. Also the benchmarks' way of running their Python peers
-//! ([`python_peer`]).
+//! ([`python_peer`]) and of reading their `EMGPIPE_BENCH_*` settings ([`bench_setting`]).
 
 use std::ffi::OsStr;
 use std::fs;
@@ -25,6 +25,22 @@ pub fn python_peer<S: AsRef<OsStr>>(script: &Path, args: &[S]) -> Result<String,
                 .unwrap_or("")
         )),
         Err(e) => Err(format!("not run (python3: {e})")),
+    }
+}
+
+/// The benchmark setting `name` from the environment, `default` when it is unset. A value that
+/// does not parse stops the benchmark, naming the variable: a typo must not quietly measure the
+/// default instead.
+pub fn bench_setting<T: std::str::FromStr>(name: &str, default: T) -> T {
+    setting(name, std::env::var(name).ok(), default)
+}
+
+fn setting<T: std::str::FromStr>(name: &str, value: Option<String>, default: T) -> T {
+    match value {
+        Some(text) => text
+            .parse()
+            .unwrap_or_else(|_| panic!("{name}={text:?} does not parse")),
+        None => default,
     }
 }
 
@@ -98,6 +114,19 @@ fn kernel_release() -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_bench_setting_is_its_default_unset_and_its_value_set() {
+        assert_eq!(super::setting("N", None, 7usize), 7);
+        assert_eq!(super::setting("N", Some("12".into()), 7usize), 12);
+        let bad = std::panic::catch_unwind(|| super::setting("N", Some("twelve".into()), 7usize));
+        assert_eq!(
+            bad.unwrap_err()
+                .downcast_ref::<String>()
+                .map(String::as_str),
+            Some("N=\"twelve\" does not parse")
+        );
+    }
+
     #[test]
     fn the_description_names_every_field() {
         let line = super::describe();

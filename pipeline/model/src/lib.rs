@@ -38,6 +38,7 @@ pub mod muscle;
 pub mod nominal;
 pub mod observer;
 pub mod params;
+pub mod roots;
 
 /// A number type the model's formulas can be evaluated in: `f64`, or a dual number of
 /// [`num_dual`] that carries derivatives along (forward-mode automatic differentiation, used by

@@ -485,19 +485,13 @@ impl MuscleTendonUnit {
             let strain = (mt_length - along - slack) / slack;
             muscle - p.max_isometric_force_n * options.curves.tendon_force(strain)
         };
-        let mut high = mt_length - slack;
-        let mut low = 1e-6 * p.optimal_fiber_length_m;
+        let low = 1e-6 * p.optimal_fiber_length_m;
         if residual(low) >= 0.0 {
             return low;
         }
-        for _ in 0..80 {
-            let mid = 0.5 * (low + high);
-            if residual(mid) >= 0.0 {
-                high = mid;
-            } else {
-                low = mid;
-            }
-        }
+        let (low, high) = crate::roots::bisect(low, mt_length - slack, 80, 0.0, |along| {
+            residual(along) >= 0.0
+        });
         0.5 * (low + high)
     }
 }

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use emgpipe_io::check::{non_negative, positive};
+
 use crate::controller::TeleImpedanceSettings;
 use crate::ofac::{Harmonic, VSwingModel};
 use crate::plant::{Gravity, SeaKneeParameters};
@@ -265,20 +267,6 @@ impl ReplayConfig {
     /// Checks the rates, durations, gains and observer settings once, before any run: an
     /// error names the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} = {v}: must be a finite number > 0"))
-            }
-        };
-        let non_negative = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} = {v}: must be a finite number ≥ 0"))
-            }
-        };
         positive("controller_rate_hz", self.controller_rate_hz)?;
         if self.substeps == 0 {
             return Err("substeps = 0: must be ≥ 1 (RK4 steps per controller period)".into());

@@ -268,11 +268,8 @@ pub fn replay_dataset(
             &provenance,
         )
     })?;
-    write_parquet(
-        &layout.table_path(Stage::Replay, "replay_summary"),
-        &[tables::summary_table(&runs)?],
-        &provenance,
-    )?;
+    let table = tables::summary_table(&runs)?;
+    layout.write_table(Stage::Replay, "replay_summary", &table, &provenance)?;
     Ok(ReplaySummary {
         series_written: written.len(),
         runs,

@@ -156,18 +156,14 @@ fn halving_the_step_changes_the_sit_to_stand_by_less_than_a_microradian() {
     let settings = TeleImpedanceSettings::default();
     let a = sit_to_stand(&mut TeleImpedance::new(settings).unwrap(), 1);
     let b = sit_to_stand(&mut TeleImpedance::new(settings).unwrap(), 2);
-    let dq = a
-        .knee_angle_rad
-        .iter()
-        .zip(&b.knee_angle_rad)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max);
-    let dtau = a
-        .exo_torque_nm
-        .iter()
-        .zip(&b.exo_torque_nm)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max);
+    let max_difference = |x: &[f64], y: &[f64]| {
+        x.iter()
+            .zip(y)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    let dq = max_difference(&a.knee_angle_rad, &b.knee_angle_rad);
+    let dtau = max_difference(&a.exo_torque_nm, &b.exo_torque_nm);
     println!("step halving: max |Δq| = {dq:.3e} rad, max |Δτ_s| = {dtau:.3e} N·m");
     assert!(dq < 1e-6, "{dq}");
     assert!(dtau < 1e-3, "{dtau}");

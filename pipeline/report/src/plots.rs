@@ -11,12 +11,7 @@ const MAX_POINTS: usize = 1200;
 
 /// Min–max decimation of (x, y) pairs, skipping non-finite values.
 pub fn decimate(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
-    let points: Vec<(f64, f64)> = x
-        .iter()
-        .zip(y)
-        .filter(|(a, b)| a.is_finite() && b.is_finite())
-        .map(|(&a, &b)| (a, b))
-        .collect();
+    let points = emgpipe_io::columns::finite_pairs(x, y);
     if points.len() <= MAX_POINTS {
         return points;
     }

@@ -255,9 +255,7 @@ impl SimulateConfig {
             ));
         }
         for (name, v) in [("emg_gain", self.emg_gain), ("mains_hz", self.mains_hz)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} = {v}: must be a finite number > 0"));
-            }
+            emgpipe_io::check::positive(name, v)?;
         }
         Ok(())
     }

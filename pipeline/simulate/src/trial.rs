@@ -119,15 +119,9 @@ fn plan_motion(
     let k = spec.exo_stiffness_nm_per_rad;
     // Excursion δ from the start where K·δ + m g l sin δ reaches the target (both tasks start
     // with the shank vertical at the exoskeleton equilibrium), by bisection.
-    let (mut low, mut high) = (0.0_f64, 1.4_f64);
-    for _ in 0..60 {
-        let mid = 0.5 * (low + high);
-        if k * mid + gravity * mid.sin() < target_nm {
-            low = mid;
-        } else {
-            high = mid;
-        }
-    }
+    let (low, _) = emgpipe_model::roots::bisect(0.0, 1.4, 60, 0.0, |delta| {
+        k * delta + gravity * delta.sin() >= target_nm
+    });
     let excursion = low.clamp(8f64.to_radians(), 75f64.to_radians());
     let (start_rad, peak_rad) = match spec.task {
         Task::Flexion => (

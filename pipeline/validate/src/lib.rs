@@ -70,12 +70,7 @@ impl Default for ValidateConfig {
 impl ValidateConfig {
     /// Checks the fields once, before any work, naming the field and its range.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.max_lag_s.is_finite() && self.max_lag_s >= 0.0) {
-            return Err(format!(
-                "max_lag_s = {}: must be a finite number ≥ 0",
-                self.max_lag_s
-            ));
-        }
+        emgpipe_io::check::non_negative("max_lag_s", self.max_lag_s)?;
         if let ValidationSplit::Trials(ids) = &self.split {
             if ids.is_empty() {
                 return Err("split: an empty list of held-out trials".into());
@@ -287,16 +282,13 @@ pub fn validate_dataset(
             path: metrics_path.display().to_string(),
             source,
         })?;
-    let summary_provenance = Provenance::new("validate", serde_json::json!({"validate": config}))
+    let provenance = Provenance::new("validate", serde_json::json!({"validate": config}))
         .with_input(
             "validate/validation_metrics.parquet",
             sha256_file(&metrics_path)?,
         );
-    write_parquet(
-        &layout.table_path(Stage::Validate, "validation_summary"),
-        &[tables::summary_table(&summary)?],
-        &summary_provenance,
-    )?;
+    let table = tables::summary_table(&summary)?;
+    layout.write_table(Stage::Validate, "validation_summary", &table, &provenance)?;
     Ok(ValidateSummary {
         trials,
         summary,

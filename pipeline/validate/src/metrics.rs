@@ -67,12 +67,7 @@ fn lagged_correlation(a: &[f64], b: &[f64], lag: isize) -> f64 {
 /// `max_lag_s` for the correlation. Samples where either is not finite are skipped for the
 /// error metrics; the lag search uses the finite prefix-aligned pairs only.
 pub fn metrics(measured: &[f64], model: &[f64], rate_hz: f64, max_lag_s: f64) -> Metrics {
-    let pairs: Vec<(f64, f64)> = measured
-        .iter()
-        .zip(model)
-        .filter(|(a, b)| a.is_finite() && b.is_finite())
-        .map(|(&a, &b)| (a, b))
-        .collect();
+    let pairs = emgpipe_io::columns::finite_pairs(measured, model);
     let n = pairs.len();
     let nan = f64::NAN;
     if n == 0 {

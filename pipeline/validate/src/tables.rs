@@ -13,13 +13,16 @@ fn optional(values: &[f64]) -> Vec<Option<f64>> {
 
 /// The `validation_series` table of one trial (`schemas/validation_series.json`).
 pub fn series_table(v: &TrialValidation) -> Result<RecordBatch, IoError> {
-    let n = v.inputs.time_s.len();
+    let n = v.inputs.time_s().len();
     let mut b = TableBuilder::new("validation_series")
         .utf8_repeat("subject_id", &v.subject_id, n)
         .utf8_repeat("trial_id", &v.trial_id, n)
-        .f64("time_s", v.inputs.time_s.clone())
-        .f64("knee_angle_rad", v.inputs.knee_angle_rad.clone())
-        .opt_f64("measured_torque_nm", optional(&v.inputs.measured_torque_nm))
+        .f64("time_s", v.inputs.time_s().to_vec())
+        .f64("knee_angle_rad", v.inputs.raw.knee_angle_rad.clone())
+        .opt_f64(
+            "measured_torque_nm",
+            optional(v.inputs.measured_torque_nm()),
+        )
         .opt_f64("model_torque_nm", optional(&v.model_torque_nm))
         .opt_f64(
             "nominal_model_torque_nm",

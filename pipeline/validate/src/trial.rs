@@ -10,18 +10,12 @@ use crate::metrics::{metrics, Metrics};
 /// A conditioned trial's model inputs and measured torque.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrialInputs {
-    /// The trial's columns as calibration reads them (envelopes of the model's units).
+    /// The trial's columns as calibration reads them: time, knee angle and velocity, the
+    /// measured torque (its `human_torque_nm`, see [`TrialInputs::measured_torque_nm`]) and the
+    /// envelopes of the model's units.
     pub raw: emgpipe_calibrate::TrialInputs,
     /// The model's muscles, in the order of the envelope columns.
     pub muscles: Vec<Muscle>,
-    /// Sample times [s].
-    pub time_s: Vec<f64>,
-    /// Knee angle [rad].
-    pub knee_angle_rad: Vec<f64>,
-    /// Knee angular velocity [rad/s].
-    pub knee_velocity_rad_per_s: Vec<f64>,
-    /// τ_measured = τ_g + τ_e (Eq. 13), or the external moment.
-    pub measured_torque_nm: Vec<f64>,
     /// u_i(t) after the subject's delay and activation dynamics, one per unit (unit order).
     pub emg: Vec<Vec<f64>>,
 }
@@ -33,18 +27,24 @@ impl TrialInputs {
         let emg = model_excitations(&raw, timing.delay_s, &timing.dynamics);
         Ok(Self {
             muscles: muscles.to_vec(),
-            time_s: raw.time_s.clone(),
-            knee_angle_rad: raw.knee_angle_rad.clone(),
-            knee_velocity_rad_per_s: raw.knee_velocity_rad_per_s.clone(),
-            measured_torque_nm: raw.human_torque_nm.clone(),
             emg,
             raw,
         })
     }
 
+    /// Sample times [s].
+    pub fn time_s(&self) -> &[f64] {
+        &self.raw.time_s
+    }
+
+    /// τ_measured = τ_g + τ_e (Eq. 13), or the external moment: what the model is judged by.
+    pub fn measured_torque_nm(&self) -> &[f64] {
+        &self.raw.human_torque_nm
+    }
+
     /// The sample rate from the time column (median step).
     pub fn rate_hz(&self) -> f64 {
-        let mut steps: Vec<f64> = self.time_s.windows(2).map(|w| w[1] - w[0]).collect();
+        let mut steps: Vec<f64> = self.time_s().windows(2).map(|w| w[1] - w[0]).collect();
         steps.sort_by(f64::total_cmp);
         steps.get(steps.len() / 2).map_or(f64::NAN, |s| 1.0 / s)
     }
@@ -77,12 +77,15 @@ pub fn model_series(
         })
         .collect();
     let mut u = vec![0.0; inputs.emg.len()];
-    (0..inputs.time_s.len())
+    (0..inputs.time_s().len())
         .map(|i| {
             for (m, e) in inputs.emg.iter().enumerate() {
                 u[m] = e[i];
             }
-            let (q, qd) = (inputs.knee_angle_rad[i], inputs.knee_velocity_rad_per_s[i]);
+            let (q, qd) = (
+                inputs.raw.knee_angle_rad[i],
+                inputs.raw.knee_velocity_rad_per_s[i],
+            );
             if !(u.iter().all(|v| v.is_finite()) && q.is_finite() && qd.is_finite()) {
                 return (f64::NAN, f64::NAN);
             }
@@ -146,20 +149,20 @@ pub fn validate_trial(
     let baseline_torque_nm = baseline.predict(&inputs.raw);
     let rate = inputs.rate_hz();
     let metrics = metrics(
-        &inputs.measured_torque_nm,
+        inputs.measured_torque_nm(),
         &model_torque_nm,
         rate,
         max_lag_s,
     );
     // The baseline needs no lag search.
     let nominal_metrics = crate::metrics::metrics(
-        &inputs.measured_torque_nm,
+        inputs.measured_torque_nm(),
         &nominal_model_torque_nm,
         rate,
         0.0,
     );
     let baseline_metrics =
-        crate::metrics::metrics(&inputs.measured_torque_nm, &baseline_torque_nm, rate, 0.0);
+        crate::metrics::metrics(inputs.measured_torque_nm(), &baseline_torque_nm, rate, 0.0);
     TrialValidation {
         baseline_torque_nm,
         baseline_metrics,
