@@ -7,7 +7,10 @@
 #
 # The outputs carry the crate version in their provenance; with the same version on both sides
 # the bytes must be equal. (Across a version bump, compare the tables with a Parquet reader
-# instead.) Set CARGO_TARGET_DIR to reuse a build cache; both builds use it in turn.
+# instead.) Set CARGO_TARGET_DIR to reuse a build cache. BASE builds in its own folder inside it
+# (`same-outputs-base`): the two checkouts have the same crates at different paths, and with one
+# folder cargo takes the other checkout's artifacts for fresh (its fingerprints list the other
+# paths' files, which did not change).
 set -euo pipefail
 base=${1:?usage: scripts/same-outputs.sh BASE [DATASET]}
 dataset=${2:-datasets/sample}
@@ -18,8 +21,8 @@ target=${CARGO_TARGET_DIR:-$repo/target}
 
 git -C "$repo" worktree add --quiet --detach "$work/base" "$base"
 echo "building $base ..."
-(cd "$work/base" && CARGO_TARGET_DIR=$target cargo build --release --locked --quiet)
-cp "$target/release/emgpipe" "$work/emgpipe-base"
+(cd "$work/base" && CARGO_TARGET_DIR=$target/same-outputs-base cargo build --release --locked --quiet)
+cp "$target/same-outputs-base/release/emgpipe" "$work/emgpipe-base"
 echo "building the working tree ..."
 (cd "$repo" && CARGO_TARGET_DIR=$target cargo build --release --locked --quiet)
 cp "$target/release/emgpipe" "$work/emgpipe-new"
