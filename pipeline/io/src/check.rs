@@ -1,6 +1,6 @@
 //! The range checks every stage's configuration makes before any work, with one wording: the
-//! error names the field, its value and the allowed range (`substeps = 0: …`), so a user reads
-//! the same kind of message whichever stage refused the setting.
+//! error names the field, its value and the allowed range (`emg_gain = 0: must be a finite
+//! number > 0`), so a user reads the same kind of message whichever stage refused the setting.
 
 /// `Ok` when `value` is a finite number > 0.
 pub fn positive(field: &str, value: f64) -> Result<(), String> {
