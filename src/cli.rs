@@ -867,15 +867,33 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn bar(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{prefix:>10} [{bar:40}] {pos}/{len} {msg} ({elapsed})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(what.to_string());
-    bar
+/// A command at work on the terminal: its progress bar (`len` steps, or 0 until the stage says
+/// how many) and its wall time.
+struct Working {
+    bar: ProgressBar,
+    started: Instant,
+}
+
+impl Working {
+    fn start(what: &str, len: u64) -> Self {
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>10} [{bar:40}] {pos}/{len} {msg} ({elapsed})")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(what.to_string());
+        Self {
+            bar,
+            started: Instant::now(),
+        }
+    }
+
+    /// Clears the bar; the seconds since the start.
+    fn done(&self) -> f64 {
+        self.bar.finish_and_clear();
+        self.started.elapsed().as_secs_f64()
+    }
 }
 
 fn simulate(
@@ -902,23 +920,22 @@ fn simulate(
             .unwrap_or_else(|| "synthetic".into()),
         ..SimulateConfig::default()
     };
-    let started = Instant::now();
-    let progress = bar(0, "simulate");
+    let work = Working::start("simulate", 0);
     let summary = emgpipe_simulate::generate(&config, &out, &|event| match event {
-        Progress::Planned { trials } => progress.set_length(trials as u64),
+        Progress::Planned { trials } => work.bar.set_length(trials as u64),
         Progress::TrialDone { subject, trial } => {
-            progress.set_message(format!("{subject}/{trial}"));
-            progress.inc(1);
+            work.bar.set_message(format!("{subject}/{trial}"));
+            work.bar.inc(1);
         }
     })
     .with_context(|| format!("simulating into {}", out.display()))?;
-    progress.finish_and_clear();
+    let seconds = work.done();
     say!(
         "simulated {} subjects, {} trials, {:.1} MB in {:.1} s\n  manifest:     {}\n  trials:       {}/<subject>/<trial>.mcap\n  ground truth: {}/ground_truth/",
         summary.subjects,
         summary.trials,
         summary.bytes_written as f64 / 1e6,
-        started.elapsed().as_secs_f64(),
+        seconds,
         summary.manifest_path.display(),
         out.display(),
         out.display()
@@ -930,18 +947,49 @@ fn default_root(manifest: &emgpipe_io::Manifest) -> PathBuf {
     PathBuf::from("outputs").join(&manifest.dataset.name)
 }
 
+/// What a command reads from earlier stages: each a file under the output root and the command
+/// that writes it. Commands not listed read nothing there (merge checks its subjects' folder
+/// itself, with its own advice).
+const UPSTREAM: &[(&str, &[(&str, &str)])] = &[
+    ("condition", &[("ingest/trial_manifest.parquet", "ingest")]),
+    (
+        "calibrate",
+        &[("condition/normalization.parquet", "condition")],
+    ),
+    (
+        "validate",
+        &[
+            ("condition/normalization.parquet", "condition"),
+            ("calibrate/calibration_parameters.parquet", "calibrate"),
+        ],
+    ),
+    (
+        "replay",
+        &[("validate/validation_metrics.parquet", "validate")],
+    ),
+    (
+        "report",
+        &[
+            ("calibrate/calibration_summary.parquet", "calibrate"),
+            ("validate/validation_summary.parquet", "validate"),
+        ],
+    ),
+];
+
 /// A stage command's manifest and output root (`--out`, or the manifest's default), once the
-/// upstream outputs it reads are there: `needs` lists each as a file under the root and the
-/// command that writes it. A missing one is an error (exit 1) that names the file and that
-/// command.
+/// upstream outputs it reads ([`UPSTREAM`]) are there. A missing one is an error (exit 1) that
+/// names the file and the command that writes it.
 fn stage_inputs(
     stage: &str,
     dataset: &DatasetArgs,
     out: Option<PathBuf>,
-    needs: &[(&str, &str)],
 ) -> Result<(emgpipe_io::Manifest, PathBuf)> {
     let (manifest, _, _) = dataset.resolve()?;
     let root = out.unwrap_or_else(|| default_root(&manifest));
+    let needs = UPSTREAM
+        .iter()
+        .find(|(command, _)| *command == stage)
+        .map_or(&[][..], |(_, needs)| needs);
     for (file, command) in needs {
         let path = root.join(file);
         if !path.exists() {
@@ -1001,9 +1049,9 @@ fn check_command(dataset: &DatasetArgs, conditioning: &ConditionArgs) -> Result<
         );
     }
     conditioning.load(&manifest)?;
-    let progress = bar(manifest.trials.len() as u64, "check");
-    let checks = emgpipe_ingest::check_dataset(&manifest, &data_root, &|| progress.inc(1));
-    progress.finish_and_clear();
+    let work = Working::start("check", manifest.trials.len() as u64);
+    let checks = emgpipe_ingest::check_dataset(&manifest, &data_root, &|| work.bar.inc(1));
+    work.done();
     let rejected = checks.iter().filter(|c| c.result.is_err()).count();
     say!(
         "check: {} ({} format, {} subjects, {} trials, data root {}): {} trials would be ingested, {rejected} rejected; nothing was written",
@@ -1049,22 +1097,20 @@ fn ingest_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
     let (manifest, manifest_path, data_root) = dataset.resolve()?;
     let layout = OutputLayout::new(out.unwrap_or_else(|| default_root(&manifest)));
     let out = layout.stage_dir(Stage::Ingest);
-    let started = Instant::now();
-    let progress = bar(0, "ingest");
+    let work = Working::start("ingest", 0);
     let summary =
         emgpipe_ingest::ingest_dataset(&manifest, &data_root, &layout, &|event| match event {
             emgpipe_ingest::IngestProgress::Planned { trials } => {
-                progress.set_length(trials as u64)
+                work.bar.set_length(trials as u64)
             }
-            emgpipe_ingest::IngestProgress::TrialDone => progress.inc(1),
+            emgpipe_ingest::IngestProgress::TrialDone => work.bar.inc(1),
         })
         .with_context(|| format!("ingesting {}", manifest_path.display()))?;
-    progress.finish_and_clear();
     say!(
         "ingest: {} of {} trials in {:.1} s ({} EMG samples over all channels, {} kinematics samples, {} warnings)\n  tables: {}\n  report: {}",
         summary.accepted,
         manifest.trials.len(),
-        started.elapsed().as_secs_f64(),
+        work.done(),
         summary.emg_samples,
         summary.encoder_samples,
         summary.warnings,
@@ -1109,7 +1155,7 @@ fn partition_ids(path: &std::path::Path) -> (String, String) {
 fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     use emgpipe_io::columns::f64_values;
     use emgpipe_io::export::{storage_text, table_to_mcap};
-    let (manifest, root) = stage_inputs("export", dataset, out, &[])?;
+    let (manifest, root) = stage_inputs("export", dataset, out)?;
     let export = root.join("export");
     let read =
         |path: &std::path::Path| emgpipe_io::export::read_table(path).map_err(anyhow::Error::msg);
@@ -1555,7 +1601,7 @@ fn merge_command(
     force: bool,
 ) -> Result<ExitCode> {
     // Its upstream is a folder of subjects, checked below with its own advice.
-    let (manifest, root) = stage_inputs("merge", dataset, out, &[])?;
+    let (manifest, root) = stage_inputs("merge", dataset, out)?;
     if !emgpipe_io::cohort::subjects_dir(&root).is_dir() {
         anyhow::bail!(
             "merge reads {}, which is missing: run `emgpipe run --dataset {} --out {}` (or its shards) first",
@@ -1755,31 +1801,25 @@ fn calibrate_stage(
     config: &emgpipe_calibrate::CalibrateConfig,
     nominal: &emgpipe_model::ParameterSet,
 ) -> Result<(ExitCode, usize)> {
-    let (manifest, root) = stage_inputs(
-        "calibrate",
-        dataset,
-        out,
-        &[("condition/normalization.parquet", "condition")],
-    )?;
-    let started = Instant::now();
-    let progress = bar(manifest.subjects.len() as u64, "calibrate");
-    progress.enable_steady_tick(std::time::Duration::from_millis(200));
+    let (manifest, root) = stage_inputs("calibrate", dataset, out)?;
+    let work = Working::start("calibrate", manifest.subjects.len() as u64);
+    work.bar
+        .enable_steady_tick(std::time::Duration::from_millis(200));
     let summary = emgpipe_calibrate::calibrate_dataset(
         &manifest,
         &OutputLayout::new(&root),
         nominal,
         config,
         &|subject| {
-            progress.set_message(subject.to_string());
-            progress.inc(1);
+            work.bar.set_message(subject.to_string());
+            work.bar.inc(1);
         },
     )
     .with_context(|| format!("calibrating {}", root.join("condition").display()))?;
-    progress.finish_and_clear();
     say!(
         "calibrate: {} subjects in {:.1} s",
         summary.fits.len(),
-        started.elapsed().as_secs_f64()
+        work.done()
     );
     for fit in &summary.fits {
         let best = &fit.starts[fit.selected];
@@ -1807,24 +1847,17 @@ fn condition_command(
     out: Option<PathBuf>,
     config: &emgpipe_condition::ConditionConfig,
 ) -> Result<ExitCode> {
-    let (manifest, root) = stage_inputs(
-        "condition",
-        dataset,
-        out,
-        &[("ingest/trial_manifest.parquet", "ingest")],
-    )?;
-    let started = Instant::now();
-    let progress = bar(manifest.trials.len() as u64, "condition");
+    let (manifest, root) = stage_inputs("condition", dataset, out)?;
+    let work = Working::start("condition", manifest.trials.len() as u64);
     let summary =
         emgpipe_condition::condition_dataset(&manifest, &OutputLayout::new(&root), config, &|| {
-            progress.inc(1)
+            work.bar.inc(1)
         })
         .with_context(|| format!("conditioning {}", root.join("ingest").display()))?;
-    progress.finish_and_clear();
     say!(
         "condition: {} trials in {:.1} s\n  tables: {}",
         summary.conditioned,
-        started.elapsed().as_secs_f64(),
+        work.done(),
         summary.out_dir.display()
     );
     Ok(report_rejected(&summary.rejected))
@@ -1847,33 +1880,23 @@ fn validate_command(
     out: Option<PathBuf>,
     nominal: Option<&std::path::Path>,
 ) -> Result<ExitCode> {
-    let (manifest, root) = stage_inputs(
-        "validate",
-        dataset,
-        out,
-        &[
-            ("condition/normalization.parquet", "condition"),
-            ("calibrate/calibration_parameters.parquet", "calibrate"),
-        ],
-    )?;
+    let (manifest, root) = stage_inputs("validate", dataset, out)?;
     let nominal = match nominal {
         Some(path) => emgpipe_model::ParameterSet::from_path(path)?,
         None => emgpipe_model::ParameterSet::gait2392(),
     };
     let config = emgpipe_validate::ValidateConfig::default();
-    let started = Instant::now();
-    let progress = bar(0, "validate");
+    let work = Working::start("validate", 0);
     let layout = OutputLayout::new(&root);
     let summary =
         emgpipe_validate::validate_dataset(&manifest, &layout, &nominal, &config, &|| {
-            progress.inc(1)
+            work.bar.inc(1)
         })
         .with_context(|| format!("validating {}", root.display()))?;
-    progress.finish_and_clear();
     say!(
         "validate: {} held-out trials in {:.1} s",
         summary.trials.len(),
-        started.elapsed().as_secs_f64()
+        work.done()
     );
     for row in summary.summary.iter().filter(|r| r.level != "subject_task") {
         say!(
@@ -1903,25 +1926,18 @@ fn replay_command(
     out: Option<PathBuf>,
     config: &emgpipe_replay::ReplayConfig,
 ) -> Result<ExitCode> {
-    let (_, root) = stage_inputs(
-        "replay",
-        dataset,
-        out,
-        &[("validate/validation_metrics.parquet", "validate")],
-    )?;
-    let started = Instant::now();
-    let progress = bar(0, "replay");
+    let (_, root) = stage_inputs("replay", dataset, out)?;
+    let work = Working::start("replay", 0);
     let summary =
         emgpipe_replay::replay_dataset(&OutputLayout::new(&root), config, &|done, total| {
-            progress.set_length(total as u64);
-            progress.set_position(done as u64);
+            work.bar.set_length(total as u64);
+            work.bar.set_position(done as u64);
         })
         .with_context(|| format!("replaying {}", root.display()))?;
-    progress.finish_and_clear();
     say!(
         "replay: {} runs in {:.1} s ({} series written)",
         summary.runs.len(),
-        started.elapsed().as_secs_f64(),
+        work.done(),
         summary.series_written
     );
     use emgpipe_replay::controller::ControllerKind;
@@ -1974,15 +1990,7 @@ fn replay_command(
 }
 
 fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
-    let (manifest, root) = stage_inputs(
-        "report",
-        dataset,
-        out,
-        &[
-            ("calibrate/calibration_summary.parquet", "calibrate"),
-            ("validate/validation_summary.parquet", "validate"),
-        ],
-    )?;
+    let (manifest, root) = stage_inputs("report", dataset, out)?;
     let started = Instant::now();
     let summary = emgpipe_report::report_dataset(&OutputLayout::new(&root), &manifest.dataset.name)
         .map_err(anyhow::Error::msg)
@@ -2160,4 +2168,28 @@ fn nominal_command(
         out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// A misspelt command in [`UPSTREAM`] would silently check nothing, and a file under another
+    /// stage's folder would send the user to the wrong command.
+    #[test]
+    fn upstream_names_real_commands_and_their_own_files() {
+        let cli = Cli::command();
+        let known: Vec<&str> = cli.get_subcommands().map(|c| c.get_name()).collect();
+        for (command, needs) in UPSTREAM {
+            assert!(known.contains(command), "{command} is not a command");
+            for (file, writer) in *needs {
+                assert!(known.contains(writer), "{writer} is not a command");
+                assert!(
+                    file.starts_with(&format!("{writer}/")),
+                    "{file} is not under {writer}/"
+                );
+            }
+        }
+    }
 }

@@ -1,12 +1,12 @@
 //! The analysis tables (schemas in `schemas/analysis_*.json`).
 
 use arrow_array::RecordBatch;
-use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_io::{field_columns, IoError, TableBuilder};
 use emgpipe_replay::plant::Gravity;
 
 use crate::ofac::DesignPoint;
 use crate::teleimpedance::{DampingSign, GainSide};
-use crate::{DesignRow, MuRow, PeakRow, PoleRow, ResponseRow, StabilityRow};
+use crate::{DesignRow, MuRow, PeakRow, PoleRow, Published, ResponseRow, StabilityRow};
 
 fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
@@ -39,75 +39,35 @@ pub fn gain_side_name(g: GainSide) -> &'static str {
 
 /// The `analysis_frequency_response` table.
 pub fn responses(rows: &[ResponseRow]) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_frequency_response")
+    let b = TableBuilder::new("analysis_frequency_response")
         .utf8("study", rows.iter().map(|r| r.study))
         .utf8("transfer", rows.iter().map(|r| r.transfer))
-        .opt_utf8("case", rows.iter().map(|r| r.case.as_deref()))
-        .opt_f64(
-            "active_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
-        )
-        .opt_f64(
-            "series_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.series_stiffness_nm_per_rad).collect(),
-        )
-        .opt_f64("alpha", rows.iter().map(|r| r.alpha).collect())
-        .opt_f64("beta_s", rows.iter().map(|r| r.beta_s).collect())
-        .f64(
-            "omega_rad_per_s",
-            rows.iter().map(|r| r.omega_rad_per_s).collect(),
-        )
-        .f64(
-            "magnitude_db",
-            rows.iter().map(|r| r.magnitude_db).collect(),
-        )
-        .f64("phase_deg", rows.iter().map(|r| r.phase_deg).collect())
-        .finish()
+        .opt_utf8("case", rows.iter().map(|r| r.case.as_deref()));
+    field_columns!(b, rows, |r| r;
+        opt_f64: active_stiffness_nm_per_rad, series_stiffness_nm_per_rad, alpha, beta_s;
+        f64: omega_rad_per_s, magnitude_db, phase_deg)
+    .finish()
 }
 
 /// The `analysis_peaks` table.
 pub fn peaks(rows: &[PeakRow]) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_peaks")
-        .f64(
-            "active_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
-        )
-        .f64(
-            "peak_omega_rad_per_s",
-            rows.iter().map(|r| r.peak_omega_rad_per_s).collect(),
-        )
-        .f64("peak_db", rows.iter().map(|r| r.peak_db).collect())
-        .finish()
+    field_columns!(TableBuilder::new("analysis_peaks"), rows, |r| r;
+        f64: active_stiffness_nm_per_rad, peak_omega_rad_per_s, peak_db)
+    .finish()
 }
 
 /// The `analysis_poles` table.
 pub fn poles(rows: &[PoleRow]) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_poles")
-        .f64(
-            "active_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.active_stiffness_nm_per_rad).collect(),
-        )
-        .f64(
-            "series_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.series_stiffness_nm_per_rad).collect(),
-        )
-        .f64("real", rows.iter().map(|r| r.real).collect())
-        .f64("imag", rows.iter().map(|r| r.imag).collect())
-        .bool("dominant", rows.iter().map(|r| r.dominant).collect())
-        .f64(
-            "natural_frequency_rad_per_s",
-            rows.iter().map(|r| r.natural_frequency_rad_per_s).collect(),
-        )
-        .f64(
-            "damping_ratio",
-            rows.iter().map(|r| r.damping_ratio).collect(),
-        )
-        .finish()
+    field_columns!(TableBuilder::new("analysis_poles"), rows, |r| r;
+        f64: active_stiffness_nm_per_rad, series_stiffness_nm_per_rad, real, imag;
+        bool: dominant;
+        f64: natural_frequency_rad_per_s, damping_ratio)
+    .finish()
 }
 
 /// The `analysis_stability` table.
 pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_stability")
+    let b = TableBuilder::new("analysis_stability")
         .utf8("gravity", rows.iter().map(|r| gravity_name(r.gravity)))
         .utf8(
             "damping_sign",
@@ -116,16 +76,9 @@ pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
         .utf8(
             "gain_side",
             rows.iter().map(|r| gain_side_name(r.gain_side)),
-        )
-        .f64(
-            "min_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.min_stiffness_nm_per_rad).collect(),
-        )
-        .f64(
-            "max_stiffness_nm_per_rad",
-            rows.iter().map(|r| r.max_stiffness_nm_per_rad).collect(),
-        )
-        .bool("feasible", rows.iter().map(|r| r.result.feasible).collect())
+        );
+    let b = field_columns!(b, rows, |r| r; f64: min_stiffness_nm_per_rad, max_stiffness_nm_per_rad);
+    field_columns!(b, rows, |r| r.result; bool: feasible)
         .opt_f64(
             "condition_bound",
             rows.iter()
@@ -185,15 +138,10 @@ pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
 
 /// The `analysis_mu` table.
 pub fn mu(rows: &[MuRow]) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_mu")
+    let b = TableBuilder::new("analysis_mu")
         .utf8("case", rows.iter().map(|r| r.case.as_str()))
-        .utf8("reading", rows.iter().map(|r| r.reading.name()))
-        .f64("alpha", rows.iter().map(|r| r.alpha).collect())
-        .f64("beta_s", rows.iter().map(|r| r.beta_s).collect())
-        .f64(
-            "omega_rad_per_s",
-            rows.iter().map(|r| r.omega_rad_per_s).collect(),
-        )
+        .utf8("reading", rows.iter().map(|r| r.reading.name()));
+    field_columns!(b, rows, |r| r; f64: alpha, beta_s, omega_rad_per_s)
         .f64(
             "mu_robust_stability",
             rows.iter().map(|r| r.robust_stability).collect(),
@@ -209,39 +157,26 @@ pub fn mu(rows: &[MuRow]) -> Result<RecordBatch, IoError> {
 pub fn design_map(
     rows: &[(String, crate::mu::UncertaintyReading, DesignPoint)],
 ) -> Result<RecordBatch, IoError> {
-    TableBuilder::new("analysis_design_map")
+    let b = TableBuilder::new("analysis_design_map")
         .utf8("case", rows.iter().map(|r| r.0.as_str()))
-        .utf8("reading", rows.iter().map(|r| r.1.name()))
-        .f64("alpha", rows.iter().map(|r| r.2.alpha).collect())
-        .f64("beta_s", rows.iter().map(|r| r.2.beta_s).collect())
-        .f64(
-            "mean_assistance",
-            rows.iter().map(|r| r.2.mean_assistance).collect(),
-        )
-        .f64(
-            "point_assistance_margin",
-            rows.iter().map(|r| r.2.point_assistance_margin).collect(),
-        )
-        .f64(
-            "comfort_margin",
-            rows.iter().map(|r| r.2.comfort_margin).collect(),
-        )
-        .bool("stable", rows.iter().map(|r| r.2.stable).collect())
-        .bool("passive", rows.iter().map(|r| r.2.passive).collect())
-        .opt_f64(
-            "mu_robust_stability",
-            rows.iter()
-                .map(|r| finite(r.2.robust_stability_mu))
-                .collect(),
-        )
-        .opt_f64(
-            "mu_robust_performance",
-            rows.iter()
-                .map(|r| finite(r.2.robust_performance_mu))
-                .collect(),
-        )
-        .bool("feasible", rows.iter().map(|r| r.2.feasible).collect())
-        .finish()
+        .utf8("reading", rows.iter().map(|r| r.1.name()));
+    field_columns!(b, rows, |r| r.2;
+        f64: alpha, beta_s, mean_assistance, point_assistance_margin, comfort_margin;
+        bool: stable, passive)
+    .opt_f64(
+        "mu_robust_stability",
+        rows.iter()
+            .map(|r| finite(r.2.robust_stability_mu))
+            .collect(),
+    )
+    .opt_f64(
+        "mu_robust_performance",
+        rows.iter()
+            .map(|r| finite(r.2.robust_performance_mu))
+            .collect(),
+    )
+    .bool("feasible", rows.iter().map(|r| r.2.feasible).collect())
+    .finish()
 }
 
 /// The `analysis_design` table: the optimum of each case and reading.
@@ -249,6 +184,11 @@ pub fn designs(rows: &[DesignRow]) -> Result<RecordBatch, IoError> {
     let opt = |f: fn(&DesignPoint) -> f64| -> Vec<Option<f64>> {
         rows.iter()
             .map(|r| r.optimum.as_ref().map(f).and_then(finite))
+            .collect()
+    };
+    let published = |f: fn(&Published) -> Option<f64>| -> Vec<Option<f64>> {
+        rows.iter()
+            .map(|r| r.published.as_ref().and_then(f))
             .collect()
     };
     TableBuilder::new("analysis_design")
@@ -265,23 +205,11 @@ pub fn designs(rows: &[DesignRow]) -> Result<RecordBatch, IoError> {
         .opt_f64("comfort_margin", opt(|p| p.comfort_margin))
         .opt_f64("mu_robust_stability", opt(|p| p.robust_stability_mu))
         .opt_f64("mu_robust_performance", opt(|p| p.robust_performance_mu))
-        .opt_f64(
-            "published_alpha",
-            rows.iter()
-                .map(|r| r.published.and_then(|p| p.alpha))
-                .collect(),
-        )
-        .opt_f64(
-            "published_beta_s",
-            rows.iter()
-                .map(|r| r.published.and_then(|p| p.beta_s))
-                .collect(),
-        )
+        .opt_f64("published_alpha", published(|p| p.alpha))
+        .opt_f64("published_beta_s", published(|p| p.beta_s))
         .opt_f64(
             "published_mean_assistance",
-            rows.iter()
-                .map(|r| r.published.map(|p| p.mean_assistance))
-                .collect(),
+            published(|p| Some(p.mean_assistance)),
         )
         .opt_f64(
             "mean_assistance_at_published",

@@ -268,16 +268,9 @@ pub fn resonant_peak(h: &TransferFunction, omegas: &[f64]) -> (f64, f64) {
 mod tests {
     use super::*;
 
+    /// §5/§6.2's loop: b = 0.01 s, k_f = 0.034, K_c at the link, Eq. 23 re-derived.
     fn paper() -> TeleImpedanceLoop {
-        TeleImpedanceLoop {
-            plant: SeaKneeParameters::default(),
-            damping_ratio_s: 0.01,
-            sensitivity: 0.034,
-            gain_side: GainSide::Link,
-            reading: TransferReading::Rederived,
-            gravity: Gravity::Off,
-            damping_sign: DampingSign::Eq32,
-        }
+        crate::TeleImpedanceAnalysis::default().loop_for(Gravity::Off, DampingSign::Eq32)
     }
 
     /// The transfer functions against Eq. 19–22 solved as a linear system at one frequency,

@@ -5,7 +5,8 @@ use emgpipe_analyze::mu::{
     lower_bound_search, upper_bound_d_scaling, Copies, Field, Structure, UncertaintyReading, C64,
 };
 use emgpipe_analyze::ofac::{evaluate, uncertain_pair, OfacDesign};
-use emgpipe_analyze::teleimpedance::{DampingSign, GainSide, TeleImpedanceLoop, TransferReading};
+use emgpipe_analyze::teleimpedance::DampingSign;
+use emgpipe_analyze::TeleImpedanceAnalysis;
 use emgpipe_replay::ofac::{replay_vswing, Harmonic, Ofac, VSwingModel, VelocitySource};
 use emgpipe_replay::plant::{Gravity, SeaKnee, SeaKneeParameters};
 use emgpipe_replay::vswing::{VSwing, VSwingParameters};
@@ -29,16 +30,10 @@ fn a_steady_sine_in_the_time_domain_has_the_amplitude_of_x_h_over_tau_h() {
         parameters: SeaKneeParameters::default(),
         gravity: Gravity::Off,
     };
-    let analysis = TeleImpedanceLoop {
-        plant: plant.parameters,
-        damping_ratio_s: 0.01,
-        sensitivity: 0.034,
-        gain_side: GainSide::Link,
-        reading: TransferReading::Rederived,
-        gravity: Gravity::Off,
-        damping_sign: DampingSign::Eq32,
-    };
-    let (k_c, b, k_f) = (30.0, 0.01, 0.034);
+    // §5/§6.2's loop: b = 0.01 s, k_f = 0.034, K_c at the link, Eq. 23 re-derived.
+    let analysis = TeleImpedanceAnalysis::default().loop_for(Gravity::Off, DampingSign::Eq32);
+    assert_eq!(analysis.plant, plant.parameters);
+    let (k_c, b, k_f) = (30.0, analysis.damping_ratio_s, analysis.sensitivity);
     for omega in [1.0, 6.0, 15.0] {
         let dt = 2e-4;
         let steps = (80.0 / dt) as usize;

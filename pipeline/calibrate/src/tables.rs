@@ -1,7 +1,7 @@
 //! The calibrate stage's tables (schemas in `schemas/calibration_*.json`).
 
 use arrow_array::RecordBatch;
-use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_io::{field_columns, IoError, TableBuilder};
 use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
 
 use crate::fit::SubjectCalibration;
@@ -13,27 +13,18 @@ pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoEr
         .iter()
         .flat_map(|f| f.parameters.iter().map(move |p| (f.subject_id.as_str(), p)))
         .collect();
-    TableBuilder::new("calibration_parameters")
+    let b = TableBuilder::new("calibration_parameters")
         .utf8("subject_id", rows.iter().map(|r| r.0))
         .utf8("muscle", rows.iter().map(|r| r.1.muscle.name()))
         .utf8("parameter", rows.iter().map(|r| PARAMETER_NAMES[r.1.index]))
-        .utf8("symbol", rows.iter().map(|r| PARAMETER_SYMBOLS[r.1.index]))
-        .f64("nominal", rows.iter().map(|r| r.1.nominal).collect())
-        .f64("lower", rows.iter().map(|r| r.1.lower).collect())
-        .f64("upper", rows.iter().map(|r| r.1.upper).collect())
-        .f64("fitted", rows.iter().map(|r| r.1.fitted).collect())
-        .bool("free", rows.iter().map(|r| r.1.free).collect())
-        .bool("at_bound", rows.iter().map(|r| r.1.at_bound).collect())
-        .opt_f64(
-            "standard_error",
-            rows.iter().map(|r| r.1.standard_error).collect(),
-        )
-        .bool(
-            "identifiable",
-            rows.iter().map(|r| r.1.identifiable).collect(),
-        )
-        .opt_utf8("note", rows.iter().map(|r| r.1.note.as_deref()))
-        .finish()
+        .utf8("symbol", rows.iter().map(|r| PARAMETER_SYMBOLS[r.1.index]));
+    field_columns!(b, rows, |r| r.1;
+        f64: nominal, lower, upper, fitted;
+        bool: free, at_bound;
+        opt_f64: standard_error;
+        bool: identifiable)
+    .opt_utf8("note", rows.iter().map(|r| r.1.note.as_deref()))
+    .finish()
 }
 
 /// The `calibration_correlations` table: one row per pair of free parameters.
@@ -66,20 +57,14 @@ pub fn trace_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> 
             })
         })
         .collect();
-    TableBuilder::new("calibration_trace")
+    let b = TableBuilder::new("calibration_trace")
         .utf8("subject_id", rows.iter().map(|r| r.0))
         .i64("start", rows.iter().map(|r| r.1 as i64).collect())
         .i64(
             "iteration",
             rows.iter().map(|r| r.2.iteration as i64).collect(),
-        )
-        .f64("cost", rows.iter().map(|r| r.2.cost).collect())
-        .f64("step_norm", rows.iter().map(|r| r.2.step_norm).collect())
-        .f64("radius", rows.iter().map(|r| r.2.radius).collect())
-        .f64(
-            "gradient_norm",
-            rows.iter().map(|r| r.2.gradient_norm).collect(),
-        )
+        );
+    field_columns!(b, rows, |r| r.2; f64: cost, step_norm, radius, gradient_norm)
         .i64(
             "evaluations",
             rows.iter().map(|r| r.2.evaluations as i64).collect(),
@@ -93,7 +78,7 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
         .iter()
         .flat_map(|f| f.starts.iter().map(move |s| (f, s)))
         .collect();
-    TableBuilder::new("calibration_summary")
+    let b = TableBuilder::new("calibration_summary")
         .utf8(
             "subject_id",
             rows.iter().map(|(f, _)| f.subject_id.as_str()),
@@ -113,16 +98,8 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
             rows.iter()
                 .map(|(_, s)| s.normalized.len() as i64)
                 .collect(),
-        )
-        .f64(
-            "initial_cost",
-            rows.iter().map(|(_, s)| s.initial_cost).collect(),
-        )
-        .f64(
-            "final_cost",
-            rows.iter().map(|(_, s)| s.final_cost).collect(),
-        )
-        .f64("rmse_nm", rows.iter().map(|(_, s)| s.rmse_nm).collect())
+        );
+    field_columns!(b, rows, |r| r.1; f64: initial_cost, final_cost, rmse_nm)
         .i64(
             "iterations",
             rows.iter().map(|(_, s)| s.iterations as i64).collect(),
@@ -212,16 +189,17 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
 
 /// `calibration_selection`: the cross-validation scores and the final delay profile.
 pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
+    // Named as the table's columns.
     struct Row<'a> {
-        subject: &'a str,
+        subject_id: &'a str,
         stage: &'static str,
-        weight: f64,
-        dynamics: String,
-        c0_box: Option<f64>,
+        prior_weight: f64,
+        activation_dynamics: String,
+        c0_slack_fraction: Option<f64>,
         fold: Option<i64>,
-        delay: f64,
-        nrmse: Option<f64>,
-        mse: Option<f64>,
+        delay_s: f64,
+        held_out_nrmse: Option<f64>,
+        mean_squared_residual: Option<f64>,
         chosen: bool,
     }
     let mut rows = Vec::new();
@@ -229,15 +207,15 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
         let t = &f.timing;
         for s in &f.cross_validation {
             rows.push(Row {
-                subject: &f.subject_id,
+                subject_id: &f.subject_id,
                 stage: "cross_validation",
-                weight: s.prior_weight,
-                dynamics: dynamics_label(&s.dynamics),
-                c0_box: s.c0_slack_fraction,
+                prior_weight: s.prior_weight,
+                activation_dynamics: dynamics_label(&s.dynamics),
+                c0_slack_fraction: s.c0_slack_fraction,
                 fold: Some(s.fold as i64),
-                delay: s.delay_s,
-                nrmse: Some(s.held_out_nrmse),
-                mse: None,
+                delay_s: s.delay_s,
+                held_out_nrmse: Some(s.held_out_nrmse),
+                mean_squared_residual: None,
                 chosen: s.prior_weight == t.prior_weight
                     && s.dynamics == t.dynamics
                     && s.c0_slack_fraction == t.c0_slack_fraction,
@@ -245,35 +223,35 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
         }
         for p in &f.delay_profile {
             rows.push(Row {
-                subject: &f.subject_id,
+                subject_id: &f.subject_id,
                 stage: "delay_search",
-                weight: t.prior_weight,
-                dynamics: dynamics_label(&t.dynamics),
-                c0_box: t.c0_slack_fraction,
+                prior_weight: t.prior_weight,
+                activation_dynamics: dynamics_label(&t.dynamics),
+                c0_slack_fraction: t.c0_slack_fraction,
                 fold: None,
-                delay: p.delay_s,
-                nrmse: None,
-                mse: Some(p.mean_squared_residual),
+                delay_s: p.delay_s,
+                held_out_nrmse: None,
+                mean_squared_residual: Some(p.mean_squared_residual),
                 chosen: p.delay_s == t.delay_s,
             });
         }
     }
-    TableBuilder::new("calibration_selection")
-        .utf8("subject_id", rows.iter().map(|r| r.subject))
+    let b = TableBuilder::new("calibration_selection")
+        .utf8("subject_id", rows.iter().map(|r| r.subject_id))
         .utf8("stage", rows.iter().map(|r| r.stage))
-        .f64("prior_weight", rows.iter().map(|r| r.weight).collect())
+        .f64(
+            "prior_weight",
+            rows.iter().map(|r| r.prior_weight).collect(),
+        )
         .utf8(
             "activation_dynamics",
-            rows.iter().map(|r| r.dynamics.as_str()),
-        )
-        .opt_f64("c0_slack_fraction", rows.iter().map(|r| r.c0_box).collect())
-        .opt_i64("fold", rows.iter().map(|r| r.fold).collect())
-        .f64("delay_s", rows.iter().map(|r| r.delay).collect())
-        .opt_f64("held_out_nrmse", rows.iter().map(|r| r.nrmse).collect())
-        .opt_f64(
-            "mean_squared_residual",
-            rows.iter().map(|r| r.mse).collect(),
-        )
-        .bool("chosen", rows.iter().map(|r| r.chosen).collect())
-        .finish()
+            rows.iter().map(|r| r.activation_dynamics.as_str()),
+        );
+    field_columns!(b, rows, |r| r;
+        opt_f64: c0_slack_fraction;
+        opt_i64: fold;
+        f64: delay_s;
+        opt_f64: held_out_nrmse, mean_squared_residual;
+        bool: chosen)
+    .finish()
 }

@@ -1,7 +1,7 @@
 //! The condition stage's tables (`conditioned`, `normalization`).
 
 use arrow_array::RecordBatch;
-use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_io::{series_columns, IoError, TableBuilder};
 use emgpipe_model::Muscle;
 
 use crate::normalize::Divisor;
@@ -17,31 +17,26 @@ pub fn conditioned_table(
         Some(v) => v.iter().map(|x| Some(*x)).collect(),
         None => vec![None; n],
     };
-    let mut b = TableBuilder::new("conditioned")
+    let b = TableBuilder::new("conditioned")
         .utf8_repeat("subject_id", &t.subject_id, n)
-        .utf8_repeat("trial_id", &t.trial_id, n)
-        .i64("sample_index", t.sample_index.clone())
-        .f64("time_s", t.time_s.clone())
-        .bool("interpolated", t.interpolated.clone())
-        .f64("knee_angle_rad", t.knee_angle_rad.clone())
-        .f64("knee_velocity_rad_per_s", t.knee_velocity_rad_per_s.clone())
-        .f64(
-            "knee_acceleration_rad_per_s2",
-            t.knee_acceleration_rad_per_s2.clone(),
-        )
-        .opt_f64("exo_torque_nm", optional(&t.exo_torque_nm))
-        .opt_f64("gravity_torque_nm", optional(&t.gravity_torque_nm))
-        .opt_f64("human_torque_nm", optional(&t.human_torque_nm))
-        .opt_f64("hip_flexion_rad", optional(&t.second_joint_rad[0]))
-        .opt_f64("ankle_angle_rad", optional(&t.second_joint_rad[1]))
-        .opt_f64(
-            "hip_flexion_velocity_rad_per_s",
-            optional(&t.second_joint_velocity_rad_per_s[0]),
-        )
-        .opt_f64(
-            "ankle_angle_velocity_rad_per_s",
-            optional(&t.second_joint_velocity_rad_per_s[1]),
-        );
+        .utf8_repeat("trial_id", &t.trial_id, n);
+    let b = series_columns!(b, t;
+        i64: sample_index;
+        f64: time_s;
+        bool: interpolated;
+        f64: knee_angle_rad, knee_velocity_rad_per_s, knee_acceleration_rad_per_s2);
+    let mut b = series_columns!(b, t, optional;
+        opt_f64: exo_torque_nm, gravity_torque_nm, human_torque_nm)
+    .opt_f64("hip_flexion_rad", optional(&t.second_joint_rad[0]))
+    .opt_f64("ankle_angle_rad", optional(&t.second_joint_rad[1]))
+    .opt_f64(
+        "hip_flexion_velocity_rad_per_s",
+        optional(&t.second_joint_velocity_rad_per_s[0]),
+    )
+    .opt_f64(
+        "ankle_angle_velocity_rad_per_s",
+        optional(&t.second_joint_velocity_rad_per_s[1]),
+    );
     for m in Muscle::KNOWN {
         let divisor = divisors.iter().find(|d| d.muscle == m).map(|d| d.divisor_v);
         let column = match (&t.envelope_v[m.index()], divisor) {

@@ -2,7 +2,7 @@
 
 use arrow_array::RecordBatch;
 use emgpipe_io::schema::RepeatedItem;
-use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_io::{series_columns, IoError, TableBuilder};
 
 /// Raw EMG of one trial: every channel on one sample clock.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -219,24 +219,16 @@ impl RawTrial {
     /// The `raw_encoder` table (`schemas/raw_encoder.json`).
     pub fn encoder_table(&self) -> Result<RecordBatch, IoError> {
         let n = self.encoder.time_s.len();
-        TableBuilder::new("raw_encoder")
+        let b = TableBuilder::new("raw_encoder")
             .utf8_repeat("subject_id", &self.subject_id, n)
-            .utf8_repeat("trial_id", &self.trial_id, n)
-            .i64("sample_index", self.encoder.sample_index.clone())
-            .f64("time_s", self.encoder.time_s.clone())
-            .opt_f64("knee_angle_rad", self.encoder.knee_angle_rad.clone())
-            .opt_f64(
-                "motor_position_rad",
-                self.encoder.motor_position_rad.clone(),
-            )
-            .opt_f64(
-                "spring_deflection_rad",
-                self.encoder.spring_deflection_rad.clone(),
-            )
-            .opt_f64("knee_moment_nm", self.encoder.knee_moment_nm.clone())
-            .opt_f64("hip_flexion_rad", self.encoder.second_joint(0, n))
-            .opt_f64("ankle_angle_rad", self.encoder.second_joint(1, n))
-            .finish()
+            .utf8_repeat("trial_id", &self.trial_id, n);
+        series_columns!(b, self.encoder;
+            i64: sample_index;
+            f64: time_s;
+            opt_f64: knee_angle_rad, motor_position_rad, spring_deflection_rad, knee_moment_nm)
+        .opt_f64("hip_flexion_rad", self.encoder.second_joint(0, n))
+        .opt_f64("ankle_angle_rad", self.encoder.second_joint(1, n))
+        .finish()
     }
 
     /// The long `raw_geometry` table, unit-major; `None` when the trial has no measured

@@ -2,20 +2,29 @@
 //! dataset manifests, and the MCAP message types every stage reads or writes.
 //!
 //! Every table the project writes goes through [`TableBuilder`] (which checks the columns
-//! against the schema file) and [`write_parquet`] (zstd, atomic rename, provenance metadata):
-//! ```no_run
-//! use emgpipe_io::{write_parquet, Provenance, TableBuilder};
+//! against the schema file) and [`write_parquet`] (zstd, atomic rename, provenance metadata).
+//! [`series_columns!`] and [`field_columns!`] add the columns named as the fields they come from:
+//! ```
+//! use emgpipe_io::{series_columns, write_parquet, Provenance, TableBuilder};
+//! struct Encoder {
+//!     sample_index: Vec<i64>,
+//!     time_s: Vec<f64>,
+//! }
+//! let encoder = Encoder { sample_index: vec![0, 1], time_s: vec![0.0, 0.001] };
 //! let batch = TableBuilder::new("raw_encoder")
 //!     .utf8_repeat("subject_id", "S01", 2)
-//!     .utf8_repeat("trial_id", "T01", 2)
-//!     .i64("sample_index", vec![0, 1])
-//!     .f64("time_s", vec![0.0, 0.001])
+//!     .utf8_repeat("trial_id", "T01", 2);
+//! let batch = series_columns!(batch, encoder; i64: sample_index; f64: time_s)
 //!     .opt_f64("knee_angle_rad", vec![Some(0.1), Some(0.1)])
 //!     .opt_f64("motor_position_rad", vec![None, None])
 //!     .opt_f64("spring_deflection_rad", vec![None, None])
 //!     .opt_f64("knee_moment_nm", vec![None, None])
+//!     .opt_f64("hip_flexion_rad", vec![None, None])
+//!     .opt_f64("ankle_angle_rad", vec![None, None])
 //!     .finish()?;
-//! write_parquet("out.parquet".as_ref(), &[batch], &Provenance::new("ingest", serde_json::json!({})))?;
+//! let dir = tempfile::tempdir().unwrap();
+//! let provenance = Provenance::new("ingest", serde_json::json!({}));
+//! write_parquet(&dir.path().join("raw_encoder.parquet"), &[batch], &provenance)?;
 //! # Ok::<(), emgpipe_io::IoError>(())
 //! ```
 

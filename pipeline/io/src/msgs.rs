@@ -198,44 +198,42 @@ pub fn decode<T: for<'de> Deserialize<'de> + CdrMessage>(
     })
 }
 
-impl CdrMessage for Header {
-    fn write_cdr(&self, w: &mut CdrWriter) {
-        w.i32(self.stamp.sec);
-        w.u32(self.stamp.nanosec);
-        w.string(&self.frame_id);
-    }
+/// A message whose CDR form is its fields in declaration order: one list gives the writer and
+/// the reader, so the two cannot disagree. Each field names how it is coded: `value m` (a
+/// primitive, written by value with the writer's and read with the reader's method `m`), `by_ref m`
+/// (a string or sequence, written by reference) or `message T` (a nested message).
+macro_rules! cdr_message {
+    ($message:ident { $($field:ident: $kind:ident $codec:ident),+ $(,)? }) => {
+        impl CdrMessage for $message {
+            fn write_cdr(&self, w: &mut CdrWriter) {
+                $(cdr_message!(@write w, self.$field, $kind $codec);)+
+            }
 
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        let stamp = Time {
-            sec: r.i32()?,
-            nanosec: r.u32()?,
-        };
-        Ok(Header {
-            stamp,
-            frame_id: r.string()?,
-        })
-    }
+            fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+                Ok($message {
+                    $($field: cdr_message!(@read r, $kind $codec),)+
+                })
+            }
+        }
+    };
+    (@write $w:ident, $value:expr, value $method:ident) => { $w.$method($value) };
+    (@write $w:ident, $value:expr, by_ref $method:ident) => { $w.$method(&$value) };
+    (@write $w:ident, $value:expr, message $type:ident) => { $value.write_cdr($w) };
+    (@read $r:ident, value $method:ident) => { $r.$method()? };
+    (@read $r:ident, by_ref $method:ident) => { $r.$method()? };
+    (@read $r:ident, message $type:ident) => { $type::read_cdr($r)? };
 }
 
-impl CdrMessage for JointState {
-    fn write_cdr(&self, w: &mut CdrWriter) {
-        self.header.write_cdr(w);
-        w.strings(&self.name);
-        w.f64s(&self.position);
-        w.f64s(&self.velocity);
-        w.f64s(&self.effort);
-    }
+cdr_message!(Time { sec: value i32, nanosec: value u32 });
+cdr_message!(Header { stamp: message Time, frame_id: by_ref string });
 
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(JointState {
-            header: Header::read_cdr(r)?,
-            name: r.strings()?,
-            position: r.f64s()?,
-            velocity: r.f64s()?,
-            effort: r.f64s()?,
-        })
-    }
-}
+cdr_message!(JointState {
+    header: message Header,
+    name: by_ref strings,
+    position: by_ref f64s,
+    velocity: by_ref f64s,
+    effort: by_ref f64s,
+});
 
 impl CdrMessage for MultiArrayLayout {
     fn write_cdr(&self, w: &mut CdrWriter) {
@@ -273,53 +271,16 @@ impl CdrMessage for MultiArrayLayout {
     }
 }
 
-impl CdrMessage for Float64MultiArray {
-    fn write_cdr(&self, w: &mut CdrWriter) {
-        self.layout.write_cdr(w);
-        w.f64s(&self.data);
-    }
+cdr_message!(Float64MultiArray { layout: message MultiArrayLayout, data: by_ref f64s });
+cdr_message!(Float32MultiArray { layout: message MultiArrayLayout, data: by_ref f32s });
 
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Float64MultiArray {
-            layout: MultiArrayLayout::read_cdr(r)?,
-            data: r.f64s()?,
-        })
-    }
-}
-
-impl CdrMessage for Float32MultiArray {
-    fn write_cdr(&self, w: &mut CdrWriter) {
-        self.layout.write_cdr(w);
-        w.f32s(&self.data);
-    }
-
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Float32MultiArray {
-            layout: MultiArrayLayout::read_cdr(r)?,
-            data: r.f32s()?,
-        })
-    }
-}
-
-impl CdrMessage for EmgBatch {
-    fn write_cdr(&self, w: &mut CdrWriter) {
-        self.header.write_cdr(w);
-        w.f64(self.sample_rate_hz);
-        w.strings(&self.channel_names);
-        w.f64(self.volts_per_count);
-        w.i16s(&self.counts);
-    }
-
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(EmgBatch {
-            header: Header::read_cdr(r)?,
-            sample_rate_hz: r.f64()?,
-            channel_names: r.strings()?,
-            volts_per_count: r.f64()?,
-            counts: r.i16s()?,
-        })
-    }
-}
+cdr_message!(EmgBatch {
+    header: message Header,
+    sample_rate_hz: value f64,
+    channel_names: by_ref strings,
+    volts_per_count: value f64,
+    counts: by_ref i16s,
+});
 
 /// A message type's schema: its registry name and its definition in each encoding.
 pub struct MessageSchema {

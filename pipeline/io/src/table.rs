@@ -145,6 +145,53 @@ impl TableBuilder {
     }
 }
 
+/// Adds one column per listed field of every row, each column named as its field, so a
+/// column's name and its source are written once and cannot drift apart.
+///
+/// `field_columns!(builder, rows, |row| source; kind: field, field; kind: field)`: `rows` is
+/// iterated by reference, `source` is the struct whose (`Copy`) fields are listed (`|r| r` or
+/// `|r| r.summary`), and each `kind` is a [`TableBuilder`] method that takes a `Vec`
+/// (`f64`, `opt_f64`, `i64`, `bool`, …). A column whose name differs from its field, or
+/// whose value is computed, is added with the method itself.
+///
+/// ```
+/// use emgpipe_io::{field_columns, TableBuilder};
+/// struct Peak { active_stiffness_nm_per_rad: f64, peak_omega_rad_per_s: f64, peak_db: f64 }
+/// let rows = [Peak { active_stiffness_nm_per_rad: 50.0, peak_omega_rad_per_s: 9.0, peak_db: 3.0 }];
+/// let batch = field_columns!(TableBuilder::new("analysis_peaks"), rows, |r| r;
+///     f64: active_stiffness_nm_per_rad, peak_omega_rad_per_s, peak_db)
+/// .finish()
+/// .unwrap();
+/// assert_eq!(batch.num_rows(), 1);
+/// ```
+#[macro_export]
+macro_rules! field_columns {
+    ($builder:expr, $rows:expr, |$row:ident| $source:expr $(; $kind:ident: $($field:ident),+ $(,)?)+ $(;)?) => {
+        $builder $($(
+            .$kind(stringify!($field), $rows.iter().map(|$row| $source.$field).collect())
+        )+)+
+    };
+}
+
+/// Adds one column per listed field of a struct of columns (a trial's series), each named as
+/// its field: `series_columns!(builder, trial; f64: time_s, knee_angle_rad; bool: interpolated)`
+/// adds `.f64("time_s", trial.time_s.clone())` and so on. With a function after the series,
+/// each column is that function of a reference to its field:
+/// `series_columns!(builder, run, |v| optional(v, n); opt_f64: exo_angle_rad)`.
+#[macro_export]
+macro_rules! series_columns {
+    ($builder:expr, $series:expr, $map:expr $(; $kind:ident: $($field:ident),+ $(,)?)+ $(;)?) => {
+        $builder $($(
+            .$kind(stringify!($field), ($map)(&$series.$field))
+        )+)+
+    };
+    ($builder:expr, $series:expr $(; $kind:ident: $($field:ident),+ $(,)?)+ $(;)?) => {
+        $builder $($(
+            .$kind(stringify!($field), $series.$field.clone())
+        )+)+
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,6 +212,67 @@ mod tests {
             .opt_f64("knee_moment_nm", vec![None])
             .opt_f64("hip_flexion_rad", vec![None])
             .opt_f64("ankle_angle_rad", vec![None])
+    }
+
+    /// The macros build the same batch as the methods they stand for, and still meet the
+    /// schema check (a wrong field name is a compile error; a misordered or mistyped column, a drift error).
+    #[test]
+    fn field_and_series_columns_equal_the_methods() {
+        struct Row {
+            knee_angle_rad: Option<f64>,
+            motor_position_rad: Option<f64>,
+        }
+        let rows = [
+            Row {
+                knee_angle_rad: Some(0.5),
+                motor_position_rad: None,
+            },
+            Row {
+                knee_angle_rad: None,
+                motor_position_rad: Some(-1.0),
+            },
+        ];
+        struct Series {
+            sample_index: Vec<i64>,
+            time_s: Vec<f64>,
+        }
+        let series = Series {
+            sample_index: vec![0, 1],
+            time_s: vec![0.0, 0.01],
+        };
+        let head = || {
+            TableBuilder::new("raw_encoder")
+                .utf8_repeat("subject_id", "S", 2)
+                .utf8_repeat("trial_id", "T", 2)
+        };
+        let tail = |b: TableBuilder| {
+            b.opt_f64("spring_deflection_rad", vec![None; 2])
+                .opt_f64("knee_moment_nm", vec![None; 2])
+                .opt_f64("hip_flexion_rad", vec![None; 2])
+                .opt_f64("ankle_angle_rad", vec![None; 2])
+        };
+        let by_macro = series_columns!(head(), series; i64: sample_index);
+        let by_macro = series_columns!(by_macro, series, |v: &Vec<f64>| v.iter().map(|t| t + 0.0).collect(); f64: time_s);
+        let by_macro =
+            field_columns!(by_macro, rows, |r| r; opt_f64: knee_angle_rad, motor_position_rad);
+        let by_macro = tail(by_macro).finish().unwrap();
+        let by_method = head()
+            .i64("sample_index", vec![0, 1])
+            .f64("time_s", vec![0.0, 0.01])
+            .opt_f64("knee_angle_rad", vec![Some(0.5), None])
+            .opt_f64("motor_position_rad", vec![None, Some(-1.0)]);
+        assert_eq!(by_macro, tail(by_method).finish().unwrap());
+        let misordered = series_columns!(head(), series; f64: time_s; i64: sample_index);
+        let error = tail(
+            field_columns!(misordered, rows, |r| r; opt_f64: knee_angle_rad, motor_position_rad),
+        )
+        .finish()
+        .unwrap_err()
+        .to_string();
+        assert!(
+            error.contains("column time_s where the schema has sample_index"),
+            "{error}"
+        );
     }
 
     #[test]

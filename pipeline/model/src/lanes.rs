@@ -123,6 +123,18 @@ impl F64x4 {
     }
 }
 
+/// The four comparisons of [`Lanes`], lane by lane with Rust's operators.
+macro_rules! portable_comparisons {
+    ($($method:ident $operator:tt),+) => {
+        $(
+            #[inline(always)]
+            fn $method(self, other: Self) -> Mask4 {
+                self.compare(other, |a, b| a $operator b)
+            }
+        )+
+    };
+}
+
 impl Lanes for F64x4 {
     type Mask = Mask4;
     const LANES: usize = 4;
@@ -162,25 +174,7 @@ impl Lanes for F64x4 {
         self.map(f64::abs)
     }
 
-    #[inline(always)]
-    fn gt(self, other: Self) -> Mask4 {
-        self.compare(other, |a, b| a > b)
-    }
-
-    #[inline(always)]
-    fn ge(self, other: Self) -> Mask4 {
-        self.compare(other, |a, b| a >= b)
-    }
-
-    #[inline(always)]
-    fn lt(self, other: Self) -> Mask4 {
-        self.compare(other, |a, b| a < b)
-    }
-
-    #[inline(always)]
-    fn le(self, other: Self) -> Mask4 {
-        self.compare(other, |a, b| a <= b)
-    }
+    portable_comparisons!(gt >, ge >=, lt <, le <=);
 
     #[inline(always)]
     fn and(a: Mask4, b: Mask4) -> Mask4 {
@@ -243,6 +237,18 @@ impl Neg for F64x4 {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Twice<T>(pub T, pub T);
 
+/// The four comparisons of [`Lanes`] on both halves.
+macro_rules! twice_comparisons {
+    ($($method:ident),+) => {
+        $(
+            #[inline(always)]
+            fn $method(self, other: Self) -> Self::Mask {
+                (self.0.$method(other.0), self.1.$method(other.1))
+            }
+        )+
+    };
+}
+
 impl<T: Lanes> Lanes for Twice<T> {
     type Mask = (T::Mask, T::Mask);
     const LANES: usize = 2 * T::LANES;
@@ -284,25 +290,7 @@ impl<T: Lanes> Lanes for Twice<T> {
         Twice(self.0.abs(), self.1.abs())
     }
 
-    #[inline(always)]
-    fn gt(self, other: Self) -> Self::Mask {
-        (self.0.gt(other.0), self.1.gt(other.1))
-    }
-
-    #[inline(always)]
-    fn ge(self, other: Self) -> Self::Mask {
-        (self.0.ge(other.0), self.1.ge(other.1))
-    }
-
-    #[inline(always)]
-    fn lt(self, other: Self) -> Self::Mask {
-        (self.0.lt(other.0), self.1.lt(other.1))
-    }
-
-    #[inline(always)]
-    fn le(self, other: Self) -> Self::Mask {
-        (self.0.le(other.0), self.1.le(other.1))
-    }
+    twice_comparisons!(gt, ge, lt, le);
 
     #[inline(always)]
     fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask {
@@ -408,6 +396,27 @@ mod avx {
         }
     }
 
+    impl Avx4 {
+        /// All ones in the lanes where predicate `P` of `_mm256_cmp_pd` holds, zeros elsewhere.
+        #[inline(always)]
+        fn compare<const P: i32>(self, other: Self) -> Self {
+            // SAFETY: AVX2 (see the type).
+            Avx4(unsafe { _mm256_cmp_pd::<P>(self.0, other.0) })
+        }
+    }
+
+    /// The four comparisons of [`Lanes`], each one `_mm256_cmp_pd` with its predicate.
+    macro_rules! avx_comparisons {
+        ($($method:ident $predicate:ident),+) => {
+            $(
+                #[inline(always)]
+                fn $method(self, other: Self) -> Self {
+                    self.compare::<$predicate>(other)
+                }
+            )+
+        };
+    }
+
     /// The comparisons are the ordered, quiet predicates: false when either lane is NaN, as
     /// Rust's `<`, `<=`, `>`, `>=` are.
     impl Lanes for Avx4 {
@@ -458,29 +467,7 @@ mod avx {
             Avx4(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
         }
 
-        #[inline(always)]
-        fn gt(self, other: Self) -> Self {
-            // SAFETY: AVX2 (see the type).
-            Avx4(unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, other.0) })
-        }
-
-        #[inline(always)]
-        fn ge(self, other: Self) -> Self {
-            // SAFETY: AVX2 (see the type).
-            Avx4(unsafe { _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, other.0) })
-        }
-
-        #[inline(always)]
-        fn lt(self, other: Self) -> Self {
-            // SAFETY: AVX2 (see the type).
-            Avx4(unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, other.0) })
-        }
-
-        #[inline(always)]
-        fn le(self, other: Self) -> Self {
-            // SAFETY: AVX2 (see the type).
-            Avx4(unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, other.0) })
-        }
+        avx_comparisons!(gt _CMP_GT_OQ, ge _CMP_GE_OQ, lt _CMP_LT_OQ, le _CMP_LE_OQ);
 
         #[inline(always)]
         fn and(a: Self, b: Self) -> Self {

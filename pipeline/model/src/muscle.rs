@@ -554,61 +554,11 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
 /// [`rigid_tendon_flexion_torque`] and its gradient with respect to the seven parameters,
 /// differentiated by hand (chain rule through Eq. 1–8 and the Thelen curves) for speed: about
 /// five times fewer operations than the 7-component dual number, which carries every
-/// derivative through every operation. The tests hold it to the dual-number result.
+/// derivative through every operation. The tests hold it to the dual-number result. It is the
+/// scalar reference of the calibration's lane kernel ([`crate::batch`]), which computes the
+/// [`GradientConstants`] once per unit and evaluation instead of once per sample.
 pub fn rigid_tendon_flexion_torque_gradient(
     parameters: &[f64; 7],
-    tendon_slack_length_m: f64,
-    options: &ModelOptions,
-    excitation: f64,
-    knee_angle_rad: f64,
-    knee_velocity_rad_per_s: f64,
-    offset: GeometryOffset,
-) -> (f64, [f64; 7]) {
-    rigid_tendon_flexion_torque_gradient_with(
-        parameters,
-        &GradientConstants::new(parameters, options),
-        tendon_slack_length_m,
-        options,
-        excitation,
-        knee_angle_rad,
-        knee_velocity_rad_per_s,
-        offset,
-    )
-}
-
-/// The parts of [`rigid_tendon_flexion_torque_gradient`] that depend on the parameters alone
-/// (exp(A), exp(A) − 1, sin/cos ψo, the passive curve's e^k − 1): a calibration evaluates the
-/// gradient at every sample with the same parameters, so these transcendental calls — half of
-/// those per sample — are made once per muscle and evaluation instead. Same values, same results.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GradientConstants {
-    pub(crate) exp_m1_shape: f64,
-    pub(crate) exp_shape: f64,
-    pub(crate) sin_pennation: f64,
-    pub(crate) cos_pennation: f64,
-    pub(crate) exp_m1_passive_shape: f64,
-}
-
-impl GradientConstants {
-    /// The constants of one unit's gradient, from its seven parameters.
-    pub fn new(parameters: &[f64; 7], options: &ModelOptions) -> Self {
-        let (sin_pennation, cos_pennation) = parameters[1].sin_cos();
-        Self {
-            exp_m1_shape: parameters[3].exp_m1(),
-            exp_shape: parameters[3].exp(),
-            sin_pennation,
-            cos_pennation,
-            exp_m1_passive_shape: options.curves.passive_shape_factor.exp_m1(),
-        }
-    }
-}
-
-/// [`rigid_tendon_flexion_torque_gradient`] with its parameter-only parts precomputed: the
-/// scalar reference of the calibration's lane kernel ([`crate::batch`]).
-#[allow(clippy::too_many_arguments)] // the model's inputs at one instant, kept as scalars
-fn rigid_tendon_flexion_torque_gradient_with(
-    parameters: &[f64; 7],
-    constants: &GradientConstants,
     tendon_slack_length_m: f64,
     options: &ModelOptions,
     excitation: f64,
@@ -624,6 +574,7 @@ fn rigid_tendon_flexion_torque_gradient_with(
     const C1: usize = 5;
     const C2: usize = 6;
     let [max_force, _, optimal_length, shape, c0, c1, c2] = *parameters;
+    let constants = &GradientConstants::new(parameters, options);
     let q = knee_angle_rad;
     let u = excitation;
     // Eq. 1 and ∂a/∂A.
@@ -768,6 +719,33 @@ fn rigid_tendon_flexion_torque_gradient_with(
         -(d_force * moment_arm + force * d_moment_arm[k])
     });
     (torque, gradient)
+}
+
+/// The parts of [`rigid_tendon_flexion_torque_gradient`] that depend on the parameters alone
+/// (exp(A), exp(A) − 1, sin/cos ψo, the passive curve's e^k − 1): a calibration evaluates the
+/// gradient at every sample with the same parameters, so these transcendental calls — half of
+/// those per sample — are made once per muscle and evaluation instead. Same values, same results.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GradientConstants {
+    pub(crate) exp_m1_shape: f64,
+    pub(crate) exp_shape: f64,
+    pub(crate) sin_pennation: f64,
+    pub(crate) cos_pennation: f64,
+    pub(crate) exp_m1_passive_shape: f64,
+}
+
+impl GradientConstants {
+    /// The constants of one unit's gradient, from its seven parameters.
+    pub fn new(parameters: &[f64; 7], options: &ModelOptions) -> Self {
+        let (sin_pennation, cos_pennation) = parameters[1].sin_cos();
+        Self {
+            exp_m1_shape: parameters[3].exp_m1(),
+            exp_shape: parameters[3].exp(),
+            sin_pennation,
+            cos_pennation,
+            exp_m1_passive_shape: options.curves.passive_shape_factor.exp_m1(),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Ground-truth tables of a synthetic cohort (schemas `ground_truth_*`).
 
 use arrow_array::RecordBatch;
-use emgpipe_io::{IoError, TableBuilder};
+use emgpipe_io::{field_columns, series_columns, IoError, TableBuilder};
 use emgpipe_model::{Muscle, ParameterSet, PARAMETER_NAMES, PARAMETER_SYMBOLS};
 
 use crate::subject::SyntheticSubject;
@@ -48,23 +48,16 @@ pub fn subjects_table(
     subjects: &[SyntheticSubject],
     series_stiffness_nm_per_rad: f64,
 ) -> Result<RecordBatch, IoError> {
-    let col = |f: fn(&SyntheticSubject) -> f64| subjects.iter().map(f).collect::<Vec<_>>();
-    TableBuilder::new("ground_truth_subjects")
-        .utf8("subject_id", subjects.iter().map(|s| s.id.as_str()))
-        .f64("body_mass_kg", col(|s| s.body_mass_kg))
-        .f64("shank_mass_kg", col(|s| s.shank_mass_kg))
-        .f64(
-            "exo_lower_segment_mass_kg",
-            col(|s| s.exo_lower_segment_mass_kg),
-        )
-        .f64("com_distance_m", col(|s| s.com_distance_m))
-        .f64("inertia_kg_m2", col(|s| s.inertia_kg_m2))
-        .f64("damping_nm_s_per_rad", col(|s| s.damping_nm_s_per_rad))
-        .f64(
-            "series_stiffness_nm_per_rad",
-            vec![series_stiffness_nm_per_rad; subjects.len()],
-        )
-        .finish()
+    let b = TableBuilder::new("ground_truth_subjects")
+        .utf8("subject_id", subjects.iter().map(|s| s.id.as_str()));
+    field_columns!(b, subjects, |s| s;
+        f64: body_mass_kg, shank_mass_kg, exo_lower_segment_mass_kg, com_distance_m,
+            inertia_kg_m2, damping_nm_s_per_rad)
+    .f64(
+        "series_stiffness_nm_per_rad",
+        vec![series_stiffness_nm_per_rad; subjects.len()],
+    )
+    .finish()
 }
 
 /// The `ground_truth_signals` table of one trial: its noise-free signals.
@@ -74,34 +67,20 @@ pub fn signals_table(
     s: &TrialSignals,
 ) -> Result<RecordBatch, IoError> {
     let n = s.len();
-    let mut builder = TableBuilder::new("ground_truth_signals")
+    let builder = TableBuilder::new("ground_truth_signals")
         .utf8_repeat("subject_id", subject_id, n)
         .utf8_repeat("trial_id", trial_id, n)
         .i64("sample_index", (0..n as i64).collect())
-        .f64("time_s", (0..n).map(|k| k as f64 / s.rate_hz).collect())
-        .f64("knee_angle_rad", s.knee_angle_rad.clone())
-        .f64("knee_velocity_rad_per_s", s.knee_velocity_rad_per_s.clone())
-        .f64(
-            "knee_acceleration_rad_per_s2",
-            s.knee_acceleration_rad_per_s2.clone(),
-        )
-        .f64("exo_equilibrium_rad", s.exo_equilibrium_rad.clone())
-        .f64(
-            "exo_stiffness_nm_per_rad",
-            s.exo_stiffness_nm_per_rad.clone(),
-        )
-        .f64("exo_torque_nm", s.exo_torque_nm.clone())
-        .f64("gravity_torque_nm", s.gravity_torque_nm.clone())
-        .f64(
-            "quasi_static_torque_nm",
-            (0..n).map(|k| s.quasi_static_torque_nm(k)).collect(),
-        )
-        .f64("human_torque_nm", s.human_torque_nm.clone())
-        .f64("model_torque_nm", s.model_torque_nm.clone())
-        .f64(
-            "stiffness_trend_index_nm",
-            s.stiffness_trend_index_nm.clone(),
-        );
+        .f64("time_s", (0..n).map(|k| k as f64 / s.rate_hz).collect());
+    let builder = series_columns!(builder, s;
+        f64: knee_angle_rad, knee_velocity_rad_per_s, knee_acceleration_rad_per_s2,
+            exo_equilibrium_rad, exo_stiffness_nm_per_rad, exo_torque_nm, gravity_torque_nm)
+    .f64(
+        "quasi_static_torque_nm",
+        (0..n).map(|k| s.quasi_static_torque_nm(k)).collect(),
+    );
+    let mut builder = series_columns!(builder, s;
+        f64: human_torque_nm, model_torque_nm, stiffness_trend_index_nm);
     for m in Muscle::PAPER {
         builder = builder.f64(
             &format!("excitation_{}", m.name()),
