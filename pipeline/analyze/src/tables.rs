@@ -77,7 +77,8 @@ pub fn stability(rows: &[StabilityRow]) -> Result<RecordBatch, IoError> {
             "gain_side",
             rows.iter().map(|r| gain_side_name(r.gain_side)),
         );
-    let b = field_columns!(b, rows, |r| r; f64: min_stiffness_nm_per_rad, max_stiffness_nm_per_rad);
+    let b = field_columns!(b, rows, |r| r;
+        f64: min_stiffness_nm_per_rad, max_stiffness_nm_per_rad);
     field_columns!(b, rows, |r| r.result; bool: feasible)
         .opt_f64(
             "condition_bound",

@@ -200,8 +200,8 @@ pub fn decode<T: for<'de> Deserialize<'de> + CdrMessage>(
 
 /// A message whose CDR form is its fields in declaration order: one list gives the writer and
 /// the reader, so the two cannot disagree. Each field names how it is coded: `value m` (a
-/// primitive, written by value with the writer's and read with the reader's method `m`), `by_ref m`
-/// (a string or sequence, written by reference) or `message T` (a nested message).
+/// primitive, written by value with the writer's method `m` and read with the reader's),
+/// `by_ref m` (a string or sequence, written by reference) or `message T` (a nested message).
 macro_rules! cdr_message {
     ($message:ident { $($field:ident: $kind:ident $codec:ident),+ $(,)? }) => {
         impl CdrMessage for $message {

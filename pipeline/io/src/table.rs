@@ -156,8 +156,16 @@ impl TableBuilder {
 ///
 /// ```
 /// use emgpipe_io::{field_columns, TableBuilder};
-/// struct Peak { active_stiffness_nm_per_rad: f64, peak_omega_rad_per_s: f64, peak_db: f64 }
-/// let rows = [Peak { active_stiffness_nm_per_rad: 50.0, peak_omega_rad_per_s: 9.0, peak_db: 3.0 }];
+/// struct Peak {
+///     active_stiffness_nm_per_rad: f64,
+///     peak_omega_rad_per_s: f64,
+///     peak_db: f64,
+/// }
+/// let rows = [Peak {
+///     active_stiffness_nm_per_rad: 50.0,
+///     peak_omega_rad_per_s: 9.0,
+///     peak_db: 3.0,
+/// }];
 /// let batch = field_columns!(TableBuilder::new("analysis_peaks"), rows, |r| r;
 ///     f64: active_stiffness_nm_per_rad, peak_omega_rad_per_s, peak_db)
 /// .finish()
@@ -166,7 +174,10 @@ impl TableBuilder {
 /// ```
 #[macro_export]
 macro_rules! field_columns {
-    ($builder:expr, $rows:expr, |$row:ident| $source:expr $(; $kind:ident: $($field:ident),+ $(,)?)+ $(;)?) => {
+    (
+        $builder:expr, $rows:expr, |$row:ident| $source:expr
+        $(; $kind:ident: $($field:ident),+ $(,)?)+ $(;)?
+    ) => {
         $builder $($(
             .$kind(stringify!($field), $rows.iter().map(|$row| $source.$field).collect())
         )+)+
@@ -215,60 +226,64 @@ mod tests {
     }
 
     /// The macros build the same batch as the methods they stand for, and still meet the
-    /// schema check (a wrong field name is a compile error; a misordered or mistyped column, a drift error).
+    /// schema check (a wrong field name is a compile error; a misordered or mistyped column, a
+    /// drift error).
     #[test]
     fn field_and_series_columns_equal_the_methods() {
-        struct Row {
-            knee_angle_rad: Option<f64>,
-            motor_position_rad: Option<f64>,
-        }
-        let rows = [
-            Row {
-                knee_angle_rad: Some(0.5),
-                motor_position_rad: None,
-            },
-            Row {
-                knee_angle_rad: None,
-                motor_position_rad: Some(-1.0),
-            },
-        ];
         struct Series {
             sample_index: Vec<i64>,
             time_s: Vec<f64>,
+            knee_angle_rad: Vec<f64>,
         }
         let series = Series {
             sample_index: vec![0, 1],
             time_s: vec![0.0, 0.01],
+            knee_angle_rad: vec![0.5, f64::NAN],
         };
+        struct Row {
+            motor_position_rad: Option<f64>,
+            spring_deflection_rad: Option<f64>,
+        }
+        let rows = [
+            Row {
+                motor_position_rad: None,
+                spring_deflection_rad: Some(0.25),
+            },
+            Row {
+                motor_position_rad: Some(-1.0),
+                spring_deflection_rad: None,
+            },
+        ];
         let head = || {
             TableBuilder::new("raw_encoder")
                 .utf8_repeat("subject_id", "S", 2)
                 .utf8_repeat("trial_id", "T", 2)
         };
         let tail = |b: TableBuilder| {
-            b.opt_f64("spring_deflection_rad", vec![None; 2])
-                .opt_f64("knee_moment_nm", vec![None; 2])
+            b.opt_f64("knee_moment_nm", vec![None; 2])
                 .opt_f64("hip_flexion_rad", vec![None; 2])
                 .opt_f64("ankle_angle_rad", vec![None; 2])
         };
-        let by_macro = series_columns!(head(), series; i64: sample_index);
-        let by_macro = series_columns!(by_macro, series, |v: &Vec<f64>| v.iter().map(|t| t + 0.0).collect(); f64: time_s);
-        let by_macro =
-            field_columns!(by_macro, rows, |r| r; opt_f64: knee_angle_rad, motor_position_rad);
-        let by_macro = tail(by_macro).finish().unwrap();
+        let finite = |v: &Vec<f64>| v.iter().map(|x| x.is_finite().then_some(*x)).collect();
+        let by_macro = series_columns!(head(), series; i64: sample_index; f64: time_s);
+        let by_macro = series_columns!(by_macro, series, finite; opt_f64: knee_angle_rad);
+        let by_macro = field_columns!(by_macro, rows, |r| r;
+            opt_f64: motor_position_rad, spring_deflection_rad);
         let by_method = head()
             .i64("sample_index", vec![0, 1])
             .f64("time_s", vec![0.0, 0.01])
             .opt_f64("knee_angle_rad", vec![Some(0.5), None])
-            .opt_f64("motor_position_rad", vec![None, Some(-1.0)]);
-        assert_eq!(by_macro, tail(by_method).finish().unwrap());
+            .opt_f64("motor_position_rad", vec![None, Some(-1.0)])
+            .opt_f64("spring_deflection_rad", vec![Some(0.25), None]);
+        assert_eq!(
+            tail(by_macro).finish().unwrap(),
+            tail(by_method).finish().unwrap()
+        );
         let misordered = series_columns!(head(), series; f64: time_s; i64: sample_index);
-        let error = tail(
-            field_columns!(misordered, rows, |r| r; opt_f64: knee_angle_rad, motor_position_rad),
-        )
-        .finish()
-        .unwrap_err()
-        .to_string();
+        let misordered = series_columns!(misordered, series, finite; opt_f64: knee_angle_rad);
+        let misordered = field_columns!(misordered, rows, |r| r;
+            opt_f64: motor_position_rad, spring_deflection_rad);
+        let error = tail(misordered).finish().unwrap_err().to_string();
         assert!(
             error.contains("column time_s where the schema has sample_index"),
             "{error}"
