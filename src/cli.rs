@@ -1153,12 +1153,11 @@ fn partition_ids(path: &std::path::Path) -> (String, String) {
 }
 
 fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
-    use emgpipe_io::columns::f64_values;
+    use emgpipe_io::columns::TableColumns;
     use emgpipe_io::export::{storage_text, table_to_mcap};
     let (manifest, root) = stage_inputs("export", dataset, out)?;
     let export = root.join("export");
-    let read =
-        |path: &std::path::Path| emgpipe_io::export::read_table(path).map_err(anyhow::Error::msg);
+    let read = |path: &std::path::Path| TableColumns::read(path).map_err(anyhow::Error::msg);
     let write = |path: PathBuf, bytes: &[u8]| -> Result<()> {
         emgpipe_io::parquet_io::write_bytes_atomic(&path, bytes).map_err(anyhow::Error::msg)
     };
@@ -1176,8 +1175,14 @@ fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
     // One table file as one MCAP file: a topic, its schema's name, the table's name.
     let to_mcap =
         |path: &std::path::Path, target: PathBuf, topic: &str, schema: &str, table: &str| {
-            let bytes = table_to_mcap(&read(path)?, "time_s", topic, schema, metadata(table, path))
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let bytes = table_to_mcap(
+                read(path)?.batch(),
+                "time_s",
+                topic,
+                schema,
+                metadata(table, path),
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             write(target, &bytes)
         };
     let mut storage = 0;
@@ -1218,16 +1223,16 @@ fn export_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCod
         .unwrap_or_else(|| ("knee_flexion_moment".to_string(), 1.0));
     for path in parquet_files(&root.join("validate/series")) {
         let (subject, trial) = partition_ids(&path);
-        let batch = read(&path)?;
-        let origin = path.display().to_string();
+        let table = read(&path)?;
         let column = |name: &str| -> Result<Vec<f64>> {
-            Ok(f64_values(&batch, name, &origin)
+            Ok(table
+                .f64(name)
                 .map_err(anyhow::Error::msg)?
                 .into_iter()
                 .map(|v| v / sign)
                 .collect())
         };
-        let time = f64_values(&batch, "time_s", &origin).map_err(anyhow::Error::msg)?;
+        let time = table.f64("time_s").map_err(anyhow::Error::msg)?;
         let text = storage_text(
             &format!("emgpipe calibrated knee moment ({subject} {trial})"),
             &time,

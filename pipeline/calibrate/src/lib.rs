@@ -39,7 +39,7 @@ pub mod timing;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use emgpipe_io::columns::{bool_values, f64_values, read_table, str_values};
+use emgpipe_io::columns::TableColumns;
 use emgpipe_io::manifest::Trial;
 use emgpipe_io::{sha256_file, IoError, Manifest, OutputLayout, Provenance, Rejected, Stage};
 use emgpipe_model::{Muscle, MuscleParameters, ParameterSet, PARAMETER_NAMES};
@@ -109,9 +109,9 @@ pub fn read_trial_inputs(
     muscles: &[Muscle],
     weight: f64,
 ) -> Result<TrialInputs, String> {
-    let origin = path.display().to_string();
-    let batch = read_table(path).map_err(|e| e.to_string())?;
-    let torque = f64_values(&batch, "human_torque_nm", &origin)?;
+    let table = TableColumns::read(path)?;
+    let origin = table.origin();
+    let torque = table.f64("human_torque_nm")?;
     if torque.iter().all(|t| t.is_nan()) {
         return Err(format!(
             "{origin}: no measured human torque (human_torque_nm is null: the trial lacks the spring deflection or subject masses of Eq. 13)"
@@ -120,8 +120,8 @@ pub fn read_trial_inputs(
     let mut emg = Vec::with_capacity(muscles.len());
     for m in muscles {
         let column = format!("emg_{}", m.name());
-        let values = if batch.schema().column_with_name(&column).is_some() {
-            f64_values(&batch, &column, &origin)?
+        let values = if table.has(&column) {
+            table.f64(&column)?
         } else {
             Vec::new()
         };
@@ -134,8 +134,8 @@ pub fn read_trial_inputs(
         emg.push(values);
     }
     let optional = |column: &str| {
-        batch.schema().column_with_name(column)?;
-        f64_values(&batch, column, &origin)
+        table
+            .f64(column)
             .ok()
             .filter(|v| v.iter().any(|x| x.is_finite()))
     };
@@ -166,11 +166,11 @@ pub fn read_trial_inputs(
         .collect::<Result<Vec<_>, String>>()?;
     Ok(TrialInputs {
         trial_id: trial_id.to_string(),
-        time_s: f64_values(&batch, "time_s", &origin)?,
-        knee_angle_rad: f64_values(&batch, "knee_angle_rad", &origin)?,
-        knee_velocity_rad_per_s: f64_values(&batch, "knee_velocity_rad_per_s", &origin)?,
+        time_s: table.f64("time_s")?,
+        knee_angle_rad: table.f64("knee_angle_rad")?,
+        knee_velocity_rad_per_s: table.f64("knee_velocity_rad_per_s")?,
         human_torque_nm: torque,
-        interpolated: bool_values(&batch, "interpolated", &origin)?,
+        interpolated: table.bool("interpolated")?,
         second_joint_rad,
         second_joint_velocity_rad_per_s,
         emg,
@@ -337,12 +337,12 @@ pub struct FittedSubject {
 /// delay, dynamics and prior weight of the selected start in `calibration_summary.parquet`
 /// beside it.
 pub fn read_fitted_parameters(path: &Path) -> Result<HashMap<String, FittedSubject>, String> {
-    let origin = path.display().to_string();
-    let batch = read_table(path).map_err(|e| e.to_string())?;
-    let subjects = str_values(&batch, "subject_id", &origin)?;
-    let muscles = str_values(&batch, "muscle", &origin)?;
-    let names = str_values(&batch, "parameter", &origin)?;
-    let fitted = f64_values(&batch, "fitted", &origin)?;
+    let table = TableColumns::read(path)?;
+    let origin = table.origin();
+    let subjects = table.opt_text("subject_id")?;
+    let muscles = table.opt_text("muscle")?;
+    let names = table.opt_text("parameter")?;
+    let fitted = table.f64("fitted")?;
     let mut values: HashMap<String, Vec<(Muscle, [f64; 7])>> = HashMap::new();
     for i in 0..fitted.len() {
         let (Some(subject), Some(muscle), Some(name)) = (&subjects[i], &muscles[i], &names[i])
@@ -391,15 +391,15 @@ pub fn read_fitted_parameters(path: &Path) -> Result<HashMap<String, FittedSubje
 
 /// The delay, dynamics and prior weight of each subject's selected start.
 fn read_timings(path: &Path) -> Result<HashMap<String, (Timing, Vec<String>)>, String> {
-    let origin = path.display().to_string();
-    let batch = read_table(path).map_err(|e| e.to_string())?;
-    let subjects = str_values(&batch, "subject_id", &origin)?;
-    let selected = bool_values(&batch, "selected", &origin)?;
-    let delay = f64_values(&batch, "delay_s", &origin)?;
-    let weight = f64_values(&batch, "prior_weight", &origin)?;
-    let c0_box = f64_values(&batch, "c0_slack_fraction", &origin)?;
-    let dynamics = str_values(&batch, "activation_dynamics_json", &origin)?;
-    let trials = str_values(&batch, "trials", &origin)?;
+    let table = TableColumns::read(path)?;
+    let origin = table.origin();
+    let subjects = table.opt_text("subject_id")?;
+    let selected = table.bool("selected")?;
+    let delay = table.f64("delay_s")?;
+    let weight = table.f64("prior_weight")?;
+    let c0_box = table.f64("c0_slack_fraction")?;
+    let dynamics = table.opt_text("activation_dynamics_json")?;
+    let trials = table.opt_text("trials")?;
     let mut out = HashMap::new();
     for i in 0..subjects.len() {
         if !selected[i] {

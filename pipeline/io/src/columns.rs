@@ -93,8 +93,113 @@ pub fn str_values(
     Ok(a.iter().map(|v| v.map(str::to_string)).collect())
 }
 
+/// A table read whole, its columns looked up by name, the file named in every error: how later
+/// stages and the report read the small tables (calibration results, metrics, summaries,
+/// per-trial series) back.
+pub struct TableColumns {
+    batch: RecordBatch,
+    origin: String,
+}
+
+impl TableColumns {
+    /// Reads the Parquet file at `path` ([`read_table`]).
+    pub fn read(path: &Path) -> Result<Self, String> {
+        Ok(Self {
+            batch: read_table(path).map_err(|e| e.to_string())?,
+            origin: path.display().to_string(),
+        })
+    }
+
+    /// The whole batch.
+    pub fn batch(&self) -> &RecordBatch {
+        &self.batch
+    }
+
+    /// The file, as errors name it.
+    pub fn origin(&self) -> &str {
+        &self.origin
+    }
+
+    /// Whether the table has a column `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.batch.schema().column_with_name(name).is_some()
+    }
+
+    /// A float64 column, nulls as NaN ([`f64_values`]).
+    pub fn f64(&self, name: &str) -> Result<Vec<f64>, String> {
+        f64_values(&self.batch, name, &self.origin)
+    }
+
+    /// A nullable float64 column ([`opt_f64_values`]).
+    pub fn opt_f64(&self, name: &str) -> Result<Vec<Option<f64>>, String> {
+        opt_f64_values(&self.batch, name, &self.origin)
+    }
+
+    /// An int64 column without nulls ([`i64_values`]).
+    pub fn i64(&self, name: &str) -> Result<Vec<i64>, String> {
+        i64_values(&self.batch, name, &self.origin)
+    }
+
+    /// A boolean column, nulls as false ([`bool_values`]).
+    pub fn bool(&self, name: &str) -> Result<Vec<bool>, String> {
+        bool_values(&self.batch, name, &self.origin)
+    }
+
+    /// A utf8 column, nulls as `None` ([`str_values`]).
+    pub fn opt_text(&self, name: &str) -> Result<Vec<Option<String>>, String> {
+        str_values(&self.batch, name, &self.origin)
+    }
+
+    /// A utf8 column, nulls as empty strings.
+    pub fn text(&self, name: &str) -> Result<Vec<String>, String> {
+        Ok(self
+            .opt_text(name)?
+            .into_iter()
+            .map(Option::unwrap_or_default)
+            .collect())
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::TableColumns;
+    use crate::{write_parquet, Provenance, TableBuilder};
+
+    #[test]
+    fn table_columns_read_back_by_name_and_name_the_file_in_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("analysis_peaks.parquet");
+        let batch = TableBuilder::new("analysis_peaks")
+            .f64("active_stiffness_nm_per_rad", vec![10.0, 20.0])
+            .f64("peak_omega_rad_per_s", vec![3.0, f64::NAN])
+            .f64("peak_db", vec![1.5, 2.5])
+            .finish()
+            .unwrap();
+        write_parquet(
+            &path,
+            &[batch],
+            &Provenance::new("analyze", serde_json::json!({})),
+        )
+        .unwrap();
+        let table = TableColumns::read(&path).unwrap();
+        assert_eq!(table.f64("peak_db").unwrap(), [1.5, 2.5]);
+        assert!(table.f64("peak_omega_rad_per_s").unwrap()[1].is_nan());
+        assert!(table.has("peak_db") && !table.has("peak_deg"));
+        let missing = table.f64("peak_deg").unwrap_err();
+        assert!(
+            missing.contains(&path.display().to_string()) && missing.contains("no column peak_deg"),
+            "{missing}"
+        );
+        let mistyped = table.text("peak_db").unwrap_err();
+        assert!(
+            mistyped.contains("column peak_db has type Float64"),
+            "{mistyped}"
+        );
+        let absent = dir.path().join("none.parquet");
+        let unread = TableColumns::read(&absent).err().unwrap();
+        assert!(unread.contains("none.parquet"), "{unread}");
+    }
+
     #[test]
     fn finite_pairs_drop_a_pair_when_either_value_is_not_finite() {
         let x = [0.0, 1.0, f64::NAN, 3.0, 4.0];

@@ -81,17 +81,6 @@ pub fn table_to_mcap(
     Ok(out.into_inner())
 }
 
-/// A whole Parquet file as one record batch (the row groups concatenated).
-pub fn read_table(path: &std::path::Path) -> Result<RecordBatch, String> {
-    let batches = crate::read_parquet(path).map_err(|e| e.to_string())?;
-    let schema = batches
-        .first()
-        .map(|b| b.schema())
-        .ok_or_else(|| format!("{}: empty", path.display()))?;
-    arrow_select::concat::concat_batches(&schema, &batches)
-        .map_err(|e| format!("{}: {e}", path.display()))
-}
-
 /// The JSON Schema of a table's rows: one property per column, typed from its Arrow type.
 fn json_schema(batch: &RecordBatch, title: &str) -> serde_json::Value {
     let properties: serde_json::Map<String, serde_json::Value> = batch

@@ -52,7 +52,7 @@ pub mod vswing;
 
 use std::path::{Path, PathBuf};
 
-use emgpipe_io::columns::{bool_values, f64_values, opt_f64_values, read_table, str_values};
+use emgpipe_io::columns::TableColumns;
 use emgpipe_io::{sha256_file, write_parquet, IoError, OutputLayout, Provenance, Stage};
 use rayon::prelude::*;
 
@@ -121,19 +121,18 @@ fn partition_value(path: &Path, key: &str) -> Option<String> {
 }
 
 fn read_recorded(path: &Path) -> Result<RecordedTrial, String> {
-    let origin = path.display().to_string();
-    let batch = read_table(path).map_err(|e| e.to_string())?;
+    let table = TableColumns::read(path)?;
     let subject = partition_value(path, "subject").ok_or("no subject= in the path")?;
     let trial = partition_value(path, "trial").ok_or("no trial= in the path")?;
     RecordedTrial::new(
         subject,
         trial,
-        f64_values(&batch, "time_s", &origin)?,
-        f64_values(&batch, "knee_angle_rad", &origin)?,
-        f64_values(&batch, "model_torque_nm", &origin)?,
-        f64_values(&batch, "stiffness_trend_index_nm", &origin)?,
+        table.f64("time_s")?,
+        table.f64("knee_angle_rad")?,
+        table.f64("model_torque_nm")?,
+        table.f64("stiffness_trend_index_nm")?,
     )
-    .map_err(|e| format!("{origin}: {e}"))
+    .map_err(|e| format!("{}: {e}", table.origin()))
 }
 
 /// Where [`replay_dataset`] reads the designed OFAC gains, relative to the output root.
@@ -162,17 +161,18 @@ pub fn resolve_designed_gains(
              on this output root (or `emgpipe run`) first, or set vswing.gains = \"configured\""
         )));
     }
-    let batch = read_table(design_table)?;
-    let cases = str_values(&batch, "case", &origin).map_err(ReplayError::Config)?;
-    let readings = str_values(&batch, "reading", &origin).map_err(ReplayError::Config)?;
-    let found = bool_values(&batch, "found", &origin).map_err(ReplayError::Config)?;
-    let alpha = opt_f64_values(&batch, "alpha", &origin).map_err(ReplayError::Config)?;
-    let beta = opt_f64_values(&batch, "beta_s", &origin).map_err(ReplayError::Config)?;
-    let Some(row) = (0..batch.num_rows()).find(|&i| {
+    let table = TableColumns::read(design_table).map_err(ReplayError::Config)?;
+    let cases = table.opt_text("case").map_err(ReplayError::Config)?;
+    let readings = table.opt_text("reading").map_err(ReplayError::Config)?;
+    let found = table.bool("found").map_err(ReplayError::Config)?;
+    let alpha = table.opt_f64("alpha").map_err(ReplayError::Config)?;
+    let beta = table.opt_f64("beta_s").map_err(ReplayError::Config)?;
+    let rows = table.batch().num_rows();
+    let Some(row) = (0..rows).find(|&i| {
         cases[i].as_deref() == Some(v.design_case.as_str())
             && readings[i].as_deref() == Some(v.design_reading.as_str())
     }) else {
-        let have: Vec<String> = (0..batch.num_rows())
+        let have: Vec<String> = (0..rows)
             .map(|i| {
                 format!(
                     "{}/{}",

@@ -9,7 +9,9 @@ use plotters::style::RGBColor;
 
 use crate::html::escape;
 use crate::plots::{design_map_figure, xy_figure, Line, MapCell, Panel};
-use crate::{number, Table};
+use emgpipe_io::columns::TableColumns;
+
+use crate::number;
 
 use crate::palette::{BLACK, GREY, TAB10};
 
@@ -51,24 +53,24 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
     );
 
     // §6.3 first: it is the headline.
-    let s = Table::read(&layout.table_path(Stage::Analyze, "analysis_stability"))?;
+    let s = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_stability"))?;
     let (gravity, damping, side) = (
         s.text("gravity")?,
         s.text("damping_sign")?,
         s.text("gain_side")?,
     );
     let (k_min, k_max) = (
-        s.float("min_stiffness_nm_per_rad")?,
-        s.float("max_stiffness_nm_per_rad")?,
+        s.f64("min_stiffness_nm_per_rad")?,
+        s.f64("max_stiffness_nm_per_rad")?,
     );
-    let feasible = s.flag("feasible")?;
-    let certificate = s.flag("infeasibility_certificate")?;
-    let vertex = s.float("max_vertex_real_part")?;
-    let largest = s.float("largest_stable_max_nm_per_rad")?;
-    let switching = s.float("switching_spectral_radius")?;
+    let feasible = s.bool("feasible")?;
+    let certificate = s.bool("infeasibility_certificate")?;
+    let vertex = s.f64("max_vertex_real_part")?;
+    let largest = s.f64("largest_stable_max_nm_per_rad")?;
+    let switching = s.f64("switching_spectral_radius")?;
     let (t1, t2) = (
-        s.float("switching_dwell_min_s")?,
-        s.float("switching_dwell_max_s")?,
+        s.f64("switching_dwell_min_s")?,
+        s.f64("switching_dwell_max_s")?,
     );
     body += "<h2>Quadratic stability of a time-varying K_c (paper 000 Eq. 24–36)</h2><p>Paper 000 claims a common Lyapunov matrix for K_c ∈ [1, 1000] N·m/rad. Each row is one reading of its printed gravity and damping signs; a switching radius above 1 is a periodic switch of K_c that makes the state grow, which no quadratically stable system allows.</p><table><tr><th>gravity</th><th>damping</th><th>gain</th><th>range [N·m/rad]</th><th>quadratically stable</th><th>SDP certificate of infeasibility</th><th>largest vertex Re λ [1/s]</th><th>switching radius (dwell at K_min / K_max)</th><th>largest stable K_max from K_min</th></tr>";
     for i in 0..gravity.len() {
@@ -91,13 +93,13 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
     body += "</table>";
 
     // Fig. 11.
-    let r = Table::read(&layout.table_path(Stage::Analyze, "analysis_frequency_response"))?;
+    let r = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_frequency_response"))?;
     let (study, transfer) = (r.text("study")?, r.text("transfer")?);
-    let k_c = r.float("active_stiffness_nm_per_rad")?;
+    let k_c = r.f64("active_stiffness_nm_per_rad")?;
     let (omega, magnitude, phase) = (
-        r.float("omega_rad_per_s")?,
-        r.float("magnitude_db")?,
-        r.float("phase_deg")?,
+        r.f64("omega_rad_per_s")?,
+        r.f64("magnitude_db")?,
+        r.f64("phase_deg")?,
     );
     let curve = |pick: &dyn Fn(usize) -> bool, values: &[f64]| -> Vec<(f64, f64)> {
         (0..study.len())
@@ -161,11 +163,11 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
         body += &figure(svg, "Bode plot of the knee's response to the equilibrium set by the EMG, for several active stiffnesses (K_s = 200 N·m/rad, link-side gain unless configured otherwise).");
         figures += 1;
     }
-    let p = Table::read(&layout.table_path(Stage::Analyze, "analysis_peaks"))?;
+    let p = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_peaks"))?;
     let (pk, pw, pdb) = (
-        p.float("active_stiffness_nm_per_rad")?,
-        p.float("peak_omega_rad_per_s")?,
-        p.float("peak_db")?,
+        p.f64("active_stiffness_nm_per_rad")?,
+        p.f64("peak_omega_rad_per_s")?,
+        p.f64("peak_db")?,
     );
     body +=
         "<table><tr><th>K_c [N·m/rad]</th><th>resonant peak [dB]</th><th>at ω [rad/s]</th></tr>";
@@ -180,13 +182,13 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
     body += "</table>";
 
     // Fig. 12.
-    let poles = Table::read(&layout.table_path(Stage::Analyze, "analysis_poles"))?;
+    let poles = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_poles"))?;
     let (pole_kc, pole_ks, dominant, wn, zeta) = (
-        poles.float("active_stiffness_nm_per_rad")?,
-        poles.float("series_stiffness_nm_per_rad")?,
-        poles.flag("dominant")?,
-        poles.float("natural_frequency_rad_per_s")?,
-        poles.float("damping_ratio")?,
+        poles.f64("active_stiffness_nm_per_rad")?,
+        poles.f64("series_stiffness_nm_per_rad")?,
+        poles.bool("dominant")?,
+        poles.f64("natural_frequency_rad_per_s")?,
+        poles.f64("damping_ratio")?,
     );
     let mut series_stiffnesses: Vec<f64> = pole_ks.clone();
     series_stiffnesses.sort_by(f64::total_cmp);
@@ -237,22 +239,18 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
     }
 
     // Paper 001: designs, μ curves, maps.
-    let d = Table::read(&layout.table_path(Stage::Analyze, "analysis_design"))?;
-    let (d_case, d_reading, found) = (d.text("case")?, d.text("reading")?, d.flag("found")?);
-    let (alpha, beta, a) = (
-        d.float("alpha")?,
-        d.float("beta_s")?,
-        d.float("mean_assistance")?,
-    );
+    let d = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_design"))?;
+    let (d_case, d_reading, found) = (d.text("case")?, d.text("reading")?, d.bool("found")?);
+    let (alpha, beta, a) = (d.f64("alpha")?, d.f64("beta_s")?, d.f64("mean_assistance")?);
     let (rs, rp) = (
-        d.float("mu_robust_stability")?,
-        d.float("mu_robust_performance")?,
+        d.f64("mu_robust_stability")?,
+        d.f64("mu_robust_performance")?,
     );
     let (pa, pb, pm, pat) = (
-        d.float("published_alpha")?,
-        d.float("published_beta_s")?,
-        d.float("published_mean_assistance")?,
-        d.float("mean_assistance_at_published")?,
+        d.f64("published_alpha")?,
+        d.f64("published_beta_s")?,
+        d.f64("published_mean_assistance")?,
+        d.f64("mean_assistance_at_published")?,
     );
     body += "<h2>Robust OFAC design (paper 001 Eq. 14)</h2><p>The optimum of each case under each reading of the uncertainty Δ (real or complex δ; one Δ_h shared by the unassisted and assisted copies, or two), beside the published design and A(ω_f) of the published α, β under the same case.</p><table><tr><th>case</th><th>reading</th><th>α</th><th>β [s]</th><th>A(ω_f)</th><th>max μ RS</th><th>max μ RP</th><th>published α</th><th>published β [s]</th><th>published A</th><th>A at the published α, β</th></tr>";
     for i in 0..d_case.len() {
@@ -280,20 +278,20 @@ pub fn write_analysis_page(layout: &OutputLayout, out: &Path) -> Result<Option<u
     }
     body += "</table>";
 
-    let mu = Table::read(&layout.table_path(Stage::Analyze, "analysis_mu"))?;
+    let mu = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_mu"))?;
     let (m_case, m_reading) = (mu.text("case")?, mu.text("reading")?);
     let (m_omega, m_rs, m_rp) = (
-        mu.float("omega_rad_per_s")?,
-        mu.float("mu_robust_stability")?,
-        mu.float("mu_robust_performance")?,
+        mu.f64("omega_rad_per_s")?,
+        mu.f64("mu_robust_stability")?,
+        mu.f64("mu_robust_performance")?,
     );
-    let map = Table::read(&layout.table_path(Stage::Analyze, "analysis_design_map"))?;
+    let map = TableColumns::read(&layout.table_path(Stage::Analyze, "analysis_design_map"))?;
     let (g_case, g_reading) = (map.text("case")?, map.text("reading")?);
     let (g_alpha, g_beta, g_a, g_feasible) = (
-        map.float("alpha")?,
-        map.float("beta_s")?,
-        map.float("mean_assistance")?,
-        map.flag("feasible")?,
+        map.f64("alpha")?,
+        map.f64("beta_s")?,
+        map.f64("mean_assistance")?,
+        map.bool("feasible")?,
     );
     for (case_name, reading) in DRAWN {
         let pick = |i: usize| m_case[i] == case_name && m_reading[i] == reading;

@@ -23,7 +23,7 @@ mod replay_page;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use emgpipe_io::columns::{bool_values, f64_values, i64_values, read_table, str_values};
+use emgpipe_io::columns::TableColumns;
 use emgpipe_io::{write_bytes_atomic, OutputLayout, Stage};
 use emgpipe_model::{Muscle, MuscleGroup};
 use plotters::style::RGBColor;
@@ -45,39 +45,6 @@ pub struct ReportSummary {
     pub subject_pages: Vec<PathBuf>,
     /// Validation figures drawn.
     pub figures: usize,
-}
-
-/// Rows of a table as string-keyed columns (small tables only: calibration and metrics).
-struct Table {
-    batch: arrow_array::RecordBatch,
-    origin: String,
-}
-
-impl Table {
-    fn read(path: &Path) -> Result<Self, String> {
-        Ok(Self {
-            batch: read_table(path).map_err(|e| e.to_string())?,
-            origin: path.display().to_string(),
-        })
-    }
-    fn text(&self, name: &str) -> Result<Vec<String>, String> {
-        Ok(str_values(&self.batch, name, &self.origin)?
-            .into_iter()
-            .map(Option::unwrap_or_default)
-            .collect())
-    }
-    fn opt_text(&self, name: &str) -> Result<Vec<Option<String>>, String> {
-        str_values(&self.batch, name, &self.origin)
-    }
-    fn float(&self, name: &str) -> Result<Vec<f64>, String> {
-        f64_values(&self.batch, name, &self.origin)
-    }
-    fn int(&self, name: &str) -> Result<Vec<i64>, String> {
-        i64_values(&self.batch, name, &self.origin)
-    }
-    fn flag(&self, name: &str) -> Result<Vec<bool>, String> {
-        bool_values(&self.batch, name, &self.origin)
-    }
 }
 
 /// The torque series of a validation figure: legend label and `validation_series` column.
@@ -148,7 +115,7 @@ fn contributing(task: &str) -> Vec<Muscle> {
 /// `summary.md`, from the Parquet outputs under `root`.
 pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<ReportSummary, String> {
     let out = layout.stage_dir(Stage::Report);
-    let read = |stage, table| Table::read(&layout.table_path(stage, table));
+    let read = |stage, table| TableColumns::read(&layout.table_path(stage, table));
     let parameters = read(Stage::Calibrate, "calibration_parameters")?;
     let summary = read(Stage::Calibrate, "calibration_summary")?;
     let trace = read(Stage::Calibrate, "calibration_trace")?;
@@ -158,13 +125,13 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
     let metric_subjects = metrics.text("subject_id")?;
     let metric_trials = metrics.text("trial_id")?;
     let metric_tasks = metrics.text("task")?;
-    let nrmse = metrics.float("nrmse")?;
-    let nominal_nrmse = metrics.float("nominal_nrmse")?;
-    let baseline_nrmse = metrics.float("baseline_nrmse")?;
-    let rmse = metrics.float("rmse_nm")?;
-    let r2 = metrics.float("r_squared")?;
-    let lag = metrics.float("best_lag_s")?;
-    let lag_r = metrics.float("best_lag_correlation")?;
+    let nrmse = metrics.f64("nrmse")?;
+    let nominal_nrmse = metrics.f64("nominal_nrmse")?;
+    let baseline_nrmse = metrics.f64("baseline_nrmse")?;
+    let rmse = metrics.f64("rmse_nm")?;
+    let r2 = metrics.f64("r_squared")?;
+    let lag = metrics.f64("best_lag_s")?;
+    let lag_r = metrics.f64("best_lag_correlation")?;
 
     let mut subjects: Vec<String> = summary.text("subject_id")?;
     subjects.dedup();
@@ -200,19 +167,19 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
         }
         body += "</table>";
         for &i in &rows {
-            let series = Table::read(&layout.trial_table_path(
+            let series = TableColumns::read(&layout.trial_table_path(
                 Stage::Validate,
                 "series",
                 subject,
                 &metric_trials[i],
             ))?;
-            let time = series.float("time_s")?;
+            let time = series.f64("time_s")?;
             let columns: Vec<Vec<f64>> = TORQUE_SERIES
                 .iter()
-                .map(|(_, column)| series.float(column))
+                .map(|(_, column)| series.f64(column))
                 .collect::<Result<_, String>>()?;
             let angle_deg: Vec<f64> = series
-                .float("knee_angle_rad")?
+                .f64("knee_angle_rad")?
                 .iter()
                 .map(|a| a.to_degrees())
                 .collect();
@@ -220,7 +187,7 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
             let mut muscles = Vec::new();
             let mut emg_columns: Vec<Vec<f64>> = Vec::new();
             for m in contributing(&metric_tasks[i]) {
-                let values = series.float(&format!("emg_{}", m.name()))?;
+                let values = series.f64(&format!("emg_{}", m.name()))?;
                 if values.iter().any(|v| v.is_finite()) {
                     muscles.push(m);
                     emg_columns.push(values);
@@ -310,12 +277,12 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
     let level = cohort.text("level")?;
     let c_subject = cohort.opt_text("subject_id")?;
     let c_task = cohort.opt_text("task")?;
-    let c_trials = cohort.int("trials")?;
-    let c_mean = cohort.float("nrmse_mean")?;
-    let c_sd = cohort.float("nrmse_sd")?;
-    let c_nominal = cohort.float("nominal_nrmse_mean")?;
-    let c_baseline = cohort.float("baseline_nrmse_mean")?;
-    let c_r2 = cohort.float("r_squared_mean")?;
+    let c_trials = cohort.i64("trials")?;
+    let c_mean = cohort.f64("nrmse_mean")?;
+    let c_sd = cohort.f64("nrmse_sd")?;
+    let c_nominal = cohort.f64("nominal_nrmse_mean")?;
+    let c_baseline = cohort.f64("baseline_nrmse_mean")?;
+    let c_r2 = cohort.f64("r_squared_mean")?;
     let mut body = format!(
         "<h1>emgpipe report — {}</h1><p>Calibrated EMG-driven knee models (paper 000 §3.1) validated on held-out trials (§3.2). The paper reports a mean NRMSE of 12.4 % over its test trials.</p>",
         escape(dataset_name)
@@ -388,30 +355,30 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
 
 fn calibration_section(
     subject: &str,
-    parameters: &Table,
-    summary: &Table,
-    trace: &Table,
+    parameters: &TableColumns,
+    summary: &TableColumns,
+    trace: &TableColumns,
 ) -> Result<String, String> {
     let mut s = String::from("<h2>Calibration (paper 000 §3.1)</h2>");
     let subjects = summary.text("subject_id")?;
-    let selected = summary.flag("selected")?;
-    let start = summary.int("start")?;
-    let final_cost = summary.float("final_cost")?;
-    let rmse = summary.float("rmse_nm")?;
-    let iterations = summary.int("iterations")?;
+    let selected = summary.bool("selected")?;
+    let start = summary.i64("start")?;
+    let final_cost = summary.f64("final_cost")?;
+    let rmse = summary.f64("rmse_nm")?;
+    let iterations = summary.i64("iterations")?;
     let termination = summary.text("termination")?;
-    let evaluations = summary.int("cost_evaluations")?;
-    let samples = summary.int("samples")?;
+    let evaluations = summary.i64("cost_evaluations")?;
+    let samples = summary.i64("samples")?;
     let trials = summary.text("trials")?;
-    let inflation = summary.float("standard_error_inflation")?;
-    let rank = summary.int("jtj_rank")?;
-    let free = summary.int("free_parameters")?;
+    let inflation = summary.f64("standard_error_inflation")?;
+    let rank = summary.i64("jtj_rank")?;
+    let free = summary.i64("free_parameters")?;
     let preset = summary.text("preset")?;
     let units = summary.text("muscles")?;
-    let delay = summary.float("delay_s")?;
+    let delay = summary.f64("delay_s")?;
     let dynamics = summary.text("activation_dynamics")?;
-    let prior = summary.float("prior_weight")?;
-    let c0_box = summary.float("c0_slack_fraction")?;
+    let prior = summary.f64("prior_weight")?;
+    let c0_box = summary.f64("c0_slack_fraction")?;
     s += "<table><tr><th>start</th><th>selected</th><th>final cost [N²·m²]</th><th>RMSE [N·m]</th><th>iterations</th><th>termination</th><th>cost evaluations</th></tr>";
     let mut info = String::new();
     for i in (0..subjects.len()).filter(|&i| subjects[i] == subject) {
@@ -453,9 +420,9 @@ fn calibration_section(
     s += &info;
     // Convergence plot.
     let t_subject = trace.text("subject_id")?;
-    let t_start = trace.int("start")?;
-    let t_iteration = trace.int("iteration")?;
-    let t_cost = trace.float("cost")?;
+    let t_start = trace.i64("start")?;
+    let t_iteration = trace.i64("iteration")?;
+    let t_cost = trace.f64("cost")?;
     let mut lines = Vec::new();
     let mut starts: Vec<i64> = (0..t_subject.len())
         .filter(|&i| t_subject[i] == subject)
@@ -480,14 +447,14 @@ fn calibration_section(
     let p_subject = parameters.text("subject_id")?;
     let muscle = parameters.text("muscle")?;
     let symbol = parameters.text("symbol")?;
-    let nominal = parameters.float("nominal")?;
-    let lower = parameters.float("lower")?;
-    let upper = parameters.float("upper")?;
-    let fitted = parameters.float("fitted")?;
-    let is_free = parameters.flag("free")?;
-    let at_bound = parameters.flag("at_bound")?;
-    let se = parameters.float("standard_error")?;
-    let identifiable = parameters.flag("identifiable")?;
+    let nominal = parameters.f64("nominal")?;
+    let lower = parameters.f64("lower")?;
+    let upper = parameters.f64("upper")?;
+    let fitted = parameters.f64("fitted")?;
+    let is_free = parameters.bool("free")?;
+    let at_bound = parameters.bool("at_bound")?;
+    let se = parameters.f64("standard_error")?;
+    let identifiable = parameters.bool("identifiable")?;
     let note = parameters.opt_text("note")?;
     let rows: Vec<usize> = (0..p_subject.len())
         .filter(|&i| p_subject[i] == subject)

@@ -9,24 +9,26 @@ use plotters::style::RGBColor;
 
 use crate::html::escape;
 use crate::plots::{decimate, stacked_figure, Line, Panel};
-use crate::{number, percent, Table};
+use emgpipe_io::columns::TableColumns;
+
+use crate::{number, percent};
 
 use crate::palette::{BLACK, BLUE, GREEN, GREY, ORANGE, RED};
 
 struct Series {
-    table: Table,
+    table: TableColumns,
 }
 
 impl Series {
     fn read(layout: &OutputLayout, run_id: &str) -> Option<Self> {
         let path = layout.replay_series_path(run_id);
-        Table::read(&path).ok().map(|table| Self { table })
+        TableColumns::read(&path).ok().map(|table| Self { table })
     }
     fn line<'a>(&self, label: &'a str, column: &str, scale: f64, color: RGBColor) -> Line<'a> {
-        let t = self.table.float("time_s").unwrap_or_default();
+        let t = self.table.f64("time_s").unwrap_or_default();
         let y: Vec<f64> = self
             .table
-            .float(column)
+            .f64(column)
             .unwrap_or_default()
             .iter()
             .map(|v| v * scale)
@@ -49,7 +51,7 @@ impl Series {
         }
     }
     fn span(&self) -> (f64, f64) {
-        let t = self.table.float("time_s").unwrap_or_default();
+        let t = self.table.f64("time_s").unwrap_or_default();
         (
             t.first().copied().unwrap_or(0.0),
             t.last().copied().unwrap_or(1.0).max(1e-3),
@@ -64,23 +66,23 @@ pub fn write_replay_page(layout: &OutputLayout, out: &Path) -> Result<Option<usi
     if !summary_path.exists() {
         return Ok(None);
     }
-    let s = Table::read(&summary_path)?;
+    let s = TableColumns::read(&summary_path)?;
     let run_id = s.text("run_id")?;
     let study = s.text("study")?;
     let input = s.text("input")?;
     let plant = s.text("plant")?;
     let controller = s.text("controller")?;
-    let kmax = s.float("max_stiffness_nm_per_rad")?;
-    let alpha = s.float("alpha")?;
-    let beta = s.float("beta_s")?;
-    let share = s.float("exo_impulse_share")?;
-    let peak_ratio = s.float("exo_to_human_peak_ratio")?;
-    let peak_h = s.float("peak_human_torque_nm")?;
-    let rms_h = s.float("rms_human_torque_nm")?;
-    let peak_e = s.float("peak_exo_torque_nm")?;
-    let rate = s.float("rms_exo_torque_rate_nm_per_s")?;
-    let reduction = s.float("human_rms_reduction")?;
-    let reversal = s.float("human_reversal_share")?;
+    let kmax = s.f64("max_stiffness_nm_per_rad")?;
+    let alpha = s.f64("alpha")?;
+    let beta = s.f64("beta_s")?;
+    let share = s.f64("exo_impulse_share")?;
+    let peak_ratio = s.f64("exo_to_human_peak_ratio")?;
+    let peak_h = s.f64("peak_human_torque_nm")?;
+    let rms_h = s.f64("rms_human_torque_nm")?;
+    let peak_e = s.f64("peak_exo_torque_nm")?;
+    let rate = s.f64("rms_exo_torque_rate_nm_per_s")?;
+    let reduction = s.f64("human_rms_reduction")?;
+    let reversal = s.f64("human_reversal_share")?;
     let find = |st: &str, c: &str, pred: &dyn Fn(usize) -> bool| {
         (0..run_id.len()).find(|&i| study[i] == st && controller[i] == c && pred(i))
     };

@@ -10,7 +10,7 @@
 
 use std::path::Path;
 
-use emgpipe_io::columns::{f64_values, read_table, str_values};
+use emgpipe_io::columns::TableColumns;
 use polars::prelude::*;
 
 /// One row of `validation_summary`.
@@ -121,17 +121,16 @@ fn rows(
 
 /// The columns the aggregates need, as a polars frame.
 fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
-    let origin = metrics_path.display().to_string();
-    let batch =
-        read_table(metrics_path).map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
     let fail = |e: String| PolarsError::ComputeError(e.into());
+    let table = TableColumns::read(metrics_path).map_err(fail)?;
     let text = |name: &str| -> PolarsResult<Column> {
-        let values = str_values(&batch, name, &origin).map_err(fail)?;
-        Ok(Column::new(name.into(), values))
+        Ok(Column::new(
+            name.into(),
+            table.opt_text(name).map_err(fail)?,
+        ))
     };
     let float = |name: &str| -> PolarsResult<Column> {
-        let values = f64_values(&batch, name, &origin).map_err(fail)?;
-        Ok(Column::new(name.into(), values))
+        Ok(Column::new(name.into(), table.f64(name).map_err(fail)?))
     };
     DataFrame::new(vec![
         text("subject_id")?,
