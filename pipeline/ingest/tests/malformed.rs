@@ -758,12 +758,11 @@ fn bad_trials_are_quarantined_and_the_rest_go_on() {
         "{reasons:?}"
     );
     assert!(reasons["gone"].contains("missing.txt"), "{reasons:?}");
-    let report = emgpipe_io::columns::read_table(
+    let report = emgpipe_io::columns::TableColumns::read(
         &layout.table_path(emgpipe_io::Stage::Ingest, "ingest_report"),
     )
     .unwrap();
-    let status = emgpipe_io::columns::str_values(&report, "status", "report").unwrap();
-    let status: Vec<_> = status.iter().map(|s| s.as_deref().unwrap()).collect();
+    let status = report.text("status").unwrap();
     assert_eq!(status, ["accepted", "rejected", "rejected", "rejected"]);
     assert!(layout
         .trial_table_path(emgpipe_io::Stage::Ingest, "raw_emg", "N01", "mar")

@@ -161,13 +161,18 @@ pub fn resolve_designed_gains(
              on this output root (or `emgpipe run`) first, or set vswing.gains = \"configured\""
         )));
     }
-    let table = TableColumns::read(design_table).map_err(ReplayError::Config)?;
-    let cases = table.opt_text("case").map_err(ReplayError::Config)?;
-    let readings = table.opt_text("reading").map_err(ReplayError::Config)?;
-    let found = table.bool("found").map_err(ReplayError::Config)?;
-    let alpha = table.opt_f64("alpha").map_err(ReplayError::Config)?;
-    let beta = table.opt_f64("beta_s").map_err(ReplayError::Config)?;
-    let rows = table.batch().num_rows();
+    let read = || -> Result<_, String> {
+        let table = TableColumns::read(design_table)?;
+        Ok((
+            table.batch().num_rows(),
+            table.opt_text("case")?,
+            table.opt_text("reading")?,
+            table.bool("found")?,
+            table.opt_f64("alpha")?,
+            table.opt_f64("beta_s")?,
+        ))
+    };
+    let (rows, cases, readings, found, alpha, beta) = read().map_err(ReplayError::Config)?;
     let Some(row) = (0..rows).find(|&i| {
         cases[i].as_deref() == Some(v.design_case.as_str())
             && readings[i].as_deref() == Some(v.design_reading.as_str())

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use emgpipe_io::columns::{f64_values, read_table, str_values};
+use emgpipe_io::columns::TableColumns;
 use emgpipe_io::{write_parquet, Provenance, TableBuilder};
 use emgpipe_replay::{replay_dataset, ReplayConfig};
 
@@ -79,8 +79,8 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
         .runs
         .iter()
         .all(|r| r.trial_id.as_deref() == Some("T01")));
-    let table = read_table(&root.join("replay/replay_summary.parquet")).unwrap();
-    let controllers = str_values(&table, "controller", "summary").unwrap();
+    let table = TableColumns::read(&root.join("replay/replay_summary.parquet")).unwrap();
+    let controllers = table.text("controller").unwrap();
     assert_eq!(controllers.len(), 4);
     // Series files follow the schema and carry the controller's references.
     let ti = summary
@@ -88,13 +88,13 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
         .iter()
         .find(|r| r.controller == emgpipe_replay::controller::ControllerKind::TeleImpedance)
         .unwrap();
-    let series = read_table(
+    let series = TableColumns::read(
         &root
             .join("replay/series")
             .join(format!("run={}.parquet", ti.run_id)),
     )
     .unwrap();
-    let k_ref = f64_values(&series, "stiffness_reference_nm_per_rad", "series").unwrap();
+    let k_ref = series.f64("stiffness_reference_nm_per_rad").unwrap();
     assert_eq!(
         k_ref.len(),
         1500,
@@ -107,7 +107,7 @@ fn recorded_trials_replay_and_a_bad_one_is_rejected_with_its_sample() {
             (a.min(*v), b.max(*v))
         });
     assert!(lo.abs() < 1e-12 && (hi - 60.0).abs() < 1e-9, "{lo} {hi}");
-    let stroke = f64_values(&series, "actuator_stroke_m", "series").unwrap();
+    let stroke = series.f64("actuator_stroke_m").unwrap();
     assert!(
         stroke.iter().all(|v| v.is_nan()),
         "VSwing columns are null here"
