@@ -150,7 +150,7 @@ pub fn read_trial_inputs(
             let velocity = optional(&format!("mtu_velocity_{}_m_per_s", m.name()));
             match (length, arm) {
                 (Some(mtu_length_m), Some(knee_moment_arm_m)) => {
-                    Ok(Some(timing::MeasuredGeometry {
+                    Ok(Some(emgpipe_model::MeasuredGeometry {
                         mtu_length_m,
                         mtu_velocity_m_per_s: velocity.unwrap_or_default(),
                         knee_moment_arm_m,

@@ -3,7 +3,9 @@
 //! full-rate columns. Validation builds its model inputs with the same functions, so a held-out
 //! trial sees exactly the delay and dynamics its subject was calibrated with.
 
-use emgpipe_model::{GeometryExtension, GeometryOffset, LengthPolynomial, Muscle, SecondJoint};
+use emgpipe_model::{
+    GeometryExtension, GeometryOffset, LengthPolynomial, MeasuredGeometry, Muscle, SecondJoint,
+};
 
 use crate::config::ActivationDynamics;
 use crate::problem::CalibrationSamples;
@@ -35,17 +37,6 @@ pub struct TrialInputs {
     pub measured_geometry: Vec<Option<MeasuredGeometry>>,
     /// Weight of the trial's residuals.
     pub weight: f64,
-}
-
-/// A unit's musculotendon length l_mt [m] and knee moment arm r = ∂l_mt/∂θ [m], per sample.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct MeasuredGeometry {
-    /// l_mt [m].
-    pub mtu_length_m: Vec<f64>,
-    /// dl_mt/dt [m/s]; empty when unknown (then the velocity is the knee's part alone).
-    pub mtu_velocity_m_per_s: Vec<f64>,
-    /// r = ∂l_mt/∂θ [m].
-    pub knee_moment_arm_m: Vec<f64>,
 }
 
 /// How one unit's geometry goes beyond Eq. 6's calibrated quadratic C0 + C1·θ + C2·θ².

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use emgpipe_io::check::{non_negative, positive};
 use emgpipe_io::Manifest;
 
-pub use crate::filter::PadType;
+pub use emgpipe_filter::PadType;
 
 /// EMG band-pass, applied zero-phase (so the effective order doubles).
 ///

@@ -3,12 +3,12 @@
 //! block never smears filter transients or interpolated samples across the trial.
 
 use crate::config::{ConditionConfig, Envelope};
-use crate::filter::batch;
-use crate::filter::kernel::Kernel;
-use crate::filter::packing::{self, Piece};
-use crate::filter::stream::{warm_up_samples, ZeroPhaseStage, BLOCK};
-use crate::filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
-use crate::mean::{numpy_mean, numpy_means};
+use emgpipe_filter::batch;
+use emgpipe_filter::kernel::Kernel;
+use emgpipe_filter::mean::{numpy_mean, numpy_means};
+use emgpipe_filter::packing::{self, Piece};
+use emgpipe_filter::stream::{warm_up_samples, ZeroPhaseStage, BLOCK};
+use emgpipe_filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]
@@ -120,9 +120,9 @@ impl EmgChain {
 impl EmgChain {
     /// [`EmgChain::envelope`] of several segments. Segments of equal length (the channels of
     /// one contiguous run share their clock) go through the lane-parallel filters of
-    /// [`crate::filter::lanes`] together, in cache-sized blocks ([`crate::filter::stream`]);
+    /// [`emgpipe_filter::lanes`] together, in cache-sized blocks ([`emgpipe_filter::stream`]);
     /// long ones are first cut into overlapping windows that fill all eight lanes
-    /// ([`crate::filter::packing`]). Results are bit-identical to one at a time for segments up
+    /// ([`emgpipe_filter::packing`]). Results are bit-identical to one at a time for segments up
     /// to 16 384 samples and equal to rounding (~1e-13 of the envelope's peak) beyond.
     pub fn envelopes(&self, segments: &[&[f64]]) -> Vec<Result<Vec<f64>, FilterError>> {
         let mut out: Vec<Option<Result<Vec<f64>, FilterError>>> =
@@ -302,10 +302,11 @@ mod tests {
     fn envelope_of_modulated_noise_tracks_the_modulation() {
         let config = ConditionConfig::default();
         let chain = EmgChain::design(&config, 2000.0, Some(50.0)).unwrap();
-        let raw: Vec<f64> = crate::test_noise(7, 8000, |k| if k < 4000 { 0.2 } else { 1.0 })
-            .into_iter()
-            .map(|v| v + 0.2) // with a DC offset the chain must remove
-            .collect();
+        let raw: Vec<f64> =
+            emgpipe_filter::signals::test_noise(7, 8000, |k| if k < 4000 { 0.2 } else { 1.0 })
+                .into_iter()
+                .map(|v| v + 0.2) // with a DC offset the chain must remove
+                .collect();
         let env = chain.envelope(&raw).unwrap();
         let mean = |r: std::ops::Range<usize>| env[r.clone()].iter().sum::<f64>() / r.len() as f64;
         let ratio = mean(5000..7500) / mean(500..3500);
@@ -319,7 +320,7 @@ mod tests {
         let n = 12 * BLOCK + 321;
         let noisy = |seed: u64| -> Vec<f64> {
             let burst = |k: usize| (0.2 + (k as f64 * 4e-4).sin().powi(2)) * 1e-3;
-            crate::test_noise(seed, n, burst)
+            emgpipe_filter::signals::test_noise(seed, n, burst)
                 .into_iter()
                 .map(|v| v + 2e-4)
                 .collect()
@@ -327,7 +328,10 @@ mod tests {
         let signals: Vec<Vec<f64>> = (0..11).map(|c| noisy(40 + c)).collect();
         let views: Vec<&[f64]> = signals.iter().map(|s| s.as_slice()).collect();
         let worst = |got: &[Vec<f64>], want: &[Vec<f64>]| {
-            crate::worst_relative_difference(got.iter().flatten(), want.iter().flatten())
+            emgpipe_filter::signals::worst_relative_difference(
+                got.iter().flatten(),
+                want.iter().flatten(),
+            )
         };
         let low_pass = ConditionConfig {
             notch: None,
@@ -399,7 +403,7 @@ mod tests {
         let n = 5 * BLOCK + 77;
         let channels: Vec<Vec<f64>> = (0..3)
             .map(|c| {
-                crate::test_noise(90 + c, n, |_| 1e-3)
+                emgpipe_filter::signals::test_noise(90 + c, n, |_| 1e-3)
                     .into_iter()
                     .enumerate()
                     .map(|(k, v)| v + 0.1 + 2e-3 * k as f64 / n as f64)
@@ -420,7 +424,7 @@ mod tests {
             .collect();
         for (g, c) in got.iter().zip(&views) {
             let want = chain.envelope(c).unwrap();
-            let difference = crate::worst_relative_difference(g, &want);
+            let difference = emgpipe_filter::signals::worst_relative_difference(g, &want);
             assert!(difference < 1e-12, "{difference:e}");
         }
     }
@@ -428,7 +432,7 @@ mod tests {
     #[test]
     fn lane_parallel_envelopes_equal_one_at_a_time_bit_for_bit() {
         let channel = |seed: u64, n: usize, dc: f64| -> Vec<f64> {
-            crate::test_noise(seed, n, |_| 1e-3)
+            emgpipe_filter::signals::test_noise(seed, n, |_| 1e-3)
                 .into_iter()
                 .map(|v| v + dc)
                 .collect()

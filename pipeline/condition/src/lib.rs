@@ -7,20 +7,12 @@
 //! `conditioned/subject=<id>/trial=<id>.parquet` and `normalization.parquet`. The chain is set by
 //! [`ConditionConfig`] (defaults and their justification there), recorded in every output.
 //!
-//! The filters are in [`filter`], equal to `scipy.signal` to 1e-9 (see `tests/scipy_golden.rs`
-//! and the script that made its vectors):
-//! ```
-//! use emgpipe_condition::filter::{butter, sosfiltfilt, Band};
-//! let sos = butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap();
-//! let x: Vec<f64> = (0..4000).map(|k| (k as f64 * 0.05).sin()).collect();
-//! let y = sosfiltfilt(&sos, &x, None).unwrap();
-//! assert_eq!(y.len(), x.len());
-//! ```
+//! The filters are the `emgpipe-filter` crate's, equal to `scipy.signal` to 1e-9 (its
+//! `tests/scipy_golden.rs` and the script that made its vectors); [`emg`] strings them into the
+//! chain of §2.1, and the conditioned trial of [`trial`] holds what the later stages read.
 
 pub mod config;
 pub mod emg;
-pub mod filter;
-pub mod mean;
 pub mod normalize;
 pub mod tables;
 pub mod trial;
@@ -202,34 +194,4 @@ pub fn condition_dataset(
         rejected,
         out_dir: layout.stage_dir(Stage::Condition),
     })
-}
-
-/// max |got − want| over paired values, relative to the largest |want|: how the tests compare a
-/// filter path with its reference.
-#[cfg(test)]
-pub(crate) fn worst_relative_difference<'a>(
-    got: impl IntoIterator<Item = &'a f64>,
-    want: impl IntoIterator<Item = &'a f64> + Clone,
-) -> f64 {
-    let peak = want.clone().into_iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let worst = got
-        .into_iter()
-        .zip(want)
-        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-    worst / peak
-}
-
-/// Uniform noise in [−0.5, 0.5) times `amplitude(k)`, from a fixed 64-bit LCG: test signals
-/// that are the same on every machine.
-#[cfg(test)]
-pub(crate) fn test_noise(seed: u64, n: usize, amplitude: impl Fn(usize) -> f64) -> Vec<f64> {
-    let mut s = seed;
-    (0..n)
-        .map(|k| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            amplitude(k) * ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
-        })
-        .collect()
 }

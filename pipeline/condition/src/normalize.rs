@@ -49,8 +49,9 @@ impl Divisor {
         Divisor {
             subject_id: trial.subject_id.clone(),
             muscle,
-            channel: trial.envelope_channel[muscle.index()]
-                .clone()
+            channel: trial.envelopes[muscle.index()]
+                .as_ref()
+                .map(|e| e.channel.clone())
                 .unwrap_or_default(),
             method,
             divisor_v,
@@ -75,8 +76,9 @@ pub fn divisors(
     for muscle in Muscle::KNOWN {
         // Envelopes the dataset normalized itself are used as they are (divisor 1).
         if let Some((trial, reference)) = trials.iter().find_map(|t| {
-            t.declared_normalization[muscle.index()]
+            t.envelopes[muscle.index()]
                 .as_ref()
+                .and_then(|e| e.declared_normalization.as_ref())
                 .map(|r| (*t, r))
         }) {
             out.push(Divisor {
@@ -92,7 +94,7 @@ pub fn divisors(
                 .iter()
                 .filter(|t| filter(t))
                 .filter_map(|t| {
-                    let env = t.envelope_v[muscle.index()].as_ref()?;
+                    let env = &t.envelopes[muscle.index()].as_ref()?.values_v;
                     let peak = peak_window_mean(env, (window_s * t.rate_hz).round() as usize);
                     Some((peak, *t))
                 })

@@ -2,7 +2,7 @@
 
 use arrow_array::RecordBatch;
 use emgpipe_io::{series_columns, IoError, TableBuilder};
-use emgpipe_model::Muscle;
+use emgpipe_model::{MeasuredGeometry, Muscle};
 
 use crate::normalize::Divisor;
 use crate::trial::ConditionedTrial;
@@ -15,6 +15,12 @@ pub fn conditioned_table(
     let n = t.time_s.len();
     let optional = |v: &Option<Vec<f64>>| match v {
         Some(v) => v.iter().map(|x| Some(*x)).collect(),
+        None => vec![None; n],
+    };
+    // One of a measured geometry's three series.
+    type Series = fn(&MeasuredGeometry) -> &[f64];
+    let geometry = |m: Muscle, series: Series| match &t.measured_geometry[m.index()] {
+        Some(g) => series(g).iter().map(|x| Some(*x)).collect(),
         None => vec![None; n],
     };
     let b = TableBuilder::new("conditioned")
@@ -39,29 +45,25 @@ pub fn conditioned_table(
     );
     for m in Muscle::KNOWN {
         let divisor = divisors.iter().find(|d| d.muscle == m).map(|d| d.divisor_v);
-        let column = match (&t.envelope_v[m.index()], divisor) {
-            (Some(env), Some(d)) => env.iter().map(|v| Some(v / d)).collect(),
+        let column = match (&t.envelopes[m.index()], divisor) {
+            (Some(env), Some(d)) => env.values_v.iter().map(|v| Some(v / d)).collect(),
             _ => vec![None; n],
         };
         b = b.opt_f64(&format!("emg_{}", m.name()), column);
     }
-    for m in Muscle::KNOWN {
-        b = b.opt_f64(
-            &format!("mtu_length_{}_m", m.name()),
-            optional(&t.mtu_length_m[m.index()]),
-        );
-    }
-    for m in Muscle::KNOWN {
-        b = b.opt_f64(
-            &format!("mtu_velocity_{}_m_per_s", m.name()),
-            optional(&t.mtu_velocity_m_per_s[m.index()]),
-        );
-    }
-    for m in Muscle::KNOWN {
-        b = b.opt_f64(
-            &format!("knee_moment_arm_{}_m", m.name()),
-            optional(&t.knee_moment_arm_m[m.index()]),
-        );
+    // Every muscle's lengths, then every muscle's rates, then every muscle's moment arms.
+    let geometry_columns: [(&str, &str, Series); 3] = [
+        ("mtu_length_", "_m", |g| &g.mtu_length_m),
+        ("mtu_velocity_", "_m_per_s", |g| &g.mtu_velocity_m_per_s),
+        ("knee_moment_arm_", "_m", |g| &g.knee_moment_arm_m),
+    ];
+    for (prefix, suffix, series) in geometry_columns {
+        for m in Muscle::KNOWN {
+            b = b.opt_f64(
+                &format!("{prefix}{}{suffix}", m.name()),
+                geometry(m, series),
+            );
+        }
     }
     b.finish()
 }

@@ -3,11 +3,11 @@
 
 use emgpipe_ingest::{RawEnvelope, RawTrial};
 use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
-use emgpipe_model::Muscle;
+use emgpipe_model::{MeasuredGeometry, Muscle};
 
 use crate::config::{ConditionConfig, Differentiation};
 use crate::emg::{contiguous_runs, EmgChain};
-use crate::filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
+use emgpipe_filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
 
 const GRAVITY_M_PER_S2: f64 = 9.81;
 
@@ -45,22 +45,25 @@ pub struct ConditionedTrial {
     pub second_joint_rad: [Option<Vec<f64>>; 2],
     /// The second joints' angular velocities [rad/s], by the knee's differentiator.
     pub second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2],
-    /// Musculotendon length [m], its rate dl_mt/dt [m/s] (by the knee's differentiator) and
-    /// knee moment arm r = ∂l_mt/∂θ [m] of each known muscle (indexed by [`Muscle::index`])
-    /// where the dataset provides them per trial (OpenSim MuscleAnalysis); `None` elsewhere,
-    /// where Eq. 6–7's polynomial gives them.
-    pub mtu_length_m: [Option<Vec<f64>>; MUSCLES],
-    /// The lengthening rate dl_mt/dt [m/s] (see `mtu_length_m`).
-    pub mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES],
-    /// The knee moment arm r = ∂l_mt/∂θ [m] (see `mtu_length_m`).
-    pub knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
-    /// Envelope of each known muscle (indexed by [`Muscle::index`]) [V], `None` for muscles
+    /// Musculotendon length, its rate dl_mt/dt (by the knee's differentiator) and knee moment
+    /// arm of each known muscle (indexed by [`Muscle::index`]) where the dataset provides them
+    /// per trial (OpenSim MuscleAnalysis); `None` elsewhere, where Eq. 6–7's polynomial gives
+    /// them.
+    pub measured_geometry: [Option<MeasuredGeometry>; MUSCLES],
+    /// The envelope of each known muscle (indexed by [`Muscle::index`]), `None` for muscles
     /// without a channel.
-    pub envelope_v: [Option<Vec<f64>>; MUSCLES],
-    /// The channel each envelope came from.
-    pub envelope_channel: [Option<String>; MUSCLES],
-    /// For envelopes the dataset provided already normalized: what they are normalized to.
-    pub declared_normalization: [Option<String>; MUSCLES],
+    pub envelopes: [Option<MuscleEnvelope>; MUSCLES],
+}
+
+/// One muscle's envelope on the grid, with where it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MuscleEnvelope {
+    /// The envelope [V] (before normalization; dimensionless for a declared envelope).
+    pub values_v: Vec<f64>,
+    /// The channel it came from (for a muscle driven by another's channel, that channel).
+    pub channel: String,
+    /// For an envelope the dataset provided already normalized: what it is normalized to.
+    pub declared_normalization: Option<String>,
 }
 
 /// How many muscles a conditioned trial has slots for: every one the model knows.
@@ -299,9 +302,7 @@ fn torques(
 struct JointGeometry {
     second_joint_rad: [Option<Vec<f64>>; 2],
     second_joint_velocity_rad_per_s: [Option<Vec<f64>>; 2],
-    mtu_length_m: [Option<Vec<f64>>; MUSCLES],
-    mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES],
-    knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES],
+    measured_geometry: [Option<MeasuredGeometry>; MUSCLES],
 }
 
 fn joint_geometry(
@@ -326,8 +327,7 @@ fn joint_geometry(
         }
     }
 
-    let mut mtu_length_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
-    let mut knee_moment_arm_m: [Option<Vec<f64>>; MUSCLES] = Default::default();
+    let mut measured_geometry: [Option<MeasuredGeometry>; MUSCLES] = Default::default();
     for unit in &enc.geometry {
         let muscle = Muscle::from_name(&unit.muscle).ok_or_else(|| {
             format!(
@@ -337,49 +337,36 @@ fn joint_geometry(
                 Muscle::KNOWN.map(Muscle::name).join(", ")
             )
         })?;
-        if mtu_length_m[muscle.index()].is_some() {
+        if measured_geometry[muscle.index()].is_some() {
             return Err(format!(
                 "muscle_analysis: two units map to {} (one is {})",
                 muscle.name(),
                 unit.unit
             ));
         }
-        for (values, label, slot) in [
-            (&unit.mtu_length_m, "length", &mut mtu_length_m),
-            (
-                &unit.knee_moment_arm_m,
-                "knee moment arm",
-                &mut knee_moment_arm_m,
-            ),
-        ] {
+        let mut on_grid = |values: &[f64], label: &str| {
             let series: Vec<Option<f64>> = values.iter().map(|v| Some(*v)).collect();
-            slot[muscle.index()] = Some(grid.fill(&series, &format!("{} {label}", unit.unit))?);
-        }
-    }
-    let mut mtu_velocity_m_per_s: [Option<Vec<f64>>; MUSCLES] = Default::default();
-    for (m, length) in mtu_length_m.iter().enumerate() {
-        if let Some(length) = length {
-            let what = format!("{} musculotendon length", Muscle::KNOWN[m].name());
-            mtu_velocity_m_per_s[m] = Some(derivatives(length, &what, rate, config)?.0);
-        }
+            grid.fill(&series, &format!("{} {label}", unit.unit))
+        };
+        let mtu_length_m = on_grid(&unit.mtu_length_m, "length")?;
+        let knee_moment_arm_m = on_grid(&unit.knee_moment_arm_m, "knee moment arm")?;
+        let what = format!("{} musculotendon length", muscle.name());
+        let mtu_velocity_m_per_s = derivatives(&mtu_length_m, &what, rate, config)?.0;
+        measured_geometry[muscle.index()] = Some(MeasuredGeometry {
+            mtu_length_m,
+            mtu_velocity_m_per_s,
+            knee_moment_arm_m,
+        });
     }
     Ok(JointGeometry {
         second_joint_rad,
         second_joint_velocity_rad_per_s,
-        mtu_length_m,
-        mtu_velocity_m_per_s,
-        knee_moment_arm_m,
+        measured_geometry,
     })
 }
 
-/// Each known muscle's envelope on the grid [V], the channel it came from, and the
-/// normalization a processed envelope declared.
-#[derive(Default)]
-struct Envelopes {
-    envelope_v: [Option<Vec<f64>>; MUSCLES],
-    envelope_channel: [Option<String>; MUSCLES],
-    declared_normalization: [Option<String>; MUSCLES],
-}
+/// Each known muscle's envelope on the grid, by [`Muscle::index`].
+type Envelopes = [Option<MuscleEnvelope>; MUSCLES];
 
 /// Raw EMG through the chain of paper 000 §2.1 ([`EmgChain`]), each contiguous run's channels
 /// together in SIMD lanes, resampled onto the encoder grid.
@@ -452,8 +439,11 @@ fn emg_envelopes(
     }
     for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
         let sampled = grid.resample(name, &times[k], &values[k], raw.emg.rate_hz, interpolated)?;
-        out.envelope_v[muscle.index()] = Some(sampled);
-        out.envelope_channel[muscle.index()] = Some(name.clone());
+        out[muscle.index()] = Some(MuscleEnvelope {
+            values_v: sampled,
+            channel: name.clone(),
+            declared_normalization: None,
+        });
     }
     Ok(())
 }
@@ -497,9 +487,11 @@ fn declared_envelopes(
             ));
         }
         let sampled = grid.resample(name, &times, &values, env.rate_hz, interpolated)?;
-        out.envelope_v[muscle.index()] = Some(sampled);
-        out.envelope_channel[muscle.index()] = Some(name.clone());
-        out.declared_normalization[muscle.index()] = Some(env.normalization.clone());
+        out[muscle.index()] = Some(MuscleEnvelope {
+            values_v: sampled,
+            channel: name.clone(),
+            declared_normalization: Some(env.normalization.clone()),
+        });
     }
     Ok(())
 }
@@ -518,11 +510,8 @@ fn also_drives(channels: &[EmgChannel], out: &mut Envelopes) -> Result<(), Strin
                     channel.name
                 )
             })?;
-            if out.envelope_v[target.index()].is_none() {
-                out.envelope_v[target.index()] = out.envelope_v[source.index()].clone();
-                out.envelope_channel[target.index()] = out.envelope_channel[source.index()].clone();
-                out.declared_normalization[target.index()] =
-                    out.declared_normalization[source.index()].clone();
+            if out[target.index()].is_none() {
+                out[target.index()] = out[source.index()].clone();
             }
         }
     }
@@ -615,12 +604,8 @@ pub fn condition_trial(
         human_torque_nm: torques.human_torque_nm,
         second_joint_rad: geometry.second_joint_rad,
         second_joint_velocity_rad_per_s: geometry.second_joint_velocity_rad_per_s,
-        mtu_length_m: geometry.mtu_length_m,
-        mtu_velocity_m_per_s: geometry.mtu_velocity_m_per_s,
-        knee_moment_arm_m: geometry.knee_moment_arm_m,
-        envelope_v: envelopes.envelope_v,
-        envelope_channel: envelopes.envelope_channel,
-        declared_normalization: envelopes.declared_normalization,
+        measured_geometry: geometry.measured_geometry,
+        envelopes,
     })
 }
 

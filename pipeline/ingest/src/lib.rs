@@ -39,7 +39,7 @@ use emgpipe_io::{
 };
 use rayon::prelude::*;
 
-pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawTrial};
+pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
 
 /// Why ingest could not run at all (a bad trial is listed in [`IngestSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]

@@ -7,7 +7,7 @@ use emgpipe_io::manifest::{AngleUnit, Manifest, OpenSimLayout, Trial};
 
 use crate::checks::{check_clock, require_finite};
 use crate::text::storage::{parse_storage, Storage};
-use crate::trial::{Findings, MeasuredGeometry, RawEncoder, RawEnvelope, RawTrial};
+use crate::trial::{Findings, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
 use crate::IngestError;
 
 /// A file's path (relative to the data root, as errors name it) and its text.
@@ -257,7 +257,7 @@ pub fn read_opensim_trial(
                     ),
                 ));
             }
-            geometry.push(MeasuredGeometry {
+            geometry.push(RawGeometry {
                 unit: unit.clone(),
                 muscle: muscle.clone(),
                 mtu_length_m: length_m,

@@ -43,12 +43,14 @@ pub struct RawEncoder {
     pub second_joint_rad: [Vec<Option<f64>>; 2],
     /// Per-unit musculotendon geometry on this clock (OpenSim MuscleAnalysis), where the
     /// source has it.
-    pub geometry: Vec<MeasuredGeometry>,
+    pub geometry: Vec<RawGeometry>,
 }
 
-/// One unit's musculotendon length and knee moment arm, sample by sample on the encoder clock.
+/// One unit's musculotendon length and knee moment arm as logged, sample by sample on the
+/// encoder clock (`schemas/raw_geometry.json`); conditioning puts it on the grid and adds its
+/// rate (`emgpipe_model::MeasuredGeometry`).
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct MeasuredGeometry {
+pub struct RawGeometry {
     /// The unit's column in the source files, e.g. `rect_fem_r`.
     pub unit: String,
     /// The model muscle the manifest maps it to.
@@ -394,7 +396,7 @@ impl RawTrial {
                 .zip(lengths.muscles)
                 .zip(lengths.values.into_iter().zip(arms.values))
                 .map(
-                    |((unit, muscle), (mtu_length_m, knee_moment_arm_m))| MeasuredGeometry {
+                    |((unit, muscle), (mtu_length_m, knee_moment_arm_m))| RawGeometry {
                         unit,
                         muscle: muscle.unwrap_or_default(),
                         mtu_length_m,

@@ -103,6 +103,21 @@ pub struct GeometryOffset {
     pub length_rate_m_per_s: f64,
 }
 
+/// A unit's musculotendon geometry as a dataset measured it, per sample of a trial (OpenSim's
+/// MuscleAnalysis): where a trial carries it, Eq. 6–7's polynomial is replaced by it frame by
+/// frame (the calibrated C0–C2 then act as changes from nominal; see `emgpipe-calibrate`).
+/// The three series are one type because they come, and are checked, together.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MeasuredGeometry {
+    /// Musculotendon length l_mt [m].
+    pub mtu_length_m: Vec<f64>,
+    /// Its rate dl_mt/dt [m/s]; empty when unknown (the velocity is then the knee's part
+    /// alone, r·dθ/dt).
+    pub mtu_velocity_m_per_s: Vec<f64>,
+    /// Knee moment arm r = ∂l_mt/∂θ [m], θ knee flexion.
+    pub knee_moment_arm_m: Vec<f64>,
+}
+
 impl GeometryOffset {
     /// The paper's form: nothing added.
     pub const NONE: GeometryOffset = GeometryOffset {

@@ -50,7 +50,8 @@ impl<T: num_dual::DualNum<f64> + Copy> Scalar for T {}
 pub use activation::{activation_from_excitation, excitation_from_activation};
 pub use curves::CurveShapes;
 pub use geometry::{
-    fit_geometry, GeometryExtension, GeometryFit, GeometryOffset, LengthPolynomial, PolynomialTerm,
+    fit_geometry, GeometryExtension, GeometryFit, GeometryOffset, LengthPolynomial,
+    MeasuredGeometry, PolynomialTerm,
 };
 pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{

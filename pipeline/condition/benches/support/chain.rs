@@ -4,7 +4,7 @@
 
 use emgpipe_condition::config::{BandPass, ConditionConfig, Envelope};
 use emgpipe_condition::emg::EmgChain;
-use emgpipe_condition::filter::kernel::Kernel;
+use emgpipe_filter::kernel::Kernel;
 
 pub const RATE: f64 = 2000.0;
 

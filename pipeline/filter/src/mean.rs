@@ -108,7 +108,7 @@ mod tests {
     fn side_by_side_sums_equal_one_at_a_time() {
         for n in [0, 3, 8, 128, 129, 1000, 70_001] {
             let columns: Vec<Vec<f64>> = (0..11)
-                .map(|c| crate::test_noise(c as u64, n, |k| 1.0 + (k % 7) as f64 * 1e3))
+                .map(|c| crate::signals::test_noise(c as u64, n, |k| 1.0 + (k % 7) as f64 * 1e3))
                 .collect();
             let views: Vec<&[f64]> = columns.iter().map(|c| c.as_slice()).collect();
             let one: Vec<u64> = views.iter().map(|c| pairwise_sum(c).to_bits()).collect();

@@ -1,11 +1,11 @@
 //! The filter module against vectors produced by scipy (`tests/golden/make_golden.py`, whose
 //! docstring gives the command; the scipy version is in the JSON). Agreement: 1e-9 relative.
 
-use emgpipe_condition::filter::{
+use emgpipe_filter::mean::{numpy_mean, pairwise_sum};
+use emgpipe_filter::{
     butter, iirnotch, sosfilt_zi, sosfiltfilt, sosfiltfilt_padded, Band, FilterError, PadType,
     SavitzkyGolay,
 };
-use emgpipe_condition::mean::{numpy_mean, pairwise_sum};
 use serde_json::Value;
 
 const TOLERANCE: f64 = 1e-9;

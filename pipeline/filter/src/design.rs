@@ -7,13 +7,13 @@ use super::{FilterError, Sos};
 /// Which band a Butterworth filter passes, in Hz.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Band {
-    /// Below the cutoff [Hz].
+    /// Below the cutoff \[Hz\].
     Lowpass(f64),
-    /// Above the cutoff [Hz].
+    /// Above the cutoff \[Hz\].
     Highpass(f64),
-    /// Between the two cutoffs [Hz].
+    /// Between the two cutoffs \[Hz\].
     Bandpass(f64, f64),
-    /// Outside the two cutoffs [Hz].
+    /// Outside the two cutoffs \[Hz\].
     Bandstop(f64, f64),
 }
 

@@ -108,7 +108,7 @@ pub(super) mod avx {
     /// halves exchanged.
     #[inline]
     #[target_feature(enable = "avx")]
-    pub(in crate::filter) fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
+    pub(crate) fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
         // t0 = [r0₀ r1₀ r0₂ r1₂], t1 = [r0₁ r1₁ r0₃ r1₃], t2, t3 likewise from rows 2 and 3.
         let t = [
             _mm256_unpacklo_pd(r[0], r[1]),
@@ -177,7 +177,7 @@ pub(super) mod avx512 {
     /// exchanged.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    pub(in crate::filter) fn transpose(r: [__m512d; 8]) -> [__m512d; 8] {
+    pub(crate) fn transpose(r: [__m512d; 8]) -> [__m512d; 8] {
         let t: [__m512d; 8] = std::array::from_fn(|k| {
             let (a, b) = (r[k & !1], r[k | 1]);
             if k % 2 == 0 {

@@ -940,8 +940,8 @@ pub(crate) fn sosfilt_lanes_state(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::filter::interleave::interleave;
-    use crate::filter::{butter, Band};
+    use crate::interleave::interleave;
+    use crate::{butter, Band};
 
     type RawKernel = unsafe fn(&Sos, Io, &mut [[Lane; 2]], bool, bool);
 
@@ -1007,7 +1007,7 @@ mod tests {
             3 * HALF_CHUNK + 9
         };
         let channels: Vec<Vec<f64>> = (0..LANES)
-            .map(|l| crate::test_noise(l as u64 + 1, n, |_| 1e-3))
+            .map(|l| crate::signals::test_noise(l as u64 + 1, n, |_| 1e-3))
             .collect();
         let x: Vec<Lane> = (0..n)
             .map(|k| std::array::from_fn(|l| channels[l][k]))
@@ -1101,7 +1101,7 @@ mod tests {
         {
             let total = lengths[0] + lengths[1];
             let columns: Vec<Vec<f64>> = (0..count)
-                .map(|c| crate::test_noise(c as u64 + 3, total, |_| 1e-3))
+                .map(|c| crate::signals::test_noise(c as u64 + 3, total, |_| 1e-3))
                 .collect();
             let mut fused = Vec::new();
             let mut separate = Vec::new();

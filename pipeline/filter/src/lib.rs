@@ -1,18 +1,38 @@
 //! IIR filter design and zero-phase application, numerically equal to `scipy.signal`
-//! (`butter(..., output='sos')`, `iirnotch`, `sosfilt`, `sosfilt_zi`, `sosfiltfilt`).
+//! (`butter(..., output='sos')`, `iirnotch`, `sosfilt`, `sosfilt_zi`, `sosfiltfilt`,
+//! `savgol_filter`), and numpy's mean bit for bit: the filters of emgpipe's conditioning
+//! stage (paper 000 §2.1), usable on their own.
 //!
-//! Written here rather than taken from a crate because the pipeline's contract is agreement with
-//! scipy to 1e-9 (the tests compare against vectors scipy produced), which needs scipy's exact
-//! algorithms: the bilinear transform with prewarping in zero–pole–gain form, scipy's
-//! `zpk2sos` pole–zero pairing ('nearest'), odd extension and the steady-state initial
-//! conditions of `sosfilt_zi`. [`savgol`] is `savgol_filter` with scipy's `interp` edges.
-//! [`lanes`] runs up to eight channels per instruction with the SIMD [`kernel`] it is given,
+//! ```
+//! use emgpipe_filter::{butter, sosfiltfilt, Band};
+//! // A 4th-order 20–450 Hz band-pass at 2 kHz, as second-order sections, run forward and back.
+//! let sos = butter(4, Band::Bandpass(20.0, 450.0), 2000.0).unwrap();
+//! let x: Vec<f64> = (0..4000).map(|k| (k as f64 * 0.05).sin()).collect();
+//! let y = sosfiltfilt(&sos, &x, None).unwrap();
+//! assert_eq!(y.len(), x.len());
+//! ```
+//!
+//! Written here rather than taken from a crate because the contract is agreement with scipy to
+//! 1e-9 (`tests/scipy_golden.rs` compares against vectors scipy produced; the script that made
+//! them is beside them), which needs scipy's exact algorithms: the bilinear transform with
+//! prewarping in zero–pole–gain form, scipy's `zpk2sos` pole–zero pairing ('nearest'), odd
+//! extension and the steady-state initial conditions of `sosfilt_zi`. [`savgol`] is
+//! `savgol_filter` with scipy's `interp` edges; [`mean`] is numpy's pairwise summation.
+//!
+//! Many channels at once: [`lanes`] runs up to eight channels per instruction with the SIMD
+//! [`kernel`] it is given (every kernel gives the same bits as the scalar recursion),
 //! [`packing`] cuts long channels into overlapping windows that fill the lanes, [`stream`] runs
 //! a chain of zero-phase filters over a long segment in cache-sized blocks, and [`batch`] puts
 //! these together: channels in, filtered channels out. `interleave` moves samples into and out
-//! of the lanes and `hugepages` backs long outputs with huge pages.
+//! of the lanes and `hugepages` backs long outputs with huge pages. Every `unsafe` block of
+//! those modules states why it is sound; the portable paths also run under Miri
+//! (`docs/condition.md` of the repository has the command).
 //!
 //! Imports run one way: `interleave` (the lane layout) ← `lanes` ← `stream` ← `batch`.
+
+// The module docs explain the engine by linking to its private items; `cargo doc
+// --document-private-items` renders those links.
+#![allow(rustdoc::private_intra_doc_links)]
 
 mod apply;
 pub mod batch;
@@ -21,8 +41,10 @@ pub(crate) mod hugepages;
 pub(crate) mod interleave;
 pub mod kernel;
 pub mod lanes;
+pub mod mean;
 pub mod packing;
 pub mod savgol;
+pub mod signals;
 pub mod stream;
 
 pub use apply::{
@@ -46,7 +68,7 @@ pub enum FilterError {
     Frequency {
         /// The frequencies given.
         given: String,
-        /// Half the sample rate [Hz].
+        /// Half the sample rate \[Hz\].
         nyquist_hz: f64,
     },
     /// A notch quality factor that is not positive.

@@ -561,11 +561,11 @@ impl Stage<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::filter::lanes::LANES;
-    use crate::filter::{butter, iirnotch, sosfiltfilt_padded, Band};
+    use crate::lanes::LANES;
+    use crate::{butter, iirnotch, sosfiltfilt_padded, Band};
 
     fn noise(seed: u64, n: usize) -> Vec<f64> {
-        crate::test_noise(seed, n, |k| 1.0 + (k as f64 * 1e-3).sin().powi(2) * 20.0)
+        crate::signals::test_noise(seed, n, |k| 1.0 + (k as f64 * 1e-3).sin().powi(2) * 20.0)
     }
 
     /// The chain one channel at a time through the scalar whole-signal `sosfiltfilt`.
@@ -602,7 +602,7 @@ mod tests {
     }
 
     fn worst_difference(a: &[Lane], b: &[Lane]) -> f64 {
-        crate::worst_relative_difference(a.iter().flatten(), b.iter().flatten())
+        crate::signals::worst_relative_difference(a.iter().flatten(), b.iter().flatten())
     }
 
     fn emg_chain() -> (Sos, Sos, Sos) {
