@@ -28,6 +28,8 @@ pub fn say_line(line: &str) {
     say!("{line}");
 }
 
+// Declared after `say!`, which their code uses: a macro is in scope in the modules declared
+// after it.
 mod args;
 mod batch;
 mod export;

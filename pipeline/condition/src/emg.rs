@@ -2,13 +2,14 @@
 //! full-wave rectification, envelope. Runs on each contiguous segment separately, so a dropped
 //! block never smears filter transients or interpolated samples across the trial.
 
-use crate::config::{ConditionConfig, Envelope};
 use emgpipe_filter::batch;
 use emgpipe_filter::kernel::Kernel;
 use emgpipe_filter::mean::{numpy_mean, numpy_means};
 use emgpipe_filter::packing::{self, Piece};
 use emgpipe_filter::stream::{warm_up_samples, ZeroPhaseStage, BLOCK};
 use emgpipe_filter::{butter, iirnotch, sosfiltfilt_in_place, Band, FilterError, PadType, Sos};
+
+use crate::config::{ConditionConfig, Envelope};
 
 /// The designed filters of a chain at one sample rate.
 #[derive(Debug, Clone)]

@@ -1,13 +1,13 @@
 //! One trial from raw samples to model inputs on the encoder clock: envelopes, knee
 //! kinematics, and the measured human torque of paper 000 Eq. 12–13.
 
+use emgpipe_filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
 use emgpipe_ingest::{RawEnvelope, RawTrial};
 use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
 use emgpipe_model::{MeasuredGeometry, Muscle};
 
 use crate::config::{ConditionConfig, Differentiation};
 use crate::emg::{contiguous_runs, EmgChain};
-use emgpipe_filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
 
 const GRAVITY_M_PER_S2: f64 = 9.81;
 
