@@ -179,7 +179,6 @@ export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
 
 /// Runs `stages` for the selected subjects, each in its own root under `<root>/subjects/`,
 /// and prints what each did; returns the exit code and whether the whole cohort was selected.
-#[allow(clippy::too_many_arguments)]
 pub(super) fn run_cohort(
     dataset: &DatasetArgs,
     target: &Resolved,
