@@ -26,7 +26,8 @@
 //! these together: channels in, filtered channels out. `interleave` moves samples into and out
 //! of the lanes and `hugepages` backs long outputs with huge pages. Every `unsafe` block of
 //! those modules states why it is sound; the portable paths also run under Miri
-//! (`docs/condition.md` of the repository has the command).
+//! (`docs/condition.md` of the repository has the command). [`signals`] holds the deterministic
+//! test signals and the comparison measure those tests use, for crates built on these filters.
 //!
 //! Imports run one way: `interleave` (the lane layout) ← `lanes` ← `stream` ← `batch`.
 
