@@ -68,7 +68,7 @@ pub(super) fn ceinms_subject_command(
     println!(
         "not representable in a CEINMS subject file (kept out): delay {:.0} ms, activation dynamics {:?}, and per unit:",
         1e3 * fit.timing.delay_s,
-        fit.timing.dynamics
+        fit.timing.settings.dynamics
     );
     for line in not_written {
         println!("  {line}");

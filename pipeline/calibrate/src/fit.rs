@@ -357,9 +357,11 @@ pub fn calibrate_subject(
         prior_cost,
         timing: crate::search::Timing {
             delay_s: 0.0,
-            dynamics: config.activation_dynamics,
-            prior_weight: config.prior.weight,
-            c0_slack_fraction: config.c0_slack_fraction,
+            settings: crate::search::Hyperparameters {
+                prior_weight: config.prior.weight,
+                dynamics: config.activation_dynamics,
+                c0_slack_fraction: config.c0_slack_fraction,
+            },
         },
         cross_validation: Vec::new(),
         delay_profile: Vec::new(),

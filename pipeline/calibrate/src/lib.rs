@@ -48,7 +48,7 @@ use rayon::prelude::*;
 pub use config::{ActivationDynamics, CalibrateConfig, CalibrationSplit};
 pub use fit::{calibrate_subject, SubjectCalibration};
 pub use problem::CalibrationSamples;
-pub use search::Timing;
+pub use search::{Hyperparameters, Timing};
 pub use timing::TrialInputs;
 
 /// Why calibration could not run at all (a subject that fails is listed in [`CalibrateSummary::rejected`] instead).
@@ -422,9 +422,11 @@ fn read_timings(path: &Path) -> Result<HashMap<String, (Timing, Vec<String>)>, S
             (
                 Timing {
                     delay_s: delay[i],
-                    dynamics,
-                    prior_weight: weight[i],
-                    c0_slack_fraction: Some(c0_box[i]).filter(|f| !f.is_nan()),
+                    settings: Hyperparameters {
+                        prior_weight: weight[i],
+                        dynamics,
+                        c0_slack_fraction: Some(c0_box[i]).filter(|f| !f.is_nan()),
+                    },
                 },
                 ids,
             ),

@@ -20,15 +20,23 @@ use crate::fit::{build_layout, run_start, set_prior, StartResult};
 use crate::problem::{CalibrationSamples, KneeCalibrationProblem, ParameterLayout};
 use crate::timing::{append_samples, model_excitations, TrialInputs};
 
-/// One cross-validated candidate: its settings and its held-out NRMSE on each fold.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Candidate {
+/// The settings that cross-validation chooses among: what a lab cannot know in advance. A
+/// candidate, each of its fold scores and the subject's final [`Timing`] carry one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hyperparameters {
     /// λ of the Gaussian prior [(N·m)²].
     pub prior_weight: f64,
     /// The excitation-to-activation filter.
     pub dynamics: ActivationDynamics,
-    /// C0's box as a share of the tendon slack length (`None`: the configured bounds).
+    /// C0's box as a share of the tendon slack length (`None`: the configured bounds of C0).
     pub c0_slack_fraction: Option<f64>,
+}
+
+/// One cross-validated candidate: its settings and its held-out NRMSE on each fold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// The settings tried.
+    pub settings: Hyperparameters,
     /// Held-out NRMSE on each fold.
     pub fold_nrmse: Vec<f64>,
 }
@@ -75,10 +83,12 @@ pub fn select(candidates: &[Candidate], rule: SelectionRule) -> usize {
                 .fold(lowest, |best, i| {
                     let (c, b) = (&candidates[i], &candidates[best]);
                     // More regularized first: a heavier prior, then a narrower box.
-                    let box_of = |x: &Candidate| x.c0_slack_fraction.unwrap_or(f64::INFINITY);
+                    let box_of =
+                        |x: &Candidate| x.settings.c0_slack_fraction.unwrap_or(f64::INFINITY);
                     let simpler = c
+                        .settings
                         .prior_weight
-                        .total_cmp(&b.prior_weight)
+                        .total_cmp(&b.settings.prior_weight)
                         .then(box_of(b).total_cmp(&box_of(c)));
                     match simpler {
                         std::cmp::Ordering::Greater => i,
@@ -95,25 +105,16 @@ pub fn select(candidates: &[Candidate], rule: SelectionRule) -> usize {
 pub struct Timing {
     /// Electromechanical delay [s].
     pub delay_s: f64,
-    /// The excitation-to-activation filter.
-    pub dynamics: ActivationDynamics,
-    /// λ of the Gaussian prior.
-    pub prior_weight: f64,
-    /// C0's box as a share of the tendon slack length, as calibrated (`None`: the configured
-    /// bounds of C0 apply).
-    pub c0_slack_fraction: Option<f64>,
+    /// The chosen settings; C0's box as calibrated (`None`: the configured bounds of C0 apply).
+    pub settings: Hyperparameters,
 }
 
 /// One cross-validation score: a candidate, a fold, the delay chosen on the other folds, and
 /// the NRMSE on the fold.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FoldScore {
-    /// The candidate's λ.
-    pub prior_weight: f64,
-    /// The candidate's dynamics.
-    pub dynamics: ActivationDynamics,
-    /// The candidate's C0 box.
-    pub c0_slack_fraction: Option<f64>,
+    /// The candidate's settings.
+    pub settings: Hyperparameters,
     /// The fold held out.
     pub fold: usize,
     /// The delay chosen on the other folds [s].
@@ -224,8 +225,7 @@ impl SubjectInputs<'_> {
     /// the profile of mean squared residuals.
     fn delay_search(
         &self,
-        dynamics: &ActivationDynamics,
-        prior_weight: f64,
+        settings: &Hyperparameters,
         rows: Rows,
     ) -> Result<(f64, StartResult, Vec<DelayPoint>), String> {
         let mut best: Option<(f64, StartResult, f64)> = None;
@@ -250,8 +250,8 @@ impl SubjectInputs<'_> {
                 }
             };
             k += 1;
-            let samples = self.samples(delay_s, dynamics, rows);
-            let layout = self.layout(&samples, prior_weight)?;
+            let samples = self.samples(delay_s, &settings.dynamics, rows);
+            let layout = self.layout(&samples, settings.prior_weight)?;
             if samples.len() <= layout.columns.len() {
                 return Err(format!(
                     "{} samples for {} free parameters at delay {delay_s} s",
@@ -287,12 +287,11 @@ impl SubjectInputs<'_> {
         &self,
         x: &DVector<f64>,
         delay_s: f64,
-        dynamics: &ActivationDynamics,
-        prior_weight: f64,
+        settings: &Hyperparameters,
         rows: Rows,
     ) -> Result<f64, String> {
-        let samples = self.samples(delay_s, dynamics, rows);
-        let layout = self.layout(&samples, prior_weight)?;
+        let samples = self.samples(delay_s, &settings.dynamics, rows);
+        let layout = self.layout(&samples, settings.prior_weight)?;
         let problem = KneeCalibrationProblem::new(&samples, &layout, self.config.model);
         let model = problem.model_torque(x);
         let measured = &samples.measured_torque_nm;
@@ -358,61 +357,58 @@ impl SubjectInputs<'_> {
             config.selection.activation_dynamics.clone()
         };
         let mut scores = Vec::new();
-        let (mut prior_weight, mut dynamics, mut c0_box) = (weights[0], dynamics_list[0], boxes[0]);
+        let mut chosen = Hyperparameters {
+            prior_weight: weights[0],
+            dynamics: dynamics_list[0],
+            c0_slack_fraction: boxes[0],
+        };
         if weights.len() * dynamics_list.len() * boxes.len() > 1 {
             let k = config.selection.folds;
             let mut candidates = Vec::new();
             for &c0_slack_fraction in &boxes {
                 let boxed = self.boxed(c0_slack_fraction);
                 let inputs = self.with_config(&boxed);
-                for d in &dynamics_list {
-                    for &w in &weights {
+                for &dynamics in &dynamics_list {
+                    for &prior_weight in &weights {
+                        let settings = Hyperparameters {
+                            prior_weight,
+                            dynamics,
+                            c0_slack_fraction,
+                        };
                         let mut folds = Vec::with_capacity(k);
                         for f in 0..k {
                             let (delay_s, fit, _) =
-                                inputs.delay_search(d, w, Rows::AllBut(f, k))?;
-                            let held_out =
-                                inputs.nrmse(&fit.normalized, delay_s, d, w, Rows::Fold(f, k))?;
+                                inputs.delay_search(&settings, Rows::AllBut(f, k))?;
+                            let held_out = inputs.nrmse(
+                                &fit.normalized,
+                                delay_s,
+                                &settings,
+                                Rows::Fold(f, k),
+                            )?;
                             folds.push(held_out);
                             scores.push(FoldScore {
-                                prior_weight: w,
-                                dynamics: *d,
-                                c0_slack_fraction,
+                                settings,
                                 fold: f,
                                 delay_s,
                                 held_out_nrmse: held_out,
                             });
                         }
                         candidates.push(Candidate {
-                            prior_weight: w,
-                            dynamics: *d,
-                            c0_slack_fraction,
+                            settings,
                             fold_nrmse: folds,
                         });
                     }
                 }
             }
-            let chosen = &candidates[select(&candidates, config.selection.rule)];
-            (prior_weight, dynamics, c0_box) = (
-                chosen.prior_weight,
-                chosen.dynamics,
-                chosen.c0_slack_fraction,
-            );
+            chosen = candidates[select(&candidates, config.selection.rule)].settings;
         }
-        let boxed = self.boxed(c0_box);
-        let (delay_s, _, profile) =
-            self.with_config(&boxed)
-                .delay_search(&dynamics, prior_weight, Rows::All)?;
-        Ok((
-            Timing {
-                delay_s,
-                dynamics,
-                prior_weight,
-                c0_slack_fraction: boxed.c0_slack_fraction,
-            },
-            scores,
-            profile,
-        ))
+        let boxed = self.boxed(chosen.c0_slack_fraction);
+        let (delay_s, _, profile) = self.with_config(&boxed).delay_search(&chosen, Rows::All)?;
+        let settings = Hyperparameters {
+            c0_slack_fraction: boxed.c0_slack_fraction,
+            ..chosen
+        };
+        Ok((Timing { delay_s, settings }, scores, profile))
     }
 
     /// The samples and layout of the final calibration under `timing`.
@@ -420,10 +416,10 @@ impl SubjectInputs<'_> {
         &self,
         timing: &Timing,
     ) -> Result<(CalibrationSamples, ParameterLayout), String> {
-        let boxed = self.boxed(timing.c0_slack_fraction);
+        let boxed = self.boxed(timing.settings.c0_slack_fraction);
         let inputs = self.with_config(&boxed);
-        let samples = inputs.samples(timing.delay_s, &timing.dynamics, Rows::All);
-        let layout = inputs.layout(&samples, timing.prior_weight)?;
+        let samples = inputs.samples(timing.delay_s, &timing.settings.dynamics, Rows::All);
+        let layout = inputs.layout(&samples, timing.settings.prior_weight)?;
         Ok((samples, layout))
     }
 }
@@ -434,9 +430,11 @@ mod tests {
 
     fn candidate(prior_weight: f64, fold_nrmse: [f64; 4]) -> Candidate {
         Candidate {
-            prior_weight,
-            dynamics: ActivationDynamics::None,
-            c0_slack_fraction: None,
+            settings: Hyperparameters {
+                prior_weight,
+                dynamics: ActivationDynamics::None,
+                c0_slack_fraction: None,
+            },
             fold_nrmse: fold_nrmse.to_vec(),
         }
     }
@@ -467,15 +465,16 @@ mod tests {
             candidate(0.1, [0.09, 0.10, 0.12, 0.13]),
         ];
         assert_eq!(select(&twins, SelectionRule::OneStandardError), 1);
-        twins[1].dynamics = ActivationDynamics::None;
+        twins[1].settings.dynamics = ActivationDynamics::None;
         assert_eq!(select(&twins, SelectionRule::LowestMean), 2);
     }
 
     #[test]
     fn within_one_standard_error_a_heavier_prior_then_a_narrower_box_wins() {
-        let boxed = |w: f64, b: f64, folds: [f64; 4]| Candidate {
-            c0_slack_fraction: Some(b),
-            ..candidate(w, folds)
+        let boxed = |w: f64, b: f64, folds: [f64; 4]| {
+            let mut c = candidate(w, folds);
+            c.settings.c0_slack_fraction = Some(b);
+            c
         };
         // Best: 0.15 at λ = 0.01 (mean 0.09, SE 0.0065). Within reach: 0.10 at λ = 0.01 and
         // 0.15 at λ = 0.1; the heavier prior wins over the narrower box.

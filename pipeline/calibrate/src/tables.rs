@@ -5,7 +5,7 @@ use emgpipe_io::{field_columns, IoError, TableBuilder};
 use emgpipe_model::{PARAMETER_NAMES, PARAMETER_SYMBOLS};
 
 use crate::fit::SubjectCalibration;
-use crate::search::dynamics_label;
+use crate::search::{dynamics_label, Hyperparameters};
 
 /// The `calibration_parameters` table: one row per subject, unit and parameter.
 pub fn parameters_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
@@ -161,21 +161,25 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
         )
         .utf8(
             "activation_dynamics",
-            rows.iter().map(|(f, _)| dynamics_label(&f.timing.dynamics)),
+            rows.iter()
+                .map(|(f, _)| dynamics_label(&f.timing.settings.dynamics)),
         )
         .utf8(
             "activation_dynamics_json",
-            rows.iter()
-                .map(|(f, _)| serde_json::to_string(&f.timing.dynamics).expect("serializable")),
+            rows.iter().map(|(f, _)| {
+                serde_json::to_string(&f.timing.settings.dynamics).expect("serializable")
+            }),
         )
         .f64(
             "prior_weight",
-            rows.iter().map(|(f, _)| f.timing.prior_weight).collect(),
+            rows.iter()
+                .map(|(f, _)| f.timing.settings.prior_weight)
+                .collect(),
         )
         .opt_f64(
             "c0_slack_fraction",
             rows.iter()
-                .map(|(f, _)| f.timing.c0_slack_fraction)
+                .map(|(f, _)| f.timing.settings.c0_slack_fraction)
                 .collect(),
         )
         .opt_f64(
@@ -189,13 +193,11 @@ pub fn summary_table(fits: &[SubjectCalibration], preset: &str) -> Result<Record
 
 /// `calibration_selection`: the cross-validation scores and the final delay profile.
 pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoError> {
-    // Named as the table's columns.
+    // Named as the table's columns, but for the settings (three columns).
     struct Row<'a> {
         subject_id: &'a str,
         stage: &'static str,
-        prior_weight: f64,
-        activation_dynamics: String,
-        c0_slack_fraction: Option<f64>,
+        settings: Hyperparameters,
         fold: Option<i64>,
         delay_s: f64,
         held_out_nrmse: Option<f64>,
@@ -209,25 +211,19 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
             rows.push(Row {
                 subject_id: &f.subject_id,
                 stage: "cross_validation",
-                prior_weight: s.prior_weight,
-                activation_dynamics: dynamics_label(&s.dynamics),
-                c0_slack_fraction: s.c0_slack_fraction,
+                settings: s.settings,
                 fold: Some(s.fold as i64),
                 delay_s: s.delay_s,
                 held_out_nrmse: Some(s.held_out_nrmse),
                 mean_squared_residual: None,
-                chosen: s.prior_weight == t.prior_weight
-                    && s.dynamics == t.dynamics
-                    && s.c0_slack_fraction == t.c0_slack_fraction,
+                chosen: s.settings == t.settings,
             });
         }
         for p in &f.delay_profile {
             rows.push(Row {
                 subject_id: &f.subject_id,
                 stage: "delay_search",
-                prior_weight: t.prior_weight,
-                activation_dynamics: dynamics_label(&t.dynamics),
-                c0_slack_fraction: t.c0_slack_fraction,
+                settings: t.settings,
                 fold: None,
                 delay_s: p.delay_s,
                 held_out_nrmse: None,
@@ -236,19 +232,23 @@ pub fn selection_table(fits: &[SubjectCalibration]) -> Result<RecordBatch, IoErr
             });
         }
     }
+    let labels: Vec<String> = rows
+        .iter()
+        .map(|r| dynamics_label(&r.settings.dynamics))
+        .collect();
     let b = TableBuilder::new("calibration_selection")
         .utf8("subject_id", rows.iter().map(|r| r.subject_id))
         .utf8("stage", rows.iter().map(|r| r.stage))
         .f64(
             "prior_weight",
-            rows.iter().map(|r| r.prior_weight).collect(),
+            rows.iter().map(|r| r.settings.prior_weight).collect(),
         )
-        .utf8(
-            "activation_dynamics",
-            rows.iter().map(|r| r.activation_dynamics.as_str()),
+        .utf8("activation_dynamics", labels.iter().map(String::as_str))
+        .opt_f64(
+            "c0_slack_fraction",
+            rows.iter().map(|r| r.settings.c0_slack_fraction).collect(),
         );
     field_columns!(b, rows, |r| r;
-        opt_f64: c0_slack_fraction;
         opt_i64: fold;
         f64: delay_s;
         opt_f64: held_out_nrmse, mean_squared_residual;

@@ -21,7 +21,6 @@
 //! EMGPIPE_BENCH_ENCODING=json EMGPIPE_BENCH_SECONDS=600 cargo bench -p emgpipe-ingest --bench ingest_throughput
 //! ```
 
-use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
 use std::time::Instant;
@@ -70,35 +69,9 @@ fn generate(path: &Path, seconds: u64, enc: MessageEncoding) -> (u64, u64) {
         .profile("ros2")
         .create(file)
         .unwrap();
-    let emg_schema = w
-        .add_schema(
-            EMG_BATCH.name,
-            enc.schema_encoding(),
-            EMG_BATCH.data(enc).as_bytes(),
-        )
-        .unwrap();
-    let js_schema = w
-        .add_schema(
-            JOINT_STATE.name,
-            enc.schema_encoding(),
-            JOINT_STATE.data(enc).as_bytes(),
-        )
-        .unwrap();
-    let emg = w
-        .add_channel(
-            emg_schema,
-            "/emg/raw",
-            enc.message_encoding(),
-            &BTreeMap::new(),
-        )
-        .unwrap();
-    let js = w
-        .add_channel(
-            js_schema,
-            "/joint_states",
-            enc.message_encoding(),
-            &BTreeMap::new(),
-        )
+    let emg = EMG_BATCH.add_channel(&mut w, enc, "/emg/raw").unwrap();
+    let js = JOINT_STATE
+        .add_channel(&mut w, enc, "/joint_states")
         .unwrap();
     let mut seed = 0x2015u64;
     let mut noise = move || {

@@ -261,12 +261,6 @@ fn compressions(bytes: &[u8]) -> Vec<String> {
         .unwrap_or_default()
 }
 
-fn assert_same_trial(python: &RawTrial, project: &RawTrial) {
-    assert_eq!(python.emg, project.emg);
-    assert_eq!(python.encoder, project.encoder);
-    assert_eq!(python.findings, project.findings);
-}
-
 fn assert_signals(raw: &RawTrial) {
     assert_eq!(raw.emg.channels, CHANNELS);
     assert_eq!(raw.emg.time_s.len(), (BLOCKS - 1) * BLOCK);
@@ -284,30 +278,59 @@ fn assert_signals(raw: &RawTrial) {
     assert_eq!(raw.encoder.knee_angle_rad[37], Some(knee));
 }
 
-#[test]
-fn python_json_with_lz4_chunks_equals_the_project_writer() {
-    let python = fixture("python_json_lz4.mcap");
-    assert!(compressions(&python).iter().all(|c| c == "lz4"));
-    let a = ingest(&python, "header_stamp");
-    let b = ingest(
-        &project_file(MessageEncoding::Json, EmgCarrier::Batch),
+/// Each Python fixture with the time source it is read by, the project's encoding and EMG
+/// carrier of the same signals, and the chunk compression the file has ("" for a file without
+/// chunk indexes).
+const PYTHON_FIXTURES: [(&str, &str, MessageEncoding, EmgCarrier, &str); 3] = [
+    (
+        "python_json_lz4.mcap",
         "header_stamp",
-    );
-    assert_signals(&a);
-    assert_same_trial(&a, &b);
+        MessageEncoding::Json,
+        EmgCarrier::Batch,
+        "lz4",
+    ),
+    (
+        "python_cdr_zstd.mcap",
+        "header_stamp",
+        MessageEncoding::Cdr,
+        EmgCarrier::Batch,
+        "zstd",
+    ),
+    (
+        "python_cdr_float32_unindexed.mcap",
+        "log_time",
+        MessageEncoding::Cdr,
+        EmgCarrier::Float32Array,
+        "",
+    ),
+];
+
+#[test]
+fn every_python_fixture_equals_the_project_writer() {
+    for (name, time_source, encoding, carrier, compression) in PYTHON_FIXTURES {
+        let python = fixture(name);
+        let chunks = compressions(&python);
+        assert!(
+            if compression.is_empty() {
+                chunks.is_empty()
+            } else {
+                !chunks.is_empty() && chunks.iter().all(|c| c == compression)
+            },
+            "{name}: chunks {chunks:?}"
+        );
+        let a = ingest(&python, time_source);
+        let b = ingest(&project_file(encoding, carrier), time_source);
+        assert_signals(&a);
+        assert_eq!(a.emg, b.emg, "{name}");
+        assert_eq!(a.encoder, b.encoder, "{name}");
+        assert_eq!(a.findings, b.findings, "{name}");
+    }
 }
 
 #[test]
-fn python_ros2_cdr_with_zstd_chunks_equals_the_project_writer() {
+fn the_time_source_and_the_knee_convention_are_honoured() {
     let python = fixture("python_cdr_zstd.mcap");
-    assert!(compressions(&python).iter().all(|c| c == "zstd"));
     let a = ingest(&python, "header_stamp");
-    let b = ingest(
-        &project_file(MessageEncoding::Cdr, EmgCarrier::Batch),
-        "header_stamp",
-    );
-    assert_signals(&a);
-    assert_same_trial(&a, &b);
     // Log time instead of the header stamp: every time moves by the same 2 ms latency, so the
     // trial's relative times are unchanged here, but the choice is honoured.
     let c = ingest(&python, "log_time");
@@ -327,18 +350,8 @@ fn python_ros2_cdr_with_zstd_chunks_equals_the_project_writer() {
 }
 
 #[test]
-fn python_float32_arrays_without_chunks_or_index_equal_the_project_writer() {
+fn float32_arrays_have_no_header_stamp_to_time_them_by() {
     let python = fixture("python_cdr_float32_unindexed.mcap");
-    assert!(mcap::Summary::read(&python)
-        .unwrap()
-        .is_none_or(|s| s.chunk_indexes.is_empty()));
-    let a = ingest(&python, "log_time");
-    let b = ingest(
-        &project_file(MessageEncoding::Cdr, EmgCarrier::Float32Array),
-        "log_time",
-    );
-    assert_signals(&a);
-    assert_same_trial(&a, &b);
     let m = manifest("header_stamp");
     let e = read_mcap_trial(&python, &m, &m.trials[0])
         .unwrap_err()

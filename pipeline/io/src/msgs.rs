@@ -300,6 +300,28 @@ impl MessageSchema {
             MessageEncoding::Json => self.jsonschema,
         }
     }
+
+    /// Registers this schema in `writer`, in `encoding`, and a channel on `topic` that carries
+    /// it in the same encoding; returns the channel's id (for `write_to_known_channel`). One
+    /// call per topic, as `ros2 bag record` lays a file out.
+    pub fn add_channel<W: std::io::Write + std::io::Seek>(
+        &self,
+        writer: &mut mcap::Writer<W>,
+        encoding: MessageEncoding,
+        topic: &str,
+    ) -> Result<u16, mcap::McapError> {
+        let schema_id = writer.add_schema(
+            self.name,
+            encoding.schema_encoding(),
+            self.data(encoding).as_bytes(),
+        )?;
+        writer.add_channel(
+            schema_id,
+            topic,
+            encoding.message_encoding(),
+            &std::collections::BTreeMap::new(),
+        )
+    }
 }
 
 /// The line that separates dependent definitions in a `ros2msg` schema (as `ros2 bag` writes them).

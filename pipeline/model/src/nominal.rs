@@ -383,57 +383,11 @@ pub fn nominal_from_ceinms(
 mod tests {
     use super::*;
 
-    const TEMPLATE: &str = r#"<?xml version="1.0"?>
-<!-- a lab's subject -->
-<subject>
-  <muscles>
-    <muscle>
-      <name>vas_lat_r</name>
-      <C1>-0.5</C1>
-      <pennationAngle>5.0</pennationAngle>
-      <optimalFiberLength>0.084</optimalFiberLength>
-      <tendonSlackLength>0.157</tendonSlackLength>
-      <maxIsometricForce>1871</maxIsometricForce>
-      <strengthCoefficient>0.25</strengthCoefficient>
-    </muscle>
-    <muscle>
-      <name>glut_med1_r</name>
-      <pennationAngle>8</pennationAngle>
-      <optimalFiberLength>0.0535</optimalFiberLength>
-      <tendonSlackLength>0.078</tendonSlackLength>
-      <maxIsometricForce>819</maxIsometricForce>
-      <strengthCoefficient>0.29</strengthCoefficient>
-    </muscle>
-  </muscles>
-</subject>
-"#;
+    /// A lab's CEINMS subject file of two muscles: the template the writer edits.
+    const TEMPLATE: &str = include_str!("../tests/fixtures/ceinms_subject.xml");
 
-    const OSIM: &str = r#"<?xml version="1.0"?>
-<OpenSimDocument Version="40000">
-  <Model name="m">
-    <ForceSet><objects>
-      <Thelen2003Muscle name="rect_fem_r">
-        <appliesForce>true</appliesForce>
-        <max_isometric_force>1169</max_isometric_force>
-        <optimal_fiber_length>0.114</optimal_fiber_length>
-        <tendon_slack_length>0.31</tendon_slack_length>
-        <pennation_angle_at_optimal>0.087266460000000004</pennation_angle_at_optimal>
-      </Thelen2003Muscle>
-      <Millard2012EquilibriumMuscle name="vas_lat_r">
-        <max_isometric_force>1871</max_isometric_force>
-        <optimal_fiber_length>0.084</optimal_fiber_length>
-        <tendon_slack_length>0.157</tendon_slack_length>
-        <pennation_angle_at_optimal>0.0872665</pennation_angle_at_optimal>
-      </Millard2012EquilibriumMuscle>
-      <Thelen2003Muscle name="off_r">
-        <appliesForce>false</appliesForce>
-        <max_isometric_force>1</max_isometric_force>
-      </Thelen2003Muscle>
-      <CoordinateActuator name="reserve"><optimal_force>1</optimal_force></CoordinateActuator>
-    </objects></ForceSet>
-  </Model>
-</OpenSimDocument>
-"#;
+    /// An OpenSim model with two muscle classes, a muscle that applies no force and an actuator.
+    const OSIM: &str = include_str!("../tests/fixtures/model.osim");
 
     #[test]
     fn an_osim_model_gives_each_force_applying_muscle_in_subject_terms() {

@@ -126,24 +126,11 @@ pub fn write_trial_mcap<W: Write + Seek>(
         .emit_message_indexes(false)
         .compression_level(12);
     let mut writer = options.create(BufWriter::new(out)).map_err(mcap_error)?;
-    let mut add =
-        |schema: &emgpipe_io::msgs::MessageSchema, topic: &str| -> Result<u16, SimulationError> {
-            let schema_id = writer
-                .add_schema(
-                    schema.name,
-                    encoding.schema_encoding(),
-                    schema.data(encoding).as_bytes(),
-                )
-                .map_err(mcap_error)?;
-            writer
-                .add_channel(
-                    schema_id,
-                    topic,
-                    encoding.message_encoding(),
-                    &BTreeMap::new(),
-                )
-                .map_err(mcap_error)
-        };
+    let mut add = |schema: &emgpipe_io::msgs::MessageSchema, topic: &str| {
+        schema
+            .add_channel(&mut writer, encoding, topic)
+            .map_err(mcap_error)
+    };
     let emg_channel = add(&EMG_BATCH, EMG_TOPIC)?;
     let joint_channel = add(&JOINT_STATE, JOINT_STATE_TOPIC)?;
     let command_channel = add(&FLOAT64_MULTI_ARRAY, EXO_COMMAND_TOPIC)?;

@@ -211,9 +211,11 @@ pub fn validate_dataset(
                     // The nominal model as paper 000 has it: no delay, no activation dynamics.
                     let paper = emgpipe_calibrate::Timing {
                         delay_s: 0.0,
-                        dynamics: emgpipe_calibrate::ActivationDynamics::None,
-                        prior_weight: 0.0,
-                        c0_slack_fraction: None,
+                        settings: emgpipe_calibrate::Hyperparameters {
+                            prior_weight: 0.0,
+                            dynamics: emgpipe_calibrate::ActivationDynamics::None,
+                            c0_slack_fraction: None,
+                        },
                     };
                     let nominal_inputs = trial::TrialInputs::read(&path, &fit.muscles, &paper)?;
                     Ok((inputs, nominal_inputs, sha))

@@ -24,7 +24,7 @@ impl TrialInputs {
     /// Reads the trial's envelopes of `muscles` and applies `timing`'s delay and dynamics.
     pub fn read(path: &Path, muscles: &[Muscle], timing: &Timing) -> Result<Self, String> {
         let raw = emgpipe_calibrate::read_trial_inputs(path, "", muscles, 1.0)?;
-        let emg = model_excitations(&raw, timing.delay_s, &timing.dynamics);
+        let emg = model_excitations(&raw, timing.delay_s, &timing.settings.dynamics);
         Ok(Self {
             muscles: muscles.to_vec(),
             emg,
