@@ -378,9 +378,9 @@ fn emg_envelopes(
     interpolated: &mut [bool],
     out: &mut Envelopes,
 ) -> Result<(), String> {
-    let chain =
-        EmgChain::design(config, raw.emg.rate_hz, sensors.mains_hz).map_err(|e| e.to_string())?;
-    let runs = contiguous_runs(&raw.emg.sample_index);
+    let chain = EmgChain::design(config, raw.emg.clock.rate_hz, sensors.mains_hz)
+        .map_err(|e| e.to_string())?;
+    let runs = contiguous_runs(&raw.emg.clock.sample_index);
     let mapped: Vec<(usize, &String, Muscle)> = raw
         .emg
         .channels
@@ -399,14 +399,14 @@ fn emg_envelopes(
             {
                 return Err(format!(
                     "EMG channel {name}: non-finite value at t = {:.4} s",
-                    raw.emg.time_s[a + bad]
+                    raw.emg.clock.time_s[a + bad]
                 ));
             }
         }
     }
     // One allocation per channel (`vec![v; m]` would clone `v` without its capacity).
     let mut times: Vec<Vec<f64>> = (0..mapped.len())
-        .map(|_| Vec::with_capacity(raw.emg.time_s.len()))
+        .map(|_| Vec::with_capacity(raw.emg.clock.len()))
         .collect();
     let mut values: Vec<Vec<f64>> = vec![Vec::new(); mapped.len()];
     for &(a, b) in &runs {
@@ -424,11 +424,11 @@ fn emg_envelopes(
                 Err(e) => {
                     return Err(format!(
                         "EMG channel {}, segment at t = {:.3} s: {e}",
-                        mapped[k].1, raw.emg.time_s[a]
+                        mapped[k].1, raw.emg.clock.time_s[a]
                     ))
                 }
             };
-            times[k].extend_from_slice(&raw.emg.time_s[a..b]);
+            times[k].extend_from_slice(&raw.emg.clock.time_s[a..b]);
             if values[k].is_empty() {
                 // The usual trial without gaps: one segment, taken over without a copy.
                 values[k] = env;
@@ -438,7 +438,13 @@ fn emg_envelopes(
         }
     }
     for (k, &(_, name, muscle)) in mapped.iter().enumerate() {
-        let sampled = grid.resample(name, &times[k], &values[k], raw.emg.rate_hz, interpolated)?;
+        let sampled = grid.resample(
+            name,
+            &times[k],
+            &values[k],
+            raw.emg.clock.rate_hz,
+            interpolated,
+        )?;
         out[muscle.index()] = Some(MuscleEnvelope {
             values_v: sampled,
             channel: name.clone(),
@@ -465,13 +471,13 @@ fn declared_envelopes(
         if let Some(k) = env.values[c].iter().position(|v| !v.is_finite()) {
             return Err(format!(
                 "envelope channel {name}: non-finite value at t = {:.4} s",
-                env.time_s[k]
+                env.clock.time_s[k]
             ));
         }
-        let mut times = Vec::with_capacity(env.time_s.len());
-        let mut values = Vec::with_capacity(env.time_s.len());
-        for (a, b) in contiguous_runs(&env.sample_index) {
-            times.extend_from_slice(&env.time_s[a..b]);
+        let mut times = Vec::with_capacity(env.clock.len());
+        let mut values = Vec::with_capacity(env.clock.len());
+        for (a, b) in contiguous_runs(&env.clock.sample_index) {
+            times.extend_from_slice(&env.clock.time_s[a..b]);
             values.extend(env.values[c][a..b].iter().map(|v| {
                 if config.clamp_envelope_at_zero {
                     v.max(0.0)
@@ -480,13 +486,13 @@ fn declared_envelopes(
                 }
             }));
         }
-        if env.rate_hz > 2.0 * grid_rate_hz {
+        if env.clock.rate_hz > 2.0 * grid_rate_hz {
             return Err(format!(
                 "envelope channel {name}: {} Hz onto a {grid_rate_hz} Hz clock would alias; resampling down is not supported",
-                env.rate_hz
+                env.clock.rate_hz
             ));
         }
-        let sampled = grid.resample(name, &times, &values, env.rate_hz, interpolated)?;
+        let sampled = grid.resample(name, &times, &values, env.clock.rate_hz, interpolated)?;
         out[muscle.index()] = Some(MuscleEnvelope {
             values_v: sampled,
             channel: name.clone(),
@@ -530,25 +536,25 @@ pub fn condition_trial(
     config: &ConditionConfig,
 ) -> Result<ConditionedTrial, String> {
     let enc = &raw.encoder;
-    let rate = enc.rate_hz;
-    if enc.sample_index.is_empty() {
+    let rate = enc.clock.rate_hz;
+    if enc.clock.sample_index.is_empty() {
         return Err("no encoder samples".into());
     }
     let max_gap = (config.max_interpolated_gap_s * rate).floor() as i64;
     let (knee, interpolated) = fill_grid(
-        &enc.sample_index,
+        &enc.clock.sample_index,
         &enc.knee_angle_rad,
         max_gap,
         "knee angle",
         rate,
     )?;
-    let first_index = enc.sample_index[0];
+    let first_index = enc.clock.sample_index[0];
     let n = knee.len();
     let sample_index: Vec<i64> = (0..n as i64).map(|k| k + first_index).collect();
-    let t0 = enc.time_s[0];
+    let t0 = enc.clock.time_s[0];
     let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
     let mut encoder_grid = EncoderGrid {
-        logged_index: &enc.sample_index,
+        logged_index: &enc.clock.sample_index,
         rate_hz: rate,
         max_gap,
         len: n,

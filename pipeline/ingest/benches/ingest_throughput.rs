@@ -140,7 +140,7 @@ fn json_against_derived(bytes: &[u8], m: &Manifest, trial: &emgpipe_ingest::tria
     let t = Instant::now();
     let ours = one.install(|| read_mcap_trial(bytes, m, &m.trials[0]).unwrap());
     let visitors = t.elapsed().as_secs_f64();
-    assert_eq!(ours.emg.time_s.len(), trial.emg.time_s.len());
+    assert_eq!(ours.emg.clock.time_s.len(), trial.emg.clock.time_s.len());
     let t = Instant::now();
     let (mut volts, mut knee, mut names) = (Vec::new(), Vec::new(), 0usize);
     for message in mcap::MessageStream::new(bytes).unwrap() {
@@ -158,7 +158,7 @@ fn json_against_derived(bytes: &[u8], m: &Manifest, trial: &emgpipe_ingest::tria
         }
     }
     let derived = t.elapsed().as_secs_f64();
-    assert_eq!(volts.len(), ours.emg.time_s.len() * CHANNELS.len());
+    assert_eq!(volts.len(), ours.emg.clock.time_s.len() * CHANNELS.len());
     assert!(names > 0 && !knee.is_empty());
     println!(
         "json, 1 thread: emgpipe decode {visitors:.2} s, serde-derived structs {derived:.2} s: ratio {:.2}",
@@ -195,7 +195,7 @@ fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> Strin
     // v1, long: one row per channel and sample, the channel and muscle strings on every row.
     let long = measure("long", &|| {
         let e = &trial.emg;
-        let (n, c) = (e.time_s.len(), e.channels.len());
+        let (n, c) = (e.clock.len(), e.channels.len());
         let repeat =
             |s: &str| Arc::new(StringArray::from_iter_values(std::iter::repeat_n(s, n * c)));
         let per_channel = |names: &[String]| {
@@ -218,13 +218,13 @@ fn compare_layouts(trial: &emgpipe_ingest::trial::RawTrial, dir: &Path) -> Strin
             (
                 "sample_index".into(),
                 Arc::new(Int64Array::from_iter_values(
-                    (0..c).flat_map(|_| e.sample_index.iter().copied()),
+                    (0..c).flat_map(|_| e.clock.sample_index.iter().copied()),
                 )),
             ),
             (
                 "time_s".into(),
                 Arc::new(Float64Array::from_iter_values(
-                    (0..c).flat_map(|_| e.time_s.iter().copied()),
+                    (0..c).flat_map(|_| e.clock.time_s.iter().copied()),
                 )),
             ),
             (
@@ -292,7 +292,7 @@ fn main() {
     let trial = read_mcap_trial(&bytes, &m, &m.trials[0]).unwrap();
     let decode = report("decode", t.elapsed().as_secs_f64());
     assert_eq!(
-        (trial.emg.time_s.len() * CHANNELS.len()) as u64,
+        (trial.emg.clock.time_s.len() * CHANNELS.len()) as u64,
         emg_samples
     );
     if encoding == MessageEncoding::Json {

@@ -5,7 +5,7 @@ use emgpipe_io::manifest::{DelimitedLayout, HeaderStyle, Manifest, Trial};
 
 use crate::checks::{check_clock, clipping_warning, require_finite};
 use crate::text::delimited::{parse_delimited, Delimited, DelimitedOptions};
-use crate::trial::{Findings, RawEmg, RawEncoder, RawTrial};
+use crate::trial::{Clock, Findings, RawEmg, RawEncoder, RawTrial};
 use crate::IngestError;
 
 /// A channel line of a Biometrics DataLOG header:
@@ -143,7 +143,7 @@ pub fn read_delimited_trial(
 
     // The EMG clock: rows where the first channel has a value; every channel must agree.
     let mut emg = RawEmg {
-        rate_hz: rate,
+        clock: Clock::at(rate),
         ..RawEmg::default()
     };
     let emg_columns: Vec<&[Option<f64>]> = manifest
@@ -208,14 +208,14 @@ pub fn read_delimited_trial(
         }
         findings.emg_rate_hz = Some(report.measured_rate_hz);
         findings.add_clock(&report, "EMG");
-        emg.sample_index = index;
-        emg.time_s = times;
+        emg.clock.sample_index = index;
+        emg.clock.time_s = times;
     } else if !manifest.channels.is_empty() {
         return Err(at("no EMG samples".into()));
     }
 
     let mut encoder = RawEncoder {
-        rate_hz: rate,
+        clock: Clock::at(rate),
         ..RawEncoder::default()
     };
     // A knee angle at its own, lower rate (sensors.encoder_rate_hz), held on the row clock: one
@@ -229,7 +229,7 @@ pub fn read_delimited_trial(
             ),
         });
     }
-    encoder.rate_hz = knee_rate;
+    encoder.clock.rate_hz = knee_rate;
     if let Some(knee) = &layout.knee_angle {
         let values = column(&knee.column)?;
         let knee_rows: Vec<usize> = (0..rows)
@@ -250,23 +250,31 @@ pub fn read_delimited_trial(
             .collect();
         findings.kinematics_rate_hz = Some(report.measured_rate_hz);
         findings.add_clock(&report, "knee angle");
-        encoder.sample_index = index;
-        encoder.time_s = times;
+        encoder.clock.sample_index = index;
+        encoder.clock.time_s = times;
     }
-    let n = encoder.time_s.len();
+    let n = encoder.clock.time_s.len();
     encoder.motor_position_rad = vec![None; n];
     encoder.spring_deflection_rad = vec![None; n];
     encoder.knee_moment_nm = vec![None; n];
     // One origin for both clocks: the earliest sample of either.
     let origin = emg
+        .clock
         .time_s
         .first()
         .copied()
         .unwrap_or(f64::INFINITY)
-        .min(encoder.time_s.first().copied().unwrap_or(f64::INFINITY));
+        .min(
+            encoder
+                .clock
+                .time_s
+                .first()
+                .copied()
+                .unwrap_or(f64::INFINITY),
+        );
     if origin.is_finite() {
-        emg.time_s.iter_mut().for_each(|t| *t -= origin);
-        encoder.time_s.iter_mut().for_each(|t| *t -= origin);
+        emg.clock.time_s.iter_mut().for_each(|t| *t -= origin);
+        encoder.clock.time_s.iter_mut().for_each(|t| *t -= origin);
     }
     Ok(RawTrial::of_emg(trial, emg, encoder, findings))
 }

@@ -39,7 +39,7 @@ use emgpipe_io::{
 };
 use rayon::prelude::*;
 
-pub use trial::{Findings, RawEmg, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
+pub use trial::{Clock, Findings, RawEmg, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
 
 /// Why ingest could not run at all (a bad trial is listed in [`IngestSummary::rejected`] instead).
 #[derive(Debug, thiserror::Error)]
@@ -241,14 +241,14 @@ pub fn check_dataset(
             let result = raw.map(|raw| {
                 let (channels, emg_samples) = match &raw.envelope {
                     Some(env) if raw.emg.channels.is_empty() => {
-                        (env.channels.len(), env.time_s.len())
+                        (env.channels.len(), env.clock.len())
                     }
-                    _ => (raw.emg.channels.len(), raw.emg.time_s.len()),
+                    _ => (raw.emg.channels.len(), raw.emg.clock.len()),
                 };
                 TrialFindings {
                     channels,
                     emg_samples,
-                    kinematics_samples: raw.encoder.time_s.len(),
+                    kinematics_samples: raw.encoder.clock.time_s.len(),
                     findings: raw.findings,
                 }
             });
@@ -325,11 +325,16 @@ pub fn ingest_dataset(
                 write("raw_encoder", raw.encoder_table())?;
                 let (channels, samples) = match &raw.envelope {
                     Some(env) if raw.emg.channels.is_empty() => {
-                        (env.channels.len(), env.time_s.len())
+                        (env.channels.len(), env.clock.len())
                     }
-                    _ => (raw.emg.channels.len(), raw.emg.time_s.len()),
+                    _ => (raw.emg.channels.len(), raw.emg.clock.len()),
                 };
-                Ok((channels, samples, raw.encoder.time_s.len(), raw.findings))
+                Ok((
+                    channels,
+                    samples,
+                    raw.encoder.clock.time_s.len(),
+                    raw.findings,
+                ))
             });
             progress(IngestProgress::TrialDone);
             Outcome { inputs, result }

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use crate::checks::{clipping_warning, gaps_in_index, require_finite};
 use crate::mcap_decode::Decoded;
 use crate::mcap_guard::{check_chunk, chunk_records, contain_panic, messages_in, ChunkVerdict};
-use crate::trial::{Findings, RawEmg, RawEncoder, RawTrial};
+use crate::trial::{Clock, Findings, RawEmg, RawEncoder, RawTrial};
 use crate::IngestError;
 
 /// The EMG messages ingest understands, by schema name.
@@ -456,24 +456,35 @@ pub fn read_mcap_trial(
             *q = sign * *q + offset;
         }
     }
-    let emg_clock = gaps_in_index(&emg.sample_index, &emg.time_s, emg.rate_hz);
-    let encoder_clock = gaps_in_index(&encoder.sample_index, &encoder.time_s, encoder.rate_hz);
-    findings.emg_rate_hz = measured_rate(&emg.sample_index, &emg.time_s);
-    findings.kinematics_rate_hz = measured_rate(&encoder.sample_index, &encoder.time_s);
+    let emg_clock = gaps_in_index(
+        &emg.clock.sample_index,
+        &emg.clock.time_s,
+        emg.clock.rate_hz,
+    );
+    let encoder_clock = gaps_in_index(
+        &encoder.clock.sample_index,
+        &encoder.clock.time_s,
+        encoder.clock.rate_hz,
+    );
+    findings.emg_rate_hz = measured_rate(&emg.clock.sample_index, &emg.clock.time_s);
+    findings.kinematics_rate_hz = measured_rate(&encoder.clock.sample_index, &encoder.clock.time_s);
     findings.add_clock(&emg_clock, "EMG");
     findings.add_clock(&encoder_clock, "joint states");
     for (c, name) in emg.channels.iter().enumerate() {
         require_finite(&emg.values_v[c], name, &|k| {
-            format!("t = {:.4} s", emg.time_s[k])
+            format!("t = {:.4} s", emg.clock.time_s[k])
         })
         .map_err(&at)?;
         if let Some(rail) = rails_v(manifest) {
-            findings
-                .warnings
-                .extend(clipping_warning(&emg.values_v[c], rail, name, &emg.time_s));
+            findings.warnings.extend(clipping_warning(
+                &emg.values_v[c],
+                rail,
+                name,
+                &emg.clock.time_s,
+            ));
         }
     }
-    emg.rate_hz = manifest.sensors.emg_rate_hz;
+    emg.clock.rate_hz = manifest.sensors.emg_rate_hz;
     Ok(RawTrial::of_emg(trial, emg, encoder, findings))
 }
 
@@ -500,9 +511,7 @@ fn assemble_emg(
                     .and_then(|c| c.muscle.clone())
             })
             .collect(),
-        rate_hz: rate,
-        sample_index: Vec::new(),
-        time_s: Vec::new(),
+        clock: Clock::at(rate),
         values_v: Vec::new(),
     };
     let start_ns = first.time_ns;
@@ -552,8 +561,8 @@ fn assemble_emg(
     let ((sample_index, time_s), values_v) = rayon::join(clock, || {
         (0..width).into_par_iter().map(channel).collect::<Vec<_>>()
     });
-    emg.sample_index = sample_index;
-    emg.time_s = time_s;
+    emg.clock.sample_index = sample_index;
+    emg.clock.time_s = time_s;
     emg.values_v = values_v;
     Ok(emg)
 }
@@ -571,7 +580,7 @@ fn assemble_encoder(
         .ok_or("an MCAP dataset needs sensors.encoder_rate_hz")?;
     let start_ns = decoded.joints[order[0]].time_ns;
     let mut encoder = RawEncoder {
-        rate_hz: rate,
+        clock: Clock::at(rate),
         ..RawEncoder::default()
     };
     let mut positions: BTreeMap<&str, &mut Vec<Option<f64>>> = BTreeMap::new();
@@ -613,9 +622,11 @@ fn assemble_encoder(
             ));
         }
         encoder
+            .clock
             .sample_index
             .push(((sample.time_ns - start_ns) as f64 * 1e-9 * rate).round() as i64);
         encoder
+            .clock
             .time_s
             .push((sample.time_ns - origin_ns) as f64 * 1e-9);
         let values = &decoded.joint_positions[sample.start..sample.start + sample.len];
@@ -652,7 +663,7 @@ fn assemble_encoder(
             Vec::new()
         },
     ];
-    encoder.knee_moment_nm = vec![None; encoder.time_s.len()];
+    encoder.knee_moment_nm = vec![None; encoder.clock.time_s.len()];
     Ok(encoder)
 }
 

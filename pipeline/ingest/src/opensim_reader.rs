@@ -7,7 +7,7 @@ use emgpipe_io::manifest::{AngleUnit, Manifest, OpenSimLayout, Trial};
 
 use crate::checks::{check_clock, require_finite};
 use crate::text::storage::{parse_storage, Storage};
-use crate::trial::{Findings, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
+use crate::trial::{Clock, Findings, RawEncoder, RawEnvelope, RawGeometry, RawTrial};
 use crate::IngestError;
 
 /// A file's path (relative to the data root, as errors name it) and its text.
@@ -130,8 +130,10 @@ pub fn read_opensim_trial(
     findings.add_clock(&env_clock, envelope_file);
     let mut envelope = RawEnvelope {
         normalization: layout.envelope_normalization.clone(),
-        rate_hz: envelope_rate,
-        sample_index: env_index,
+        clock: Clock {
+            sample_index: env_index,
+            ..Clock::at(envelope_rate)
+        },
         ..RawEnvelope::default()
     };
     for channel in &manifest.channels {
@@ -270,11 +272,13 @@ pub fn read_opensim_trial(
     }
 
     let origin = env.time_s()[0].min(ik.time_s()[0]);
-    envelope.time_s = env.time_s().iter().map(|t| t - origin).collect();
+    envelope.clock.time_s = env.time_s().iter().map(|t| t - origin).collect();
     let encoder = RawEncoder {
-        rate_hz: kinematics_rate,
-        sample_index: ik_index,
-        time_s: ik.time_s().iter().map(|t| t - origin).collect(),
+        clock: Clock {
+            rate_hz: kinematics_rate,
+            sample_index: ik_index,
+            time_s: ik.time_s().iter().map(|t| t - origin).collect(),
+        },
         knee_angle_rad,
         motor_position_rad: vec![None; ik.rows()],
         spring_deflection_rad: vec![None; ik.rows()],

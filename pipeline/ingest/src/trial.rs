@@ -4,6 +4,40 @@ use arrow_array::RecordBatch;
 use emgpipe_io::schema::RepeatedItem;
 use emgpipe_io::{series_columns, IoError, TableBuilder};
 
+/// The clock of one stream of a trial (EMG, encoders, envelopes): each has its own rate and
+/// its own dropped samples, and conditioning puts them on one grid.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Clock {
+    /// The rate the manifest declares [Hz] (ingest checks the measured rate against it).
+    pub rate_hz: f64,
+    /// Each sample's number on that rate's grid, from 0 at the stream's first sample; dropped
+    /// samples leave jumps.
+    pub sample_index: Vec<i64>,
+    /// Sample times from the stream's first sample [s].
+    pub time_s: Vec<f64>,
+}
+
+impl Clock {
+    /// A clock at `rate_hz` with no samples yet.
+    pub fn at(rate_hz: f64) -> Self {
+        Clock {
+            rate_hz,
+            sample_index: Vec::new(),
+            time_s: Vec::new(),
+        }
+    }
+
+    /// Samples on the clock.
+    pub fn len(&self) -> usize {
+        self.time_s.len()
+    }
+
+    /// Whether the stream has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.time_s.is_empty()
+    }
+}
+
 /// Raw EMG of one trial: every channel on one sample clock.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawEmg {
@@ -11,12 +45,8 @@ pub struct RawEmg {
     pub channels: Vec<String>,
     /// The muscle each channel records (`None`: not mapped).
     pub muscles: Vec<Option<String>>,
-    /// Sampling rate [Hz].
-    pub rate_hz: f64,
-    /// Sample numbers from 0; dropped blocks leave jumps.
-    pub sample_index: Vec<i64>,
-    /// Sample times from the trial's first sample [s].
-    pub time_s: Vec<f64>,
+    /// The EMG's clock (the amplifier's rate).
+    pub clock: Clock,
     /// values_v[channel][sample].
     pub values_v: Vec<Vec<f64>>,
 }
@@ -24,12 +54,8 @@ pub struct RawEmg {
 /// Encoder samples of one trial.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RawEncoder {
-    /// Sampling rate [Hz].
-    pub rate_hz: f64,
-    /// Sample index from the first logged sample (dropped samples leave jumps).
-    pub sample_index: Vec<i64>,
-    /// Sample times [s].
-    pub time_s: Vec<f64>,
+    /// The encoders' clock (or the kinematics file's).
+    pub clock: Clock,
     /// Knee angle [rad], flexion positive; `None` where a sample lacks it.
     pub knee_angle_rad: Vec<Option<f64>>,
     /// Motor position on the link side [rad].
@@ -81,12 +107,8 @@ pub struct RawEnvelope {
     pub muscles: Vec<Option<String>>,
     /// What the source declares the envelopes normalized to.
     pub normalization: String,
-    /// Sampling rate [Hz].
-    pub rate_hz: f64,
-    /// Sample index from the first sample.
-    pub sample_index: Vec<i64>,
-    /// Sample times [s].
-    pub time_s: Vec<f64>,
+    /// The envelopes' own clock.
+    pub clock: Clock,
     /// values[channel][sample], dimensionless.
     pub values: Vec<Vec<f64>>,
 }
@@ -168,12 +190,11 @@ impl RawTrial {
                     .collect(),
             })
             .collect();
-        let n = e.time_s.len();
-        let mut table = TableBuilder::with_items("raw_emg", &items)
+        let n = e.clock.len();
+        let b = TableBuilder::with_items("raw_emg", &items)
             .utf8_repeat("subject_id", &self.subject_id, n)
-            .utf8_repeat("trial_id", &self.trial_id, n)
-            .i64("sample_index", e.sample_index.clone())
-            .f64("time_s", e.time_s.clone());
+            .utf8_repeat("trial_id", &self.trial_id, n);
+        let mut table = series_columns!(b, e.clock; i64: sample_index; f64: time_s);
         let column = emg_value_field();
         for (channel, values) in e.channels.iter().zip(&e.values_v) {
             table = table.f64(&column.instance_name(channel), values.clone());
@@ -183,18 +204,16 @@ impl RawTrial {
 
     /// Subject, trial, channel, muscle, sample index, time and value columns of a long
     /// (channel-major) table.
-    #[allow(clippy::too_many_arguments)]
     fn long_table(
         &self,
         builder: TableBuilder,
         channels: &[String],
         muscles: &[Option<String>],
-        sample_index: &[i64],
-        time_s: &[f64],
+        clock: &Clock,
         values: &[Vec<f64>],
         value_column: &str,
     ) -> TableBuilder {
-        let samples = time_s.len();
+        let samples = clock.len();
         let rows = samples * channels.len();
         let mut channel = Vec::with_capacity(rows);
         let mut muscle = Vec::with_capacity(rows);
@@ -204,8 +223,8 @@ impl RawTrial {
         for (c, name) in channels.iter().enumerate() {
             channel.extend(std::iter::repeat_n(name.as_str(), samples));
             muscle.extend(std::iter::repeat_n(muscles[c].as_deref(), samples));
-            index.extend_from_slice(sample_index);
-            time.extend_from_slice(time_s);
+            index.extend_from_slice(&clock.sample_index);
+            time.extend_from_slice(&clock.time_s);
             value.extend_from_slice(&values[c]);
         }
         builder
@@ -220,13 +239,12 @@ impl RawTrial {
 
     /// The `raw_encoder` table (`schemas/raw_encoder.json`).
     pub fn encoder_table(&self) -> Result<RecordBatch, IoError> {
-        let n = self.encoder.time_s.len();
+        let n = self.encoder.clock.len();
         let b = TableBuilder::new("raw_encoder")
             .utf8_repeat("subject_id", &self.subject_id, n)
             .utf8_repeat("trial_id", &self.trial_id, n);
+        let b = series_columns!(b, self.encoder.clock; i64: sample_index; f64: time_s);
         series_columns!(b, self.encoder;
-            i64: sample_index;
-            f64: time_s;
             opt_f64: knee_angle_rad, motor_position_rad, spring_deflection_rad, knee_moment_nm)
         .opt_f64("hip_flexion_rad", self.encoder.second_joint(0, n))
         .opt_f64("ankle_angle_rad", self.encoder.second_joint(1, n))
@@ -252,8 +270,7 @@ impl RawTrial {
                 TableBuilder::new("raw_geometry"),
                 &units,
                 &muscles,
-                &self.encoder.sample_index,
-                &self.encoder.time_s,
+                &self.encoder.clock,
                 &lengths,
                 "mtu_length_m",
             )
@@ -265,14 +282,13 @@ impl RawTrial {
     /// The long `raw_envelope` table, channel-major; `None` when the trial has no envelopes.
     pub fn envelope_table(&self) -> Option<Result<RecordBatch, IoError>> {
         let env = self.envelope.as_ref()?;
-        let rows = env.time_s.len() * env.channels.len();
+        let rows = env.clock.len() * env.channels.len();
         Some(
             self.long_table(
                 TableBuilder::new("raw_envelope"),
                 &env.channels,
                 &env.muscles,
-                &env.sample_index,
-                &env.time_s,
+                &env.clock,
                 &env.values,
                 "value",
             )
@@ -311,7 +327,7 @@ impl RawTrial {
         emg_rate_hz: f64,
         encoder_rate_hz: f64,
     ) -> Result<Self, String> {
-        use arrow_array::{Array, Float64Array, Int64Array, StringArray};
+        use arrow_array::{Array, Float64Array, StringArray};
         let subject = column::<StringArray>(encoder, "subject_id")?;
         let trial = column::<StringArray>(encoder, "trial_id")?;
         if subject.is_empty() {
@@ -326,11 +342,7 @@ impl RawTrial {
             Ok(column::<Float64Array>(encoder, name)?.iter().collect())
         };
         raw.encoder = RawEncoder {
-            rate_hz: encoder_rate_hz,
-            sample_index: column::<Int64Array>(encoder, "sample_index")?
-                .values()
-                .to_vec(),
-            time_s: column::<Float64Array>(encoder, "time_s")?.values().to_vec(),
+            clock: wide_clock(encoder, encoder_rate_hz)?,
             knee_angle_rad: opt("knee_angle_rad")?,
             motor_position_rad: opt("motor_position_rad")?,
             spring_deflection_rad: opt("spring_deflection_rad")?,
@@ -344,11 +356,10 @@ impl RawTrial {
             }),
             geometry: Vec::new(),
         };
-        raw.emg.rate_hz = emg_rate_hz;
+        raw.emg.clock.rate_hz = emg_rate_hz;
         if let Some(emg) = emg {
             let value = emg_value_field();
-            raw.emg.sample_index = column::<Int64Array>(emg, "sample_index")?.values().to_vec();
-            raw.emg.time_s = column::<Float64Array>(emg, "time_s")?.values().to_vec();
+            raw.emg.clock = wide_clock(emg, emg_rate_hz)?;
             let schema = emg.schema();
             for field in schema.fields().iter().skip(4) {
                 let channel = field
@@ -368,7 +379,7 @@ impl RawTrial {
             }
         }
         if let Some(envelope) = envelope {
-            let long = LongChannels::read(envelope, "value")?;
+            let long = LongChannels::read(envelope, "value", emg_rate_hz)?;
             let normalization = column::<StringArray>(envelope, "normalization")?;
             raw.envelope = Some(RawEnvelope {
                 channels: long.channels,
@@ -378,16 +389,14 @@ impl RawTrial {
                 } else {
                     normalization.value(0).to_string()
                 },
-                rate_hz: emg_rate_hz,
-                sample_index: long.sample_index,
-                time_s: long.time_s,
+                clock: long.clock,
                 values: long.values,
             });
         }
         if let Some(geometry) = geometry {
-            let lengths = LongChannels::read(geometry, "mtu_length_m")?;
-            let arms = LongChannels::read(geometry, "knee_moment_arm_m")?;
-            if lengths.sample_index != raw.encoder.sample_index {
+            let lengths = LongChannels::read(geometry, "mtu_length_m", encoder_rate_hz)?;
+            let arms = LongChannels::read(geometry, "knee_moment_arm_m", encoder_rate_hz)?;
+            if lengths.clock.sample_index != raw.encoder.clock.sample_index {
                 return Err("raw_geometry is not on the raw_encoder clock".into());
             }
             raw.encoder.geometry = lengths
@@ -409,17 +418,29 @@ impl RawTrial {
     }
 }
 
+/// The clock columns of a wide (one row per sample) table, at the manifest's `rate_hz`.
+fn wide_clock(batch: &RecordBatch, rate_hz: f64) -> Result<Clock, String> {
+    use arrow_array::{Float64Array, Int64Array};
+    Ok(Clock {
+        rate_hz,
+        sample_index: column::<Int64Array>(batch, "sample_index")?
+            .values()
+            .to_vec(),
+        time_s: column::<Float64Array>(batch, "time_s")?.values().to_vec(),
+    })
+}
+
 /// Channels of a long (channel-major) table, split back into one series each.
 struct LongChannels {
     channels: Vec<String>,
     muscles: Vec<Option<String>>,
-    sample_index: Vec<i64>,
-    time_s: Vec<f64>,
+    clock: Clock,
     values: Vec<Vec<f64>>,
 }
 
 impl LongChannels {
-    fn read(batch: &RecordBatch, value_column: &str) -> Result<Self, String> {
+    /// Reads `value_column` per channel; the clock is the first channel's, at `rate_hz`.
+    fn read(batch: &RecordBatch, value_column: &str, rate_hz: f64) -> Result<Self, String> {
         use arrow_array::{Array, Float64Array, Int64Array, StringArray};
         let channel = column::<StringArray>(batch, "channel")?;
         let muscle = column::<StringArray>(batch, "muscle")?;
@@ -429,8 +450,7 @@ impl LongChannels {
         let mut out = LongChannels {
             channels: Vec::new(),
             muscles: Vec::new(),
-            sample_index: Vec::new(),
-            time_s: Vec::new(),
+            clock: Clock::at(rate_hz),
             values: Vec::new(),
         };
         let mut start = 0;
@@ -441,13 +461,13 @@ impl LongChannels {
                 end += 1;
             }
             if out.channels.is_empty() {
-                out.sample_index = index[start..end].to_vec();
-                out.time_s = time[start..end].to_vec();
-            } else if end - start != out.time_s.len() {
+                out.clock.sample_index = index[start..end].to_vec();
+                out.clock.time_s = time[start..end].to_vec();
+            } else if end - start != out.clock.len() {
                 return Err(format!(
                     "channel {name} has {} samples, the first channel {}",
                     end - start,
-                    out.time_s.len()
+                    out.clock.len()
                 ));
             }
             out.channels.push(name.to_string());

@@ -222,7 +222,7 @@ fn the_well_formed_opensim_trial_reads_with_its_conventions() {
     let env = raw.envelope.as_ref().unwrap();
     assert_eq!(env.channels, ["rect_fem_r", "bifemlh_r"]);
     assert_eq!(env.values[0][3], 0.103);
-    assert_eq!(env.sample_index[49], 49);
+    assert_eq!(env.clock.sample_index[49], 49);
     // knee_angle_r = −k degrees → flexion-positive k degrees; moment sign flipped.
     assert!((raw.encoder.knee_angle_rad[10].unwrap() - 10f64.to_radians()).abs() < 1e-15);
     assert_eq!(raw.encoder.knee_moment_nm[3], Some(-7.0));
@@ -366,7 +366,7 @@ fn corpus_11_truncated_file_is_kept_with_warnings() {
         w.contains("walk/ik.sto: the header declares 50 rows, the file holds 41"),
         "{w}"
     );
-    assert_eq!(raw.envelope.unwrap().time_s.len(), 40);
+    assert_eq!(raw.envelope.unwrap().clock.time_s.len(), 40);
 }
 
 #[test]
@@ -411,9 +411,9 @@ const TEXT_FIRST_ROW: usize = 5;
 #[test]
 fn the_well_formed_text_trial_reads_with_its_units() {
     let raw = read_text(&good_text(), DELIMITED_MANIFEST).unwrap();
-    assert_eq!(raw.emg.time_s.len(), 100);
+    assert_eq!(raw.emg.clock.time_s.len(), 100);
     assert_eq!(
-        raw.encoder.time_s.len(),
+        raw.encoder.clock.time_s.len(),
         101,
         "FX runs one row longer than the EMG"
     );
@@ -433,11 +433,11 @@ fn a_slower_knee_column_is_read_at_its_own_rate() {
         "emg_rate_hz = 1000.0\nencoder_rate_hz = 100.0",
     );
     let raw = read_text(&good_text(), &m).unwrap();
-    assert_eq!(raw.encoder.rate_hz, 100.0);
-    assert_eq!(raw.encoder.time_s.len(), 11);
-    assert_eq!(raw.encoder.sample_index[3], 3);
+    assert_eq!(raw.encoder.clock.rate_hz, 100.0);
+    assert_eq!(raw.encoder.clock.time_s.len(), 11);
+    assert_eq!(raw.encoder.clock.sample_index[3], 3);
     assert!((raw.encoder.knee_angle_rad[1].unwrap() - 5f64.to_radians()).abs() < 1e-15);
-    assert_eq!(raw.emg.time_s.len(), 100);
+    assert_eq!(raw.emg.clock.time_s.len(), 100);
     let bad = DELIMITED_MANIFEST.replace(
         "emg_rate_hz = 1000.0",
         "emg_rate_hz = 1000.0\nencoder_rate_hz = 300.0",
@@ -512,7 +512,7 @@ fn corpus_18_missing_rows_are_a_gap_and_a_short_file_a_warning() {
     }
     let raw = read_text(&text, &m).unwrap();
     assert_eq!(raw.findings.gaps, 2, "one gap on each clock");
-    assert_eq!(raw.emg.sample_index[30], 40);
+    assert_eq!(raw.emg.clock.sample_index[30], 40);
     let w = raw.findings.warnings.join("\n");
     assert!(
         w.contains("channel RF: the header declares 100 values, the file holds 90 (truncated?)"),
@@ -637,8 +637,8 @@ fn read_mcap(bytes: &[u8]) -> Result<RawTrial, String> {
 #[test]
 fn the_well_formed_mcap_trial_reads() {
     let raw = read_mcap(&mcap_file("json", &batch_json, true)).unwrap();
-    assert_eq!(raw.emg.time_s.len(), 200);
-    assert_eq!(raw.encoder.time_s.len(), 20);
+    assert_eq!(raw.emg.clock.time_s.len(), 200);
+    assert_eq!(raw.encoder.clock.time_s.len(), 20);
     assert!(
         raw.findings.warnings.is_empty(),
         "{:?}",
@@ -690,7 +690,7 @@ fn corpus_23_undecodable_message() {
 fn corpus_24_cut_off_mcap_keeps_the_complete_chunks() {
     let bytes = mcap_file("json", &batch_json, true);
     let raw = read_mcap(&bytes[..bytes.len() * 2 / 3]).unwrap();
-    assert!(raw.emg.time_s.len() < 200 && !raw.emg.time_s.is_empty());
+    assert!(raw.emg.clock.time_s.len() < 200 && !raw.emg.clock.time_s.is_empty());
     let w = raw.findings.warnings.join("\n");
     assert!(
         w.contains("T01.mcap: the file breaks off after message"),

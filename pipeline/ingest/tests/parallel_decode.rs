@@ -137,8 +137,8 @@ fn parallel_sequential_and_linear_decodes_give_the_same_trial() {
         "{:?}",
         one.findings.warnings
     );
-    assert_eq!(one.emg.time_s.len(), 40_000);
-    assert_eq!(one.encoder.time_s.len(), 20_000);
+    assert_eq!(one.emg.clock.time_s.len(), 40_000);
+    assert_eq!(one.encoder.clock.time_s.len(), 20_000);
     // Each knee-only message leaves the motor column empty there.
     assert_eq!(
         one.encoder
@@ -153,7 +153,7 @@ fn parallel_sequential_and_linear_decodes_give_the_same_trial() {
         for (a, b) in other.emg.values_v.iter().zip(&one.emg.values_v) {
             assert_eq!(bits(a), bits(b));
         }
-        assert_eq!(bits(&other.emg.time_s), bits(&one.emg.time_s));
+        assert_eq!(bits(&other.emg.clock.time_s), bits(&one.emg.clock.time_s));
     }
 }
 
@@ -176,21 +176,24 @@ fn a_recording_split_into_six_files_reads_as_the_whole() {
     let mut knee = Vec::new();
     for part in 0..6 {
         let piece = read(&recording(part * piece_s, piece_s, true), 2);
-        assert_eq!(piece.emg.time_s.len(), samples);
+        assert_eq!(piece.emg.clock.time_s.len(), samples);
         for (all, values) in emg.iter_mut().zip(&piece.emg.values_v) {
             all.extend_from_slice(values);
         }
         knee.extend_from_slice(&piece.encoder.knee_angle_rad);
         // Each file's clock starts at its own first sample.
-        assert_eq!(piece.emg.time_s[0], 0.0);
-        assert_eq!(piece.emg.sample_index[samples - 1], samples as i64 - 1);
+        assert_eq!(piece.emg.clock.time_s[0], 0.0);
+        assert_eq!(
+            piece.emg.clock.sample_index[samples - 1],
+            samples as i64 - 1
+        );
     }
     for (a, b) in whole.emg.values_v.iter().zip(&emg) {
         assert_eq!(bits(a), bits(b));
     }
     assert_eq!(whole.encoder.knee_angle_rad, knee);
     assert_eq!(
-        whole.emg.sample_index.last(),
+        whole.emg.clock.sample_index.last(),
         Some(&(6 * samples as i64 - 1))
     );
 }

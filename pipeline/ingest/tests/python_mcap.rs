@@ -263,17 +263,17 @@ fn compressions(bytes: &[u8]) -> Vec<String> {
 
 fn assert_signals(raw: &RawTrial) {
     assert_eq!(raw.emg.channels, CHANNELS);
-    assert_eq!(raw.emg.time_s.len(), (BLOCKS - 1) * BLOCK);
+    assert_eq!(raw.emg.clock.time_s.len(), (BLOCKS - 1) * BLOCK);
     // The dropped block is a jump in the sample index, and a gap in the findings.
     assert_eq!(
-        raw.emg.sample_index[DROPPED * BLOCK],
+        raw.emg.clock.sample_index[DROPPED * BLOCK],
         ((DROPPED + 1) * BLOCK) as i64
     );
     assert_eq!(raw.findings.gaps, 1);
     let k = 3 * BLOCK + 4;
     let expected = (3000.0 * (2.0 * std::f64::consts::PI * 12.0 * k as f64 / 1000.0).sin()).round();
     assert!((raw.emg.values_v[1][k] - expected * VOLTS_PER_COUNT).abs() < 1e-7);
-    assert_eq!(raw.encoder.time_s.len(), 100);
+    assert_eq!(raw.encoder.clock.time_s.len(), 100);
     let knee = 0.6 * (2.0 * std::f64::consts::PI * 0.8 * 0.37).sin();
     assert_eq!(raw.encoder.knee_angle_rad[37], Some(knee));
 }
@@ -334,7 +334,7 @@ fn the_time_source_and_the_knee_convention_are_honoured() {
     // Log time instead of the header stamp: every time moves by the same 2 ms latency, so the
     // trial's relative times are unchanged here, but the choice is honoured.
     let c = ingest(&python, "log_time");
-    assert_eq!(c.emg.sample_index, a.emg.sample_index);
+    assert_eq!(c.emg.clock.sample_index, a.emg.clock.sample_index);
     // The knee encoder's sign and offset per manifest.
     let m = manifest_with(
         "header_stamp",
@@ -376,7 +376,7 @@ fn float64_arrays_carry_the_same_emg_in_both_encodings() {
             "log_time",
         );
         assert_signals(&raw);
-        assert_eq!(raw.emg.sample_index, reference.emg.sample_index);
+        assert_eq!(raw.emg.clock.sample_index, reference.emg.clock.sample_index);
         let same = raw.emg.values_v == reference.emg.values_v;
         assert!(
             same,
