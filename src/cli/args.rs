@@ -72,34 +72,7 @@ pub(super) enum Command {
     ///     --knee-ankle-sweep ../shared/datasets/ceinmsrt-lowerlimb/derived/sweep_knee_ankle.csv \
     ///     --out datasets/ceinmsrt-nominal.toml
     #[command(verbatim_doc_comment)]
-    Nominal {
-        /// CEINMS subject XML with the muscle properties.
-        #[arg(long, required_unless_present = "osim", conflicts_with = "osim")]
-        subject_xml: Option<PathBuf>,
-        /// OpenSim model (.osim) with the muscle properties, instead of --subject-xml.
-        #[arg(long)]
-        osim: Option<PathBuf>,
-        /// Knee × hip sweep (CSV: knee_angle_r_deg, hip_flexion_r_deg, lmt_<unit>_r, ma_knee_<unit>_r).
-        #[arg(long)]
-        knee_hip_sweep: PathBuf,
-        /// Knee × ankle sweep (CSV with ankle_angle_r_deg).
-        #[arg(long)]
-        knee_ankle_sweep: PathBuf,
-        /// Units, comma-separated (default: all ten knee-spanning units the model knows).
-        #[arg(long, value_delimiter = ',')]
-        muscles: Vec<String>,
-        /// Side suffix of the subject's muscle names.
-        #[arg(long, default_value = "_r")]
-        side: String,
-        /// Total degree of the length polynomial in (knee, second joint).
-        #[arg(long, default_value_t = 4)]
-        degree: u8,
-        /// Name of the set.
-        #[arg(long, default_value = "ceinms-gait2392")]
-        name: String,
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Nominal(NominalArgs),
     /// Write a calibrated subject back out as a CEINMS subject XML.
     ///
     /// The subject's own CEINMS file (the one `emgpipe nominal` read) is the template: every
@@ -116,24 +89,7 @@ pub(super) enum Command {
     ///     --template ../shared/datasets/ceinmsrt-lowerlimb/data/gait2392_simbody_marker_ankle_knee_hip_r.xml \
     ///     --out outputs/S06_ceinms_subject.xml
     #[command(verbatim_doc_comment)]
-    CeinmsSubject {
-        /// calibration_parameters.parquet of a calibration run.
-        #[arg(long)]
-        calibration: PathBuf,
-        #[arg(long)]
-        subject: String,
-        /// The nominal set the calibration started from (for C0's shift).
-        #[arg(long)]
-        nominal: PathBuf,
-        /// The subject's CEINMS XML.
-        #[arg(long)]
-        template: PathBuf,
-        /// Side suffix of the subject's muscle names.
-        #[arg(long, default_value = "_r")]
-        side: String,
-        #[arg(long)]
-        out: PathBuf,
-    },
+    CeinmsSubject(CeinmsSubjectArgs),
     /// Generate a synthetic cohort in the protocol of paper 000 Table 1, with ground truth.
     ///
     /// Each subject gets true model parameters within ±spread of nominal, 40 quasi-static trials
@@ -141,27 +97,7 @@ pub(super) enum Command {
     /// MVC trials. Output: <out>/manifest.toml, <out>/<subject>/<trial>.mcap (raw EMG at 2 kHz,
     /// encoders at 1 kHz) and <out>/ground_truth/*.parquet. Same seed, same bytes.
     #[command(verbatim_doc_comment)]
-    Simulate {
-        /// Number of subjects.
-        #[arg(long, default_value_t = 2)]
-        subjects: usize,
-        /// Random seed; the whole cohort is a pure function of it.
-        #[arg(long, default_value_t = 2015)]
-        seed: u64,
-        /// MCAP message encoding.
-        #[arg(long, value_enum, default_value_t = Encoding::Alternate)]
-        encoding: Encoding,
-        /// Half-width of the uniform draw of true parameters around nominal (0.08 = ±8 %).
-        #[arg(long, default_value_t = 0.08)]
-        spread: f64,
-        /// Output folder (a dataset: manifest.toml and the trial files).
-        #[arg(long, default_value = "outputs/synthetic")]
-        out: PathBuf,
-        /// Skip ground_truth/signals/ (noise-free signals, ~30 MB per subject); the parameter
-        /// and subject tables are always written. The same seed regenerates the signals.
-        #[arg(long)]
-        no_truth_signals: bool,
-    },
+    Simulate(SimulateArgs),
     /// Read a dataset's raw logs into canonical, validated tables.
     ///
     /// The manifest's format picks the reader: mcap (the exoskeleton logger: JSON or ROS 2 CDR,
@@ -322,28 +258,7 @@ pub(super) enum Command {
     /// one run file (--config, sections [condition], [calibration], [replay]; print the
     /// defaults with `emgpipe config --defaults`) or from the per-stage files.
     #[command(verbatim_doc_comment)]
-    Run {
-        #[command(flatten)]
-        dataset: DatasetArgs,
-        /// Output root (default: outputs/<dataset name>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Run configuration (TOML with [condition], [calibration], [replay]); instead of
-        /// --condition-config, --calibration-config and --replay-config.
-        #[arg(
-            long,
-            conflicts_with_all = ["condition_config", "calibration_config", "replay_config"]
-        )]
-        config: Option<PathBuf>,
-        #[command(flatten)]
-        conditioning: ConditionArgs,
-        #[command(flatten)]
-        calibration: CalibrationArgs,
-        #[command(flatten)]
-        replay: ReplayArgs,
-        #[command(flatten)]
-        selection: SelectionArgs,
-    },
+    Run(RunArgs),
     /// Build the cohort's tables and report from the subjects' folders.
     ///
     /// `emgpipe run` works subject by subject, each into <out>/subjects/subject=<id>/; this step
@@ -404,34 +319,7 @@ pub(super) enum Command {
     /// resubmitted skips its finished subjects. Example:
     ///   emgpipe slurm --dataset datasets/sample --shards 4 --partition short --time 00:30:00
     #[command(verbatim_doc_comment)]
-    Slurm {
-        #[command(flatten)]
-        dataset: DatasetArgs,
-        /// Output root (default: outputs/<dataset name>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Array tasks: the cohort is split into this many shards.
-        #[arg(long)]
-        shards: usize,
-        /// Slurm partition (default: the cluster's default partition).
-        #[arg(long)]
-        partition: Option<String>,
-        /// Wall-time limit per array task (Slurm's --time, e.g. 01:00:00).
-        #[arg(long)]
-        time: Option<String>,
-        /// Cores per array task; emgpipe's threads follow it.
-        #[arg(long, default_value_t = 2)]
-        cpus_per_task: usize,
-        /// Memory per array task (Slurm's --mem, e.g. 4G).
-        #[arg(long)]
-        mem: Option<String>,
-        /// The emgpipe binary the jobs run (default: this one).
-        #[arg(long)]
-        emgpipe: Option<PathBuf>,
-        /// Run configuration passed on to every shard (see `emgpipe run --config`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-    },
+    Slurm(SlurmArgs),
     /// Export outputs for other tools: MCAP for Foxglove, OpenSim storage for OpenSim.
     ///
     /// Writes under <out>/export/:
@@ -461,6 +349,141 @@ pub(super) enum Command {
         #[arg(long)]
         defaults: bool,
     },
+}
+
+// The arguments of `emgpipe run`.
+#[derive(clap::Args)]
+pub(super) struct RunArgs {
+    #[command(flatten)]
+    pub(super) dataset: DatasetArgs,
+    /// Output root (default: outputs/<dataset name>).
+    #[arg(long)]
+    pub(super) out: Option<PathBuf>,
+    /// Run configuration (TOML with [condition], [calibration], [replay]); instead of
+    /// --condition-config, --calibration-config and --replay-config.
+    #[arg(
+        long,
+        conflicts_with_all = ["condition_config", "calibration_config", "replay_config"]
+    )]
+    pub(super) config: Option<PathBuf>,
+    #[command(flatten)]
+    pub(super) conditioning: ConditionArgs,
+    #[command(flatten)]
+    pub(super) calibration: CalibrationArgs,
+    #[command(flatten)]
+    pub(super) replay: ReplayArgs,
+    #[command(flatten)]
+    pub(super) selection: SelectionArgs,
+}
+
+// The arguments of `emgpipe nominal` (its help is the doc comment of `Command::Nominal`).
+#[derive(clap::Args)]
+pub(super) struct NominalArgs {
+    /// CEINMS subject XML with the muscle properties.
+    #[arg(long, required_unless_present = "osim", conflicts_with = "osim")]
+    pub(super) subject_xml: Option<PathBuf>,
+    /// OpenSim model (.osim) with the muscle properties, instead of --subject-xml.
+    #[arg(long)]
+    pub(super) osim: Option<PathBuf>,
+    /// Knee × hip sweep (CSV: knee_angle_r_deg, hip_flexion_r_deg, lmt_<unit>_r, ma_knee_<unit>_r).
+    #[arg(long)]
+    pub(super) knee_hip_sweep: PathBuf,
+    /// Knee × ankle sweep (CSV with ankle_angle_r_deg).
+    #[arg(long)]
+    pub(super) knee_ankle_sweep: PathBuf,
+    /// Units, comma-separated (default: all ten knee-spanning units the model knows).
+    #[arg(long, value_delimiter = ',')]
+    pub(super) muscles: Vec<String>,
+    /// Side suffix of the subject's muscle names.
+    #[arg(long, default_value = "_r")]
+    pub(super) side: String,
+    /// Total degree of the length polynomial in (knee, second joint).
+    #[arg(long, default_value_t = 4)]
+    pub(super) degree: u8,
+    /// Name of the set.
+    #[arg(long, default_value = "ceinms-gait2392")]
+    pub(super) name: String,
+    /// Where the parameter set is written (TOML, as `--nominal` reads it).
+    #[arg(long)]
+    pub(super) out: PathBuf,
+}
+
+// The arguments of `emgpipe ceinms-subject`.
+#[derive(clap::Args)]
+pub(super) struct CeinmsSubjectArgs {
+    /// calibration_parameters.parquet of a calibration run.
+    #[arg(long)]
+    pub(super) calibration: PathBuf,
+    /// The subject to write out, as the manifest names it.
+    #[arg(long)]
+    pub(super) subject: String,
+    /// The nominal set the calibration started from (for C0's shift).
+    #[arg(long)]
+    pub(super) nominal: PathBuf,
+    /// The subject's CEINMS XML.
+    #[arg(long)]
+    pub(super) template: PathBuf,
+    /// Side suffix of the subject's muscle names.
+    #[arg(long, default_value = "_r")]
+    pub(super) side: String,
+    /// Where the calibrated subject file is written.
+    #[arg(long)]
+    pub(super) out: PathBuf,
+}
+
+// The arguments of `emgpipe simulate`.
+#[derive(clap::Args)]
+pub(super) struct SimulateArgs {
+    /// Number of subjects.
+    #[arg(long, default_value_t = 2)]
+    pub(super) subjects: usize,
+    /// Random seed; the whole cohort is a pure function of it.
+    #[arg(long, default_value_t = 2015)]
+    pub(super) seed: u64,
+    /// MCAP message encoding.
+    #[arg(long, value_enum, default_value_t = Encoding::Alternate)]
+    pub(super) encoding: Encoding,
+    /// Half-width of the uniform draw of true parameters around nominal (0.08 = ±8 %).
+    #[arg(long, default_value_t = 0.08)]
+    pub(super) spread: f64,
+    /// Output folder (a dataset: manifest.toml and the trial files).
+    #[arg(long, default_value = "outputs/synthetic")]
+    pub(super) out: PathBuf,
+    /// Skip ground_truth/signals/ (noise-free signals, ~30 MB per subject); the parameter
+    /// and subject tables are always written. The same seed regenerates the signals.
+    #[arg(long)]
+    pub(super) no_truth_signals: bool,
+}
+
+// The arguments of `emgpipe slurm`.
+#[derive(clap::Args)]
+pub(super) struct SlurmArgs {
+    #[command(flatten)]
+    pub(super) dataset: DatasetArgs,
+    /// Output root (default: outputs/<dataset name>).
+    #[arg(long)]
+    pub(super) out: Option<PathBuf>,
+    /// Array tasks: the cohort is split into this many shards.
+    #[arg(long)]
+    pub(super) shards: usize,
+    /// Slurm partition (default: the cluster's default partition).
+    #[arg(long)]
+    pub(super) partition: Option<String>,
+    /// Wall-time limit per array task (Slurm's --time, e.g. 01:00:00).
+    #[arg(long)]
+    pub(super) time: Option<String>,
+    /// Cores per array task; emgpipe's threads follow it.
+    #[arg(long, default_value_t = 2)]
+    pub(super) cpus_per_task: usize,
+    /// Memory per array task (Slurm's --mem, e.g. 4G).
+    #[arg(long)]
+    pub(super) mem: Option<String>,
+    /// The emgpipe binary the jobs run (default: this one).
+    #[arg(long)]
+    pub(super) emgpipe: Option<PathBuf>,
+    /// Run configuration passed on to every shard (see `emgpipe run --config`).
+    #[arg(long)]
+    pub(super) config: Option<PathBuf>,
 }
 
 /// How to replay: a configuration file.

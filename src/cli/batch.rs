@@ -4,16 +4,17 @@
 
 use super::*;
 
-pub(super) fn run(
-    dataset: &DatasetArgs,
-    out: Option<PathBuf>,
-    config_file: Option<&std::path::Path>,
-    conditioning: &ConditionArgs,
-    calibration: &CalibrationArgs,
-    replay: &ReplayArgs,
-    selection: &SelectionArgs,
-) -> Result<ExitCode> {
-    let target = dataset.resolve(out)?;
+pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
+    let RunArgs {
+        dataset,
+        out,
+        config: config_file,
+        conditioning,
+        calibration,
+        replay,
+        selection,
+    } = args;
+    let target = dataset.resolve(out.clone())?;
     let manifest = &target.manifest;
     // Every stage's configuration and the selection are read and checked before any work.
     let config = match config_file {
@@ -54,18 +55,6 @@ pub(super) fn run(
         false,
     )?;
     Ok(code)
-}
-
-pub(super) struct SlurmArgs {
-    pub(super) dataset: DatasetArgs,
-    pub(super) out: Option<PathBuf>,
-    pub(super) shards: usize,
-    pub(super) partition: Option<String>,
-    pub(super) time: Option<String>,
-    pub(super) cpus_per_task: usize,
-    pub(super) mem: Option<String>,
-    pub(super) emgpipe: Option<PathBuf>,
-    pub(super) config: Option<PathBuf>,
 }
 
 /// A path as the jobs see it: absolute, and quoted for the shell.

@@ -3,14 +3,15 @@
 
 use super::*;
 
-pub(super) fn ceinms_subject_command(
-    calibration: &std::path::Path,
-    subject: &str,
-    nominal: &std::path::Path,
-    template: &std::path::Path,
-    side: &str,
-    out: &std::path::Path,
-) -> Result<ExitCode> {
+pub(super) fn ceinms_subject_command(args: &CeinmsSubjectArgs) -> Result<ExitCode> {
+    let CeinmsSubjectArgs {
+        calibration,
+        subject,
+        nominal,
+        template,
+        side,
+        out,
+    } = args;
     use emgpipe_model::nominal::{write_ceinms_subject, CeinmsUpdate};
     let read = |p: &std::path::Path| {
         std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
@@ -77,22 +78,29 @@ pub(super) fn ceinms_subject_command(
 }
 
 /// Where `emgpipe nominal` takes the muscle properties from.
-pub(super) enum PropertySource<'a> {
+enum PropertySource<'a> {
     CeinmsSubject(&'a std::path::Path),
     Osim(&'a std::path::Path),
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn nominal_command(
-    properties: PropertySource<'_>,
-    knee_hip: &std::path::Path,
-    knee_ankle: &std::path::Path,
-    muscles: &[String],
-    side: &str,
-    degree: u8,
-    name: &str,
-    out: &std::path::Path,
-) -> Result<ExitCode> {
+pub(super) fn nominal_command(args: &NominalArgs) -> Result<ExitCode> {
+    let NominalArgs {
+        subject_xml,
+        osim,
+        knee_hip_sweep: knee_hip,
+        knee_ankle_sweep: knee_ankle,
+        muscles,
+        side,
+        degree,
+        name,
+        out,
+    } = args;
+    let properties = match (subject_xml, osim) {
+        (Some(xml), _) => PropertySource::CeinmsSubject(xml),
+        (None, Some(osim)) => PropertySource::Osim(osim),
+        // clap requires one of the two; a caller that bypasses it gets the same message.
+        (None, None) => anyhow::bail!("give the muscle properties: --subject-xml or --osim"),
+    };
     use emgpipe_model::nominal::{
         nominal_from_ceinms, read_ceinms_subject, read_osim_muscles, SweepTable,
     };
@@ -130,7 +138,7 @@ pub(super) fn nominal_command(
         &units,
         &sweep(knee_hip)?,
         &sweep(knee_ankle)?,
-        degree,
+        *degree,
     )
     .map_err(anyhow::Error::msg)?;
     let mut text = format!(

@@ -4,24 +4,18 @@
 
 use super::*;
 
-pub(super) fn simulate(
-    subjects: usize,
-    seed: u64,
-    encoding: Encoding,
-    spread: f64,
-    out: PathBuf,
-    truth_signals: bool,
-) -> Result<ExitCode> {
+pub(super) fn simulate(args: &SimulateArgs) -> Result<ExitCode> {
+    let out = &args.out;
     let config = SimulateConfig {
-        seed,
-        subjects,
-        encoding: match encoding {
+        seed: args.seed,
+        subjects: args.subjects,
+        encoding: match args.encoding {
             Encoding::Cdr => EncodingChoice::Cdr,
             Encoding::Json => EncodingChoice::Json,
             Encoding::Alternate => EncodingChoice::Alternate,
         },
-        parameter_spread: spread,
-        truth_signals,
+        parameter_spread: args.spread,
+        truth_signals: !args.no_truth_signals,
         dataset_name: out
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -29,7 +23,7 @@ pub(super) fn simulate(
         ..SimulateConfig::default()
     };
     let work = Working::start("simulate", 0);
-    let summary = emgpipe_simulate::generate(&config, &out, &|event| match event {
+    let summary = emgpipe_simulate::generate(&config, out, &|event| match event {
         Progress::Planned { trials } => work.bar.set_length(trials as u64),
         Progress::TrialDone { subject, trial } => {
             work.bar.set_message(format!("{subject}/{trial}"));
