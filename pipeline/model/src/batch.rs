@@ -233,16 +233,16 @@ pub fn rigid_tendon_flexion_torque_gradient_x4<V: Lanes>(
 mod tests {
     use super::*;
     use crate::lanes::{with_widest_lanes, LaneTask, MAX_LANES};
-    use crate::{rigid_tendon_flexion_torque_gradient, GeometryOffset, ParameterSet};
-
-    type Point = (f64, f64, f64, GeometryOffset);
+    use crate::{
+        rigid_tendon_flexion_torque_gradient, GeometryOffset, OperatingPoint, ParameterSet,
+    };
 
     /// The kernel over a list of points, four at a time (the last group padded).
     struct Evaluate<'a> {
         parameters: [f64; 7],
         tendon_slack_length_m: f64,
         options: &'a ModelOptions,
-        points: &'a [Point],
+        points: &'a [OperatingPoint],
     }
 
     impl LaneTask for Evaluate<'_> {
@@ -253,14 +253,14 @@ mod tests {
             let mut out = Vec::new();
             for group in self.points.chunks(V::LANES) {
                 let at = |l: usize| group[l.min(group.len() - 1)];
-                let lane = |f: fn(&Point) -> f64| V::gather(|l| f(&at(l)));
+                let lane = |f: fn(&OperatingPoint) -> f64| V::gather(|l| f(&at(l)));
                 let inputs = SampleLanes {
-                    excitation: lane(|p| p.0),
-                    knee_angle_rad: lane(|p| p.1),
-                    knee_velocity_rad_per_s: lane(|p| p.2),
-                    offset_length_m: lane(|p| p.3.length_m),
-                    offset_moment_arm_m: lane(|p| p.3.moment_arm_m),
-                    offset_length_rate_m_per_s: lane(|p| p.3.length_rate_m_per_s),
+                    excitation: lane(|p| p.excitation),
+                    knee_angle_rad: lane(|p| p.knee_angle_rad),
+                    knee_velocity_rad_per_s: lane(|p| p.knee_velocity_rad_per_s),
+                    offset_length_m: lane(|p| p.offset.length_m),
+                    offset_moment_arm_m: lane(|p| p.offset.moment_arm_m),
+                    offset_length_rate_m_per_s: lane(|p| p.offset.length_rate_m_per_s),
                 };
                 let (torque, gradient) = rigid_tendon_flexion_torque_gradient_x4(
                     &self.parameters,
@@ -289,7 +289,7 @@ mod tests {
     /// force–velocity curve.
     #[test]
     fn four_lanes_equal_the_scalar_hand_gradient_and_every_lane_type_agrees() {
-        let mut points: Vec<Point> = Vec::new();
+        let mut points: Vec<OperatingPoint> = Vec::new();
         for &u in &[0.0, 0.02, 0.4, 1.0, 1.3] {
             for &deg in &[-30.0_f64, 2.0, 35.0, 80.0, 115.0, 150.0] {
                 for &qd in &[-30.0, -3.0, -0.2, 0.0, 0.5, 4.0, 25.0] {
@@ -303,7 +303,12 @@ mod tests {
                         } else {
                             GeometryOffset::NONE
                         };
-                        points.push((u, deg.to_radians(), qd, offset));
+                        points.push(OperatingPoint {
+                            excitation: u,
+                            knee_angle_rad: deg.to_radians(),
+                            knee_velocity_rad_per_s: qd,
+                            offset,
+                        });
                     }
                 }
             }
@@ -313,7 +318,12 @@ mod tests {
             length_m: -1.0,
             ..GeometryOffset::NONE
         };
-        points.push((0.3, 0.5, 0.1, slack));
+        points.push(OperatingPoint {
+            excitation: 0.3,
+            knee_angle_rad: 0.5,
+            knee_velocity_rad_per_s: 0.1,
+            offset: slack,
+        });
         let mut compared = 0;
         for use_force_velocity in [true, false] {
             let options = ModelOptions {
@@ -338,9 +348,12 @@ mod tests {
                 };
                 let widest = with_widest_lanes(false, task());
                 let portable = with_widest_lanes(true, task());
-                for (((u, q, qd, offset), wide), narrow) in
-                    points.iter().zip(&widest).zip(&portable)
-                {
+                for ((point, wide), narrow) in points.iter().zip(&widest).zip(&portable) {
+                    let (u, q, qd) = (
+                        point.excitation,
+                        point.knee_angle_rad,
+                        point.knee_velocity_rad_per_s,
+                    );
                     let bits = |(t, g): &(f64, [f64; 7])| (t.to_bits(), g.map(f64::to_bits));
                     assert_eq!(
                         bits(wide),
@@ -352,10 +365,7 @@ mod tests {
                         &p,
                         unit.tendon_slack_length_m,
                         &options,
-                        *u,
-                        *q,
-                        *qd,
-                        *offset,
+                        *point,
                     );
                     let close =
                         |a: f64, b: f64, scale: f64| a == b || (a - b).abs() <= 1e-13 * scale;

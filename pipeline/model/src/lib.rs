@@ -57,7 +57,7 @@ pub use knee::{joint_stiffness_nm_per_rad, KneeModel, KneeState};
 pub use muscle::{
     rigid_tendon_flexion_torque, rigid_tendon_flexion_torque_gradient, GradientConstants,
     ModelOptions, Muscle, MuscleGroup, MuscleParameters, MuscleState, MuscleTendonUnit,
-    SecondJoint, TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
+    OperatingPoint, SecondJoint, TendonModel, PARAMETER_NAMES, PARAMETER_SYMBOLS,
 };
 pub use params::{model_with_parameters, ParameterSet, ParameterSetError};
 

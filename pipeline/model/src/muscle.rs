@@ -496,6 +496,21 @@ impl MuscleTendonUnit {
     }
 }
 
+/// Where a unit works at one sample: its excitation, the knee's angle and velocity, and the
+/// fixed multi-joint terms of Eq. 6 there. The scalar counterpart of the lane kernel's
+/// [`crate::batch::SampleLanes`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatingPoint {
+    /// u(t) of Eq. 1 (after any delay).
+    pub excitation: f64,
+    /// θ, flexion positive [rad].
+    pub knee_angle_rad: f64,
+    /// dθ/dt [rad/s].
+    pub knee_velocity_rad_per_s: f64,
+    /// The second joint's part of Eq. 6–7 ([`GeometryOffset::NONE`] in the paper's form).
+    pub offset: GeometryOffset,
+}
+
 /// τ_i = −F·r of one muscle (Eq. 1–8 with the rigid tendon) as a function of its seven
 /// parameters in the order of [`PARAMETER_NAMES`], generic over [`Scalar`] so that a dual number
 /// yields ∂τ_i/∂p exactly. With `f64` it equals [`MuscleTendonUnit::evaluate`]'s
@@ -509,18 +524,15 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
     parameters: &[T; 7],
     tendon_slack_length_m: f64,
     options: &ModelOptions,
-    excitation: f64,
-    knee_angle_rad: f64,
-    knee_velocity_rad_per_s: f64,
-    offset: GeometryOffset,
+    at: OperatingPoint,
 ) -> T {
     let [max_force, pennation_at_optimal, optimal_length, shape, c0, c1, c2] = *parameters;
-    let q = knee_angle_rad;
-    let activation = activation_from_excitation(excitation, shape);
+    let q = at.knee_angle_rad;
+    let activation = activation_from_excitation(at.excitation, shape);
     // Eq. 6 and its derivative, Eq. 7-8, plus the fixed multi-joint terms (0 in the paper's
     // form, and x + 0.0 is x bit for bit).
-    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + offset.length_m;
-    let moment_arm = c1 + c2 * (2.0 * q) + offset.moment_arm_m;
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + at.offset.length_m;
+    let moment_arm = c1 + c2 * (2.0 * q) + at.offset.moment_arm_m;
     let along_tendon = muscle_tendon_length - tendon_slack_length_m;
     if along_tendon <= 0.0 {
         return T::from(0.0);
@@ -534,8 +546,8 @@ pub fn rigid_tendon_flexion_torque<T: Scalar>(
         optimal_length * ((-activation + 1.0) * options.optimal_length_activation_gain + 1.0);
     let normalized_length = fiber_length / optimal_now;
     let normalized_velocity = if options.use_force_velocity {
-        (cos_pennation * moment_arm * knee_velocity_rad_per_s
-            + cos_pennation * offset.length_rate_m_per_s)
+        (cos_pennation * moment_arm * at.knee_velocity_rad_per_s
+            + cos_pennation * at.offset.length_rate_m_per_s)
             / (optimal_length * options.curves.max_contraction_velocity_per_s)
     } else {
         T::from(0.0)
@@ -561,10 +573,7 @@ pub fn rigid_tendon_flexion_torque_gradient(
     parameters: &[f64; 7],
     tendon_slack_length_m: f64,
     options: &ModelOptions,
-    excitation: f64,
-    knee_angle_rad: f64,
-    knee_velocity_rad_per_s: f64,
-    offset: GeometryOffset,
+    at: OperatingPoint,
 ) -> (f64, [f64; 7]) {
     const FMAX: usize = 0;
     const PSI: usize = 1;
@@ -575,8 +584,8 @@ pub fn rigid_tendon_flexion_torque_gradient(
     const C2: usize = 6;
     let [max_force, _, optimal_length, shape, c0, c1, c2] = *parameters;
     let constants = &GradientConstants::new(parameters, options);
-    let q = knee_angle_rad;
-    let u = excitation;
+    let q = at.knee_angle_rad;
+    let u = at.excitation;
     // Eq. 1 and ∂a/∂A.
     let (activation, d_activation) = if shape.abs() < 1e-9 {
         (u, 0.0)
@@ -589,8 +598,8 @@ pub fn rigid_tendon_flexion_torque_gradient(
             / (denominator * denominator);
         (a, da)
     };
-    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + offset.length_m;
-    let moment_arm = c1 + c2 * (2.0 * q) + offset.moment_arm_m;
+    let muscle_tendon_length = c0 + (c1 + c2 * q) * q + at.offset.length_m;
+    let moment_arm = c1 + c2 * (2.0 * q) + at.offset.moment_arm_m;
     let along = muscle_tendon_length - tendon_slack_length_m;
     if along <= 0.0 {
         return (0.0, [0.0; 7]);
@@ -631,10 +640,12 @@ pub fn rigid_tendon_flexion_torque_gradient(
     });
     let c = &options.curves;
     let (normalized_velocity, d_velocity) = if options.use_force_velocity {
-        let scale = knee_velocity_rad_per_s / (optimal_length * c.max_contraction_velocity_per_s);
+        let scale =
+            at.knee_velocity_rad_per_s / (optimal_length * c.max_contraction_velocity_per_s);
         // The second joint's part of dl_mt/dt (0 without one: then v and dv are the
         // knee-only values bit for bit).
-        let rate = offset.length_rate_m_per_s / (optimal_length * c.max_contraction_velocity_per_s);
+        let rate =
+            at.offset.length_rate_m_per_s / (optimal_length * c.max_contraction_velocity_per_s);
         let v = cos_pennation * moment_arm * scale + cos_pennation * rate;
         let mut dv: [f64; 7] = std::array::from_fn(|k| {
             (d_cos[k] * moment_arm + cos_pennation * d_moment_arm[k]) * scale + d_cos[k] * rate
@@ -757,7 +768,7 @@ mod tests {
     /// Excitations, angles and velocities that cover rest, shortening, lengthening and the
     /// passive region.
     /// Half of them with a multi-joint geometry offset (a second joint's contribution).
-    fn operating_points() -> Vec<(f64, f64, f64, GeometryOffset)> {
+    fn operating_points() -> Vec<OperatingPoint> {
         let mut points = Vec::new();
         for &u in &[0.0, 0.05, 0.4, 1.0] {
             for &deg in &[2.0_f64, 35.0, 80.0, 115.0] {
@@ -771,7 +782,12 @@ mod tests {
                             length_rate_m_per_s: 0.04,
                         }
                     };
-                    points.push((u, deg.to_radians(), qd, offset));
+                    points.push(OperatingPoint {
+                        excitation: u,
+                        knee_angle_rad: deg.to_radians(),
+                        knee_velocity_rad_per_s: qd,
+                        offset,
+                    });
                 }
             }
         }
@@ -784,19 +800,11 @@ mod tests {
         p: &[f64; 7],
         unit: &MuscleTendonUnit,
         options: &ModelOptions,
-        (u, q, qd, offset): (f64, f64, f64, GeometryOffset),
+        at: OperatingPoint,
     ) -> (f64, nalgebra::SVector<f64, 7>) {
         let dual: [DualSVec64<7>; 7] =
             std::array::from_fn(|k| DualSVec64::from_re(p[k]).derivative(k));
-        let torque = rigid_tendon_flexion_torque(
-            &dual,
-            unit.tendon_slack_length_m,
-            options,
-            u,
-            q,
-            qd,
-            offset,
-        );
+        let torque = rigid_tendon_flexion_torque(&dual, unit.tendon_slack_length_m, options, at);
         let gradient = torque
             .eps
             .unwrap_generic(nalgebra::Const::<7>, nalgebra::Const::<1>);
@@ -808,22 +816,25 @@ mod tests {
         let model = ParameterSet::gait2392().model(ModelOptions::default());
         for unit in &model.units {
             let p = unit.parameters.to_array();
-            for (u, q, qd, offset) in operating_points() {
+            for point in operating_points() {
                 let expected = unit
-                    .evaluate_at(&model.options, u, q, qd, offset)
+                    .evaluate_at(
+                        &model.options,
+                        point.excitation,
+                        point.knee_angle_rad,
+                        point.knee_velocity_rad_per_s,
+                        point.offset,
+                    )
                     .flexion_torque_nm;
                 let got = rigid_tendon_flexion_torque(
                     &p,
                     unit.tendon_slack_length_m,
                     &model.options,
-                    u,
-                    q,
-                    qd,
-                    offset,
+                    point,
                 );
                 assert!(
                     (got - expected).abs() <= 1e-12 * expected.abs().max(1e-3),
-                    "{:?} at u={u} q={q} qd={qd}: {got} vs {expected}",
+                    "{:?} at {point:?}: {got} vs {expected}",
                     unit.muscle
                 );
             }
@@ -840,24 +851,20 @@ mod tests {
                 *v *= 1.0 + 0.03 * (k as f64 - 3.0) / 3.0;
             }
             p[1] = p[1].max(0.05);
-            for (u, q, qd, offset) in operating_points() {
-                let (reference, expected) =
-                    dual_torque(&p, unit, &model.options, (u, q, qd, offset));
+            for point in operating_points() {
+                let (reference, expected) = dual_torque(&p, unit, &model.options, point);
                 let (torque, gradient) = rigid_tendon_flexion_torque_gradient(
                     &p,
                     unit.tendon_slack_length_m,
                     &model.options,
-                    u,
-                    q,
-                    qd,
-                    offset,
+                    point,
                 );
                 assert!((torque - reference).abs() <= 1e-12 * reference.abs().max(1e-3));
                 let scale = expected.amax().max(1e-9);
                 for k in 0..7 {
                     assert!(
                         (gradient[k] - expected[k]).abs() <= 1e-10 * scale,
-                        "{:?} ∂τ/∂{} at u={u} q={q} qd={qd}: hand {} vs dual {}",
+                        "{:?} ∂τ/∂{} at {point:?}: hand {} vs dual {}",
                         unit.muscle,
                         PARAMETER_NAMES[k],
                         gradient[k],
@@ -874,8 +881,8 @@ mod tests {
         let mut checked = 0;
         for unit in &model.units {
             let p = unit.parameters.to_array();
-            for (u, q, qd, offset) in operating_points() {
-                let (torque, gradient) = dual_torque(&p, unit, &model.options, (u, q, qd, offset));
+            for point in operating_points() {
+                let (torque, gradient) = dual_torque(&p, unit, &model.options, point);
                 for k in 0..7 {
                     let h = 1e-6 * p[k].abs().max(1e-2);
                     let at = |delta: f64| {
@@ -885,10 +892,7 @@ mod tests {
                             &shifted,
                             unit.tendon_slack_length_m,
                             &model.options,
-                            u,
-                            q,
-                            qd,
-                            offset,
+                            point,
                         )
                     };
                     let fd = (at(h) - at(-h)) / (2.0 * h);
@@ -899,7 +903,7 @@ mod tests {
                         1e-5 * fd.abs().max(gradient[k].abs()) + 1e-12 * torque.abs() / h;
                     assert!(
                         (gradient[k] - fd).abs() <= tolerance,
-                        "{:?} ∂τ/∂{} at u={u} q={q} qd={qd}: dual {} vs fd {fd}",
+                        "{:?} ∂τ/∂{} at {point:?}: dual {} vs fd {fd}",
                         unit.muscle,
                         PARAMETER_NAMES[k],
                         gradient[k]
