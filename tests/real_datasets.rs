@@ -22,6 +22,11 @@ fn shared(dataset: &str) -> Option<PathBuf> {
     }
 }
 
+/// [`shared`], with a fresh output folder for the test's run.
+fn shared_with_output(dataset: &str) -> Option<(PathBuf, tempfile::TempDir)> {
+    Some((shared(dataset)?, tempfile::tempdir().unwrap()))
+}
+
 /// The numeric column `label` of an OpenSim storage file, parsed independently of the project's
 /// reader (split on tabs after `endheader`).
 fn storage_column(path: &Path, label: &str) -> Vec<f64> {
@@ -234,10 +239,9 @@ fn uci_excerpt_conditions_into_envelopes_in_unit_range() {
 
 #[test]
 fn ceinms_full_data_calibrates_on_one_walk_and_validates_on_the_other() {
-    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+    let Some((data, out)) = shared_with_output("ceinmsrt-lowerlimb") else {
         return;
     };
-    let out = tempfile::tempdir().unwrap();
     let root = out.path();
     let stdout = run_ok(&stage_args(
         "run",
@@ -264,10 +268,9 @@ fn ceinms_full_data_calibrates_on_one_walk_and_validates_on_the_other() {
 
 #[test]
 fn uci_full_data_ingests_and_conditions_every_trial() {
-    let Some(data) = shared("uci-lowerlimb-semg") else {
+    let Some((data, out)) = shared_with_output("uci-lowerlimb-semg") else {
         return;
     };
-    let out = tempfile::tempdir().unwrap();
     let root = out.path();
     let data = data.to_str().unwrap();
     // One output root for every stage.
@@ -515,10 +518,9 @@ fn calibrated_subject_goes_back_into_its_ceinms_file(data: &Path, root: &Path) {
 /// coefficient, and its geometry (fitted to the same sweeps) is identical.
 #[test]
 fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
-    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+    let Some((data, dir)) = shared_with_output("ceinmsrt-lowerlimb") else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
     let make = |flag: &str, source: &str, out: &str| {
         let out = dir.path().join(out);
         run_ok(&[
@@ -582,10 +584,9 @@ fn nominal_from_the_osim_model_matches_the_ceinms_subject_but_for_strength() {
 /// more than half a point (the numbers are printed).
 #[test]
 fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() {
-    let Some(data) = shared("ceinmsrt-lowerlimb") else {
+    let Some((data, dir)) = shared_with_output("ceinmsrt-lowerlimb") else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     let units = [
         ("rect_fem_r", "rectus_femoris"),

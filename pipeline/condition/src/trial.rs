@@ -713,6 +713,19 @@ mod tests {
         (rate, w, knee)
     }
 
+    /// The knee's velocity and acceleration by `method`, the rest of the configuration default.
+    fn derivatives_by(
+        method: Differentiation,
+        knee: &[f64],
+        rate: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let config = ConditionConfig {
+            kinematics_derivative: method,
+            ..ConditionConfig::default()
+        };
+        knee_derivatives(knee, rate, &config)
+    }
+
     #[test]
     fn both_derivative_methods_track_a_knee_swing() {
         let (rate, w, knee) = quantized_knee_swing();
@@ -723,11 +736,7 @@ mod tests {
                 polyorder: 3,
             },
         ] {
-            let config = ConditionConfig {
-                kinematics_derivative: method,
-                ..ConditionConfig::default()
-            };
-            let (v, a) = knee_derivatives(&knee, rate, &config).unwrap();
+            let (v, a) = derivatives_by(method, &knee, rate).unwrap();
             // Away from the ends (the low-pass start-up transient), against the exact derivatives.
             let (mut ev, mut ea) = (0.0f64, 0.0f64);
             for k in 200..2800 {
@@ -741,14 +750,11 @@ mod tests {
                 "{method:?}: acceleration error {ea}"
             );
         }
-        let bad = ConditionConfig {
-            kinematics_derivative: Differentiation::SavitzkyGolay {
-                window_s: 0.051,
-                polyorder: 1,
-            },
-            ..ConditionConfig::default()
+        let bad = Differentiation::SavitzkyGolay {
+            window_s: 0.051,
+            polyorder: 1,
         };
-        assert!(knee_derivatives(&knee, rate, &bad)
+        assert!(derivatives_by(bad, &knee, rate)
             .unwrap_err()
             .contains("at least 2"));
     }
@@ -759,15 +765,12 @@ mod tests {
         // observer's own steady-state response b·s/(s² + a·s + b) (and ×s for acceleration),
         // not the exact derivative, which it lags by ~5 ms (3 % of the velocity amplitude).
         let (rate, w, knee) = quantized_knee_swing();
-        let config = ConditionConfig {
-            kinematics_derivative: Differentiation::HighGainObserver {
-                gamma: 10.0,
-                epsilon: 0.005,
-                substeps: 1,
-            },
-            ..ConditionConfig::default()
+        let paper = Differentiation::HighGainObserver {
+            gamma: 10.0,
+            epsilon: 0.005,
+            substeps: 1,
         };
-        let (v, a) = knee_derivatives(&knee, rate, &config).unwrap();
+        let (v, a) = derivatives_by(paper, &knee, rate).unwrap();
         let observer = emgpipe_model::observer::HighGainObserver::default();
         let (mut ev, mut ea, mut lag) = (0.0f64, 0.0f64, 0.0f64);
         for k in 500..2999 {
@@ -788,17 +791,12 @@ mod tests {
             "acceleration error {ea} beyond what the velocity error {ev} allows"
         );
         assert!(lag > 0.02 * 0.6 * w, "the observer should lag: {lag}");
-        let bad = ConditionConfig {
-            kinematics_derivative: Differentiation::HighGainObserver {
-                gamma: 10.0,
-                epsilon: -1.0,
-                substeps: 1,
-            },
-            ..ConditionConfig::default()
+        let bad = Differentiation::HighGainObserver {
+            gamma: 10.0,
+            epsilon: -1.0,
+            substeps: 1,
         };
-        assert!(knee_derivatives(&knee, rate, &bad)
-            .unwrap_err()
-            .contains("ε"));
+        assert!(derivatives_by(bad, &knee, rate).unwrap_err().contains("ε"));
     }
 
     #[test]
