@@ -310,12 +310,9 @@ fn every_python_fixture_equals_the_project_writer() {
     for (name, time_source, encoding, carrier, compression) in PYTHON_FIXTURES {
         let python = fixture(name);
         let chunks = compressions(&python);
+        // Every chunk in the expected compression, and chunks exactly when one is expected.
         assert!(
-            if compression.is_empty() {
-                chunks.is_empty()
-            } else {
-                !chunks.is_empty() && chunks.iter().all(|c| c == compression)
-            },
+            chunks.iter().all(|c| c == compression) && chunks.is_empty() == compression.is_empty(),
             "{name}: chunks {chunks:?}"
         );
         let a = ingest(&python, time_source);
