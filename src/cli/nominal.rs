@@ -4,6 +4,7 @@
 use super::*;
 
 pub(super) fn ceinms_subject_command(args: &CeinmsSubjectArgs) -> Result<ExitCode> {
+    use emgpipe_model::nominal::{write_ceinms_subject, CeinmsUpdate};
     let CeinmsSubjectArgs {
         calibration,
         subject,
@@ -12,7 +13,6 @@ pub(super) fn ceinms_subject_command(args: &CeinmsSubjectArgs) -> Result<ExitCod
         side,
         out,
     } = args;
-    use emgpipe_model::nominal::{write_ceinms_subject, CeinmsUpdate};
     let read = |p: &std::path::Path| {
         std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
     };
@@ -84,6 +84,9 @@ enum PropertySource<'a> {
 }
 
 pub(super) fn nominal_command(args: &NominalArgs) -> Result<ExitCode> {
+    use emgpipe_model::nominal::{
+        nominal_from_ceinms, read_ceinms_subject, read_osim_muscles, SweepTable,
+    };
     let NominalArgs {
         subject_xml,
         osim,
@@ -98,11 +101,8 @@ pub(super) fn nominal_command(args: &NominalArgs) -> Result<ExitCode> {
     let properties = match (subject_xml, osim) {
         (Some(xml), _) => PropertySource::CeinmsSubject(xml),
         (None, Some(osim)) => PropertySource::Osim(osim),
-        // clap requires one of the two; a caller that bypasses it gets the same message.
+        // clap requires one of the two; this is for a caller that bypasses it.
         (None, None) => anyhow::bail!("give the muscle properties: --subject-xml or --osim"),
-    };
-    use emgpipe_model::nominal::{
-        nominal_from_ceinms, read_ceinms_subject, read_osim_muscles, SweepTable,
     };
     let read = |p: &std::path::Path| {
         std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
