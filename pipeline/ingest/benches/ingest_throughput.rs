@@ -140,7 +140,7 @@ fn json_against_derived(bytes: &[u8], m: &Manifest, trial: &emgpipe_ingest::tria
     let t = Instant::now();
     let ours = one.install(|| read_mcap_trial(bytes, m, &m.trials[0]).unwrap());
     let visitors = t.elapsed().as_secs_f64();
-    assert_eq!(ours.emg.clock.time_s.len(), trial.emg.clock.time_s.len());
+    assert_eq!(ours.emg.clock.len(), trial.emg.clock.len());
     let t = Instant::now();
     let (mut volts, mut knee, mut names) = (Vec::new(), Vec::new(), 0usize);
     for message in mcap::MessageStream::new(bytes).unwrap() {
@@ -158,7 +158,7 @@ fn json_against_derived(bytes: &[u8], m: &Manifest, trial: &emgpipe_ingest::tria
         }
     }
     let derived = t.elapsed().as_secs_f64();
-    assert_eq!(volts.len(), ours.emg.clock.time_s.len() * CHANNELS.len());
+    assert_eq!(volts.len(), ours.emg.clock.len() * CHANNELS.len());
     assert!(names > 0 && !knee.is_empty());
     println!(
         "json, 1 thread: emgpipe decode {visitors:.2} s, serde-derived structs {derived:.2} s: ratio {:.2}",
@@ -291,10 +291,7 @@ fn main() {
     let t = Instant::now();
     let trial = read_mcap_trial(&bytes, &m, &m.trials[0]).unwrap();
     let decode = report("decode", t.elapsed().as_secs_f64());
-    assert_eq!(
-        (trial.emg.clock.time_s.len() * CHANNELS.len()) as u64,
-        emg_samples
-    );
+    assert_eq!((trial.emg.clock.len() * CHANNELS.len()) as u64, emg_samples);
     if encoding == MessageEncoding::Json {
         json_against_derived(&bytes, &m, &trial);
     }

@@ -111,7 +111,8 @@ pub fn check_clock(
 }
 
 /// Gaps of a clock whose sample indices are already known (MCAP batches carry their own counts).
-pub fn gaps_in_index(sample_index: &[i64], time_s: &[f64], rate_hz: f64) -> ClockReport {
+pub fn gaps_in_index(clock: &crate::trial::Clock) -> ClockReport {
+    let (sample_index, time_s, rate_hz) = (&clock.sample_index, &clock.time_s, clock.rate_hz);
     let mut report = ClockReport {
         measured_rate_hz: rate_hz,
         duration_s: match (time_s.first(), time_s.last()) {

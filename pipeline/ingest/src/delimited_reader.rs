@@ -253,7 +253,7 @@ pub fn read_delimited_trial(
         encoder.clock.sample_index = index;
         encoder.clock.time_s = times;
     }
-    let n = encoder.clock.time_s.len();
+    let n = encoder.clock.len();
     encoder.motor_position_rad = vec![None; n];
     encoder.spring_deflection_rad = vec![None; n];
     encoder.knee_moment_nm = vec![None; n];

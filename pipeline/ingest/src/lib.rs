@@ -248,7 +248,7 @@ pub fn check_dataset(
                 TrialFindings {
                     channels,
                     emg_samples,
-                    kinematics_samples: raw.encoder.clock.time_s.len(),
+                    kinematics_samples: raw.encoder.clock.len(),
                     findings: raw.findings,
                 }
             });
@@ -329,12 +329,7 @@ pub fn ingest_dataset(
                     }
                     _ => (raw.emg.channels.len(), raw.emg.clock.len()),
                 };
-                Ok((
-                    channels,
-                    samples,
-                    raw.encoder.clock.time_s.len(),
-                    raw.findings,
-                ))
+                Ok((channels, samples, raw.encoder.clock.len(), raw.findings))
             });
             progress(IngestProgress::TrialDone);
             Outcome { inputs, result }

@@ -456,18 +456,10 @@ pub fn read_mcap_trial(
             *q = sign * *q + offset;
         }
     }
-    let emg_clock = gaps_in_index(
-        &emg.clock.sample_index,
-        &emg.clock.time_s,
-        emg.clock.rate_hz,
-    );
-    let encoder_clock = gaps_in_index(
-        &encoder.clock.sample_index,
-        &encoder.clock.time_s,
-        encoder.clock.rate_hz,
-    );
-    findings.emg_rate_hz = measured_rate(&emg.clock.sample_index, &emg.clock.time_s);
-    findings.kinematics_rate_hz = measured_rate(&encoder.clock.sample_index, &encoder.clock.time_s);
+    let emg_clock = gaps_in_index(&emg.clock);
+    let encoder_clock = gaps_in_index(&encoder.clock);
+    findings.emg_rate_hz = measured_rate(&emg.clock);
+    findings.kinematics_rate_hz = measured_rate(&encoder.clock);
     findings.add_clock(&emg_clock, "EMG");
     findings.add_clock(&encoder_clock, "joint states");
     for (c, name) in emg.channels.iter().enumerate() {
@@ -663,7 +655,7 @@ fn assemble_encoder(
             Vec::new()
         },
     ];
-    encoder.knee_moment_nm = vec![None; encoder.clock.time_s.len()];
+    encoder.knee_moment_nm = vec![None; encoder.clock.len()];
     Ok(encoder)
 }
 
@@ -678,8 +670,8 @@ pub(crate) fn rails_v(manifest: &Manifest) -> Option<(f64, f64)> {
 }
 
 /// Rate from the first and last sample (their indices count dropped samples).
-fn measured_rate(sample_index: &[i64], time_s: &[f64]) -> Option<f64> {
-    let (i0, i1) = (*sample_index.first()?, *sample_index.last()?);
-    let span = time_s.last()? - time_s.first()?;
+fn measured_rate(clock: &Clock) -> Option<f64> {
+    let (i0, i1) = (*clock.sample_index.first()?, *clock.sample_index.last()?);
+    let span = clock.time_s.last()? - clock.time_s.first()?;
     (i1 > i0 && span > 0.0).then(|| (i1 - i0) as f64 / span)
 }

@@ -366,7 +366,7 @@ fn corpus_11_truncated_file_is_kept_with_warnings() {
         w.contains("walk/ik.sto: the header declares 50 rows, the file holds 41"),
         "{w}"
     );
-    assert_eq!(raw.envelope.unwrap().clock.time_s.len(), 40);
+    assert_eq!(raw.envelope.unwrap().clock.len(), 40);
 }
 
 #[test]
@@ -411,9 +411,9 @@ const TEXT_FIRST_ROW: usize = 5;
 #[test]
 fn the_well_formed_text_trial_reads_with_its_units() {
     let raw = read_text(&good_text(), DELIMITED_MANIFEST).unwrap();
-    assert_eq!(raw.emg.clock.time_s.len(), 100);
+    assert_eq!(raw.emg.clock.len(), 100);
     assert_eq!(
-        raw.encoder.clock.time_s.len(),
+        raw.encoder.clock.len(),
         101,
         "FX runs one row longer than the EMG"
     );
@@ -434,10 +434,10 @@ fn a_slower_knee_column_is_read_at_its_own_rate() {
     );
     let raw = read_text(&good_text(), &m).unwrap();
     assert_eq!(raw.encoder.clock.rate_hz, 100.0);
-    assert_eq!(raw.encoder.clock.time_s.len(), 11);
+    assert_eq!(raw.encoder.clock.len(), 11);
     assert_eq!(raw.encoder.clock.sample_index[3], 3);
     assert!((raw.encoder.knee_angle_rad[1].unwrap() - 5f64.to_radians()).abs() < 1e-15);
-    assert_eq!(raw.emg.clock.time_s.len(), 100);
+    assert_eq!(raw.emg.clock.len(), 100);
     let bad = DELIMITED_MANIFEST.replace(
         "emg_rate_hz = 1000.0",
         "emg_rate_hz = 1000.0\nencoder_rate_hz = 300.0",
@@ -637,8 +637,8 @@ fn read_mcap(bytes: &[u8]) -> Result<RawTrial, String> {
 #[test]
 fn the_well_formed_mcap_trial_reads() {
     let raw = read_mcap(&mcap_file("json", &batch_json, true)).unwrap();
-    assert_eq!(raw.emg.clock.time_s.len(), 200);
-    assert_eq!(raw.encoder.clock.time_s.len(), 20);
+    assert_eq!(raw.emg.clock.len(), 200);
+    assert_eq!(raw.encoder.clock.len(), 20);
     assert!(
         raw.findings.warnings.is_empty(),
         "{:?}",
@@ -690,7 +690,7 @@ fn corpus_23_undecodable_message() {
 fn corpus_24_cut_off_mcap_keeps_the_complete_chunks() {
     let bytes = mcap_file("json", &batch_json, true);
     let raw = read_mcap(&bytes[..bytes.len() * 2 / 3]).unwrap();
-    assert!(raw.emg.clock.time_s.len() < 200 && !raw.emg.clock.time_s.is_empty());
+    assert!(raw.emg.clock.len() < 200 && !raw.emg.clock.time_s.is_empty());
     let w = raw.findings.warnings.join("\n");
     assert!(
         w.contains("T01.mcap: the file breaks off after message"),

@@ -137,8 +137,8 @@ fn parallel_sequential_and_linear_decodes_give_the_same_trial() {
         "{:?}",
         one.findings.warnings
     );
-    assert_eq!(one.emg.clock.time_s.len(), 40_000);
-    assert_eq!(one.encoder.clock.time_s.len(), 20_000);
+    assert_eq!(one.emg.clock.len(), 40_000);
+    assert_eq!(one.encoder.clock.len(), 20_000);
     // Each knee-only message leaves the motor column empty there.
     assert_eq!(
         one.encoder
@@ -176,7 +176,7 @@ fn a_recording_split_into_six_files_reads_as_the_whole() {
     let mut knee = Vec::new();
     for part in 0..6 {
         let piece = read(&recording(part * piece_s, piece_s, true), 2);
-        assert_eq!(piece.emg.clock.time_s.len(), samples);
+        assert_eq!(piece.emg.clock.len(), samples);
         for (all, values) in emg.iter_mut().zip(&piece.emg.values_v) {
             all.extend_from_slice(values);
         }

@@ -263,7 +263,7 @@ fn compressions(bytes: &[u8]) -> Vec<String> {
 
 fn assert_signals(raw: &RawTrial) {
     assert_eq!(raw.emg.channels, CHANNELS);
-    assert_eq!(raw.emg.clock.time_s.len(), (BLOCKS - 1) * BLOCK);
+    assert_eq!(raw.emg.clock.len(), (BLOCKS - 1) * BLOCK);
     // The dropped block is a jump in the sample index, and a gap in the findings.
     assert_eq!(
         raw.emg.clock.sample_index[DROPPED * BLOCK],
@@ -273,7 +273,7 @@ fn assert_signals(raw: &RawTrial) {
     let k = 3 * BLOCK + 4;
     let expected = (3000.0 * (2.0 * std::f64::consts::PI * 12.0 * k as f64 / 1000.0).sin()).round();
     assert!((raw.emg.values_v[1][k] - expected * VOLTS_PER_COUNT).abs() < 1e-7);
-    assert_eq!(raw.encoder.clock.time_s.len(), 100);
+    assert_eq!(raw.encoder.clock.len(), 100);
     let knee = 0.6 * (2.0 * std::f64::consts::PI * 0.8 * 0.37).sin();
     assert_eq!(raw.encoder.knee_angle_rad[37], Some(knee));
 }
