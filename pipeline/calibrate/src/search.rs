@@ -458,14 +458,18 @@ mod tests {
             candidate(0.1, [0.10, 0.11, 0.12, 0.13]),
         ];
         assert_eq!(select(&tight, SelectionRule::OneStandardError), 0);
-        // Equal weights (two dynamics), both within 0.1191 of the best (0.11): the lower mean.
+        // Equal weights, two dynamics, both within 0.1191 of the best (0.11): the lower mean.
         let mut twins = [
             candidate(1.0, [0.115, 0.118, 0.118, 0.117]),
             candidate(1.0, [0.10, 0.11, 0.12, 0.13]),
             candidate(0.1, [0.09, 0.10, 0.12, 0.13]),
         ];
+        twins[0].settings.dynamics = ActivationDynamics::SecondOrder {
+            c1: -0.5,
+            c2: -0.5,
+            rate_hz: 100.0,
+        };
         assert_eq!(select(&twins, SelectionRule::OneStandardError), 1);
-        twins[1].settings.dynamics = ActivationDynamics::None;
         assert_eq!(select(&twins, SelectionRule::LowestMean), 2);
     }
 
