@@ -41,7 +41,7 @@ use std::path::{Path, PathBuf};
 
 use emgpipe_io::columns::TableColumns;
 use emgpipe_io::manifest::Trial;
-use emgpipe_io::{sha256_file, IoError, Manifest, OutputLayout, Provenance, Rejected, Stage};
+use emgpipe_io::{sha256_file, Manifest, OutputLayout, Provenance, Rejected, Stage, StageError};
 use emgpipe_model::{Muscle, MuscleParameters, ParameterSet, PARAMETER_NAMES};
 use rayon::prelude::*;
 
@@ -52,15 +52,7 @@ pub use search::{Hyperparameters, Timing};
 pub use timing::TrialInputs;
 
 /// Why calibration could not run at all (a subject that fails is listed in [`CalibrateSummary::rejected`] instead).
-#[derive(Debug, thiserror::Error)]
-pub enum CalibrateError {
-    /// Reading or writing a table failed.
-    #[error(transparent)]
-    Io(#[from] IoError),
-    /// The configuration or the nominal set is unusable; the message names the field.
-    #[error("configuration: {0}")]
-    Config(String),
-}
+pub type CalibrateError = StageError;
 
 /// What [`calibrate_dataset`] did.
 #[derive(Debug, Clone)]

@@ -22,8 +22,8 @@ use std::path::PathBuf;
 
 use emgpipe_ingest::RawTrial;
 use emgpipe_io::{
-    read_parquet, sha256_file, write_parquet, IoError, Manifest, OutputLayout, Provenance,
-    Rejected, Stage,
+    read_parquet, sha256_file, write_parquet, Manifest, OutputLayout, Provenance, Rejected, Stage,
+    StageError,
 };
 use rayon::prelude::*;
 
@@ -31,15 +31,7 @@ pub use config::ConditionConfig;
 pub use trial::ConditionedTrial;
 
 /// Why conditioning could not run at all (a bad trial is listed in [`ConditionSummary::rejected`] instead).
-#[derive(Debug, thiserror::Error)]
-pub enum ConditionError {
-    /// Reading or writing a table failed.
-    #[error(transparent)]
-    Io(#[from] IoError),
-    /// The configuration does not suit the dataset; the message names the field.
-    #[error("configuration: {0}")]
-    Config(String),
-}
+pub type ConditionError = StageError;
 
 /// What [`condition_dataset`] did.
 #[derive(Debug, Clone, PartialEq)]

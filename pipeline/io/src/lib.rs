@@ -91,6 +91,21 @@ pub enum IoError {
     },
 }
 
+/// Why a stage could not run at all: a table could not be read or written, or its
+/// configuration is unusable. The stages that fail only these two ways (condition, calibrate,
+/// replay) share it; a trial or subject that fails is listed among the stage's rejected
+/// instead, and the others still run.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// Reading or writing a table failed.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// The configuration does not suit the data (or a table it names is unusable); the message
+    /// names the field.
+    #[error("configuration: {0}")]
+    Config(String),
+}
+
 impl IoError {
     /// [`IoError::Io`] naming `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Self {

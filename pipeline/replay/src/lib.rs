@@ -53,7 +53,9 @@ pub mod vswing;
 use std::path::{Path, PathBuf};
 
 use emgpipe_io::columns::TableColumns;
-use emgpipe_io::{sha256_file, write_parquet, IoError, OutputLayout, Provenance, Stage};
+use emgpipe_io::{
+    sha256_file, write_parquet, IoError, OutputLayout, Provenance, Stage, StageError,
+};
 use rayon::prelude::*;
 
 pub use config::{GainSource, ReplayConfig};
@@ -61,15 +63,7 @@ pub use recorded::RecordedTrial;
 pub use study::{plan_and_run, Run};
 
 /// Why the replay could not run at all (a bad recorded trial is listed in [`ReplaySummary::rejected`] instead).
-#[derive(Debug, thiserror::Error)]
-pub enum ReplayError {
-    /// Reading or writing a table failed.
-    #[error(transparent)]
-    Io(#[from] IoError),
-    /// The configuration (or the design table it names) is unusable; the message says which.
-    #[error("{0}")]
-    Config(String),
-}
+pub type ReplayError = StageError;
 
 /// A recorded trial that could not be replayed, and why.
 #[derive(Debug, Clone, PartialEq)]
