@@ -193,6 +193,11 @@ fn once<T, E: de::Error>(slot: &mut Option<T>, value: T, name: &'static str) -> 
     Ok(())
 }
 
+/// A field's value, or serde's "missing field" error.
+fn required<T, E: de::Error>(slot: Option<T>, name: &'static str) -> Result<T, E> {
+    slot.ok_or_else(|| E::missing_field(name))
+}
+
 /// What an EmgBatch leaves besides its counts (appended to `emg_volts` as raw counts).
 struct EmgParts {
     stamp: Time,
@@ -244,13 +249,11 @@ impl<'de> Visitor<'de> for EmgVisitor<'_> {
             }
         }
         Ok(EmgParts {
-            stamp: header
-                .ok_or_else(|| de::Error::missing_field("header"))?
-                .stamp,
-            sample_rate_hz: rate.ok_or_else(|| de::Error::missing_field("sample_rate_hz"))?,
-            names: names.ok_or_else(|| de::Error::missing_field("channel_names"))?,
-            volts_per_count: scale.ok_or_else(|| de::Error::missing_field("volts_per_count"))?,
-            counts: counts.ok_or_else(|| de::Error::missing_field("counts"))?,
+            stamp: required(header, "header")?.stamp,
+            sample_rate_hz: required(rate, "sample_rate_hz")?,
+            names: required(names, "channel_names")?,
+            volts_per_count: required(scale, "volts_per_count")?,
+            counts: required(counts, "counts")?,
         })
     }
 }
@@ -304,14 +307,12 @@ impl<'de> Visitor<'de> for JointVisitor<'_> {
                 }
             }
         }
-        velocity.ok_or_else(|| de::Error::missing_field("velocity"))?;
-        effort.ok_or_else(|| de::Error::missing_field("effort"))?;
+        required(velocity, "velocity")?;
+        required(effort, "effort")?;
         Ok(JointParts {
-            stamp: header
-                .ok_or_else(|| de::Error::missing_field("header"))?
-                .stamp,
-            names: names.ok_or_else(|| de::Error::missing_field("name"))?,
-            positions: positions.ok_or_else(|| de::Error::missing_field("position"))?,
+            stamp: required(header, "header")?.stamp,
+            names: required(names, "name")?,
+            positions: required(positions, "position")?,
         })
     }
 }

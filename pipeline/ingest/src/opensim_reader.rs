@@ -103,6 +103,17 @@ pub fn read_opensim_trial(
     let parse = |(file, text): (&str, &str)| -> Result<Storage, IngestError> {
         parse_storage(text).map_err(|e| at(file, e.to_string()))
     };
+    // A file's clock against the manifest's rate, within the layout's tolerance.
+    let clock = |storage: &Storage, file: &str, rate_hz: f64, what: &str| {
+        check_clock(
+            storage.time_s(),
+            rate_hz,
+            layout.rate_tolerance,
+            what,
+            &locate(storage),
+        )
+        .map_err(|e| at(file, e))
+    };
     let mut findings = Findings::default();
     let envelope_rate = manifest.sensors.emg_rate_hz;
     let kinematics_rate = manifest.sensors.encoder_rate_hz.unwrap_or(envelope_rate);
@@ -118,14 +129,7 @@ pub fn read_opensim_trial(
     findings
         .warnings
         .extend(prefix(envelope_file, &env.warnings));
-    let (env_index, env_clock) = check_clock(
-        env.time_s(),
-        envelope_rate,
-        layout.rate_tolerance,
-        "envelope clock",
-        &locate(&env),
-    )
-    .map_err(|e| at(envelope_file, e))?;
+    let (env_index, env_clock) = clock(&env, envelope_file, envelope_rate, "envelope clock")?;
     findings.emg_rate_hz = Some(env_clock.measured_rate_hz);
     findings.add_clock(&env_clock, envelope_file);
     let mut envelope = RawEnvelope {
@@ -172,14 +176,7 @@ pub fn read_opensim_trial(
             ));
         }
     }
-    let (ik_index, ik_clock) = check_clock(
-        ik.time_s(),
-        kinematics_rate,
-        layout.rate_tolerance,
-        "kinematics clock",
-        &locate(&ik),
-    )
-    .map_err(|e| at(kinematics_file, e))?;
+    let (ik_index, ik_clock) = clock(&ik, kinematics_file, kinematics_rate, "kinematics clock")?;
     findings.kinematics_rate_hz = Some(ik_clock.measured_rate_hz);
     findings.add_clock(&ik_clock, kinematics_file);
     let angle = column(&ik, &layout.knee_angle.column).map_err(|e| at(kinematics_file, e))?;
