@@ -199,28 +199,40 @@ impl Lanes for F64x4 {
     }
 }
 
-macro_rules! lane_operator {
-    ($trait:ident, $method:ident, $op:tt) => {
-        impl $trait for F64x4 {
-            type Output = F64x4;
+/// The four arithmetic operators of a [`Lanes`] type (`impl[generics] Type`): `Type op Type`
+/// is the listed body over the two operands, `Type op f64` the same operation with the scalar
+/// in every lane. One IEEE operation per lane either way, as the trait requires.
+macro_rules! lanes_operators {
+    (
+        impl $generics:tt $type:ty,
+        |$a:ident, $b:ident| { $($trait:ident::$method:ident => $body:expr),+ $(,)? }
+    ) => {
+        $(lanes_operators!(@one $generics $type, |$a, $b| $trait::$method => $body);)+
+    };
+    (@one [$($g:tt)*] $type:ty, |$a:ident, $b:ident| $trait:ident::$method:ident => $body:expr) => {
+        impl<$($g)*> $trait for $type {
+            type Output = $type;
             #[inline(always)]
-            fn $method(self, rhs: F64x4) -> F64x4 {
-                self.zip(rhs, |a, b| a $op b)
+            fn $method(self, rhs: $type) -> $type {
+                let ($a, $b) = (self, rhs);
+                $body
             }
         }
-        impl $trait<f64> for F64x4 {
-            type Output = F64x4;
+        impl<$($g)*> $trait<f64> for $type {
+            type Output = $type;
             #[inline(always)]
-            fn $method(self, rhs: f64) -> F64x4 {
-                self.map(|a| a $op rhs)
+            fn $method(self, rhs: f64) -> $type {
+                self.$method(<$type as Lanes>::splat(rhs))
             }
         }
     };
 }
-lane_operator!(Add, add, +);
-lane_operator!(Sub, sub, -);
-lane_operator!(Mul, mul, *);
-lane_operator!(Div, div, /);
+lanes_operators!(impl[] F64x4, |a, b| {
+    Add::add => a.zip(b, |x, y| x + y),
+    Sub::sub => a.zip(b, |x, y| x - y),
+    Mul::mul => a.zip(b, |x, y| x * y),
+    Div::div => a.zip(b, |x, y| x / y),
+});
 
 impl Neg for F64x4 {
     type Output = F64x4;
@@ -314,28 +326,12 @@ impl<T: Lanes> Lanes for Twice<T> {
     }
 }
 
-macro_rules! twice_operator {
-    ($trait:ident, $method:ident) => {
-        impl<T: Lanes> $trait for Twice<T> {
-            type Output = Twice<T>;
-            #[inline(always)]
-            fn $method(self, rhs: Twice<T>) -> Twice<T> {
-                Twice(self.0.$method(rhs.0), self.1.$method(rhs.1))
-            }
-        }
-        impl<T: Lanes> $trait<f64> for Twice<T> {
-            type Output = Twice<T>;
-            #[inline(always)]
-            fn $method(self, rhs: f64) -> Twice<T> {
-                Twice(self.0.$method(rhs), self.1.$method(rhs))
-            }
-        }
-    };
-}
-twice_operator!(Add, add);
-twice_operator!(Sub, sub);
-twice_operator!(Mul, mul);
-twice_operator!(Div, div);
+lanes_operators!(impl[T: Lanes] Twice<T>, |a, b| {
+    Add::add => Twice(a.0 + b.0, a.1 + b.1),
+    Sub::sub => Twice(a.0 - b.0, a.1 - b.1),
+    Mul::mul => Twice(a.0 * b.0, a.1 * b.1),
+    Div::div => Twice(a.0 / b.0, a.1 / b.1),
+});
 
 impl<T: Lanes> Neg for Twice<T> {
     type Output = Twice<T>;
@@ -362,29 +358,16 @@ mod avx {
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
-    macro_rules! avx_operator {
-        ($trait:ident, $method:ident, $intrinsic:ident) => {
-            impl $trait for Avx4 {
-                type Output = Avx4;
-                #[inline(always)]
-                fn $method(self, rhs: Avx4) -> Avx4 {
-                    // SAFETY: an Avx4 exists only on a CPU with AVX2 (see the type).
-                    Avx4(unsafe { $intrinsic(self.0, rhs.0) })
-                }
-            }
-            impl $trait<f64> for Avx4 {
-                type Output = Avx4;
-                #[inline(always)]
-                fn $method(self, rhs: f64) -> Avx4 {
-                    self.$method(Avx4::splat(rhs))
-                }
-            }
-        };
-    }
-    avx_operator!(Add, add, _mm256_add_pd);
-    avx_operator!(Sub, sub, _mm256_sub_pd);
-    avx_operator!(Mul, mul, _mm256_mul_pd);
-    avx_operator!(Div, div, _mm256_div_pd);
+    lanes_operators!(impl[] Avx4, |a, b| {
+        // SAFETY: an Avx4 exists only on a CPU with AVX2 (see the type).
+        Add::add => Avx4(unsafe { _mm256_add_pd(a.0, b.0) }),
+        // SAFETY: an Avx4 exists only on a CPU with AVX2 (see the type).
+        Sub::sub => Avx4(unsafe { _mm256_sub_pd(a.0, b.0) }),
+        // SAFETY: an Avx4 exists only on a CPU with AVX2 (see the type).
+        Mul::mul => Avx4(unsafe { _mm256_mul_pd(a.0, b.0) }),
+        // SAFETY: an Avx4 exists only on a CPU with AVX2 (see the type).
+        Div::div => Avx4(unsafe { _mm256_div_pd(a.0, b.0) }),
+    });
 
     impl Neg for Avx4 {
         type Output = Avx4;
