@@ -95,7 +95,7 @@ pub fn divisors(
                 .filter(|t| filter(t))
                 .filter_map(|t| {
                     let env = &t.envelopes[muscle.index()].as_ref()?.values_v;
-                    let peak = peak_window_mean(env, (window_s * t.rate_hz).round() as usize);
+                    let peak = peak_window_mean(env, (window_s * t.clock.rate_hz).round() as usize);
                     Some((peak, *t))
                 })
                 .max_by(|a, b| a.0.total_cmp(&b.0))

@@ -12,7 +12,7 @@ pub fn conditioned_table(
     t: &ConditionedTrial,
     divisors: &[Divisor],
 ) -> Result<RecordBatch, IoError> {
-    let n = t.time_s.len();
+    let n = t.clock.len();
     let optional = |v: &Option<Vec<f64>>| match v {
         Some(v) => v.iter().map(|x| Some(*x)).collect(),
         None => vec![None; n],
@@ -26,9 +26,10 @@ pub fn conditioned_table(
     let b = TableBuilder::new("conditioned")
         .utf8_repeat("subject_id", &t.subject_id, n)
         .utf8_repeat("trial_id", &t.trial_id, n);
-    let b = series_columns!(b, t;
+    let b = series_columns!(b, t.clock;
         i64: sample_index;
-        f64: time_s;
+        f64: time_s);
+    let b = series_columns!(b, t;
         bool: interpolated;
         f64: knee_angle_rad, knee_velocity_rad_per_s, knee_acceleration_rad_per_s2);
     let mut b = series_columns!(b, t, optional;

@@ -2,7 +2,7 @@
 //! kinematics, and the measured human torque of paper 000 Eq. 12–13.
 
 use emgpipe_filter::{butter, sosfiltfilt, Band, FilterError, SavitzkyGolay};
-use emgpipe_ingest::{RawEnvelope, RawTrial};
+use emgpipe_ingest::{Clock, RawEnvelope, RawTrial};
 use emgpipe_io::manifest::{EmgChannel, Sensors, Subject, Trial};
 use emgpipe_model::{MeasuredGeometry, Muscle};
 
@@ -20,12 +20,9 @@ pub struct ConditionedTrial {
     pub trial_id: String,
     /// The trial's task.
     pub task: String,
-    /// The encoder rate, the grid's rate [Hz].
-    pub rate_hz: f64,
-    /// The full encoder grid from the first logged sample; dropped samples are filled.
-    pub sample_index: Vec<i64>,
-    /// Sample times on the grid [s].
-    pub time_s: Vec<f64>,
+    /// The grid: the encoder clock at the encoder rate, every sample from the first logged
+    /// one (dropped samples are filled, so the sample numbers have no jumps).
+    pub clock: Clock,
     /// The sample was filled by interpolation (an encoder or EMG gap).
     pub interpolated: Vec<bool>,
     /// Knee angle [rad].
@@ -598,9 +595,11 @@ pub fn condition_trial(
         subject_id: raw.subject_id.clone(),
         trial_id: raw.trial_id.clone(),
         task: trial.task.clone(),
-        rate_hz: rate,
-        sample_index,
-        time_s,
+        clock: Clock {
+            rate_hz: rate,
+            sample_index,
+            time_s,
+        },
         interpolated,
         knee_angle_rad: knee,
         knee_velocity_rad_per_s: velocity,
