@@ -292,6 +292,20 @@ fn gait2392() -> emgpipe_model::ParameterSet {
     emgpipe_model::ParameterSet::gait2392()
 }
 
+/// A subject's verdict in words, for the run's one-line notes: loud where the model is not a
+/// usable result.
+pub(crate) fn verdict_phrase(verdict: emgpipe_validate::aggregate::Verdict) -> &'static str {
+    use emgpipe_validate::aggregate::Verdict;
+    match verdict {
+        Verdict::BeatsBoth => "beats the baseline and the nominal model",
+        Verdict::LosesToBaseline => "NOT USABLE: loses to the linear baseline",
+        Verdict::LosesToNominal => "NOT USABLE: loses to the nominal model",
+        Verdict::Uncorrelated => {
+            "NOT USABLE: does not follow the measured torque (correlation < 0.5)"
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

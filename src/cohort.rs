@@ -58,6 +58,51 @@ impl Stage {
     }
 }
 
+/// Whether the dataset has an exoskeleton (a series elastic actuator's stiffness K_s): only
+/// then do the controller stages (replay, the controller analysis) run by default.
+pub fn has_exoskeleton(manifest: &Manifest) -> bool {
+    manifest.sensors.series_stiffness_nm_per_rad.is_some()
+}
+
+/// Parses `--stages`: a range `ingest..validate` or a comma-separated list of stage names
+/// (`ingest`, `condition`, `calibrate`, `validate`, `replay`, and `analyze` for the merge's
+/// controller analysis). Returns the subject stages and whether the controller analysis runs.
+pub fn parse_stages(text: &str) -> Result<(Vec<Stage>, bool), String> {
+    const NAMES: [&str; 6] = [
+        "ingest",
+        "condition",
+        "calibrate",
+        "validate",
+        "replay",
+        "analyze",
+    ];
+    let position = |name: &str| {
+        NAMES.iter().position(|n| *n == name.trim()).ok_or_else(|| {
+            format!(
+                "--stages: unknown stage {name:?} (stages: {})",
+                NAMES.join(", ")
+            )
+        })
+    };
+    let chosen: Vec<usize> = match text.split_once("..") {
+        Some((a, b)) => {
+            let (a, b) = (position(a)?, position(b)?);
+            if a > b {
+                return Err(format!("--stages {text}: the range runs backwards"));
+            }
+            (a..=b).collect()
+        }
+        None => text.split(',').map(position).collect::<Result<_, _>>()?,
+    };
+    let stages = Stage::ALL
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| chosen.contains(i))
+        .map(|(_, s)| *s)
+        .collect();
+    Ok((stages, chosen.contains(&5)))
+}
+
 /// What a cohort run is given: the dataset, where outputs go, and every stage's settings.
 pub struct CohortRun<'a> {
     pub manifest: &'a Manifest,
@@ -385,6 +430,9 @@ impl CohortRun<'_> {
                             fit.parameters.iter().filter(|p| p.at_bound)
                         ),
                     ),
+                    None if !s.rejected.is_empty() => {
+                        "calibrate: nothing fitted (the reasons are listed below)".into()
+                    }
                     None => "calibrate: nothing to fit".into(),
                 };
                 (
@@ -403,10 +451,13 @@ impl CohortRun<'_> {
                 )?;
                 let note = match s.summary.iter().find(|r| r.level == "subject") {
                     Some(row) => format!(
-                        "validate NRMSE {:.1} % over {} trials (linear baseline {:.1} %)",
+                        "validate NRMSE {:.1} % over {} trials (linear baseline {:.1} %, nominal {:.1} %, correlation {:.2}): {}",
                         100.0 * row.nrmse_mean,
                         row.trials,
-                        100.0 * row.baseline_nrmse_mean
+                        100.0 * row.baseline_nrmse_mean,
+                        100.0 * row.nominal_nrmse_mean,
+                        row.correlation_mean,
+                        crate::cli::verdict_phrase(row.verdict)
                     ),
                     None => format!("validate {} trials", s.trials.len()),
                 };
@@ -453,6 +504,11 @@ pub fn subject_roots(root: &Path, manifest: &Manifest) -> Vec<(String, PathBuf)>
 pub fn stage_times(runs: &[SubjectRun]) -> String {
     Stage::ALL
         .iter()
+        // The stages this run had (a dataset without an exoskeleton has no replay).
+        .filter(|stage| {
+            runs.iter()
+                .any(|r| r.stages.iter().any(|(s, _)| s == *stage))
+        })
         .map(|stage| {
             let seconds: f64 = runs
                 .iter()

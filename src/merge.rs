@@ -141,6 +141,7 @@ fn merge_key(
     replay: &emgpipe_replay::ReplayConfig,
     analyze: &emgpipe_analyze::AnalyzeConfig,
     dataset: &str,
+    controllers: bool,
 ) -> String {
     let stamps: Vec<(String, Vec<Option<String>>)> = roots
         .iter()
@@ -157,19 +158,23 @@ fn merge_key(
         "stamps": stamps,
         "replay": cohort_replay(replay),
         "analyze": analyze,
+        "controllers": controllers,
         "emgpipe_version": env!("CARGO_PKG_VERSION"),
     })
     .to_string();
     emgpipe_io::sha256_hex(text.as_bytes())
 }
 
-/// Builds `<root>/<stage>/` and `<root>/report/` from the subjects' roots.
+/// Builds `<root>/<stage>/` and `<root>/report/` from the subjects' roots. With `controllers`
+/// it also runs the controller analysis and the cohort's synthetic replay studies (the
+/// exoskeleton's part: off for datasets without one, [`crate::cohort::has_exoskeleton`]).
 pub fn merge(
     root: &Path,
     manifest: &Manifest,
     replay: &emgpipe_replay::ReplayConfig,
     analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
+    controllers: bool,
 ) -> Result<MergeSummary> {
     let _lock = SubjectLock::acquire(&root.join(".merge.lock"), || {
         crate::cli::say_line("merge: another emgpipe process is merging this root; waiting")
@@ -185,7 +190,7 @@ pub fn merge(
         .filter(|id| !roots.iter().any(|(r, _)| r == id))
         .collect();
     missing.sort();
-    let key = merge_key(&roots, replay, analyze, &manifest.dataset.name);
+    let key = merge_key(&roots, replay, analyze, &manifest.dataset.name, controllers);
     let stamp_path = root.join(".stamps/merge.json");
     let mut summary = MergeSummary {
         subjects: roots.iter().map(|(id, _)| id.clone()).collect(),
@@ -212,7 +217,7 @@ pub fn merge(
         }
     }
     // The analysis first: the cohort's VSwing replay may take its designed OFAC gains.
-    if !roots.is_empty() {
+    if controllers && !roots.is_empty() {
         let analyzed = emgpipe_analyze::analyze_dataset(&OutputLayout::new(&scratch), analyze)
             .with_context(|| "the analysis (frequency responses, stability, OFAC design)")?;
         summary.tables += analyzed.tables;
@@ -240,7 +245,7 @@ pub fn merge(
                 }
             }
         }
-        if stage == Stage::Replay && !roots.is_empty() {
+        if stage == Stage::Replay && controllers && !roots.is_empty() {
             // The synthetic studies, once for the cohort; their summary rows come first.
             let synthetic = scratch.join("synthetic");
             let design = scratch.join(emgpipe_replay::DESIGN_TABLE);
@@ -330,9 +335,13 @@ pub fn merge(
         && root.join("validate/validation_summary.parquet").exists()
     {
         summary.report = Some(
-            emgpipe_report::report_dataset(&OutputLayout::new(root), &manifest.dataset.name)
-                .map_err(anyhow::Error::msg)
-                .with_context(|| format!("reporting {}", root.display()))?,
+            emgpipe_report::report_dataset(
+                &OutputLayout::new(root),
+                &manifest.dataset.name,
+                &manifest.dataset.protocol,
+            )
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("reporting {}", root.display()))?,
         );
     }
     write_bytes_atomic(&stamp_path, key.as_bytes())?;

@@ -414,6 +414,7 @@ fn gait_calibration_recovers_a_known_delay_and_the_group_strengths() {
         knee_velocity_rad_per_s: knee_velocity.clone(),
         human_torque_nm: vec![0.0; n],
         interpolated: vec![false; n],
+        in_window: Vec::new(),
         second_joint_rad: [Some(hip.clone()), Some(ankle.clone())],
         second_joint_velocity_rad_per_s: [Some(hip_velocity.clone()), Some(ankle_velocity.clone())],
         emg: envelopes,

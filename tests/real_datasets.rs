@@ -27,6 +27,41 @@ fn shared_with_output(dataset: &str) -> Option<(PathBuf, tempfile::TempDir)> {
     Some((shared(dataset)?, tempfile::tempdir().unwrap()))
 }
 
+/// Runs the binary and returns stdout; the exit status must follow the verdicts the run wrote
+/// (`validate/validation_summary.parquet` under `--out`): 0 when every subject's model beats
+/// the baseline and the nominal model, 2 (and a loud line per subject) when one does not.
+fn run_judged(args: &[&str]) -> String {
+    let output = emgpipe()
+        .args(args)
+        .current_dir(repo_root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    let out = args
+        .iter()
+        .position(|a| *a == "--out")
+        .map(|i| args[i + 1])
+        .unwrap();
+    let summary = read_one(&Path::new(out).join("validate/validation_summary.parquet"));
+    let levels = str_column(&summary, "level");
+    let verdicts = str_column(&summary, "verdict");
+    let poor = levels
+        .iter()
+        .zip(&verdicts)
+        .filter(|(l, v)| *l == "subject" && *v != "beats_both")
+        .count();
+    assert_eq!(
+        output.status.code(),
+        Some(if poor == 0 { 0 } else { 2 }),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    if poor > 0 {
+        assert_contains(&stdout, "NOT USABLE");
+    }
+    stdout
+}
+
 /// The numeric column `label` of an OpenSim storage file, parsed independently of the project's
 /// reader (split on tabs after `endheader`).
 fn storage_column(path: &Path, label: &str) -> Vec<f64> {
@@ -72,7 +107,7 @@ fn conditioned(root: &Path, subject: &str, trial: &str) -> RecordBatch {
 fn ceinms_excerpt_keeps_its_values_conventions_and_declared_normalization() {
     let out = tempfile::tempdir().unwrap();
     let root = out.path();
-    run_ok(&stage_args(
+    run_judged(&stage_args(
         "run",
         Path::new("tests/fixtures/ceinmsrt-excerpt.toml"),
         root,
@@ -243,13 +278,15 @@ fn ceinms_full_data_calibrates_on_one_walk_and_validates_on_the_other() {
         return;
     };
     let root = out.path();
-    let stdout = run_ok(&stage_args(
+    let stdout = run_judged(&stage_args(
         "run",
         Path::new("datasets/ceinmsrt-lowerlimb.toml"),
         root,
         &["--data-root", data.to_str().unwrap()],
     ));
     println!("{stdout}");
+    // No Table 1 trials: the preset follows from the gait task.
+    assert_contains(&stdout, "calibration preset: gait (calibration tasks: gait");
     let report = read_one(&root.join("ingest/ingest_report.parquet"));
     assert_eq!(str_column(&report, "status"), ["accepted", "accepted"]);
     assert_eq!(i64_column(&report, "emg_samples"), [6097, 5904]);
@@ -719,4 +756,272 @@ fn gait_model_with_muscle_analysis_geometry_validates_like_the_polynomial_one() 
     );
     assert!(nrmse < baseline, "{nrmse} vs baseline {baseline}");
     assert!(nrmse < polynomial + 0.005, "{nrmse} vs {polynomial}");
+
+    // Deliberately wrong inputs of the same data are refused before calibration, each with the
+    // field to fix, not fitted to a number.
+    let refused = |manifest_text: &str, nominal: &str, name: &str| {
+        let path = root.join(format!("{name}.toml"));
+        std::fs::write(&path, manifest_text).unwrap();
+        run_expecting(
+            &stage_args(
+                "run",
+                &path,
+                &root.join(name),
+                &[
+                    "--data-root",
+                    root.to_str().unwrap(),
+                    "--nominal",
+                    nominal,
+                    "--calibration-config",
+                    config.to_str().unwrap(),
+                ],
+            ),
+            2,
+        )
+    };
+    let manifest_text = std::fs::read_to_string(&manifest_path).unwrap();
+    // A flipped moment-arm sign (Eq. 9 takes magnitudes: it would fit to the same NRMSE).
+    let flipped = manifest_text.replace(
+        "[opensim.muscle_analysis]\n",
+        "[opensim.muscle_analysis]\nmoment_arm_sign = -1.0\n",
+    );
+    let out = refused(&flipped, "datasets/ceinmsrt-nominal.toml", "flipped_arms");
+    assert_contains(
+        &out,
+        "set opensim.muscle_analysis.moment_arm_sign to the opposite sign",
+    );
+    // Another model's tendon slack lengths beside these lengths (mixed sources).
+    let nominal =
+        std::fs::read_to_string(repo_root().join("datasets/ceinmsrt-nominal.toml")).unwrap();
+    let mixed: String = nominal
+        .lines()
+        .map(|l| match l.strip_prefix("tendon_slack_length_m = ") {
+            Some(v) => format!(
+                "tendon_slack_length_m = {}",
+                1.3 * v.parse::<f64>().unwrap()
+            ),
+            None => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mixed_path = root.join("mixed-nominal.toml");
+    std::fs::write(&mixed_path, mixed).unwrap();
+    let out = refused(&manifest_text, mixed_path.to_str().unwrap(), "mixed");
+    assert_contains(&out, "normalised fibre length at the nominal parameters");
+    assert_contains(&out, "are not of one model");
+    // A flipped knee moment: the nominal model of this subject hardly correlates with the
+    // measured moment either way (NRMSE 27.7 % with the right sign, 24.6 % flipped), so the
+    // torque-sign check cannot call it here; the verdict does (exit 2, loudly).
+    let out = refused(
+        &manifest_text.replace("knee_moment_sign = -1.0", "knee_moment_sign = 1.0"),
+        "datasets/ceinmsrt-nominal.toml",
+        "flipped_moment",
+    );
+    assert!(
+        out.contains("knee_moment_sign") || out.contains("NOT USABLE S06"),
+        "{out}"
+    );
+    // A flipped knee angle.
+    let out = refused(
+        &manifest_text.replace(
+            "knee_angle = { column = \"knee_angle_r\", unit = \"deg\", sign = -1.0 }",
+            "knee_angle = { column = \"knee_angle_r\", unit = \"deg\", sign = 1.0 }",
+        ),
+        "datasets/ceinmsrt-nominal.toml",
+        "flipped_knee",
+    );
+    assert_contains(&out, "is the knee_angle column's sign right");
+}
+
+/// Another lab's OpenSim layout from its files as distributed, with a manifest only: envelopes
+/// at 1 kHz beside 100 Hz kinematics (no rate declared), inverse dynamics over a shorter span
+/// than the kinematics, two strides as declared windows, and envelopes before each window kept
+/// as history. No exoskeleton, so the run stops after validation; its verdict decides the exit
+/// status.
+#[test]
+fn mrs_walking_runs_from_its_own_layout_with_windows_history_and_a_verdict() {
+    let Some((data, out)) = shared_with_output("mrs-emg-walking") else {
+        return;
+    };
+    let root = out.path();
+    let args = stage_args(
+        "run",
+        Path::new("datasets/mrs-emg-walking.toml"),
+        root,
+        &["--data-root", data.to_str().unwrap()],
+    );
+    let output = emgpipe()
+        .args(&args)
+        .current_dir(repo_root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout).to_string();
+    println!("{stdout}");
+    assert_contains(&stdout, "no exoskeleton in this dataset");
+    assert!(!root.join("replay").exists() && !root.join("analyze").exists());
+
+    // Stride 1: the window is the declared one, on the files' own times, after a second of
+    // envelope history.
+    let conditioned = conditioned(root, "MRS", "stride1");
+    let time = f64_column(&conditioned, "time_s");
+    let in_window = conditioned
+        .column_by_name("in_window")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<arrow_array::BooleanArray>()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap())
+        .collect::<Vec<bool>>();
+    let first = in_window.iter().position(|w| *w).unwrap();
+    assert_eq!(first, 100, "1 s of history at 100 Hz");
+    assert!(in_window[first..].iter().all(|w| *w));
+    assert!((time[first] - 1.06).abs() < 1e-9 && (time[time.len() - 1] - 2.27).abs() < 1e-9);
+    let knee = f64_column(&conditioned, "knee_angle_rad");
+    assert!(
+        knee[..first].iter().all(|q| q.is_nan()) && knee[first..].iter().all(|q| q.is_finite())
+    );
+    // The envelopes are in the history too (the delay reaches into it).
+    let rf = f64_column(&conditioned, "emg_rectus_femoris");
+    assert!(rf.iter().all(|v| v.is_finite()));
+
+    // Stride 2 is scored on its whole window: the model, the baseline and the nominal model on
+    // the same rows.
+    let metrics = read_one(&root.join("validate/validation_metrics.parquet"));
+    assert_eq!(str_column(&metrics, "trial_id"), ["stride2"]);
+    assert_eq!(i64_column(&metrics, "samples"), [97]);
+    let summary = read_one(&root.join("validate/validation_summary.parquet"));
+    let verdict = str_column(&summary, "verdict")[0].clone();
+    let (nrmse, baseline) = (
+        f64_column(&summary, "nrmse_mean")[0],
+        f64_column(&summary, "baseline_nrmse_mean")[0],
+    );
+    println!(
+        "mrs-emg-walking stride1 → stride2: NRMSE {:.1} %, linear baseline {:.1} %: {verdict}",
+        100.0 * nrmse,
+        100.0 * baseline
+    );
+    // The figures datasets/README.md gives (to their printed 0.1 point).
+    for (value, documented) in [(nrmse, 0.390), (baseline, 0.389)] {
+        assert!(
+            (value - documented).abs() < 5e-4,
+            "{value} vs the documented {documented}"
+        );
+    }
+    // The exit status follows the verdict: 2 for a model that is not a usable result.
+    let usable = verdict == "beats_both";
+    assert_eq!(
+        usable,
+        nrmse < baseline && verdict != "uncorrelated" && verdict != "loses_to_nominal"
+    );
+    assert_eq!(
+        output.status.code(),
+        Some(if usable { 0 } else { 2 }),
+        "{stdout}"
+    );
+    if !usable {
+        assert_contains(&stdout, "NOT USABLE MRS");
+        assert_contains(&stdout, "--accept-poor-fits");
+    }
+    // The source's time: the export lines up with ID_gait.sto row for row.
+    let series = read_one(&root.join("validate/series/subject=MRS/trial=stride2.parquet"));
+    let series_time = f64_column(&series, "time_s");
+    let id_time = storage_column(&data.join("ID_gait.sto"), "time");
+    let offset = id_time
+        .iter()
+        .position(|t| (t - series_time[0]).abs() < 1e-9)
+        .unwrap();
+    for (k, t) in series_time.iter().enumerate() {
+        assert!(
+            (t - id_time[offset + k]).abs() < 1e-9,
+            "row {k}: {t} vs {}",
+            id_time[offset + k]
+        );
+    }
+
+    // The export overlays the lab's own ID_gait.sto row for row: the same times, and its
+    // measured column is the source's knee_angle_l_moment in the source's sign.
+    run_ok(&stage_args(
+        "export",
+        Path::new("datasets/mrs-emg-walking.toml"),
+        root,
+        &["--data-root", data.to_str().unwrap()],
+    ));
+    let exported = root.join("export/sto/MRS/stride2_knee_moment.sto");
+    let exported_time = storage_column(&exported, "time");
+    let exported_moment = storage_column(&exported, "knee_angle_l_moment_measured");
+    let source_moment = storage_column(&data.join("ID_gait.sto"), "knee_angle_l_moment");
+    let first = id_time
+        .iter()
+        .position(|t| (t - exported_time[0]).abs() < 1e-9)
+        .unwrap();
+    assert_eq!(exported_time.len(), 97);
+    for k in 0..exported_time.len() {
+        assert!(
+            (exported_time[k] - id_time[first + k]).abs() < 1e-9,
+            "row {k}"
+        );
+        assert!(
+            (exported_moment[k] - source_moment[first + k]).abs() < 1e-6,
+            "row {k}: {} vs {}",
+            exported_moment[k],
+            source_moment[first + k]
+        );
+    }
+
+    // The reverse split from the command line, with no second manifest.
+    let reverse = root.join("reverse");
+    run_expecting(
+        &stage_args(
+            "run",
+            Path::new("datasets/mrs-emg-walking.toml"),
+            &reverse,
+            &[
+                "--data-root",
+                data.to_str().unwrap(),
+                "--calibrate-on",
+                "stride2",
+                "--validate-on",
+                "stride1",
+                "--accept-poor-fits",
+            ],
+        ),
+        0,
+    );
+    let metrics = read_one(&reverse.join("validate/validation_metrics.parquet"));
+    assert_eq!(str_column(&metrics, "trial_id"), ["stride1"]);
+    let (nrmse, baseline) = (
+        f64_column(&metrics, "nrmse")[0],
+        f64_column(&metrics, "baseline_nrmse")[0],
+    );
+    println!(
+        "mrs-emg-walking stride2 → stride1: NRMSE {:.1} %, linear baseline {:.1} %",
+        100.0 * nrmse,
+        100.0 * baseline
+    );
+    for (value, documented) in [(nrmse, 0.365), (baseline, 0.356)] {
+        assert!(
+            (value - documented).abs() < 5e-4,
+            "{value} vs the documented {documented}"
+        );
+    }
+
+    // The same files with the knee moment's sign flipped: refused before calibration, naming
+    // the field (the nominal torque correlates −0.56 with the flipped moment).
+    let manifest = std::fs::read_to_string(repo_root().join("datasets/mrs-emg-walking.toml"))
+        .unwrap()
+        .replace("knee_moment_sign = -1.0", "knee_moment_sign = 1.0");
+    let flipped = root.join("flipped.toml");
+    std::fs::write(&flipped, manifest).unwrap();
+    let stdout = run_expecting(
+        &stage_args(
+            "run",
+            &flipped,
+            &root.join("flipped"),
+            &["--data-root", data.to_str().unwrap()],
+        ),
+        2,
+    );
+    assert_contains(&stdout, "the nominal model's torque correlates");
+    assert_contains(&stdout, "knee_moment_sign");
 }

@@ -74,6 +74,16 @@ fn run_on_the_sample_writes_a_complete_report() {
             let longest = lines.iter().map(|l| l.split(' ').count()).max().unwrap();
             assert!(longest > 200, "{}: the series were not drawn", trial.id);
         }
+        // The page leads with the answer: the verdict, then the held-out torques, then the
+        // calibration.
+        let at = |needle: &str| page.find(needle).unwrap_or_else(|| panic!("no {needle}"));
+        assert!(
+            page.contains("data-verdict=\"beats_both\""),
+            "{}",
+            subject.id
+        );
+        assert!(at("id=\"verdict\"") < at("<figure id=\"trial-"));
+        assert!(at("<figure id=\"trial-") < at("<h2>Calibration"));
         // Calibration section: convergence plot and parameter table.
         assert!(page.contains("id=\"convergence\""));
         assert!(page.contains("<h3>Identifiability</h3>"));

@@ -18,6 +18,9 @@ fn every_written_table_matches_its_schema_file_and_has_provenance() {
         "tests/fixtures/ceinmsrt-excerpt.toml",
         "--out",
         opensim_out,
+        // The tables are what this test is about; the 4 s excerpt's model does not beat the
+        // linear baseline, which would otherwise exit 2.
+        "--accept-poor-fits",
     ]);
     files.extend(files_with_extension(opensim.path(), "parquet"));
     let mut tables_seen = std::collections::BTreeSet::new();

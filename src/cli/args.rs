@@ -374,6 +374,18 @@ pub(super) struct RunArgs {
     pub(super) replay: ReplayArgs,
     #[command(flatten)]
     pub(super) selection: SelectionArgs,
+    /// Exit 0 even when a subject's calibrated model is not a usable result (it loses to the
+    /// linear baseline or the nominal model on its held-out trials, or its correlation with the
+    /// measured torque is below 0.5). Without it such a run exits 2; the verdict is printed
+    /// and written to validation_summary.verdict either way.
+    #[arg(long)]
+    pub(super) accept_poor_fits: bool,
+    /// Which stages to run: a range (`ingest..validate`) or a comma-separated list of
+    /// ingest, condition, calibrate, validate, replay and analyze (the merge's controller
+    /// analysis). Default: all of them for a dataset with an exoskeleton (a declared
+    /// sensors.series_stiffness_nm_per_rad), ingest..validate for one without.
+    #[arg(long, value_name = "STAGES")]
+    pub(super) stages: Option<String>,
 }
 
 // The arguments of `emgpipe nominal` (its help is the doc comment of `Command::Nominal`).
@@ -565,6 +577,9 @@ pub(super) struct CalibrationArgs {
     /// prior, delay search 0–150 ms; prior weight, activation dynamics and the tendon slack
     /// box ±5/10/15 % chosen by cross-validation inside the calibration trials); the file's other keys
     /// override the preset's. Default: the karavas2015 preset (paper 000 §3.1, ±10 %).
+    ///
+    /// Without a file the preset follows from the calibration trials' tasks: karavas2015 when
+    /// all are Table 1 tasks (flexion, extension, MVC), gait otherwise; the run says which.
     #[arg(long)]
     pub(super) calibration_config: Option<PathBuf>,
     /// Nominal parameter set (TOML in the format of pipeline/model/data/nominal_gait2392.toml);
@@ -590,6 +605,65 @@ impl CalibrationArgs {
             }
         };
         Ok((config, self.load_nominal()?))
+    }
+
+    /// [`CalibrationArgs::load`] for `manifest`'s calibration trials: without a file, the
+    /// preset that fits their tasks ([`emgpipe_calibrate::config::preset_for_tasks`]); a file
+    /// whose preset does not fit them is used as given, with a warning naming the better one.
+    /// Returns the configuration and the line to print.
+    pub(super) fn load_for(
+        &self,
+        manifest: &emgpipe_io::Manifest,
+    ) -> Result<(emgpipe_calibrate::CalibrateConfig, String)> {
+        let tasks = manifest
+            .trials
+            .iter()
+            .filter(|t| t.role == "calibration")
+            .map(|t| t.task.as_str());
+        let fits = emgpipe_calibrate::config::preset_for_tasks(tasks);
+        let kinds: std::collections::BTreeSet<&str> = manifest
+            .trials
+            .iter()
+            .filter(|t| t.role == "calibration")
+            .map(|t| t.task.as_str())
+            .collect();
+        let kinds = if kinds.is_empty() {
+            "none: no calibration trials".to_string()
+        } else {
+            kinds.into_iter().collect::<Vec<_>>().join(", ")
+        };
+        match self.calibration_config.as_deref() {
+            None => {
+                let config =
+                    emgpipe_calibrate::CalibrateConfig::preset(fits).map_err(anyhow::Error::msg)?;
+                let line = format!(
+                    "  calibration preset: {fits} (calibration tasks: {kinds}; --calibration-config overrides)"
+                );
+                Ok((config, line))
+            }
+            Some(path) => {
+                let (config, _) = self.load()?;
+                let line = if config.preset != fits {
+                    format!(
+                        "  warning: {} uses preset {:?}, made for {}, but the calibration tasks are {kinds}: preset = {fits:?} fits them",
+                        path.display(),
+                        config.preset,
+                        if config.preset == "karavas2015" {
+                            "paper 000's Table 1 protocol"
+                        } else {
+                            "walking and other dynamic tasks"
+                        }
+                    )
+                } else {
+                    format!(
+                        "  calibration preset: {} ({})",
+                        config.preset,
+                        path.display()
+                    )
+                };
+                Ok((config, line))
+            }
+        }
     }
 
     pub(super) fn load_nominal(&self) -> Result<emgpipe_model::ParameterSet> {
@@ -647,6 +721,15 @@ pub(super) struct DatasetArgs {
     /// Folder the manifest's trial paths are relative to (default: the manifest's folder).
     #[arg(long)]
     pub(super) data_root: Option<PathBuf>,
+    /// Calibrate on these trials instead of the manifest's `role = "calibration"` ones:
+    /// comma-separated trial ids or tasks (e.g. `--calibrate-on crouch`). The manifest's other
+    /// calibration trials are left out.
+    #[arg(long, value_delimiter = ',', value_name = "TRIALS_OR_TASKS")]
+    pub(super) calibrate_on: Vec<String>,
+    /// Validate on these trials instead of the manifest's `role = "validation"` ones: trial
+    /// ids or tasks, as --calibrate-on.
+    #[arg(long, value_delimiter = ',', value_name = "TRIALS_OR_TASKS")]
+    pub(super) validate_on: Vec<String>,
 }
 
 /// A dataset as a command runs it: its manifest, where its files are, and the output root.
@@ -669,8 +752,11 @@ impl DatasetArgs {
         } else {
             self.dataset.clone()
         };
-        let manifest = emgpipe_io::Manifest::from_path(&manifest_path)
+        let mut manifest = emgpipe_io::Manifest::from_path(&manifest_path)
             .with_context(|| format!("reading the dataset manifest {}", manifest_path.display()))?;
+        manifest
+            .override_split(&self.calibrate_on, &self.validate_on)
+            .map_err(anyhow::Error::msg)?;
         let data_root = self.data_root.clone().unwrap_or_else(|| {
             manifest_path
                 .parent()

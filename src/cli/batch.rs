@@ -13,6 +13,8 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
         calibration,
         replay,
         selection,
+        accept_poor_fits,
+        stages,
     } = args;
     let target = dataset.resolve(out.clone())?;
     let manifest = &target.manifest;
@@ -24,9 +26,11 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
             config
         }
         None => {
+            let (calibration_config, preset_line) = calibration.load_for(manifest)?;
+            say!("{preset_line}");
             let config = run_config::RunConfig {
                 condition: conditioning.load(manifest)?,
-                calibration: calibration.load()?.0,
+                calibration: calibration_config,
                 replay: replay.load()?,
                 analyze: Default::default(),
             };
@@ -36,13 +40,23 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     };
     let nominal = calibration.load_nominal()?;
+    let (subject_stages, controllers) = match stages {
+        Some(text) => cohort::parse_stages(text).map_err(anyhow::Error::msg)?,
+        None if cohort::has_exoskeleton(manifest) => (cohort::Stage::ALL.to_vec(), true),
+        None => {
+            say!(
+                "  no exoskeleton in this dataset (sensors.series_stiffness_nm_per_rad): stages ingest..validate; the controller replay and analysis are off (--stages ingest..analyze turns them on)"
+            );
+            (cohort::Stage::ALL[..4].to_vec(), false)
+        }
+    };
     let (code, all) = run_cohort(
         dataset,
         &target,
         &config,
         &nominal,
         selection,
-        &cohort::Stage::ALL,
+        &subject_stages,
     )?;
     if !all {
         return Ok(code);
@@ -53,8 +67,57 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
         &config.replay,
         &config.analyze,
         false,
+        controllers,
     )?;
+    let poor = say_verdicts(&target.root)?;
+    if poor > 0 && !accept_poor_fits {
+        say!(
+            "exit 2: {poor} subject{} without a usable model (see above); --accept-poor-fits exits 0 all the same",
+            if poor == 1 { "" } else { "s" }
+        );
+        return Ok(ExitCode::from(2));
+    }
     Ok(code)
+}
+
+/// Prints each subject's verdict from the cohort's `validation_summary` (leading with those
+/// that are not usable) and returns how many are not.
+fn say_verdicts(root: &std::path::Path) -> Result<usize> {
+    let path = root.join("validate/validation_summary.parquet");
+    if !path.exists() {
+        return Ok(0);
+    }
+    let table = emgpipe_io::columns::TableColumns::read(&path).map_err(anyhow::Error::msg)?;
+    let level = table.text("level").map_err(anyhow::Error::msg)?;
+    let subject = table.opt_text("subject_id").map_err(anyhow::Error::msg)?;
+    let verdict = table.text("verdict").map_err(anyhow::Error::msg)?;
+    let number = |name: &str| table.f64(name).map_err(anyhow::Error::msg);
+    let (nrmse, baseline, nominal, correlation) = (
+        number("nrmse_mean")?,
+        number("baseline_nrmse_mean")?,
+        number("nominal_nrmse_mean")?,
+        number("correlation_mean")?,
+    );
+    let mut rows: Vec<usize> = (0..level.len())
+        .filter(|&i| level[i] == "subject")
+        .collect();
+    rows.sort_by_key(|&i| verdict[i] == "beats_both");
+    let mut poor = 0;
+    for i in rows {
+        let usable = verdict[i] == "beats_both";
+        poor += usize::from(!usable);
+        say!(
+            "  {} {}: held-out NRMSE {:.1} % against linear baseline {:.1} % and nominal model {:.1} %, correlation {:.2}: {}",
+            if usable { "verdict" } else { "NOT USABLE" },
+            subject[i].as_deref().unwrap_or("?"),
+            100.0 * nrmse[i],
+            100.0 * baseline[i],
+            100.0 * nominal[i],
+            correlation[i],
+            verdict[i].replace('_', " ")
+        );
+    }
+    Ok(poor)
 }
 
 /// A path as the jobs see it: absolute, and quoted for the shell.
@@ -96,6 +159,15 @@ pub(super) fn slurm_command(args: &SlurmArgs) -> Result<ExitCode> {
     );
     if let Some(config) = &args.config {
         common += &format!(" --config {}", shell_path(config)?);
+    }
+    // The split the jobs calibrate and validate on, as this command was given it.
+    for (flag, names) in [
+        ("--calibrate-on", &args.dataset.calibrate_on),
+        ("--validate-on", &args.dataset.validate_on),
+    ] {
+        if !names.is_empty() {
+            common += &format!(" {flag} '{}'", names.join(",").replace('\'', "'\\''"));
+        }
     }
     let mut header = format!(
         "#!/bin/bash\n#SBATCH --cpus-per-task={}\n",
@@ -256,7 +328,7 @@ pub(super) fn run_cohort(
         );
         return Ok((code, false));
     }
-    if stages != cohort::Stage::ALL {
+    if stages.len() == 1 {
         say!(
             "done with {}; `emgpipe merge --dataset {} --out {}` builds the cohort tables and the report",
             stages.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
@@ -324,7 +396,14 @@ pub(super) fn merge_command(
             root.display()
         );
     }
-    let summary = merge_and_say(&root, &manifest, replay, analyze, force)?;
+    let summary = merge_and_say(
+        &root,
+        &manifest,
+        replay,
+        analyze,
+        force,
+        cohort::has_exoskeleton(&manifest),
+    )?;
     Ok(if summary.missing.is_empty() {
         ExitCode::SUCCESS
     } else {
@@ -338,9 +417,10 @@ pub(super) fn merge_and_say(
     replay: &emgpipe_replay::ReplayConfig,
     analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
+    controllers: bool,
 ) -> Result<merge::MergeSummary> {
     let started = Instant::now();
-    let summary = merge::merge(root, manifest, replay, analyze, force)
+    let summary = merge::merge(root, manifest, replay, analyze, force, controllers)
         .with_context(|| format!("merging the cohort in {}", root.display()))?;
     if summary.up_to_date {
         say!(

@@ -141,13 +141,17 @@ pub(super) fn nominal_command(args: &NominalArgs) -> Result<ExitCode> {
         *degree,
     )
     .map_err(anyhow::Error::msg)?;
-    let mut text = format!(
-        "# Made by: emgpipe nominal {source_flag} {} --knee-hip-sweep {} --knee-ankle-sweep {} --degree {degree} --out {}\n",
+    // Every argument, so that the line remakes the file.
+    let mut made_by = format!(
+        "emgpipe nominal {source_flag} {} --knee-hip-sweep {} --knee-ankle-sweep {} --side {side} --degree {degree} --name {name}",
         source_path.display(),
         knee_hip.display(),
         knee_ankle.display(),
-        out.display()
     );
+    if !muscles.is_empty() {
+        made_by += &format!(" --muscles {}", muscles.join(","));
+    }
+    let mut text = format!("# Made by: {made_by} --out {}\n", out.display());
     text.push_str("# Fit RMS over each sweep (length / knee moment arm, mm):\n");
     for r in &reports {
         text.push_str(&format!(

@@ -110,8 +110,12 @@ pub(super) fn check_command(
         match &c.result {
             Ok(t) => {
                 let rate = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.1} Hz"));
+                let window = match (manifest.dataset.format.as_str(), t.kinematics_span_s) {
+                    ("opensim", Some((a, b))) => format!(" (analysis window {a:.3}–{b:.3} s)"),
+                    _ => String::new(),
+                };
                 say!(
-                    "  ok       {}/{}: {} channels × {} samples at {}, {} kinematics samples at {}, {:.1} s, {} gaps, {} warnings",
+                    "  ok       {}/{}: {} channels × {} samples at {}, {} kinematics samples at {}{window}, {:.1} s, {} gaps, {} warnings",
                     c.subject_id,
                     c.trial_id,
                     t.channels,
@@ -364,9 +368,13 @@ pub(super) fn replay_command(
 pub(super) fn report_command(dataset: &DatasetArgs, out: Option<PathBuf>) -> Result<ExitCode> {
     let (manifest, root) = stage_inputs("report", dataset, out)?;
     let started = Instant::now();
-    let summary = emgpipe_report::report_dataset(&OutputLayout::new(&root), &manifest.dataset.name)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("reporting {}", root.display()))?;
+    let summary = emgpipe_report::report_dataset(
+        &OutputLayout::new(&root),
+        &manifest.dataset.name,
+        &manifest.dataset.protocol,
+    )
+    .map_err(anyhow::Error::msg)
+    .with_context(|| format!("reporting {}", root.display()))?;
     say!(
         "report: {} subject pages, {} validation figures in {:.1} s\n  open: {}\n  summary: {}",
         summary.subject_pages.len(),

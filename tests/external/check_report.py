@@ -8,7 +8,9 @@ do. Per page:
 - every SVG draws: its lines, paths, markers and bars have non-empty bounding boxes (a plot
   whose series were all NaN, or whose viewBox missed them, has none);
 - nothing is wider than the window (no figure or table forcing a horizontal scroll);
-- every local link and image resolves to a file.
+- every local link and image resolves to a file;
+- a subject page leads with its verdict: the #verdict block is above every figure, and the
+  first figure (a held-out trial's torques) comes before the calibration section.
 
     python3 check_report.py <root>/report [<root>/report ...]
 
@@ -45,6 +47,13 @@ document.getElementById('page').addEventListener('load', () => {
     out.svgs.push({index: i, figure: figure ? (figure.id || '') : '', width: r.width,
                    height: r.height, marks: marks, empty: empty});
   });
+  const verdict = d.getElementById('verdict');
+  out.verdictTop = verdict ? verdict.getBoundingClientRect().top : null;
+  const firstFigure = d.querySelector('figure');
+  out.firstFigureTop = firstFigure ? firstFigure.getBoundingClientRect().top : null;
+  out.firstFigureId = firstFigure ? (firstFigure.id || '') : '';
+  const calibration = Array.from(d.querySelectorAll('h2')).find(h => h.textContent.startsWith('Calibration'));
+  out.calibrationTop = calibration ? calibration.getBoundingClientRect().top : null;
   d.querySelectorAll('a[href], img[src]').forEach(a => {
     out.links.push(a.getAttribute('href') || a.getAttribute('src'));
   });
@@ -86,6 +95,14 @@ def check(page, m):
             problems.append(f"{where} laid out at {s['width']:.0f} × {s['height']:.0f} px")
         if s["marks"] < 3:
             problems.append(f"{where} draws {s['marks']} visible marks ({s['empty']} empty)")
+    if m.get("calibrationTop") is not None:
+        # A subject page: the answer first.
+        if m.get("verdictTop") is None:
+            problems.append("a subject page without its verdict block")
+        elif m["firstFigureTop"] is not None and m["verdictTop"] > m["firstFigureTop"]:
+            problems.append("the verdict is below the first figure")
+        if not m["firstFigureId"].startswith("trial-") or m["firstFigureTop"] > m["calibrationTop"]:
+            problems.append("the first figure is not a held-out trial's, above the calibration")
     if m["width"] > WIDTH + 1:
         problems.append(f"the page is {m['width']} px wide in a {WIDTH} px window")
     for link in m["links"]:

@@ -24,7 +24,9 @@ out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
 # The debug binary `cargo test` built (its numeric crates are optimized in that profile too).
 cargo run --locked --quiet -- run --dataset datasets/sample --out "$out/sample" >/dev/null
-cargo run --locked --quiet -- run --dataset tests/fixtures/ceinmsrt-excerpt.toml --out "$out/excerpt" >/dev/null
+# The 4 s excerpt's model does not beat its linear baseline (the run says so and would exit 2):
+# its files are what this script checks.
+cargo run --locked --quiet -- run --dataset tests/fixtures/ceinmsrt-excerpt.toml --out "$out/excerpt" --accept-poor-fits >/dev/null
 "$PY" tests/external/check_parquet.py "$out/sample" "$out/excerpt" datasets/sample/ground_truth
 cargo run --locked --quiet -- export --dataset datasets/sample --out "$out/sample"
 cargo run --locked --quiet -- export --dataset tests/fixtures/ceinmsrt-excerpt.toml --out "$out/excerpt"

@@ -208,6 +208,22 @@ impl SettingsSelection {
 /// The named presets: starting points that a configuration file's keys override.
 pub const PRESETS: [&str; 2] = ["karavas2015", "gait"];
 
+/// The tasks of paper 000's Table 1 protocol (isometric and slow flexion–extension against the
+/// exoskeleton, and the MVC trials): the `karavas2015` preset is made for them.
+pub const TABLE1_TASKS: [&str; 4] = ["flexion", "extension", "mvc_extension", "mvc_flexion"];
+
+/// The preset that fits a subject's calibration trials, by their tasks: `karavas2015` when
+/// every one is a Table 1 task ([`TABLE1_TASKS`]), else `gait` (walking and every other dynamic
+/// task, where the delay, the activation dynamics and a cross-validated prior matter). No
+/// trials: `karavas2015`.
+pub fn preset_for_tasks<'a>(tasks: impl IntoIterator<Item = &'a str>) -> &'static str {
+    if tasks.into_iter().all(|t| TABLE1_TASKS.contains(&t)) {
+        "karavas2015"
+    } else {
+        "gait"
+    }
+}
+
 /// The calibration of paper 000 §3.1 and its knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -553,5 +569,22 @@ impl CalibrateConfig {
             return Err("max_correlation must be in (0, 1]".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod preset_tests {
+    use super::*;
+
+    #[test]
+    fn the_preset_follows_the_calibration_tasks() {
+        assert_eq!(preset_for_tasks(["flexion", "extension"]), "karavas2015");
+        assert_eq!(preset_for_tasks(["flexion", "mvc_flexion"]), "karavas2015");
+        assert_eq!(preset_for_tasks(["gait"]), "gait");
+        assert_eq!(preset_for_tasks(["flexion", "crouch"]), "gait");
+        assert_eq!(preset_for_tasks(std::iter::empty()), "karavas2015");
+        for name in PRESETS {
+            assert!(CalibrateConfig::preset(name).is_ok());
+        }
     }
 }

@@ -27,6 +27,7 @@
 //! ```
 
 pub mod config;
+pub mod consistency;
 pub mod fit;
 mod gram;
 pub mod identifiability;
@@ -163,6 +164,7 @@ pub fn read_trial_inputs(
         knee_velocity_rad_per_s: table.f64("knee_velocity_rad_per_s")?,
         human_torque_nm: torque,
         interpolated: table.bool("interpolated")?,
+        in_window: table.bool("in_window")?,
         second_joint_rad,
         second_joint_velocity_rad_per_s,
         emg,
@@ -185,6 +187,12 @@ pub fn calibrate_from_inputs(
     for t in trials {
         timing::check_second_joints(t, &muscles, &geometry)?;
     }
+    consistency::check_calibration_inputs(
+        trials,
+        &muscles,
+        &geometry,
+        &nominal.model(config.model),
+    )?;
     let inputs = search::SubjectInputs {
         trials,
         muscles: &muscles,

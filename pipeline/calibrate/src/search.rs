@@ -177,21 +177,25 @@ impl SubjectInputs<'_> {
         rows: Rows,
     ) -> CalibrationSamples {
         let mut samples = CalibrationSamples::new(self.muscles.len());
-        let total: usize = self.trials.iter().map(TrialInputs::len).sum();
+        // Folds are cut over the analysis windows' rows; history rows belong to none.
+        let total: usize = self.trials.iter().map(|t| t.window().len()).sum();
         let mut start = 0;
         for (index, trial) in self.trials.iter().enumerate() {
             let excitations = model_excitations(trial, delay_s, dynamics);
             let decimate = decimation(&trial.time_s, self.config.residual_rate_hz);
+            let window = trial.window();
+            let length = window.len();
             let fold_range = |f: usize, k: usize| {
                 let (a, b) = (f * total / k, (f + 1) * total / k);
-                a.saturating_sub(start).min(trial.len())..b.saturating_sub(start).min(trial.len())
+                window.start + a.saturating_sub(start).min(length)
+                    ..window.start + b.saturating_sub(start).min(length)
             };
             let ranges: Vec<std::ops::Range<usize>> = match rows {
-                Rows::All => std::iter::once(0..trial.len()).collect(),
+                Rows::All => std::iter::once(window.clone()).collect(),
                 Rows::Fold(f, k) => std::iter::once(fold_range(f, k)).collect(),
                 Rows::AllBut(f, k) => {
                     let r = fold_range(f, k);
-                    vec![0..r.start, r.end..trial.len()]
+                    vec![window.start..r.start, r.end..window.end]
                 }
             };
             for range in ranges.into_iter().filter(|r| !r.is_empty()) {
@@ -205,7 +209,7 @@ impl SubjectInputs<'_> {
                     Some(range),
                 );
             }
-            start += trial.len();
+            start += length;
         }
         samples
     }

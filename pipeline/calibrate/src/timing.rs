@@ -25,6 +25,9 @@ pub struct TrialInputs {
     pub human_torque_nm: Vec<f64>,
     /// Samples filled by interpolation (left out of the residuals).
     pub interpolated: Vec<bool>,
+    /// The analysis window's rows (the rest, a prefix, is envelope history: it feeds the delay
+    /// and the activation dynamics, and is never fitted or scored). Empty: every row.
+    pub in_window: Vec<bool>,
     /// Second-joint angles, indexed by [`SecondJoint::index`]; `None` where the trial has none.
     pub second_joint_rad: [Option<Vec<f64>>; 2],
     /// Their angular velocities; `None` where the trial has none (the second joint's part of
@@ -99,6 +102,21 @@ impl TrialInputs {
     /// Samples.
     pub fn len(&self) -> usize {
         self.time_s.len()
+    }
+
+    /// The rows of the analysis window: from the first row in it to the end (history rows are
+    /// a prefix).
+    pub fn window(&self) -> std::ops::Range<usize> {
+        let start =
+            self.in_window
+                .iter()
+                .position(|w| *w)
+                .unwrap_or(if self.in_window.is_empty() {
+                    0
+                } else {
+                    self.len()
+                });
+        start..self.len()
     }
 
     /// No samples.
@@ -284,9 +302,10 @@ pub fn check_second_joints(
     Ok(())
 }
 
-/// Appends `trial`'s usable rows (not interpolated, every input finite), every `decimate`-th
-/// row, to `samples`. `keep` restricts them to a range of row indices (cross-validation folds).
-/// Returns the number of rows dropped for a missing input (the delay's first rows among them).
+/// Appends `trial`'s usable rows (in the analysis window, not interpolated, every input
+/// finite), every `decimate`-th row, to `samples`. `keep` restricts them to a range of row
+/// indices (cross-validation folds). Returns the number of window rows dropped for a missing
+/// input (the delay's first rows among them, where the trial has no history to cover it).
 pub fn append_samples(
     samples: &mut CalibrationSamples,
     trial: &TrialInputs,
@@ -296,7 +315,10 @@ pub fn append_samples(
     decimate: usize,
     keep: Option<std::ops::Range<usize>>,
 ) -> usize {
-    let range = keep.unwrap_or(0..trial.len());
+    let window = trial.window();
+    let range = keep.map_or(window.clone(), |r| {
+        r.start.max(window.start)..r.end.min(window.end)
+    });
     let mut dropped = 0;
     let mut u = vec![0.0; excitations.len()];
     for i in (0..trial.len()).step_by(decimate.max(1)) {

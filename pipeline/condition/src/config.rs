@@ -167,6 +167,20 @@ impl Default for ConditionConfig {
     }
 }
 
+/// A cutoff strictly below the Nyquist frequency of its signal's rate, so that a band-pass
+/// cannot silently become a high-pass; the error names the field, its value and the rate.
+fn below_nyquist(name: &str, hz: f64, rate: f64, signal: &str) -> Result<(), String> {
+    positive(name, hz)?;
+    if hz < rate / 2.0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "{name} = {hz} Hz: must be below the Nyquist frequency {} Hz of the {signal} rate {rate} Hz",
+            rate / 2.0
+        ))
+    }
+}
+
 /// The largest Butterworth order the design accepts here: zero-phase filtering doubles it, and
 /// beyond about 8 the sections' poles crowd the unit circle at low cutoffs.
 pub const MAX_FILTER_ORDER: usize = 8;
@@ -179,24 +193,16 @@ impl ConditionConfig {
     /// frequency of its signal's rate, so a band-pass cannot silently become a high-pass.
     pub fn validate_for(&self, manifest: &Manifest) -> Result<(), String> {
         let sensors = &manifest.sensors;
-        let emg_rate = sensors.emg_rate_hz;
-        let encoder_rate = sensors.encoder_rate_hz.unwrap_or(emg_rate);
+        // OpenSim trials may declare no rate (each file has its own clock): the EMG chain does
+        // not run on them, and the kinematics checks below are then made per trial against its
+        // own rate ([`ConditionConfig::validate_kinematics_for_rate`]).
+        let emg_rate = sensors.emg_rate_hz.unwrap_or(f64::NAN);
+        let encoder_rate = sensors.declared_encoder_rate_hz();
         let order = |name: &str, n: usize| {
             if (1..=MAX_FILTER_ORDER).contains(&n) {
                 Ok(())
             } else {
                 Err(format!("{name} = {n}: must be in 1..={MAX_FILTER_ORDER}"))
-            }
-        };
-        let below_nyquist = |name: &str, hz: f64, rate: f64, signal: &str| {
-            positive(name, hz)?;
-            if hz < rate / 2.0 {
-                Ok(())
-            } else {
-                Err(format!(
-                    "{name} = {hz} Hz: must be below the Nyquist frequency {} Hz of the {signal} rate {rate} Hz",
-                    rate / 2.0
-                ))
             }
         };
         if manifest.dataset.format != "opensim" {
@@ -246,6 +252,25 @@ impl ConditionConfig {
         }
         positive("normalization_window_s", self.normalization_window_s)?;
         non_negative("max_interpolated_gap_s", self.max_interpolated_gap_s)?;
+        if let Some(rate) = encoder_rate {
+            self.validate_kinematics_for_rate(rate)?;
+        }
+        for (name, v) in [
+            ("inertia_kg_m2", self.inertia_kg_m2),
+            ("damping_nm_s_per_rad", self.damping_nm_s_per_rad),
+        ] {
+            if let Some(v) = v {
+                non_negative(name, v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The kinematics settings against one kinematics rate: the low-pass cutoff below its
+    /// Nyquist frequency, the Savitzky–Golay window against its polynomial order, the
+    /// observer's gains. `validate_for` runs it with a declared rate; conditioning runs it per
+    /// trial when the files carry their own clocks.
+    pub fn validate_kinematics_for_rate(&self, encoder_rate: f64) -> Result<(), String> {
         below_nyquist(
             "kinematics_cutoff_hz",
             self.kinematics_cutoff_hz,
@@ -276,14 +301,6 @@ impl ConditionConfig {
                 if substeps == 0 {
                     return Err("kinematics_derivative.substeps = 0: must be ≥ 1".into());
                 }
-            }
-        }
-        for (name, v) in [
-            ("inertia_kg_m2", self.inertia_kg_m2),
-            ("damping_nm_s_per_rad", self.damping_nm_s_per_rad),
-        ] {
-            if let Some(v) = v {
-                non_negative(name, v)?;
             }
         }
         Ok(())

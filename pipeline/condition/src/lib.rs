@@ -71,8 +71,10 @@ fn read_trial(
             .map(Some)
             .map_err(|e| e.to_string())
     };
+    // OpenSim files carry their own clocks: without a declared rate, each table's is the one
+    // its samples imply, as ingest computed it.
     let emg_rate = manifest.sensors.emg_rate_hz;
-    let encoder_rate = manifest.sensors.encoder_rate_hz.unwrap_or(emg_rate);
+    let encoder_rate = manifest.sensors.declared_encoder_rate_hz();
     let emg = read("raw_emg")?;
     let envelope = read("raw_envelope")?;
     let geometry = read("raw_geometry")?;

@@ -30,7 +30,7 @@ pub fn conditioned_table(
         i64: sample_index;
         f64: time_s);
     let b = series_columns!(b, t;
-        bool: interpolated;
+        bool: interpolated, in_window;
         f64: knee_angle_rad, knee_velocity_rad_per_s, knee_acceleration_rad_per_s2);
     let mut b = series_columns!(b, t, optional;
         opt_f64: exo_torque_nm, gravity_torque_nm, human_torque_nm)

@@ -25,6 +25,10 @@ pub struct ConditionedTrial {
     pub clock: Clock,
     /// The sample was filled by interpolation (an encoder or EMG gap).
     pub interpolated: Vec<bool>,
+    /// The row is in the analysis window (kinematics and torque valid). Rows before it are
+    /// envelope history ([`HISTORY_S`]): the delay and the activation dynamics run through
+    /// them, and their kinematic columns are NaN.
+    pub in_window: Vec<bool>,
     /// Knee angle [rad].
     pub knee_angle_rad: Vec<f64>,
     /// Knee angular velocity [rad/s].
@@ -62,6 +66,12 @@ pub struct MuscleEnvelope {
     /// For an envelope the dataset provided already normalized: what it is normalized to.
     pub declared_normalization: Option<String>,
 }
+
+/// How much envelope before the analysis window a conditioned trial keeps [s], where the
+/// source has it: the delay (at most 0.2 s in the presets' grids) and the activation dynamics
+/// (time constants of tens of ms) then start from the measured past instead of from the
+/// window's first sample.
+pub const HISTORY_S: f64 = 1.0;
 
 /// How many muscles a conditioned trial has slots for: every one the model knows.
 pub const MUSCLES: usize = Muscle::KNOWN.len();
@@ -483,12 +493,18 @@ fn declared_envelopes(
                 }
             }));
         }
-        if env.clock.rate_hz > 2.0 * grid_rate_hz {
-            return Err(format!(
-                "envelope channel {name}: {} Hz onto a {grid_rate_hz} Hz clock would alias; resampling down is not supported",
-                env.clock.rate_hz
-            ));
-        }
+        // Onto a slower grid: a zero-phase low-pass at 0.4 × the grid's rate first (a 4th-order
+        // Butterworth, 80 % of its Nyquist frequency), so nothing above the grid's Nyquist
+        // frequency folds back. A processed envelope has no content there (it is low-passed at a
+        // few Hz), so in its band the filter changes nothing; ringing or noise it does remove.
+        let values = if env.clock.rate_hz > 2.0 * grid_rate_hz {
+            let anti_alias = butter(4, Band::Lowpass(0.4 * grid_rate_hz), env.clock.rate_hz)
+                .map_err(|e| format!("envelope channel {name}: {e}"))?;
+            sosfiltfilt(&anti_alias, &values, None)
+                .map_err(|e| format!("envelope channel {name}: {e}"))?
+        } else {
+            values
+        };
         let sampled = grid.resample(name, &times, &values, env.clock.rate_hz, interpolated)?;
         out[muscle.index()] = Some(MuscleEnvelope {
             values_v: sampled,
@@ -545,11 +561,10 @@ pub fn condition_trial(
         "knee angle",
         rate,
     )?;
+    config.validate_kinematics_for_rate(rate)?;
     let first_index = enc.clock.sample_index[0];
     let n = knee.len();
-    let sample_index: Vec<i64> = (0..n as i64).map(|k| k + first_index).collect();
     let t0 = enc.clock.time_s[0];
-    let time_s: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
     let mut encoder_grid = EncoderGrid {
         logged_index: &enc.clock.sample_index,
         rate_hz: rate,
@@ -570,7 +585,42 @@ pub fn condition_trial(
     )?;
     let geometry = joint_geometry(raw, config, &mut encoder_grid)?;
 
-    let mut interpolated = encoder_grid.interpolated;
+    // History: whole grid periods of envelope before the window, up to HISTORY_S.
+    let envelope_start = [
+        raw.emg.clock.time_s.first(),
+        raw.envelope.as_ref().and_then(|e| e.clock.time_s.first()),
+    ]
+    .into_iter()
+    .flatten()
+    .copied()
+    .fold(f64::INFINITY, f64::min);
+    let history = if envelope_start < t0 {
+        (((t0 - envelope_start) * rate + 1e-9).floor() as usize)
+            .min((HISTORY_S * rate).ceil() as usize)
+    } else {
+        0
+    };
+    let total = history + n;
+    let sample_index: Vec<i64> = (0..total as i64)
+        .map(|k| k - history as i64 + first_index)
+        .collect();
+    let time_s: Vec<f64> = (0..total)
+        .map(|k| t0 + (k as f64 - history as f64) / rate)
+        .collect();
+    let mut in_window = vec![true; total];
+    in_window[..history].fill(false);
+    // The window's series behind `history` NaN rows.
+    let pad = |v: Vec<f64>| {
+        if history == 0 {
+            return v;
+        }
+        let mut out = vec![f64::NAN; history];
+        out.extend(v);
+        out
+    };
+    let pad_opt = |v: Option<Vec<f64>>| v.map(pad);
+    let mut interpolated = vec![false; history];
+    interpolated.extend(encoder_grid.interpolated);
     let mut envelopes = Envelopes::default();
     let grid = Grid {
         time_s: &time_s,
@@ -601,15 +651,22 @@ pub fn condition_trial(
             time_s,
         },
         interpolated,
-        knee_angle_rad: knee,
-        knee_velocity_rad_per_s: velocity,
-        knee_acceleration_rad_per_s2: acceleration,
-        exo_torque_nm: torques.exo_torque_nm,
-        gravity_torque_nm: torques.gravity_torque_nm,
-        human_torque_nm: torques.human_torque_nm,
-        second_joint_rad: geometry.second_joint_rad,
-        second_joint_velocity_rad_per_s: geometry.second_joint_velocity_rad_per_s,
-        measured_geometry: geometry.measured_geometry,
+        in_window,
+        knee_angle_rad: pad(knee),
+        knee_velocity_rad_per_s: pad(velocity),
+        knee_acceleration_rad_per_s2: pad(acceleration),
+        exo_torque_nm: pad_opt(torques.exo_torque_nm),
+        gravity_torque_nm: pad_opt(torques.gravity_torque_nm),
+        human_torque_nm: pad_opt(torques.human_torque_nm),
+        second_joint_rad: geometry.second_joint_rad.map(pad_opt),
+        second_joint_velocity_rad_per_s: geometry.second_joint_velocity_rad_per_s.map(pad_opt),
+        measured_geometry: geometry.measured_geometry.map(|g| {
+            g.map(|g| MeasuredGeometry {
+                mtu_length_m: pad(g.mtu_length_m),
+                mtu_velocity_m_per_s: pad(g.mtu_velocity_m_per_s),
+                knee_moment_arm_m: pad(g.knee_moment_arm_m),
+            })
+        }),
         envelopes,
     })
 }

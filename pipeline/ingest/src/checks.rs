@@ -45,27 +45,7 @@ pub fn check_clock(
     what: &str,
     locate: &dyn Fn(usize) -> String,
 ) -> Result<(Vec<i64>, ClockReport), String> {
-    if time_s.is_empty() {
-        return Err(format!("{what}: no samples"));
-    }
-    if let Some(k) = time_s.iter().position(|t| !t.is_finite()) {
-        return Err(format!("{what}: time is {} at {}", time_s[k], locate(k)));
-    }
-    for k in 1..time_s.len() {
-        let (prev, t) = (time_s[k - 1], time_s[k]);
-        if t < prev {
-            return Err(format!(
-                "{what}: time goes back from {prev} s to {t} s at {} (not monotonic)",
-                locate(k)
-            ));
-        }
-        if t == prev {
-            return Err(format!(
-                "{what}: duplicate timestamp {t} s at {} and the sample before",
-                locate(k)
-            ));
-        }
-    }
+    check_increasing(time_s, what, locate)?;
     let mut report = ClockReport {
         duration_s: time_s[time_s.len() - 1] - time_s[0],
         ..ClockReport::default()
@@ -108,6 +88,192 @@ pub fn check_clock(
         index.push(i);
     }
     Ok((index, report))
+}
+
+/// A time column that is non-empty, finite and strictly increasing; else an error naming the
+/// first sample that is not (time going back, a duplicate).
+pub fn check_increasing(
+    time_s: &[f64],
+    what: &str,
+    locate: &dyn Fn(usize) -> String,
+) -> Result<(), String> {
+    if time_s.is_empty() {
+        return Err(format!("{what}: no samples"));
+    }
+    if let Some(k) = time_s.iter().position(|t| !t.is_finite()) {
+        return Err(format!("{what}: time is {} at {}", time_s[k], locate(k)));
+    }
+    for k in 1..time_s.len() {
+        let (prev, t) = (time_s[k - 1], time_s[k]);
+        if t < prev {
+            return Err(format!(
+                "{what}: time goes back from {prev} s to {t} s at {} (not monotonic)",
+                locate(k)
+            ));
+        }
+        if t == prev {
+            return Err(format!(
+                "{what}: duplicate timestamp {t} s at {} and the sample before",
+                locate(k)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// How a file's own clock was read ([`file_clock`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileClock {
+    /// The clock's rate [Hz]: the declared one when the file is on it, else the file's own.
+    pub rate_hz: f64,
+    /// Each sample's number on that grid from the file's first sample (gaps leave jumps).
+    pub sample_index: Vec<i64>,
+    /// The sample times [s], the file's own; for a file that was not on one grid, the uniform
+    /// grid the values are interpolated onto (`resampled_from`).
+    pub time_s: Vec<f64>,
+    /// For a file whose samples were not on one uniform grid: its own times, which the values
+    /// are linearly interpolated from onto `time_s`.
+    pub resampled_from: Option<Vec<f64>>,
+    /// Gaps and duration.
+    pub report: ClockReport,
+}
+
+impl FileClock {
+    /// `values` (one per file sample) on this clock: the values themselves, or their linear
+    /// interpolation onto the uniform grid for a file that was resampled.
+    pub fn values(&self, values: &[f64]) -> Vec<f64> {
+        match &self.resampled_from {
+            None => values.to_vec(),
+            Some(source) => interpolate(source, values, &self.time_s),
+        }
+    }
+}
+
+/// Linear interpolation of (`times`, `values`) at `at` (inside `times`' span; the ends are held).
+pub fn interpolate(times: &[f64], values: &[f64], at: &[f64]) -> Vec<f64> {
+    let mut j = 0;
+    at.iter()
+        .map(|&t| {
+            while j + 2 < times.len() && times[j + 1] <= t {
+                j += 1;
+            }
+            if times.len() < 2 || t <= times[0] {
+                return values[0];
+            }
+            if t >= times[times.len() - 1] {
+                return values[values.len() - 1];
+            }
+            let w = (t - times[j]) / (times[j + 1] - times[j]);
+            values[j] + w * (values[j + 1] - values[j])
+        })
+        .collect()
+}
+
+/// A storage file's clock from its own time column.
+///
+/// - The rate is the file's own (its median step), so files of one dataset may run at
+///   different rates (a resampled gait cycle of 101 frames runs at its own rate). A declared
+///   rate is a check: the file must be on it within `tolerance` ("the same clock"), and is then
+///   read at exactly that rate.
+/// - Samples on one uniform grid (every time within a quarter period of `t0 + i / rate`) keep
+///   their values; a missing row is a gap (a jump in the sample numbers), reported, never
+///   filled here.
+/// - A file whose times are not on one grid (jitter, a non-uniform export) is put on the
+///   uniform grid of its mean rate over its span by linear interpolation, with a warning; its
+///   values are read through [`FileClock::values`].
+/// - Time going back, duplicate or non-finite times are errors with their line.
+pub fn file_clock(
+    time_s: &[f64],
+    declared_hz: Option<f64>,
+    tolerance: f64,
+    what: &str,
+    locate: &dyn Fn(usize) -> String,
+) -> Result<(FileClock, Option<String>), String> {
+    check_increasing(time_s, what, locate)?;
+    if time_s.len() < 2 {
+        return Err(format!(
+            "{what}: one sample at {}; a clock needs two",
+            locate(0)
+        ));
+    }
+    let t0 = time_s[0];
+    let span = time_s[time_s.len() - 1] - t0;
+    let own_hz = 1.0 / median(time_s.windows(2).map(|w| w[1] - w[0]).collect());
+    let off = |rate: f64, declared: f64| (rate - declared).abs() / declared;
+    if let Some(declared) = declared_hz {
+        if off(own_hz, declared) > tolerance {
+            return Err(format!(
+                "{what}: the file's own rate {own_hz:.4} Hz (median step of its time column) is {:.2} % off the declared {declared} Hz (tolerance {:.2} %): not the same clock",
+                100.0 * off(own_hz, declared),
+                100.0 * tolerance
+            ));
+        }
+    }
+    let mean_hz = (time_s.len() - 1) as f64 / span;
+    let on_grid = |rate: f64| {
+        time_s.iter().all(|t| {
+            let i = (t - t0) * rate;
+            (i - i.round()).abs() <= 0.25
+        })
+    };
+    // A declared rate is the clock; a file's own is its mean rate when every sample is on that
+    // grid (the precise estimate), else its median step's (a grid with gaps).
+    let candidates = match declared_hz {
+        Some(declared) => vec![declared],
+        None => vec![mean_hz, own_hz],
+    };
+    if let Some(rate) = candidates.into_iter().find(|r| on_grid(*r)) {
+        let (sample_index, report) = check_clock(time_s, rate, f64::INFINITY, what, locate)?;
+        let rate = declared_hz
+            .unwrap_or_else(|| crate::trial::Clock::rate_of(&sample_index, time_s).unwrap_or(rate));
+        return Ok((
+            FileClock {
+                rate_hz: rate,
+                sample_index,
+                time_s: time_s.to_vec(),
+                resampled_from: None,
+                report,
+            },
+            None,
+        ));
+    }
+    // Not on one grid: the uniform grid of the mean rate over the span.
+    let rate = match declared_hz {
+        Some(declared) if off(mean_hz, declared) <= tolerance => declared,
+        Some(declared) => {
+            return Err(format!(
+                "{what}: not on one uniform grid, and its mean rate {mean_hz:.4} Hz is {:.2} % off the declared {declared} Hz",
+                100.0 * off(mean_hz, declared)
+            ))
+        }
+        None => mean_hz,
+    };
+    let n = (span * rate + 1e-9).floor() as usize + 1;
+    let grid: Vec<f64> = (0..n).map(|k| t0 + k as f64 / rate).collect();
+    let worst = time_s
+        .iter()
+        .enumerate()
+        .map(|(k, t)| (k, ((t - t0) * rate - ((t - t0) * rate).round()).abs()))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, d)| format!("{:.2} of a period at {}", d, locate(k)))
+        .unwrap_or_default();
+    let warning = format!(
+        "{what}: samples are not on one uniform grid (worst {worst}); linearly interpolated onto {n} samples at {rate:.4} Hz"
+    );
+    Ok((
+        FileClock {
+            rate_hz: rate,
+            sample_index: (0..n as i64).collect(),
+            time_s: grid,
+            resampled_from: Some(time_s.to_vec()),
+            report: ClockReport {
+                measured_rate_hz: mean_hz,
+                duration_s: span,
+                ..ClockReport::default()
+            },
+        },
+        Some(warning),
+    ))
 }
 
 /// Gaps of a clock whose sample indices are already known (MCAP batches carry their own counts).

@@ -119,7 +119,10 @@ pub fn read_delimited_trial(
         warnings: table.warnings.clone(),
         ..Findings::default()
     };
-    let rate = manifest.sensors.emg_rate_hz;
+    let rate = manifest
+        .sensors
+        .required_emg_rate_hz()
+        .map_err(|message| IngestError::Manifest { message })?;
     let column = |label: &str| {
         table.column(label).ok_or_else(|| {
             at(format!(

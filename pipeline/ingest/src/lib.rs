@@ -218,8 +218,11 @@ pub struct TrialFindings {
     pub channels: usize,
     /// Samples per channel.
     pub emg_samples: usize,
-    /// Kinematics samples.
+    /// Kinematics samples (for OpenSim trials, those of the analysis window).
     pub kinematics_samples: usize,
+    /// The first and last kinematics time [s]: for OpenSim trials, the analysis window in the
+    /// files' own time.
+    pub kinematics_span_s: Option<(f64, f64)>,
     /// Rates, gaps and warnings.
     pub findings: Findings,
 }
@@ -249,6 +252,13 @@ pub fn check_dataset(
                     channels,
                     emg_samples,
                     kinematics_samples: raw.encoder.clock.len(),
+                    kinematics_span_s: raw
+                        .encoder
+                        .clock
+                        .time_s
+                        .first()
+                        .zip(raw.encoder.clock.time_s.last())
+                        .map(|(a, b)| (*a, *b)),
                     findings: raw.findings,
                 }
             });

@@ -313,6 +313,10 @@ pub fn read_mcap_trial(
 ) -> Result<RawTrial, IngestError> {
     let file = trial.path.clone();
     let layout: &McapLayout = IngestError::section(manifest.mcap.as_ref(), "mcap")?;
+    let emg_rate_hz = manifest
+        .sensors
+        .required_emg_rate_hz()
+        .map_err(|message| IngestError::Manifest { message })?;
     let at = |message: String| IngestError::trial(&file, &trial.id, message);
     let mut findings = Findings::default();
     let wanted = [layout.emg_topic.as_str(), layout.joint_state_topic.as_str()];
@@ -374,12 +378,7 @@ pub fn read_mcap_trial(
                             message.sequence, message.log_time
                         ))
                     })?;
-                    decoded.push_emg_volts(
-                        log_time,
-                        &channel_names,
-                        manifest.sensors.emg_rate_hz,
-                        &volts,
-                    );
+                    decoded.push_emg_volts(log_time, &channel_names, emg_rate_hz, &volts);
                 }
             }
         } else {
@@ -476,7 +475,7 @@ pub fn read_mcap_trial(
             ));
         }
     }
-    emg.clock.rate_hz = manifest.sensors.emg_rate_hz;
+    emg.clock.rate_hz = emg_rate_hz;
     Ok(RawTrial::of_emg(trial, emg, encoder, findings))
 }
 
@@ -488,7 +487,7 @@ fn assemble_emg(
 ) -> Result<RawEmg, String> {
     let first = &decoded.emg[order[0]];
     let names = decoded.layouts[first.layout].clone();
-    let rate = manifest.sensors.emg_rate_hz;
+    let rate = manifest.sensors.required_emg_rate_hz()?;
     let width = names.len();
     let total: usize = decoded.emg.iter().map(|b| b.len).sum::<usize>() / width.max(1);
     let mut emg = RawEmg {

@@ -27,6 +27,17 @@ impl Clock {
         }
     }
 
+    /// The rate a clock's sample numbers and times imply, `(i_last − i_first) / (t_last −
+    /// t_first)`: how a clock whose rate no manifest declares is read back from its table, the
+    /// same number ingest computed from the same stored samples. `None` below two samples.
+    pub fn rate_of(sample_index: &[i64], time_s: &[f64]) -> Option<f64> {
+        let (n, m) = (sample_index.len(), time_s.len());
+        if n < 2 || n != m || time_s[m - 1] <= time_s[0] {
+            return None;
+        }
+        Some((sample_index[n - 1] - sample_index[0]) as f64 / (time_s[m - 1] - time_s[0]))
+    }
+
     /// Samples on the clock.
     pub fn len(&self) -> usize {
         self.time_s.len()
@@ -324,8 +335,8 @@ impl RawTrial {
         envelope: Option<&RecordBatch>,
         geometry: Option<&RecordBatch>,
         encoder: &RecordBatch,
-        emg_rate_hz: f64,
-        encoder_rate_hz: f64,
+        emg_rate_hz: Option<f64>,
+        encoder_rate_hz: Option<f64>,
     ) -> Result<Self, String> {
         use arrow_array::{Array, Float64Array, StringArray};
         let subject = column::<StringArray>(encoder, "subject_id")?;
@@ -356,7 +367,7 @@ impl RawTrial {
             }),
             geometry: Vec::new(),
         };
-        raw.emg.clock.rate_hz = emg_rate_hz;
+        raw.emg.clock.rate_hz = emg_rate_hz.unwrap_or(f64::NAN);
         if let Some(emg) = emg {
             let value = emg_value_field();
             raw.emg.clock = wide_clock(emg, emg_rate_hz)?;
@@ -394,8 +405,9 @@ impl RawTrial {
             });
         }
         if let Some(geometry) = geometry {
-            let lengths = LongChannels::read(geometry, "mtu_length_m", encoder_rate_hz)?;
-            let arms = LongChannels::read(geometry, "knee_moment_arm_m", encoder_rate_hz)?;
+            let rate = Some(raw.encoder.clock.rate_hz);
+            let lengths = LongChannels::read(geometry, "mtu_length_m", rate)?;
+            let arms = LongChannels::read(geometry, "knee_moment_arm_m", rate)?;
             if lengths.clock.sample_index != raw.encoder.clock.sample_index {
                 return Err("raw_geometry is not on the raw_encoder clock".into());
             }
@@ -419,14 +431,20 @@ impl RawTrial {
 }
 
 /// The clock columns of a wide (one row per sample) table, at the manifest's `rate_hz`.
-fn wide_clock(batch: &RecordBatch, rate_hz: f64) -> Result<Clock, String> {
+/// A table's clock at the declared rate, or (none declared: OpenSim files carry their own) at
+/// the rate its samples imply ([`Clock::rate_of`]).
+fn wide_clock(batch: &RecordBatch, rate_hz: Option<f64>) -> Result<Clock, String> {
     use arrow_array::{Float64Array, Int64Array};
+    let sample_index = column::<Int64Array>(batch, "sample_index")?
+        .values()
+        .to_vec();
+    let time_s = column::<Float64Array>(batch, "time_s")?.values().to_vec();
     Ok(Clock {
-        rate_hz,
-        sample_index: column::<Int64Array>(batch, "sample_index")?
-            .values()
-            .to_vec(),
-        time_s: column::<Float64Array>(batch, "time_s")?.values().to_vec(),
+        rate_hz: rate_hz
+            .or_else(|| Clock::rate_of(&sample_index, &time_s))
+            .unwrap_or(f64::NAN),
+        sample_index,
+        time_s,
     })
 }
 
@@ -439,8 +457,9 @@ struct LongChannels {
 }
 
 impl LongChannels {
-    /// Reads `value_column` per channel; the clock is the first channel's, at `rate_hz`.
-    fn read(batch: &RecordBatch, value_column: &str, rate_hz: f64) -> Result<Self, String> {
+    /// Reads `value_column` per channel; the clock is the first channel's, at `rate_hz` (or
+    /// the rate its samples imply).
+    fn read(batch: &RecordBatch, value_column: &str, rate_hz: Option<f64>) -> Result<Self, String> {
         use arrow_array::{Array, Float64Array, Int64Array, StringArray};
         let channel = column::<StringArray>(batch, "channel")?;
         let muscle = column::<StringArray>(batch, "muscle")?;
@@ -450,7 +469,7 @@ impl LongChannels {
         let mut out = LongChannels {
             channels: Vec::new(),
             muscles: Vec::new(),
-            clock: Clock::at(rate_hz),
+            clock: Clock::at(f64::NAN),
             values: Vec::new(),
         };
         let mut start = 0;
@@ -476,6 +495,9 @@ impl LongChannels {
             out.values.push(value[start..end].to_vec());
             start = end;
         }
+        out.clock.rate_hz = rate_hz
+            .or_else(|| Clock::rate_of(&out.clock.sample_index, &out.clock.time_s))
+            .unwrap_or(f64::NAN);
         Ok(out)
     }
 }

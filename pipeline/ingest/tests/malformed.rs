@@ -185,7 +185,8 @@ fn muscle_analysis_lengths_and_moment_arms_read_per_unit_on_the_kinematics_clock
     // The table round trip keeps them.
     let table = raw.geometry_table().unwrap().unwrap();
     let encoder = raw.encoder_table().unwrap();
-    let back = RawTrial::from_tables(None, None, Some(&table), &encoder, 100.0, 100.0).unwrap();
+    let back = RawTrial::from_tables(None, None, Some(&table), &encoder, Some(100.0), Some(100.0))
+        .unwrap();
     assert_eq!(back.encoder.geometry, raw.encoder.geometry);
 }
 
@@ -205,11 +206,16 @@ fn muscle_analysis_faults_name_the_file_unit_and_line() {
         read_with_analysis(&bad, &arms),
         &["Length.sto", "unit rect_fem_r", "line 13"],
     );
+    // Files that cover less than the kinematics narrow the analysis window to their span.
     let (short, short_arms) = analysis_files(40);
-    expect_error(
-        read_with_analysis(&short, &short_arms),
-        &["Length.sto", "40 rows", "not on one clock"],
-    );
+    let raw = read_with_analysis(&short, &short_arms).unwrap();
+    assert_eq!(raw.encoder.clock.len(), 40);
+    assert!(raw
+        .encoder
+        .geometry
+        .iter()
+        .all(|g| g.mtu_length_m.len() == 40));
+    assert_eq!(raw.encoder.clock.time_s.last(), Some(&0.39));
 }
 
 // Line numbers in the generated files: 1 name, 2 version, 3 nRows, 4 nColumns, (5 extra header),
@@ -305,8 +311,8 @@ fn corpus_07_sample_rate_off_the_manifest() {
     });
     assert!(
         e.contains("walk/emg.sto")
-            && e.contains("measured rate 50.0000 Hz")
-            && e.contains("50.00 % off the manifest's 100 Hz"),
+            && e.contains("own rate 50.0000 Hz")
+            && e.contains("50.00 % off the declared 100 Hz"),
         "{e}"
     );
 }
@@ -371,10 +377,23 @@ fn corpus_11_truncated_file_is_kept_with_warnings() {
 
 #[test]
 fn corpus_12_kinematics_and_dynamics_on_different_clocks() {
-    let e = osim_error(|f| f.id = with_line(&f.id, 8 + 5, "0.055\t5.0"));
+    // A dynamics file at 50 Hz beside 100 Hz kinematics: not one clock, whatever it covers.
+    let e = osim_error(|f| {
+        f.id =
+            f.id.lines()
+                .map(|l| match l.split_once('\t') {
+                    Some((t, v)) if t.parse::<f64>().is_ok() => {
+                        format!("{:.2}\t{v}", 2.0 * t.parse::<f64>().unwrap())
+                    }
+                    _ => l.to_string(),
+                })
+                .collect::<Vec<_>>()
+                .join("\n")
+    });
     assert!(
         e.contains("walk/id.sto")
-            && e.contains("time 0.055 s at line 13 differs from walk/ik.sto's 0.05 s"),
+            && e.contains("rate 50.0000 Hz is 50.00 % off walk/ik.sto's 100.0000 Hz")
+            && e.contains("not on one clock"),
         "{e}"
     );
 }

@@ -62,9 +62,13 @@ pub struct DatasetInfo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sensors {
-    /// EMG sampling rate [Hz].
-    pub emg_rate_hz: f64,
-    /// Encoder (kinematics) rate [Hz]; the EMG rate when absent.
+    /// EMG sampling rate [Hz]. Required for `mcap` and `delimited` (their samples are counted
+    /// on it); for `opensim` optional: each storage file's rate comes from its own time column,
+    /// and a declared rate is a check that the envelope files are on that clock.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub emg_rate_hz: Option<f64>,
+    /// Encoder (kinematics) rate [Hz]; the EMG rate when absent. For `opensim`, a check of the
+    /// kinematics file's own rate when given.
     #[serde(default)]
     pub encoder_rate_hz: Option<f64>,
     /// ADC resolution; rails are at ±2^(bits−1) counts.
@@ -94,6 +98,20 @@ pub struct Sensors {
     /// K_s of the series elastic actuator [N·m/rad].
     #[serde(default)]
     pub series_stiffness_nm_per_rad: Option<f64>,
+}
+
+impl Sensors {
+    /// The declared EMG rate, for the formats that count samples on it (the manifest check
+    /// makes it present for them); the error names the field.
+    pub fn required_emg_rate_hz(&self) -> Result<f64, String> {
+        self.emg_rate_hz
+            .ok_or_else(|| "sensors.emg_rate_hz is required for this format".to_string())
+    }
+
+    /// The declared kinematics rate: `encoder_rate_hz`, else `emg_rate_hz`.
+    pub fn declared_encoder_rate_hz(&self) -> Option<f64> {
+        self.encoder_rate_hz.or(self.emg_rate_hz)
+    }
 }
 
 /// Time source for MCAP samples.
@@ -265,7 +283,10 @@ pub struct OpenSimLayout {
     /// extension positive (OpenSim's `knee_angle_r_moment`, since flexion is negative there).
     #[serde(default = "one")]
     pub knee_moment_sign: f64,
-    /// Largest relative difference between the files' sample rate and `sensors.emg_rate_hz`.
+    /// Largest relative difference between a file's own rate (from its time column) and a
+    /// declared one (`sensors.emg_rate_hz`, `sensors.encoder_rate_hz`), and between the
+    /// dynamics and MuscleAnalysis files' rates and the kinematics file's: "the same clock".
+    /// It never lets samples in between be invented.
     #[serde(default = "default_rate_tolerance")]
     pub rate_tolerance: f64,
 }
@@ -432,6 +453,12 @@ pub struct Trial {
     /// either way round).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub knee_angle_sign: Option<f64>,
+    /// The analysis window `[t0, t1]` [s, the source files' own time]: the rows that are fitted
+    /// and scored (OpenSim trials). Without it, the window is where the kinematics, the
+    /// dynamics and the MuscleAnalysis files all have samples. Envelopes before it are kept as
+    /// history for the delay and the activation dynamics.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window_s: Option<[f64; 2]>,
 }
 
 fn default_posture() -> String {
@@ -458,7 +485,21 @@ impl Manifest {
                 manifest.manifest_version
             )));
         }
+        if manifest.dataset.format != "opensim" && manifest.sensors.emg_rate_hz.is_none() {
+            return Err(invalid(format!(
+                "sensors.emg_rate_hz is required for format = {:?} (only opensim files carry their own clock)",
+                manifest.dataset.format
+            )));
+        }
         for trial in &manifest.trials {
+            if let Some([t0, t1]) = trial.window_s {
+                if !(t0.is_finite() && t1.is_finite() && t0 < t1) {
+                    return Err(invalid(format!(
+                        "trial {} of subject {}: window_s = [{t0}, {t1}] must be two finite times, the first before the second",
+                        trial.id, trial.subject
+                    )));
+                }
+            }
             if !manifest.subjects.iter().any(|s| s.id == trial.subject) {
                 return Err(invalid(format!(
                     "trial {} names unknown subject {}",
@@ -486,6 +527,61 @@ impl Manifest {
         toml::to_string_pretty(self).expect("manifests serialize")
     }
 
+    /// Overrides the trials' roles from the command line: `calibrate_on` and `validate_on` each
+    /// name trial ids or tasks (a name may be either). When `calibrate_on` is given the
+    /// calibration trials are exactly those it names, the manifest's others becoming
+    /// `unassigned`; likewise `validate_on` for validation. A name that matches no trial, or a
+    /// trial named by both, is an error naming it (and the ids and tasks there are).
+    pub fn override_split(
+        &mut self,
+        calibrate_on: &[String],
+        validate_on: &[String],
+    ) -> Result<(), String> {
+        let matches =
+            |t: &Trial, names: &[String]| names.iter().any(|n| *n == t.id || *n == t.task);
+        for (flag, names) in [
+            ("--calibrate-on", calibrate_on),
+            ("--validate-on", validate_on),
+        ] {
+            for name in names {
+                if !self.trials.iter().any(|t| t.id == *name || t.task == *name) {
+                    let ids: std::collections::BTreeSet<&str> =
+                        self.trials.iter().map(|t| t.id.as_str()).collect();
+                    let tasks: std::collections::BTreeSet<&str> =
+                        self.trials.iter().map(|t| t.task.as_str()).collect();
+                    return Err(format!(
+                        "{flag} {name}: no trial has that id or task (ids: {}; tasks: {})",
+                        ids.into_iter().collect::<Vec<_>>().join(", "),
+                        tasks.into_iter().collect::<Vec<_>>().join(", ")
+                    ));
+                }
+            }
+        }
+        if let Some(t) = self
+            .trials
+            .iter()
+            .find(|t| matches(t, calibrate_on) && matches(t, validate_on))
+        {
+            return Err(format!(
+                "trial {} of subject {} is named by both --calibrate-on and --validate-on",
+                t.id, t.subject
+            ));
+        }
+        for trial in &mut self.trials {
+            let (calibrate, validate) = (matches(trial, calibrate_on), matches(trial, validate_on));
+            if calibrate {
+                trial.role = "calibration".into();
+            } else if validate {
+                trial.role = "validation".into();
+            } else if (!calibrate_on.is_empty() && trial.role == "calibration")
+                || (!validate_on.is_empty() && trial.role == "validation")
+            {
+                trial.role = "unassigned".into();
+            }
+        }
+        Ok(())
+    }
+
     /// The subject with id `id`.
     pub fn subject(&self, id: &str) -> Option<&Subject> {
         self.subjects.iter().find(|s| s.id == id)
@@ -494,5 +590,95 @@ impl Manifest {
     /// Resolves a trial's path against a data root.
     pub fn trial_path(&self, data_root: &Path, trial: &Trial) -> PathBuf {
         data_root.join(&trial.path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lab() -> Manifest {
+        let text = r#"
+manifest_version = 1
+[dataset]
+name = "lab"
+format = "opensim"
+[sensors]
+[[channels]]
+name = "RF"
+[[subjects]]
+id = "A"
+[[trials]]
+subject = "A"
+id = "normal2"
+task = "normal"
+role = "calibration"
+path = "n"
+[[trials]]
+subject = "A"
+id = "crouch3"
+task = "crouch"
+role = "validation"
+path = "c"
+[[trials]]
+subject = "A"
+id = "normal4"
+task = "normal"
+role = "unassigned"
+path = "n4"
+"#;
+        Manifest::from_toml(text, Path::new("lab.toml")).unwrap()
+    }
+
+    fn roles(m: &Manifest) -> Vec<&str> {
+        m.trials.iter().map(|t| t.role.as_str()).collect()
+    }
+
+    #[test]
+    fn the_command_line_split_overrides_the_manifest_roles() {
+        // The reverse split, by task.
+        let mut m = lab();
+        m.override_split(&["crouch".into()], &["normal".into()])
+            .unwrap();
+        assert_eq!(roles(&m), ["validation", "calibration", "validation"]);
+        // By trial id, one side only: the other side's manifest roles stay.
+        let mut m = lab();
+        m.override_split(&["normal4".into()], &[]).unwrap();
+        assert_eq!(roles(&m), ["unassigned", "validation", "calibration"]);
+        // Nothing given: the manifest as it is.
+        let mut m = lab();
+        m.override_split(&[], &[]).unwrap();
+        assert_eq!(roles(&m), ["calibration", "validation", "unassigned"]);
+    }
+
+    #[test]
+    fn a_split_that_names_nothing_or_a_trial_twice_is_an_error() {
+        let e = lab().override_split(&["stairs".into()], &[]).unwrap_err();
+        assert!(
+            e.contains("--calibrate-on stairs")
+                && e.contains("ids: crouch3, normal2, normal4")
+                && e.contains("tasks: crouch, normal"),
+            "{e}"
+        );
+        let e = lab()
+            .override_split(&["normal".into()], &["normal2".into()])
+            .unwrap_err();
+        assert!(
+            e.contains("trial normal2 of subject A is named by both"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn sensors_rates_are_optional_only_where_files_carry_their_own_clocks() {
+        assert_eq!(lab().sensors.emg_rate_hz, None);
+        let text = "manifest_version = 1\nchannels = []\nsubjects = []\ntrials = []\n[dataset]\nname = \"x\"\nformat = \"mcap\"\n[sensors]\n";
+        let e = Manifest::from_toml(text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sensors.emg_rate_hz is required for format = \"mcap\""),
+            "{e}"
+        );
     }
 }

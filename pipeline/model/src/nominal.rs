@@ -304,9 +304,15 @@ pub fn nominal_from_ceinms(
     for &m in muscles {
         let unit = format!("{}{side}", m.gait2392_name());
         let c = subject.iter().find(|c| c.name == unit).ok_or_else(|| {
+            // The model's own names, those of this side first: another model's naming (e.g.
+            // Rajagopal's `recfem_r` for gait2392's `rect_fem_r`) shows at once.
+            let mut names: Vec<&str> = subject.iter().map(|c| c.name.as_str()).collect();
+            names.sort_by_key(|n| !n.ends_with(side));
+            names.truncate(40);
             format!(
-                "the muscle properties have no muscle {unit} (for {})",
-                m.name()
+                "the muscle properties have no muscle {unit} (for {}, by its gait2392 name with side {side:?}); the model's muscles are: {}",
+                m.name(),
+                names.join(", ")
             )
         })?;
         let joint = m.second_joint();

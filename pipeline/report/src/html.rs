@@ -22,7 +22,9 @@ const STYLE: &str = "body{font-family:system-ui,sans-serif;max-width:1000px;marg
 table{border-collapse:collapse;margin:1em 0;font-size:0.9em;display:block;max-width:100%;overflow-x:auto}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 th{background:#f3f3f3}td:first-child,td:nth-child(2){text-align:left}tr.selected{background:#eef6ff}\
 tr.at-bound td:last-child{color:#b35900}tr.poorly-identified td:last-child{color:#b00}tr.fixed{color:#888}\
-figure{margin:1.5em 0}figcaption{font-size:0.85em;color:#555}small{color:#777;font-weight:normal}";
+figure{margin:1.5em 0}figcaption{font-size:0.85em;color:#555}small{color:#777;font-weight:normal}\
+.verdict{padding:0.6em 1em;border-radius:4px;font-size:1.05em}.verdict.usable{background:#e8f5e9;border:1px solid #7cb342}\
+.verdict.poor{background:#fdecea;border:2px solid #c62828;color:#7f0000}";
 
 /// A complete HTML page: the shared style sheet, `title`, and `body` (already HTML).
 pub fn page(title: &str, body: &str) -> String {

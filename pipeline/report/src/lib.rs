@@ -9,7 +9,7 @@
 //!
 //! ```no_run
 //! let layout = emgpipe_io::OutputLayout::new("outputs/sample");
-//! let summary = emgpipe_report::report_dataset(&layout, "sample")?;
+//! let summary = emgpipe_report::report_dataset(&layout, "sample", "karavas2015_table1")?;
 //! println!("open {}", summary.index.display());
 //! # Ok::<(), String>(())
 //! ```
@@ -111,9 +111,60 @@ fn contributing(task: &str) -> Vec<Muscle> {
         .collect()
 }
 
+/// The subject page's first block: whether its calibrated model is a usable result, with the
+/// held-out NRMSE against the linear baseline and the nominal model (`validation_summary`'s
+/// subject row; docs/validate.md has the rule).
+fn verdict_banner(subject: &str, cohort: &TableColumns) -> Result<String, String> {
+    let level = cohort.text("level")?;
+    let subjects = cohort.opt_text("subject_id")?;
+    let Some(i) = (0..level.len())
+        .find(|&i| level[i] == "subject" && subjects[i].as_deref() == Some(subject))
+    else {
+        return Ok(String::new());
+    };
+    let verdict = cohort.text("verdict")?[i].clone();
+    let (nrmse, baseline, nominal, correlation, trials) = (
+        cohort.f64("nrmse_mean")?[i],
+        cohort.f64("baseline_nrmse_mean")?[i],
+        cohort.f64("nominal_nrmse_mean")?[i],
+        cohort.f64("correlation_mean")?[i],
+        cohort.i64("trials")?[i],
+    );
+    let usable = verdict == "beats_both";
+    let headline = match verdict.as_str() {
+        "beats_both" => {
+            "Usable: the calibrated model beats the linear baseline and the nominal model"
+        }
+        "loses_to_baseline" => "Not usable: the calibrated model loses to the linear baseline",
+        "loses_to_nominal" => "Not usable: the calibrated model loses to the nominal model",
+        _ => "Not usable: the calibrated model does not follow the measured torque",
+    };
+    Ok(format!(
+        "<p class=\"verdict {}\" id=\"verdict\" data-verdict=\"{}\"><strong>{headline}.</strong> Held-out NRMSE {} over {trials} trial{} against {} for the linear baseline and {} for the nominal model; correlation with the measured torque {}.</p>",
+        if usable { "usable" } else { "poor" },
+        escape(&verdict),
+        percent(nrmse),
+        if trials == 1 { "" } else { "s" },
+        percent(baseline),
+        percent(nominal),
+        number(correlation)
+    ))
+}
+
+/// Whether a dataset's protocol (the manifest's `dataset.protocol`) is paper 000's Table 1
+/// protocol, the only one its published 12.4 % mean is a reference for.
+pub fn is_paper_protocol(protocol: &str) -> bool {
+    protocol.starts_with("karavas2015")
+}
+
 /// Writes `<root>/report/`: `index.html`, one `<subject>.html` per calibrated subject and
-/// `summary.md`, from the Parquet outputs under `root`.
-pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<ReportSummary, String> {
+/// `summary.md`, from the Parquet outputs under `root`. `protocol` is the manifest's: the
+/// paper's published mean is drawn as a reference only for its own protocol.
+pub fn report_dataset(
+    layout: &OutputLayout,
+    dataset_name: &str,
+    protocol: &str,
+) -> Result<ReportSummary, String> {
     let out = layout.stage_dir(Stage::Report);
     let read = |stage, table| TableColumns::read(&layout.table_path(stage, table));
     let parameters = read(Stage::Calibrate, "calibration_parameters")?;
@@ -144,7 +195,7 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
             escape(subject),
             escape(dataset_name)
         );
-        body += &calibration_section(subject, &parameters, &summary, &trace)?;
+        body += &verdict_banner(subject, &cohort)?;
         body += "<h2>Validation on held-out trials (paper 000 Fig. 4)</h2>";
         body += "<p>Upper panel: measured torque τ<sub>measured</sub> = τ<sub>g</sub> + τ<sub>e</sub> (Eq. 13), the calibrated model torque (Eq. 9), the nominal model and the linear baseline (a sign-constrained regression of torque on delayed envelopes, fitted on the same calibration trials: the model adds something only where it beats it), with the knee angle on the right axis. Lower panel: the normalized EMG envelopes u<sub>i</sub> of the task's agonists (the model inputs).</p>";
         body += "<table><tr><th>trial</th><th>task</th><th>NRMSE</th><th>nominal NRMSE</th><th>baseline NRMSE</th><th>RMSE [N·m]</th><th>R²</th><th>best lag [ms]</th><th>r at lag</th></tr>";
@@ -255,6 +306,8 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
             );
             figures += 1;
         }
+        // The calibration after the answer it led to.
+        body += &calibration_section(subject, &parameters, &summary, &trace)?;
         let path = out.join(format!("{subject}.html"));
         write_bytes_atomic(
             &path,
@@ -273,7 +326,9 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
             .push(nrmse[i]);
     }
     let tasks: Vec<(String, Vec<f64>)> = by_task.into_iter().collect();
-    let distribution = plots::nrmse_distribution(&tasks, PUBLISHED_MEAN_NRMSE)?;
+    let paper_protocol = is_paper_protocol(protocol);
+    let distribution =
+        plots::nrmse_distribution(&tasks, paper_protocol.then_some(PUBLISHED_MEAN_NRMSE))?;
     let level = cohort.text("level")?;
     let c_subject = cohort.opt_text("subject_id")?;
     let c_task = cohort.opt_text("task")?;
@@ -283,19 +338,32 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
     let c_nominal = cohort.f64("nominal_nrmse_mean")?;
     let c_baseline = cohort.f64("baseline_nrmse_mean")?;
     let c_r2 = cohort.f64("r_squared_mean")?;
+    let reference = if paper_protocol {
+        "The paper reports a mean NRMSE of 12.4 % over its test trials of this protocol."
+            .to_string()
+    } else {
+        format!(
+            "The paper's 12.4 % comes from its own Table 1 protocol; this dataset's is {}, so it is not a reference here: the linear baseline and the nominal model are.",
+            escape(if protocol.is_empty() { "not stated" } else { protocol })
+        )
+    };
     let mut body = format!(
-        "<h1>emgpipe report — {}</h1><p>Calibrated EMG-driven knee models (paper 000 §3.1) validated on held-out trials (§3.2). The paper reports a mean NRMSE of 12.4 % over its test trials.</p>",
+        "<h1>emgpipe report — {}</h1><p>Calibrated EMG-driven knee models (paper 000 §3.1) validated on held-out trials (§3.2). {reference}</p>",
         escape(dataset_name)
     );
-    body += &format!("<figure id=\"nrmse-distribution\">{distribution}<figcaption>NRMSE of every held-out trial by task; bars: task means; grey line: the published mean.</figcaption></figure>");
-    body += "<table><tr><th>level</th><th>subject</th><th>task</th><th>trials</th><th>NRMSE mean</th><th>NRMSE sd</th><th>nominal model NRMSE</th><th>linear baseline NRMSE</th><th>R² mean</th></tr>";
+    body += &format!(
+        "<figure id=\"nrmse-distribution\">{distribution}<figcaption>NRMSE of every held-out trial by task; bars: task means{}.</figcaption></figure>",
+        if paper_protocol { "; grey line: the published mean" } else { "" }
+    );
+    let c_verdict = cohort.text("verdict")?;
+    body += "<table><tr><th>level</th><th>subject</th><th>task</th><th>trials</th><th>NRMSE mean</th><th>NRMSE sd</th><th>nominal model NRMSE</th><th>linear baseline NRMSE</th><th>R² mean</th><th>verdict</th></tr>";
     for i in 0..level.len() {
         let subject_cell = match &c_subject[i] {
             Some(s) => format!("<a href=\"{0}.html\">{0}</a>", escape(s)),
             None => "all".into(),
         };
         body += &format!(
-            "<tr><td>{}</td><td>{subject_cell}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{subject_cell}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             escape(&level[i]),
             escape(c_task[i].as_deref().unwrap_or("all")),
             c_trials[i],
@@ -303,7 +371,8 @@ pub fn report_dataset(layout: &OutputLayout, dataset_name: &str) -> Result<Repor
             percent(c_sd[i]),
             percent(c_nominal[i]),
             percent(c_baseline[i]),
-            number(c_r2[i])
+            number(c_r2[i]),
+            escape(&c_verdict[i].replace('_', " "))
         );
     }
     body += "</table><h2>Subjects</h2><ul>";

@@ -226,9 +226,9 @@ pub fn convergence_figure(title: &str, starts: &[Line]) -> PlotResult {
     Ok(svg)
 }
 
-/// NRMSE of every held-out trial, one column of points per task, with each task's mean and the
-/// published 12.4 % mean of paper 000 §3.2 as references.
-pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> PlotResult {
+/// NRMSE of every held-out trial, one column of points per task, with each task's mean and,
+/// where the protocol is the paper's, the published 12.4 % mean of paper 000 §3.2 as references.
+pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: Option<f64>) -> PlotResult {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (640, 360)).into_drawing_area();
@@ -237,7 +237,7 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
             .iter()
             .flat_map(|t| t.1.iter().copied())
             .filter(|v| v.is_finite())
-            .fold(published_mean, f64::max)
+            .fold(published_mean.unwrap_or(0.0), f64::max)
             * 100.0
             * 1.15;
         let n = tasks.len().max(1) as f64;
@@ -290,17 +290,21 @@ pub fn nrmse_distribution(tasks: &[(String, Vec<f64>)], published_mean: f64) -> 
                     .map_err(err)?;
             }
         }
-        chart
-            .draw_series(LineSeries::new(
-                [
-                    (-0.5, published_mean * 100.0),
-                    (n - 0.5, published_mean * 100.0),
-                ],
-                ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(1),
-            ))
-            .map_err(err)?
-            .label("paper 000 mean 12.4 %")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(120, 120, 120)));
+        if let Some(published_mean) = published_mean {
+            chart
+                .draw_series(LineSeries::new(
+                    [
+                        (-0.5, published_mean * 100.0),
+                        (n - 0.5, published_mean * 100.0),
+                    ],
+                    ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(1),
+                ))
+                .map_err(err)?
+                .label("paper 000 mean 12.4 %")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(120, 120, 120))
+                });
+        }
         draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle)?;
         root.present().map_err(err)?;
     }
@@ -484,7 +488,12 @@ mod tests {
             assert!(svg.contains(label), "{label} missing");
         }
         assert!(svg.matches("<polyline").count() >= 4);
-        let svg = nrmse_distribution(&[("flexion".into(), vec![0.1, 0.2])], 0.124).unwrap();
+        let tasks = [("flexion".to_string(), vec![0.1, 0.2])];
+        let svg = nrmse_distribution(&tasks, Some(0.124)).unwrap();
         assert!(svg.contains("flexion (n = 2)") && svg.contains("<circle"));
+        assert!(svg.contains("paper 000 mean 12.4 %"));
+        // Another protocol: no published reference.
+        let svg = nrmse_distribution(&tasks, None).unwrap();
+        assert!(svg.contains("flexion (n = 2)") && !svg.contains("paper 000 mean"));
     }
 }

@@ -430,6 +430,7 @@ fn simulate_and_write(
         path: relative,
         encoding: Some(encoding),
         knee_angle_sign: None,
+        window_s: None,
     };
     let truth_bytes = std::fs::metadata(&truth_path).map(|m| m.len()).unwrap_or(0);
     Ok(TrialOutput {
@@ -478,7 +479,7 @@ fn cohort_manifest(
             ),
         },
         sensors: Sensors {
-            emg_rate_hz: logger.emg_rate_hz,
+            emg_rate_hz: Some(logger.emg_rate_hz),
             encoder_rate_hz: Some(logger.encoder_rate_hz),
             emg_adc_bits: Some(logger.emg_adc_bits),
             emg_volts_per_count: Some(logger.emg_volts_per_count),

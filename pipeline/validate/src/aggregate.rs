@@ -42,6 +42,64 @@ pub struct SummaryRow {
     pub nominal_nrmse_mean: f64,
     /// Mean NRMSE of the linear regression baseline on the same trials.
     pub baseline_nrmse_mean: f64,
+    /// Mean Pearson correlation of the calibrated model with the measured torque.
+    pub correlation_mean: f64,
+    /// Whether the calibrated model is a usable result ([`Verdict::judge`]).
+    pub verdict: Verdict,
+}
+
+/// The least mean held-out correlation of a usable model with the measured torque. Below it
+/// the model does not follow the torque's shape, whatever its NRMSE (a model whose
+/// correlation is −0.18 can still score a finite NRMSE on a trial with a small range).
+pub const MIN_CORRELATION: f64 = 0.5;
+
+/// Whether a calibrated model is a usable result on its held-out trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Lower mean NRMSE than the linear baseline and the nominal model, and a mean correlation
+    /// of at least [`MIN_CORRELATION`].
+    BeatsBoth,
+    /// Its mean NRMSE is not below the linear baseline's: the physiology adds nothing a
+    /// regression on the envelopes does not already do.
+    LosesToBaseline,
+    /// Its mean NRMSE is not below the nominal model's: calibration made it worse.
+    LosesToNominal,
+    /// Its mean correlation with the measured torque is below [`MIN_CORRELATION`].
+    Uncorrelated,
+}
+
+impl Verdict {
+    /// The verdict of mean NRMSEs (calibrated, baseline, nominal) and mean correlation; the
+    /// first failing rule names it (baseline, nominal, correlation). A comparison with a peer
+    /// that has no value (NaN) is not made.
+    pub fn judge(nrmse: f64, baseline: f64, nominal: f64, correlation: f64) -> Verdict {
+        // `nrmse` is finite where this is called (checked first).
+        let loses = |peer: f64| peer.is_finite() && nrmse >= peer;
+        if !nrmse.is_finite() || loses(baseline) {
+            Verdict::LosesToBaseline
+        } else if loses(nominal) {
+            Verdict::LosesToNominal
+        } else if correlation.is_nan() || correlation < MIN_CORRELATION {
+            Verdict::Uncorrelated
+        } else {
+            Verdict::BeatsBoth
+        }
+    }
+
+    /// The name in `validation_summary.verdict`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::BeatsBoth => "beats_both",
+            Verdict::LosesToBaseline => "loses_to_baseline",
+            Verdict::LosesToNominal => "loses_to_nominal",
+            Verdict::Uncorrelated => "uncorrelated",
+        }
+    }
+
+    /// Whether the model is usable.
+    pub fn usable(self) -> bool {
+        self == Verdict::BeatsBoth
+    }
 }
 
 fn aggregates() -> Vec<Expr> {
@@ -56,6 +114,7 @@ fn aggregates() -> Vec<Expr> {
         col("r_squared").mean().alias("r_squared_mean"),
         col("nominal_nrmse").mean().alias("nominal_nrmse_mean"),
         col("baseline_nrmse").mean().alias("baseline_nrmse_mean"),
+        col("correlation").mean().alias("correlation_mean"),
     ]
 }
 
@@ -99,6 +158,7 @@ fn rows(
         float("nominal_nrmse_mean")?,
     );
     let baseline = float("baseline_nrmse_mean")?;
+    let correlation = float("correlation_mean")?;
     let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
     Ok((0..n)
         .map(|i| SummaryRow {
@@ -115,6 +175,13 @@ fn rows(
             r_squared_mean: nan(r2[i]),
             nominal_nrmse_mean: nan(nominal[i]),
             baseline_nrmse_mean: nan(baseline[i]),
+            correlation_mean: nan(correlation[i]),
+            verdict: Verdict::judge(
+                nan(mean[i]),
+                nan(baseline[i]),
+                nan(nominal[i]),
+                nan(correlation[i]),
+            ),
         })
         .collect())
 }
@@ -140,6 +207,7 @@ fn metrics_frame(metrics_path: &Path) -> PolarsResult<DataFrame> {
         float("r_squared")?,
         float("nominal_nrmse")?,
         float("baseline_nrmse")?,
+        float("correlation")?,
     ])
 }
 
@@ -166,4 +234,38 @@ pub fn summarize(metrics_path: &Path) -> PolarsResult<Vec<SummaryRow>> {
     let cohort = query()?.select(aggregates()).collect()?;
     out.extend(rows(cohort, "cohort", false, false)?);
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_verdict_names_the_first_rule_a_model_fails() {
+        // The sample's S01: 6.5 % against 31.9 % and 22.1 %, correlation 0.99.
+        assert_eq!(
+            Verdict::judge(0.065, 0.319, 0.221, 0.99),
+            Verdict::BeatsBoth
+        );
+        // A 52 % model against a 17 % regression, correlation −0.18: the baseline rule first.
+        assert_eq!(
+            Verdict::judge(0.521, 0.173, 0.60, -0.18),
+            Verdict::LosesToBaseline
+        );
+        // A tie is no win.
+        assert_eq!(Verdict::judge(0.2, 0.2, 0.5, 0.9), Verdict::LosesToBaseline);
+        assert_eq!(Verdict::judge(0.2, 0.3, 0.15, 0.9), Verdict::LosesToNominal);
+        assert_eq!(Verdict::judge(0.2, 0.3, 0.4, 0.49), Verdict::Uncorrelated);
+        assert_eq!(
+            Verdict::judge(0.2, 0.3, 0.4, f64::NAN),
+            Verdict::Uncorrelated
+        );
+        // A peer without a value is not compared; a model without one is not usable.
+        assert_eq!(Verdict::judge(0.2, f64::NAN, 0.4, 0.9), Verdict::BeatsBoth);
+        assert_eq!(
+            Verdict::judge(f64::NAN, 0.3, 0.4, 0.9),
+            Verdict::LosesToBaseline
+        );
+        assert!(Verdict::BeatsBoth.usable() && !Verdict::Uncorrelated.usable());
+    }
 }

@@ -225,6 +225,7 @@ mod tests {
             knee_velocity_rad_per_s: vec![0.0; n],
             human_torque_nm: torque,
             interpolated: vec![false; n],
+            in_window: Vec::new(),
             second_joint_rad: [None, None],
             second_joint_velocity_rad_per_s: [None, None],
             emg: vec![extensor, flexor.clone(), flexor],

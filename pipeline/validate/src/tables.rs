@@ -73,6 +73,7 @@ pub fn summary_table(rows: &[SummaryRow]) -> Result<RecordBatch, IoError> {
         f64: nrmse_mean;
         opt_f64: nrmse_sd;
         f64: nrmse_median, nrmse_min, nrmse_max, rmse_mean_nm, r_squared_mean,
-            nominal_nrmse_mean, baseline_nrmse_mean)
+            nominal_nrmse_mean, baseline_nrmse_mean, correlation_mean)
+    .utf8("verdict", rows.iter().map(|r| r.verdict.name()))
     .finish()
 }

@@ -49,6 +49,47 @@ impl TrialInputs {
         steps.get(steps.len() / 2).map_or(f64::NAN, |s| 1.0 / s)
     }
 
+    /// The rows of the analysis window only: history rows (which fed the delay and the
+    /// activation dynamics of `emg`) are dropped once the excitations are computed.
+    pub fn window_only(mut self) -> Self {
+        let window = self.raw.window();
+        if window.start == 0 {
+            return self;
+        }
+        let crop = |v: &mut Vec<f64>| {
+            v.drain(..window.start);
+        };
+        let raw = &mut self.raw;
+        for v in [
+            &mut raw.time_s,
+            &mut raw.knee_angle_rad,
+            &mut raw.knee_velocity_rad_per_s,
+            &mut raw.human_torque_nm,
+        ] {
+            crop(v);
+        }
+        raw.interpolated.drain(..window.start);
+        raw.in_window.drain(..window.start);
+        for series in raw
+            .second_joint_rad
+            .iter_mut()
+            .chain(raw.second_joint_velocity_rad_per_s.iter_mut())
+            .flatten()
+        {
+            crop(series);
+        }
+        for g in raw.measured_geometry.iter_mut().flatten() {
+            crop(&mut g.mtu_length_m);
+            crop(&mut g.knee_moment_arm_m);
+            if !g.mtu_velocity_m_per_s.is_empty() {
+                crop(&mut g.mtu_velocity_m_per_s);
+            }
+        }
+        raw.emg.iter_mut().for_each(crop);
+        self.emg.iter_mut().for_each(crop);
+        self
+    }
+
     /// The processed envelope of `muscle`, if the model has it.
     pub fn envelope(&self, muscle: Muscle) -> Option<&[f64]> {
         self.muscles
@@ -144,25 +185,47 @@ pub fn validate_trial(
     baseline: &crate::baseline::LinearBaseline,
     max_lag_s: f64,
 ) -> TrialValidation {
+    // Each model over the whole trial (a delay reaches into the history before the window),
+    // then the window only.
+    let window = inputs.raw.window();
+    let from_window = |v: Vec<f64>| v[window.clone()].to_vec();
     let (model_torque_nm, stiffness_trend_index_nm) = model_series(model, nominal, &inputs);
     let (nominal_model_torque_nm, _) = model_series(nominal, nominal, nominal_inputs);
-    let baseline_torque_nm = baseline.predict(&inputs.raw);
+    let baseline_torque_nm = from_window(baseline.predict(&inputs.raw));
+    let (model_torque_nm, stiffness_trend_index_nm, nominal_model_torque_nm) = (
+        from_window(model_torque_nm),
+        from_window(stiffness_trend_index_nm),
+        from_window(nominal_model_torque_nm),
+    );
+    let inputs = inputs.window_only();
     let rate = inputs.rate_hz();
-    let metrics = metrics(
-        inputs.measured_torque_nm(),
-        &model_torque_nm,
-        rate,
-        max_lag_s,
-    );
+    // All three are scored on the same rows: those where the measurement and every model
+    // have a value (a model whose delay reaches before the data has none on the first rows).
+    let measured = inputs.measured_torque_nm();
+    let scored: Vec<bool> = (0..measured.len())
+        .map(|i| {
+            [
+                measured[i],
+                model_torque_nm[i],
+                nominal_model_torque_nm[i],
+                baseline_torque_nm[i],
+            ]
+            .iter()
+            .all(|v| v.is_finite())
+        })
+        .collect();
+    let on_scored = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .zip(&scored)
+            .map(|(x, s)| if *s { *x } else { f64::NAN })
+            .collect()
+    };
+    let metrics = metrics(measured, &on_scored(&model_torque_nm), rate, max_lag_s);
     // The baseline needs no lag search.
-    let nominal_metrics = crate::metrics::metrics(
-        inputs.measured_torque_nm(),
-        &nominal_model_torque_nm,
-        rate,
-        0.0,
-    );
+    let nominal_metrics =
+        crate::metrics::metrics(measured, &on_scored(&nominal_model_torque_nm), rate, 0.0);
     let baseline_metrics =
-        crate::metrics::metrics(inputs.measured_torque_nm(), &baseline_torque_nm, rate, 0.0);
+        crate::metrics::metrics(measured, &on_scored(&baseline_torque_nm), rate, 0.0);
     TrialValidation {
         baseline_torque_nm,
         baseline_metrics,
