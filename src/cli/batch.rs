@@ -61,7 +61,7 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
     if !all {
         return Ok(code);
     }
-    merge_and_say(
+    let (_, poor) = merge_and_say(
         &target.root,
         manifest,
         &config.replay,
@@ -69,7 +69,6 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
         false,
         controllers,
     )?;
-    let poor = say_verdicts(&target.root)?;
     if poor > 0 && !accept_poor_fits {
         say!(
             "exit 2: {poor} subject{} without a usable model (see above); --accept-poor-fits exits 0 all the same",
@@ -396,7 +395,7 @@ pub(super) fn merge_command(
             root.display()
         );
     }
-    let summary = merge_and_say(
+    let (summary, _) = merge_and_say(
         &root,
         &manifest,
         replay,
@@ -418,7 +417,7 @@ pub(super) fn merge_and_say(
     analyze: &emgpipe_analyze::AnalyzeConfig,
     force: bool,
     controllers: bool,
-) -> Result<merge::MergeSummary> {
+) -> Result<(merge::MergeSummary, usize)> {
     let started = Instant::now();
     let summary = merge::merge(root, manifest, replay, analyze, force, controllers)
         .with_context(|| format!("merging the cohort in {}", root.display()))?;
@@ -442,6 +441,8 @@ pub(super) fn merge_and_say(
             summary.missing.join(", ")
         );
     }
+    // The answer first: each subject's verdict, before the controller analysis.
+    let poor = say_verdicts(root)?;
     if let Some(analysis) = &summary.analysis {
         say_analysis(analysis, &root.join("analyze"));
         let v = &replay.vswing;
@@ -475,5 +476,5 @@ pub(super) fn merge_and_say(
             root.display()
         );
     }
-    Ok(summary)
+    Ok((summary, poor))
 }
