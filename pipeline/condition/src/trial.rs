@@ -68,7 +68,7 @@ pub struct MuscleEnvelope {
 }
 
 /// How much envelope before the analysis window a conditioned trial keeps [s], where the
-/// source has it: the delay (at most 0.2 s in the presets' grids) and the activation dynamics
+/// source has it: the delay (at most 0.3 s in the gait preset's search) and the activation dynamics
 /// (time constants of tens of ms) then start from the measured past instead of from the
 /// window's first sample.
 pub const HISTORY_S: f64 = 1.0;
