@@ -104,7 +104,7 @@ pub fn main() -> ExitCode {
             (&dataset, out, &selection),
             cohort::Stage::Calibrate,
             || {
-                let (calibration, nominal) = calibration.load()?;
+                let (calibration, nominal) = calibration.load(&dataset.resolve(None)?.manifest)?;
                 let run = run_config::RunConfig {
                     calibration,
                     ..Default::default()

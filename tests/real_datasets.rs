@@ -908,37 +908,12 @@ fn mrs_walking_runs_from_its_own_layout_with_windows_history_and_a_verdict() {
             "{value} vs the documented {documented}"
         );
     }
-    // The exit status follows the verdict: 2 for a model that is not a usable result.
-    let usable = verdict == "beats_both";
-    assert_eq!(
-        usable,
-        nrmse < baseline && verdict != "uncorrelated" && verdict != "loses_to_nominal"
-    );
-    assert_eq!(
-        output.status.code(),
-        Some(if usable { 0 } else { 2 }),
-        "{stdout}"
-    );
-    if !usable {
-        assert_contains(&stdout, "NOT USABLE MRS");
-        assert_contains(&stdout, "--accept-poor-fits");
-    }
-    // The source's time: the export lines up with ID_gait.sto row for row.
-    let series = read_one(&root.join("validate/series/subject=MRS/trial=stride2.parquet"));
-    let series_time = f64_column(&series, "time_s");
-    let id_time = storage_column(&data.join("ID_gait.sto"), "time");
-    let offset = id_time
-        .iter()
-        .position(|t| (t - series_time[0]).abs() < 1e-9)
-        .unwrap();
-    for (k, t) in series_time.iter().enumerate() {
-        assert!(
-            (t - id_time[offset + k]).abs() < 1e-9,
-            "row {k}: {t} vs {}",
-            id_time[offset + k]
-        );
-    }
-
+    // Not a usable model (it loses to the linear baseline, as the figures above say), and the
+    // run says so loudly and exits 2.
+    assert_eq!(verdict, "loses_to_baseline");
+    assert_eq!(output.status.code(), Some(2), "{stdout}");
+    assert_contains(&stdout, "NOT USABLE MRS");
+    assert_contains(&stdout, "--accept-poor-fits");
     // The export overlays the lab's own ID_gait.sto row for row: the same times, and its
     // measured column is the source's knee_angle_l_moment in the source's sign.
     run_ok(&stage_args(
@@ -950,6 +925,7 @@ fn mrs_walking_runs_from_its_own_layout_with_windows_history_and_a_verdict() {
     let exported = root.join("export/sto/MRS/stride2_knee_moment.sto");
     let exported_time = storage_column(&exported, "time");
     let exported_moment = storage_column(&exported, "knee_angle_l_moment_measured");
+    let id_time = storage_column(&data.join("ID_gait.sto"), "time");
     let source_moment = storage_column(&data.join("ID_gait.sto"), "knee_angle_l_moment");
     let first = id_time
         .iter()

@@ -589,62 +589,43 @@ pub(super) struct CalibrationArgs {
 }
 
 impl CalibrationArgs {
+    /// The calibration settings for `manifest` and the nominal set. Without a file, the preset
+    /// that fits the calibration trials' tasks ([`emgpipe_calibrate::config::preset_for_tasks`]);
+    /// a file whose preset does not fit them is used as given, with a warning naming the one
+    /// that does. Either way the choice is printed in one line, for `run` and `calibrate` alike.
     pub(super) fn load(
         &self,
+        manifest: &emgpipe_io::Manifest,
     ) -> Result<(
         emgpipe_calibrate::CalibrateConfig,
         emgpipe_model::ParameterSet,
     )> {
-        let config = match self.calibration_config.as_deref() {
-            None => emgpipe_calibrate::CalibrateConfig::default(),
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                emgpipe_calibrate::CalibrateConfig::from_toml_str(&text)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-            }
-        };
-        Ok((config, self.load_nominal()?))
-    }
-
-    /// [`CalibrationArgs::load`] for `manifest`'s calibration trials: without a file, the
-    /// preset that fits their tasks ([`emgpipe_calibrate::config::preset_for_tasks`]); a file
-    /// whose preset does not fit them is used as given, with a warning naming the better one.
-    /// Returns the configuration and the line to print.
-    pub(super) fn load_for(
-        &self,
-        manifest: &emgpipe_io::Manifest,
-    ) -> Result<(emgpipe_calibrate::CalibrateConfig, String)> {
-        let tasks = manifest
-            .trials
-            .iter()
-            .filter(|t| t.role == "calibration")
-            .map(|t| t.task.as_str());
-        let fits = emgpipe_calibrate::config::preset_for_tasks(tasks);
-        let kinds: std::collections::BTreeSet<&str> = manifest
+        let tasks: std::collections::BTreeSet<&str> = manifest
             .trials
             .iter()
             .filter(|t| t.role == "calibration")
             .map(|t| t.task.as_str())
             .collect();
-        let kinds = if kinds.is_empty() {
+        let fits = emgpipe_calibrate::config::preset_for_tasks(tasks.iter().copied());
+        let kinds = if tasks.is_empty() {
             "none: no calibration trials".to_string()
         } else {
-            kinds.into_iter().collect::<Vec<_>>().join(", ")
+            tasks.into_iter().collect::<Vec<_>>().join(", ")
         };
-        match self.calibration_config.as_deref() {
+        let config = match self.calibration_config.as_deref() {
             None => {
-                let config =
-                    emgpipe_calibrate::CalibrateConfig::preset(fits).map_err(anyhow::Error::msg)?;
-                let line = format!(
+                say!(
                     "  calibration preset: {fits} (calibration tasks: {kinds}; --calibration-config overrides)"
                 );
-                Ok((config, line))
+                emgpipe_calibrate::CalibrateConfig::preset(fits).map_err(anyhow::Error::msg)?
             }
             Some(path) => {
-                let (config, _) = self.load()?;
-                let line = if config.preset != fits {
-                    format!(
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                let config = emgpipe_calibrate::CalibrateConfig::from_toml_str(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                if config.preset != fits {
+                    say!(
                         "  warning: {} uses preset {:?}, made for {}, but the calibration tasks are {kinds}: preset = {fits:?} fits them",
                         path.display(),
                         config.preset,
@@ -653,17 +634,18 @@ impl CalibrationArgs {
                         } else {
                             "walking and other dynamic tasks"
                         }
-                    )
+                    );
                 } else {
-                    format!(
+                    say!(
                         "  calibration preset: {} ({})",
                         config.preset,
                         path.display()
-                    )
-                };
-                Ok((config, line))
+                    );
+                }
+                config
             }
-        }
+        };
+        Ok((config, self.load_nominal()?))
     }
 
     pub(super) fn load_nominal(&self) -> Result<emgpipe_model::ParameterSet> {

@@ -26,11 +26,9 @@ pub(super) fn run(args: &RunArgs) -> Result<ExitCode> {
             config
         }
         None => {
-            let (calibration_config, preset_line) = calibration.load_for(manifest)?;
-            say!("{preset_line}");
             let config = run_config::RunConfig {
                 condition: conditioning.load(manifest)?,
-                calibration: calibration_config,
+                calibration: calibration.load(manifest)?.0,
                 replay: replay.load()?,
                 analyze: Default::default(),
             };

@@ -199,7 +199,7 @@ pub(super) fn calibrate_command(
     out: Option<PathBuf>,
     calibration: &CalibrationArgs,
 ) -> Result<ExitCode> {
-    let (config, nominal) = calibration.load()?;
+    let (config, nominal) = calibration.load(&dataset.resolve(out.clone())?.manifest)?;
     calibrate_stage(dataset, out, &config, &nominal).map(|(code, _)| code)
 }
 
